@@ -1,0 +1,270 @@
+"""Configuration dataclasses, one per concern. Units are in the field names or docstrings.
+
+Data flow: ``StairsCfg`` (terrain) -> ``SimCfg`` (physics) -> ``LidarCfg``/``ReferenceCfg`` (sensors)
+-> ``ObsCfg`` (observations) -> policy -> actions (``ActionCfg``) -> physics. ``RewardCfg``,
+``TerminationCfg`` and ``CommandCfg`` define the MDP; ``EnvCfg`` bundles everything.
+
+All dataclasses are plain stdlib dataclasses so that ``dataclasses.asdict`` gives the JSON saved beside
+every checkpoint, and ``env_cfg_from_dict`` rebuilds them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
+GO2_XML = ASSETS_DIR / "go2" / "go2.xml"
+
+JOINT_NAMES: tuple[str, ...] = tuple(
+    f"{leg}_{part}_joint" for leg in ("FR", "FL", "RR", "RL") for part in ("hip", "thigh", "calf")
+)
+FOOT_NAMES: tuple[str, ...] = ("FR_foot", "FL_foot", "RR_foot", "RL_foot")
+THIGH_BODIES: tuple[str, ...] = ("FR_thigh", "FL_thigh", "RR_thigh", "RL_thigh")
+
+# Default joint pose (rad), Unitree order FR, FL, RR, RL x (hip, thigh, calf): the Isaac Lab Go2 default.
+DEFAULT_JOINT_POS: tuple[float, ...] = (
+    -0.1, 0.8, -1.5,
+    0.1, 0.8, -1.5,
+    -0.1, 1.0, -1.5,
+    0.1, 1.0, -1.5,
+)
+
+TASKS: tuple[str, ...] = ("stair-ascend", "stair-descend", "flat")
+
+# The paper's difficulty groups: step-height ranges in metres (§III-A).
+DIFFICULTY_GROUPS: dict[str, tuple[float, float]] = {
+    "flat": (0.0, 0.0),
+    "tiny": (0.02, 0.06),
+    "medium": (0.05, 0.15),
+    "hard": (0.10, 0.25),
+}
+
+
+@dataclass
+class StairsCfg:
+    """Geometry of one stair tile. The tile is centred at the origin of its env, x along the stairs."""
+
+    tile_length_m: float = 8.0
+    """Tile extent along x; leaving ``|x| > tile_length_m / 2`` counts as ``reached_tile_edge``."""
+    tile_width_m: float = 4.0
+    """Tile extent along y (also the stair width unless ``stair_width_m`` is smaller)."""
+    stair_width_m: float = 4.0
+    """Width of every step (y extent), centred on y = 0."""
+    num_steps: int = 8
+    """Number of rising steps between the lower floor and the upper platform."""
+    max_steps: int = 16
+    """Geom slots reserved per tile: live edits may change ``num_steps`` up to this without recompiling."""
+    tread_m: float = 0.30
+    """Depth of one step along x."""
+    step_height_m: float = 0.10
+    """Rise of one step; overridden per tile by the difficulty group."""
+    stairs_start_x_m: float = -1.2
+    """x of the first riser. The robot spawns ``spawn_gap_m`` before it (ascend) or after the top (descend)."""
+    spawn_gap_m: float = 1.8
+    """Flat distance between the spawn point and the first riser (ascend) / the top edge (descend)."""
+    max_step_height_m: float = 0.30
+    """Upper bound accepted for a step: taller than the Go2's hip height can face (about 0.32 m standing)."""
+
+
+@dataclass
+class SimCfg:
+    """Physics settings. The MJCF sets the contact model; these are the knobs the env owns."""
+
+    physics_dt_s: float = 0.005
+    decimation: int = 4
+    """Physics steps per policy step: 4 x 5 ms = 20 ms, i.e. a 50 Hz policy."""
+    num_threads: int = 2
+    """Threads of the ``mujoco.batch.Batch`` pool (simulation and ray casting run in C on them)."""
+    episode_length_s: float = 20.0
+    xml_path: str = str(GO2_XML)
+
+
+@dataclass
+class LidarCfg:
+    """Body-mounted Mid-360 subset: 12 azimuths x 8 elevations, all in the sensor (site) frame.
+
+    The Mid-360 covers 360 deg x (-7 deg .. +52 deg) in its own frame. Mounted 60 deg nose-down on the
+    Go2's head, the part of that field facing the walking direction looks at the ground from about
+    8 deg to 67 deg below the horizon. We take the 12 azimuths in ``[-azimuth_half_deg, +azimuth_half_deg]``
+    around the sensor's forward axis and 8 elevations evenly spread over the full vertical field.
+    """
+
+    num_azimuth: int = 12
+    num_elevation: int = 8
+    azimuth_half_deg: float = 40.0
+    elevation_min_deg: float = -7.0
+    elevation_max_deg: float = 52.0
+    max_range_m: float = 4.0
+    """Rays that hit nothing within this range report the point at ``max_range_m`` along the ray."""
+    site_name: str = "lidar"
+
+    @property
+    def num_rays(self) -> int:
+        return self.num_azimuth * self.num_elevation
+
+
+@dataclass
+class ReferenceCfg:
+    """Reference ("complete terrain") cloud: a 12 x 8 grid of terrain heights around and ahead of the robot.
+
+    Grid points are laid out in the robot's yaw frame; each point is (x, y, terrain height) transformed to
+    the base frame, the same format as the LiDAR cloud.
+    """
+
+    num_x: int = 12
+    num_y: int = 8
+    x_min_m: float = -0.25
+    x_max_m: float = 1.40
+    y_half_m: float = 0.35
+
+
+@dataclass
+class ObsCfg:
+    """Observation noise (uniform, +-value) and masking. Noise is off by default."""
+
+    noise: bool = False
+    ang_vel_noise: float = 0.2
+    gravity_noise: float = 0.05
+    joint_pos_noise: float = 0.01
+    joint_vel_noise: float = 1.5
+    pointcloud_noise_m: float = 0.02
+    mask_pc: bool = False
+    """Zero the cloud the policy sees (``policy_pc``): the paper's "blind PC" ablation."""
+
+
+@dataclass
+class ActionCfg:
+    scale: float = 0.25
+    """Joint target = default pose + scale * action (rad); the Isaac Lab Go2 value."""
+    clip: float = 10.0
+
+
+@dataclass
+class CommandCfg:
+    """Forward-speed command with heading hold (the robot is told to keep facing along the stairs)."""
+
+    vx_min_mps: float = 0.3
+    vx_max_mps: float = 0.7
+    vx_limit_mps: float = 1.0
+    """The command curriculum widens [vx_min, vx_max] towards [0, vx_limit]."""
+    fixed_vx_mps: float | None = None
+    """If set, every episode uses this forward command (evaluation uses 0.5 m/s)."""
+    heading_stiffness: float = 0.5
+    """Yaw-rate command = stiffness * heading error (rad/s per rad), clipped to +-1 rad/s."""
+
+
+@dataclass
+class RewardCfg:
+    """Reward weights (per second: each term is multiplied by the policy dt, as Isaac Lab does).
+
+    Start: Isaac Lab Go2 rough-terrain terms. ``lin_vel_z`` is -0.5, not -2: at -2 the vertical motion of
+    climbing makes stair progress net-negative (the known "policy only descends" failure).
+    """
+
+    track_lin_vel_xy: float = 1.5
+    track_ang_vel_z: float = 0.75
+    tracking_std: float = 0.5
+    lin_vel_z: float = -0.5
+    ang_vel_xy: float = -0.05
+    joint_torques: float = -2e-4
+    joint_acc: float = -2.5e-7
+    action_rate: float = -0.01
+    feet_air_time: float = 0.1
+    feet_air_time_threshold_s: float = 0.3
+    undesired_contacts: float = -1.0
+    """Calf (shin) contacts with the terrain: allowed, but discouraged."""
+    flat_orientation: float = -0.5
+    termination: float = -2.0
+    stumble: float = -0.5
+
+
+@dataclass
+class TerminationCfg:
+    min_base_height_m: float = 0.12
+    """Fall if the base is lower than this above the terrain under it."""
+    max_tilt_rad: float = 1.0
+    """Fall if the body z-axis tilts more than this from vertical."""
+    fall_contact_bodies: tuple[str, ...] = ("base",) + THIGH_BODIES
+    """Trunk/head (both on ``base``) or thigh contact with the terrain is a fall."""
+
+
+@dataclass
+class OutcomeCfg:
+    """The paper's per-episode success criteria, equations (1)-(3)."""
+
+    progress_min_m: float = 1.5
+    """``progress_ok``: the base moved at least this far (horizontally) from the spawn point."""
+    height_fraction: float = 0.8
+    """``H_target`` = this fraction of the tile's stair height (num_steps * step height)."""
+    stumble_force_ratio: float = 5.0
+    """A stumble: a foot whose horizontal contact force exceeds this times its vertical force..."""
+    stumble_min_force_n: float = 5.0
+    """...while its total contact force exceeds this (ignores grazing contacts)."""
+
+
+@dataclass
+class RandomizationCfg:
+    """Domain randomisation, off by default."""
+
+    enabled: bool = False
+    friction_range: tuple[float, float] = (0.5, 1.25)
+    added_base_mass_kg: tuple[float, float] = (-1.0, 2.0)
+
+
+@dataclass
+class TerrainCurriculumCfg:
+    """Per-env terrain levels over the paper's groups; see ``workbench.train.curriculum``."""
+
+    enabled: bool = True
+    levels: tuple[str, ...] = ("flat", "tiny", "tiny", "tiny", "medium", "medium", "medium", "hard", "hard", "hard")
+    """Level -> group. Within a group the step height is interpolated by the level's rank inside the group."""
+    max_level: int = 9
+    init_max_level: int = 1
+    tasks: tuple[str, ...] = ("stair-ascend", "stair-descend")
+
+
+@dataclass
+class EnvCfg:
+    num_envs: int = 64
+    seed: int = 0
+    task: str = "stair-ascend"
+    """Default task for envs when the terrain curriculum is off: 'stair-ascend', 'stair-descend' or 'flat'."""
+    difficulty: str = "tiny"
+    """Default difficulty group when the terrain curriculum is off."""
+    stairs: StairsCfg = field(default_factory=StairsCfg)
+    sim: SimCfg = field(default_factory=SimCfg)
+    lidar: LidarCfg = field(default_factory=LidarCfg)
+    reference: ReferenceCfg = field(default_factory=ReferenceCfg)
+    obs: ObsCfg = field(default_factory=ObsCfg)
+    action: ActionCfg = field(default_factory=ActionCfg)
+    command: CommandCfg = field(default_factory=CommandCfg)
+    reward: RewardCfg = field(default_factory=RewardCfg)
+    termination: TerminationCfg = field(default_factory=TerminationCfg)
+    outcome: OutcomeCfg = field(default_factory=OutcomeCfg)
+    randomization: RandomizationCfg = field(default_factory=RandomizationCfg)
+    curriculum: TerrainCurriculumCfg = field(default_factory=lambda: TerrainCurriculumCfg(enabled=False))
+    pc_blend: float = 1.0
+    """Probability that an env's episode feeds the LiDAR cloud (else the reference) to ``policy_pc``."""
+
+
+def _from_dict(cls: type, data: dict[str, Any]) -> Any:
+    kwargs = {}
+    hints = {f.name: f for f in dataclasses.fields(cls)}
+    for key, value in data.items():
+        if key not in hints:
+            raise ValueError(f"unknown config key {cls.__name__}.{key}")
+        default = getattr(cls(), key) if hints[key].default_factory is not dataclasses.MISSING else None
+        if dataclasses.is_dataclass(default) and isinstance(value, dict):
+            value = _from_dict(type(default), value)
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def env_cfg_from_dict(data: dict[str, Any]) -> EnvCfg:
+    """Rebuild an ``EnvCfg`` from ``dataclasses.asdict`` output (as saved in a run's config.json)."""
+    return _from_dict(EnvCfg, data)

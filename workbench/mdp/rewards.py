@@ -1,0 +1,96 @@
+"""Reward terms: small pure functions of ``MdpState`` -> (N,). Weights live in ``RewardCfg``.
+
+``compute_rewards`` multiplies each term by its weight and the policy dt (weights are per second,
+as in Isaac Lab) and returns the total and the per-term sums for logging.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from workbench.config import RewardCfg
+from workbench.mdp.state import MdpState
+
+
+def track_lin_vel_xy(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Reward tracking of the commanded body-frame xy velocity: exp(-|err|^2 / std^2)."""
+    err = np.sum((s.command[:, :2] - s.lin_vel_b[:, :2]) ** 2, axis=1)
+    return np.exp(-err / cfg.tracking_std**2)
+
+
+def track_ang_vel_z(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Reward tracking of the commanded yaw rate."""
+    err = (s.command[:, 2] - s.ang_vel_b[:, 2]) ** 2
+    return np.exp(-err / cfg.tracking_std**2)
+
+
+def lin_vel_z(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise vertical base velocity (kept small: climbing needs some)."""
+    return s.lin_vel_b[:, 2] ** 2
+
+
+def ang_vel_xy(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise roll and pitch rates."""
+    return np.sum(s.ang_vel_b[:, :2] ** 2, axis=1)
+
+
+def joint_torques(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise squared joint torques."""
+    return np.sum(s.torques**2, axis=1)
+
+
+def joint_acc(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise squared joint accelerations."""
+    return np.sum(s.joint_acc**2, axis=1)
+
+
+def action_rate(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise changes of the action between steps."""
+    return np.sum((s.action - s.last_action) ** 2, axis=1)
+
+
+def feet_air_time(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Reward swings longer than the threshold, paid at touch-down; zero when commanded to stand."""
+    r = np.sum((s.last_air_time_s - cfg.feet_air_time_threshold_s) * s.first_contact, axis=1)
+    return r * (np.linalg.norm(s.command[:, :2], axis=1) > 0.1)
+
+
+def undesired_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Count calf (shin) contacts with the terrain."""
+    return np.sum(s.calf_contact, axis=1).astype(np.float64)
+
+
+def flat_orientation(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise body tilt (gravity off the body z-axis)."""
+    return np.sum(s.gravity_b[:, :2] ** 2, axis=1)
+
+
+def stumble(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise a foot hitting a riser (horizontal force dominating)."""
+    return s.stumble.astype(np.float64)
+
+
+TERMS = {
+    "track_lin_vel_xy": track_lin_vel_xy,
+    "track_ang_vel_z": track_ang_vel_z,
+    "lin_vel_z": lin_vel_z,
+    "ang_vel_xy": ang_vel_xy,
+    "joint_torques": joint_torques,
+    "joint_acc": joint_acc,
+    "action_rate": action_rate,
+    "feet_air_time": feet_air_time,
+    "undesired_contacts": undesired_contacts,
+    "flat_orientation": flat_orientation,
+    "stumble": stumble,
+}
+
+
+def compute_rewards(s: MdpState, cfg: RewardCfg, terminated: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Total reward (N,) and each weighted term (N,). ``terminated`` (N,) bool adds the termination penalty."""
+    weights = dataclasses.asdict(cfg)
+    parts = {name: weights[name] * fn(s, cfg) * s.dt_s for name, fn in TERMS.items() if weights[name] != 0.0}
+    parts["termination"] = cfg.termination * terminated.astype(np.float64)
+    total = np.sum(np.stack(list(parts.values())), axis=0)
+    return total, parts

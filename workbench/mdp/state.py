@@ -1,0 +1,34 @@
+"""The per-step snapshot every MDP term reads: plain numpy arrays over N envs (no MuJoCo objects)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class MdpState:
+    """Batched robot state after one control step. Frames: world (w) or base/body (b)."""
+
+    base_pos_w: np.ndarray          # (N, 3) m
+    base_rot_w: np.ndarray          # (N, 3, 3) body -> world
+    lin_vel_b: np.ndarray           # (N, 3) m/s
+    ang_vel_b: np.ndarray           # (N, 3) rad/s
+    gravity_b: np.ndarray           # (N, 3) unit gravity direction in the body frame
+    joint_pos: np.ndarray           # (N, 12) rad
+    joint_vel: np.ndarray           # (N, 12) rad/s
+    joint_acc: np.ndarray           # (N, 12) rad/s^2 (finite difference over the control step)
+    torques: np.ndarray             # (N, 12) N m
+    action: np.ndarray              # (N, 12) raw policy action (clipped)
+    last_action: np.ndarray         # (N, 12)
+    command: np.ndarray             # (N, 3) vx (m/s), vy (m/s), yaw rate (rad/s)
+    foot_contact: np.ndarray        # (N, 4) bool
+    foot_force_w: np.ndarray        # (N, 4, 3) N, net terrain force on each foot
+    first_contact: np.ndarray       # (N, 4) bool: touched down this step
+    last_air_time_s: np.ndarray     # (N, 4) air time of the swing that just ended
+    calf_contact: np.ndarray        # (N, 4) bool
+    fall_contact: np.ndarray        # (N,) bool: trunk/head/thigh touches terrain
+    base_height_m: np.ndarray       # (N,) base z above the terrain under it
+    stumble: np.ndarray             # (N,) bool: any foot stumbles (see outcomes.stumbles)
+    dt_s: float                     # policy step

@@ -1,0 +1,61 @@
+"""Termination terms (N,) bool, and the paper's per-episode outcome (equations (1)-(3))."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.config import OutcomeCfg, TerminationCfg
+from workbench.mdp.state import MdpState
+
+
+def fell(s: MdpState, cfg: TerminationCfg) -> np.ndarray:
+    """A fall: trunk/head/thigh touches the terrain, the base is too low, or the body tipped over."""
+    too_low = s.base_height_m < cfg.min_base_height_m
+    tipped = s.gravity_b[:, 2] > -np.cos(cfg.max_tilt_rad)
+    return s.fall_contact | too_low | tipped
+
+
+def reached_tile_edge(base_xy_local: np.ndarray, tile_length_m: np.ndarray, tile_width_m: np.ndarray) -> np.ndarray:
+    """The base left its tile (tile-frame xy (N, 2))."""
+    return (np.abs(base_xy_local[:, 0]) > tile_length_m / 2) | (np.abs(base_xy_local[:, 1]) > tile_width_m / 2)
+
+
+def stumbles(foot_force_w: np.ndarray, cfg: OutcomeCfg) -> np.ndarray:
+    """Stumble definition used for the stumble rate: some foot has horizontal contact force above
+    ``stumble_force_ratio`` x its vertical force while the total force exceeds ``stumble_min_force_n``
+    (the foot is pushing into a riser rather than standing on a tread). (N, 4, 3) -> (N,) bool."""
+    fxy = np.linalg.norm(foot_force_w[..., :2], axis=-1)
+    fz = np.abs(foot_force_w[..., 2])
+    total = np.linalg.norm(foot_force_w, axis=-1)
+    return np.any((fxy > cfg.stumble_force_ratio * fz) & (total > cfg.stumble_min_force_n), axis=-1)
+
+
+@dataclass
+class EpisodeOutcome:
+    """One finished episode, per the paper's §III-B. Arrays are over the envs that finished."""
+
+    task: np.ndarray            # (M,) str: 'stair-ascend' | 'stair-descend' | 'flat'
+    group: np.ndarray           # (M,) str: difficulty group of the tile
+    step_height_m: np.ndarray   # (M,)
+    time_out: np.ndarray        # (M,) bool
+    reached_tile_edge: np.ndarray
+    fell: np.ndarray
+    progress_m: np.ndarray      # horizontal distance from spawn
+    progress_ok: np.ndarray
+    delta_z_m: np.ndarray       # base height change since spawn
+    h_target_m: np.ndarray      # 80 % of the tile's stair height
+    success: np.ndarray
+    stumble_steps: np.ndarray   # (M,) int
+    steps: np.ndarray           # (M,) int
+    unstable: np.ndarray        # (M,) bool: ended because the simulation diverged
+
+
+def success(task: np.ndarray, time_out: np.ndarray, edge: np.ndarray, progress_ok: np.ndarray,
+            dz: np.ndarray, h_target: np.ndarray, fell_: np.ndarray) -> np.ndarray:
+    """Equations (1)-(3). A flat tile uses (1) whatever the task; falls never succeed."""
+    base = (time_out | edge) & ~fell_
+    asc = base & progress_ok & (dz >= h_target)
+    desc = base & progress_ok & (dz <= -h_target)
+    return np.where(task == "flat", base, np.where(task == "stair-ascend", asc, desc))

@@ -1,0 +1,137 @@
+"""rsl-rl 5.5 runner configurations for Baseline E (PointNet + GRU, the paper) and Baseline A (proprio-only MLP).
+
+Every function returns a fresh, JSON-serialisable dict (class names are strings), ready for
+``OnPolicyRunner(env, cfg, ...)``. The runner mutates the dict it is given (``obs_groups``, ``multi_gpu``), so build a
+new one per runner. Keys the runner does not read (``kind``, ``experiment_name``) are carried along for
+bookkeeping and for :func:`workbench.policy.loading.load_policy`.
+"""
+
+from __future__ import annotations
+
+ACTOR_E = "workbench.policy.models:PointNetGRUActor"
+ALGORITHM = "workbench.policy.ppo_aux:PPOWithAux"
+
+
+def _critic_cfg() -> dict:
+    """Critic shared by both baselines, so they differ only in the actor."""
+    return {
+        "class_name": "MLPModel",
+        # Privileged input (proprio + true base velocity + reference cloud + contacts, 340 values) -> value.
+        "hidden_dims": [512, 256, 128],
+        "activation": "elu",
+        # Running mean/std normalisation of the whole critic group (metric clouds and rad/s mixed scales).
+        "obs_normalization": True,
+    }
+
+
+def _gaussian(init_std: float) -> dict:
+    """State-independent Gaussian over the 12 joint-position actions (rsl-rl's default parameterisation)."""
+    return {"class_name": "GaussianDistribution", "init_std": init_std, "std_type": "scalar"}
+
+
+def _ppo(num_learning_epochs: int, num_mini_batches: int) -> dict:
+    """PPO hyper-parameters common to both baselines (the legged_gym / Isaac Lab locomotion recipe)."""
+    return {
+        "class_name": ALGORITHM,
+        "num_learning_epochs": num_learning_epochs,
+        "num_mini_batches": num_mini_batches,
+        "clip_param": 0.2,
+        "gamma": 0.99,
+        "lam": 0.95,
+        "value_loss_coef": 1.0,
+        # Entropy bonus 0.01: the standard locomotion value; keeps the std from collapsing early in the curriculum.
+        "entropy_coef": 0.01,
+        # Adam at 1e-3 with the adaptive KL schedule (lr /1.5 above 2*KL, *1.5 below KL/2), desired KL 0.01.
+        "learning_rate": 1.0e-3,
+        "schedule": "adaptive",
+        "desired_kl": 0.01,
+        "max_grad_norm": 1.0,
+        "use_clipped_value_loss": True,
+    }
+
+
+def baseline_e_train_cfg(fast: bool = True) -> dict:
+    """Runner cfg for Baseline E: PointNet(policy_pc) + GRU(256) actor, aux velocity loss, MLP critic.
+
+    Args:
+        fast: ``True`` (default) gives the settings tuned for a 2-core CPU, where the PPO update of the recurrent
+            actor dominates the iteration time (see ``training-budget.md``); ``False`` gives rsl-rl's stock update
+            (5 epochs x 4 mini-batches) and a 64-wide per-point MLP, for a GPU machine. The network shape the paper
+            fixes (64-d z_pc, 256-d GRU, 12 actions) is the same in both.
+    """
+    algorithm = _ppo(num_learning_epochs=2, num_mini_batches=2) if fast else _ppo(5, 4)
+    # 2 epochs x 2 mini-batches: ~5x fewer gradient passes than 5 x 4, the largest lever on 2 cores. Recurrent
+    # mini-batches split the *envs* (num_envs // num_mini_batches each), so num_envs must be >= 2 and ideally even.
+    algorithm.update(
+        {
+            # Paper: the aux decoder predicts base linear velocity from z_rnn; weight 1 (velocities are O(1) m/s).
+            "aux_loss_coef": 1.0,
+            # Optional MSE(z_pc(lidar), z_pc(reference).detach()); off by default, i.e. the paper's recipe.
+            "align_loss_coef": 0.0,
+            "aux_target_group": "vel_target",
+            "lidar_group": "pointcloud",
+            "reference_group": "reference",
+            # Strided subsample of the rollout for the per-update PC-similarity probe (bounded cost).
+            "similarity_max_samples": 2048,
+        }
+    )
+    return {
+        "kind": "baseline-e",
+        "experiment_name": "go2_stairs_baseline_e",
+        # 24 steps/env: rsl-rl's locomotion default; also the BPTT length of the GRU (no truncation in rsl-rl).
+        "num_steps_per_env": 24,
+        # A checkpoint every 25 iterations: a few minutes of CPU training, cheap to write (~2 MB).
+        "save_interval": 25,
+        "check_for_nan": True,
+        "obs_groups": {"actor": ["proprio", "policy_pc"], "critic": ["critic"]},
+        "algorithm": algorithm,
+        "actor": {
+            "class_name": ACTOR_E,
+            "cloud_group": "policy_pc",
+            "num_points": 96,
+            # Per-point MLP 3 -> 32 -> 64: the paper fixes only the 64-d output; width 32 gave ~1.6x the update
+            # throughput of 64 on 1 thread (training-budget.md). 64 on a GPU machine.
+            "pointnet_hidden_dim": 32 if fast else 64,
+            "point_feature_dim": 64,
+            "rnn_type": "gru",
+            "rnn_hidden_dim": 256,
+            "rnn_num_layers": 1,
+            # Fusion MLP over [z_rnn (256), z_pc (64)] -> 12 action means.
+            "hidden_dims": [256, 128],
+            "aux_hidden_dims": [64],
+            "activation": "elu",
+            # Normalises the 45 proprio values only (the cloud stays metric; it is all zeros when masked).
+            "obs_normalization": True,
+            # init_std 1.0: rsl-rl/legged_gym default exploration; joint targets are scaled by the env (0.25 rad).
+            "distribution_cfg": _gaussian(1.0),
+        },
+        "critic": _critic_cfg(),
+    }
+
+
+def baseline_a_train_cfg() -> dict:
+    """Runner cfg for Baseline A: proprioception-only MLP actor (no point cloud, no aux head), same critic.
+
+    PPOWithAux is used for both baselines; with an MLP actor it skips the aux term and the PC-similarity probe, so it
+    behaves as plain PPO.
+    """
+    return {
+        "kind": "baseline-a",
+        "experiment_name": "go2_stairs_baseline_a",
+        "num_steps_per_env": 24,
+        "save_interval": 25,
+        "check_for_nan": True,
+        "obs_groups": {"actor": ["proprio"], "critic": ["critic"]},
+        # The MLP update is several times cheaper per sample than the recurrent one, so the stock rsl-rl update
+        # (5 epochs x 4 shuffled flat mini-batches) is affordable here.
+        "algorithm": _ppo(num_learning_epochs=5, num_mini_batches=4),
+        "actor": {
+            "class_name": "MLPModel",
+            # The Isaac Lab Go2 rough-terrain actor widths.
+            "hidden_dims": [512, 256, 128],
+            "activation": "elu",
+            "obs_normalization": True,
+            "distribution_cfg": _gaussian(1.0),
+        },
+        "critic": _critic_cfg(),
+    }

@@ -1,0 +1,287 @@
+"""Actor models for the Go2 stair policies, built on rsl-rl 5.5's ``MLPModel``.
+
+Baseline E (the paper's policy) is :class:`PointNetGRUActor`::
+
+    policy_pc --PointNet--> z_pc (64) --+
+    proprio --normalise-----------------+--> GRU (256) --> z_rnn --+--> fusion MLP --> 12 action means (Gaussian)
+                                      z_pc ------------------------+
+                                                         z_rnn --> aux MLP --> base linear velocity (3)
+
+Baseline A is rsl-rl's stock ``MLPModel`` over ``["proprio"]`` and the critic is a stock ``MLPModel`` over
+``["critic"]``; both are configured in :mod:`workbench.policy.configs`, so no class is defined for them here.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn as nn
+from tensordict import TensorDict
+
+from rsl_rl.models import MLPModel
+from rsl_rl.modules import MLP, RNN, EmpiricalNormalization, HiddenState
+from rsl_rl.utils import unpad_trajectories
+
+from workbench.policy.pointnet import PointNetEncoder
+
+
+class PointNetGRUActor(MLPModel):
+    """Recurrent PointNet + GRU actor with a velocity-estimation head ("Baseline E").
+
+    The actor observation set is expected to hold one point-cloud group (``cloud_group``, ``num_points * 3`` wide)
+    and one or more proprioceptive groups. Groups are read by name from the observation TensorDict; the position of
+    each role inside the concatenated observation (used only by the exported graphs) is derived from the group order.
+
+    After every forward the model exposes, for the UI, probes and the auxiliary loss:
+
+    * ``last_hidden``: ``z_rnn`` (detached), ``[B, H]`` per step or ``[T, B, H]`` in the batched update path;
+    * ``last_z_pc``: ``z_pc`` (detached), same leading shape;
+    * ``aux_prediction``: the base-linear-velocity estimate (keeps its graph so a loss can be built on it).
+    """
+
+    is_recurrent: bool = True
+
+    def __init__(
+        self,
+        obs: TensorDict,
+        obs_groups: dict[str, list[str]],
+        obs_set: str,
+        output_dim: int,
+        hidden_dims: tuple[int, ...] | list[int] = (256, 128),
+        activation: str = "elu",
+        obs_normalization: bool = True,
+        distribution_cfg: dict | None = None,
+        cloud_group: str = "policy_pc",
+        num_points: int = 96,
+        pointnet_hidden_dim: int = 32,
+        point_feature_dim: int = 64,
+        rnn_type: str = "gru",
+        rnn_hidden_dim: int = 256,
+        rnn_num_layers: int = 1,
+        aux_hidden_dims: tuple[int, ...] | list[int] = (64,),
+        aux_output_dim: int = 3,
+    ) -> None:
+        """Build the actor.
+
+        Args:
+            obs: An observation TensorDict with the env's groups (used only for shapes).
+            obs_groups: Observation sets -> group lists (``{"actor": ["proprio", "policy_pc"], ...}``).
+            obs_set: The set this model reads (``"actor"``).
+            output_dim: Number of actions.
+            hidden_dims: Hidden widths of the fusion MLP over ``[z_rnn, z_pc]``.
+            activation: Activation of all MLPs.
+            obs_normalization: Normalise the proprioceptive part with running statistics (the cloud is not
+                normalised: its coordinates are metric and it may be all zeros when masked).
+            distribution_cfg: rsl-rl output distribution, e.g. ``{"class_name": "GaussianDistribution", ...}``.
+            cloud_group: Name of the point-cloud group. If absent from the set, the unique group that is
+                ``num_points * 3`` wide is used.
+            num_points: Points per cloud.
+            pointnet_hidden_dim: Hidden width of the shared per-point MLP.
+            point_feature_dim: Size of ``z_pc`` (64 in the paper).
+            rnn_type: ``"gru"`` (the paper) or ``"lstm"``; only GRU is supported by the exporters.
+            rnn_hidden_dim: Size of ``z_rnn`` (256 in the paper).
+            rnn_num_layers: Number of recurrent layers.
+            aux_hidden_dims: Hidden widths of the velocity decoder.
+            aux_output_dim: Size of the velocity estimate.
+        """
+        # MLPModel.__init__ asks for the latent size, so these must exist before it runs.
+        self.point_feature_dim = point_feature_dim
+        self.rnn_hidden_dim = rnn_hidden_dim
+        super().__init__(
+            obs, obs_groups, obs_set, output_dim, hidden_dims, activation, obs_normalization, distribution_cfg
+        )
+        self.cloud_group, self.proprio_groups = self._assign_roles(obs, cloud_group, num_points * 3)
+        self.proprio_dim = sum(obs[g].shape[-1] for g in self.proprio_groups)
+        # Column indices of each role in the concatenated actor observation (order of ``self.obs_groups``).
+        cloud_cols, proprio_cols, start = [], [], 0
+        for group in self.obs_groups:
+            width = obs[group].shape[-1]
+            (cloud_cols if group == self.cloud_group else proprio_cols).extend(range(start, start + width))
+            start += width
+        self.register_buffer("proprio_index", torch.tensor(proprio_cols, dtype=torch.long), persistent=False)
+        self.register_buffer("cloud_index", torch.tensor(cloud_cols, dtype=torch.long), persistent=False)
+
+        # The inherited normaliser covers the whole set; replace it by one over the proprioceptive part only.
+        self.obs_normalizer = EmpiricalNormalization(self.proprio_dim) if obs_normalization else nn.Identity()
+        self.pointnet = PointNetEncoder(num_points, 3, pointnet_hidden_dim, point_feature_dim, activation)
+        self.rnn = RNN(self.proprio_dim + point_feature_dim, rnn_hidden_dim, rnn_num_layers, rnn_type)
+        self.aux_head = MLP(rnn_hidden_dim, aux_output_dim, list(aux_hidden_dims), activation)
+
+        self.last_hidden: torch.Tensor | None = None
+        self.last_z_pc: torch.Tensor | None = None
+        self.aux_prediction: torch.Tensor | None = None
+
+    # ----------------------------------------------------------------------------------------------- construction
+    def _assign_roles(self, obs: TensorDict, cloud_group: str, cloud_dim: int) -> tuple[str, list[str]]:
+        """Return the cloud group and the proprioceptive groups of this model's observation set."""
+        groups = list(self.obs_groups)
+        if cloud_group not in groups:
+            candidates = [g for g in groups if obs[g].shape[-1] == cloud_dim]
+            if len(candidates) != 1:
+                raise ValueError(
+                    f"PointNetGRUActor: cloud group '{cloud_group}' is not in the observation set {groups}, and "
+                    f"{len(candidates)} groups are {cloud_dim} wide ({candidates}); set 'cloud_group' explicitly."
+                )
+            cloud_group = candidates[0]
+        if obs[cloud_group].shape[-1] != cloud_dim:
+            raise ValueError(
+                f"PointNetGRUActor: group '{cloud_group}' has {obs[cloud_group].shape[-1]} values, expected "
+                f"num_points * 3 = {cloud_dim}."
+            )
+        proprio_groups = [g for g in groups if g != cloud_group]
+        if not proprio_groups:
+            raise ValueError(f"PointNetGRUActor: the observation set {groups} has no proprioceptive group.")
+        return cloud_group, proprio_groups
+
+    def _get_latent_dim(self) -> int:
+        """Fusion-MLP input: ``[z_rnn, z_pc]``."""
+        return self.rnn_hidden_dim + self.point_feature_dim
+
+    # ---------------------------------------------------------------------------------------------------- forward
+    def split_obs(self, obs: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return ``(proprio, cloud)`` read by group name; works for ``[B, .]`` and ``[T, B, .]`` TensorDicts."""
+        proprio = torch.cat([obs[g] for g in self.proprio_groups], dim=-1)
+        return proprio, obs[self.cloud_group]
+
+    def encode_pc(self, cloud: torch.Tensor) -> torch.Tensor:
+        """Encode a ``[..., num_points * 3]`` cloud into ``z_pc`` (used by the PC-similarity measurement)."""
+        return self.pointnet(cloud)
+
+    def get_latent(
+        self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None
+    ) -> torch.Tensor:
+        """Run PointNet and the GRU; return the fusion input ``[z_rnn, z_pc]``.
+
+        Without ``masks`` this is one rollout step (the GRU keeps its own hidden state). With ``masks`` the input is a
+        zero-padded ``[T, n_traj, .]`` batch from ``split_and_pad_trajectories``: the GRU starts from ``hidden_state``
+        and returns unpadded ``[T, n_envs, H]`` outputs, so ``z_pc`` is unpadded here to match.
+        """
+        proprio, cloud = self.split_obs(obs)
+        z_pc = self.pointnet(cloud)
+        z_rnn = self.rnn(torch.cat([self.obs_normalizer(proprio), z_pc], dim=-1), masks, hidden_state)
+        if masks is None:
+            z_rnn = z_rnn.squeeze(0)
+        else:
+            z_pc = unpad_trajectories(z_pc, masks)
+        self.aux_prediction = self.aux_head(z_rnn)
+        self.last_hidden = z_rnn.detach()
+        self.last_z_pc = z_pc.detach()
+        return torch.cat([z_rnn, z_pc], dim=-1)
+
+    # ------------------------------------------------------------------------------------------ recurrent protocol
+    def reset(self, dones: torch.Tensor | None = None, hidden_state: HiddenState = None) -> None:
+        """Zero the hidden state of done envs, set it (``hidden_state``), or drop it (neither: zeros next step)."""
+        self.rnn.reset(dones, hidden_state)
+
+    def get_hidden_state(self) -> HiddenState:
+        """Return the GRU hidden state ``[L, N, H]`` (``None`` before the first step after a full reset)."""
+        return self.rnn.hidden_state
+
+    def detach_hidden_state(self, dones: torch.Tensor | None = None) -> None:
+        """Detach the hidden state (all envs, or only the done ones) from the autograd graph."""
+        self.rnn.detach_hidden_state(dones)
+
+    def update_normalization(self, obs: TensorDict) -> None:
+        """Update the running statistics of the proprioceptive normaliser from a flat ``[B, .]`` batch."""
+        if self.obs_normalization:
+            proprio, _ = self.split_obs(obs)
+            self.obs_normalizer.update(proprio)  # type: ignore[operator]
+
+    # ----------------------------------------------------------------------------------------------------- export
+    def as_jit(self) -> nn.Module:
+        """Stateful TorchScript-ready copy: ``forward(obs[1, D]) -> actions``; buffers ``hidden_state``,
+        ``vel_estimate``, ``z_pc``; ``reset()``."""
+        return _JitPointNetGRU(self)
+
+    def as_onnx(self, verbose: bool = False) -> nn.Module:
+        """Stateless ONNX-ready copy: ``(obs[1, D], h_in[L, 1, H]) -> (actions, h_out, vel_est)``."""
+        return _OnnxPointNetGRU(self, verbose)
+
+
+class _PointNetGRUGraph(nn.Module):
+    """The full inference graph of :class:`PointNetGRUActor` on a concatenated observation (shared by exporters)."""
+
+    def __init__(self, model: PointNetGRUActor) -> None:
+        super().__init__()
+        if not isinstance(model.rnn.rnn, nn.GRU):
+            raise NotImplementedError("Export of PointNetGRUActor supports rnn_type='gru' only.")
+        self.obs_normalizer = copy.deepcopy(model.obs_normalizer).cpu()
+        self.pointnet = copy.deepcopy(model.pointnet).cpu()
+        self.gru = copy.deepcopy(model.rnn.rnn).cpu()
+        self.mlp = copy.deepcopy(model.mlp).cpu()
+        self.aux_head = copy.deepcopy(model.aux_head).cpu()
+        if model.distribution is not None:
+            self.deterministic_output = model.distribution.as_deterministic_output_module()
+        else:
+            self.deterministic_output = nn.Identity()
+        self.register_buffer("proprio_index", model.proprio_index.detach().clone().cpu())
+        self.register_buffer("cloud_index", model.cloud_index.detach().clone().cpu())
+        self.input_size = int(model.obs_dim)
+        self.hidden_size = self.gru.hidden_size
+        self.num_layers = self.gru.num_layers
+
+    def step(
+        self, obs: torch.Tensor, h_in: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One step: returns ``(actions, h_out, vel_estimate, z_pc)``."""
+        proprio = obs.index_select(-1, self.proprio_index)
+        z_pc = self.pointnet(obs.index_select(-1, self.cloud_index))
+        z_rnn, h_out = self.gru(torch.cat([self.obs_normalizer(proprio), z_pc], dim=-1).unsqueeze(0), h_in)
+        z_rnn = z_rnn.squeeze(0)
+        actions = self.deterministic_output(self.mlp(torch.cat([z_rnn, z_pc], dim=-1)))
+        return actions, h_out, self.aux_head(z_rnn), z_pc
+
+
+class _JitPointNetGRU(_PointNetGRUGraph):
+    """Stateful export for TorchScript (batch size 1), mirroring rsl-rl's GRU exporter plus the extra readouts."""
+
+    def __init__(self, model: PointNetGRUActor) -> None:
+        super().__init__(model)
+        self.register_buffer("hidden_state", torch.zeros(self.num_layers, 1, self.hidden_size))
+        self.register_buffer("vel_estimate", torch.zeros(1, model.aux_head[-1].out_features))
+        self.register_buffer("z_pc", torch.zeros(1, model.point_feature_dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Run one step on ``[1, obs_dim]`` and update the state buffers."""
+        actions, h_out, vel, z_pc = self.step(x, self.hidden_state)
+        self.hidden_state[:] = h_out
+        self.vel_estimate[:] = vel
+        self.z_pc[:] = z_pc
+        return actions
+
+    @torch.jit.export
+    def reset(self) -> None:
+        """Zero the hidden state (start of a new episode)."""
+        self.hidden_state[:] = 0.0
+        self.vel_estimate[:] = 0.0
+        self.z_pc[:] = 0.0
+
+
+class _OnnxPointNetGRU(_PointNetGRUGraph):
+    """Stateless export for ONNX: the caller feeds the hidden state back in."""
+
+    is_recurrent: bool = True
+
+    def __init__(self, model: PointNetGRUActor, verbose: bool = False) -> None:
+        super().__init__(model)
+        self.verbose = verbose
+
+    def forward(self, obs: torch.Tensor, h_in: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Return ``(actions, h_out, vel_est)``."""
+        actions, h_out, vel, _ = self.step(obs, h_in)
+        return actions, h_out, vel
+
+    def get_dummy_inputs(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Example inputs for ``torch.onnx.export``."""
+        return torch.zeros(1, self.input_size), torch.zeros(self.num_layers, 1, self.hidden_size)
+
+    @property
+    def input_names(self) -> list[str]:
+        """ONNX input names."""
+        return ["obs", "h_in"]
+
+    @property
+    def output_names(self) -> list[str]:
+        """ONNX output names."""
+        return ["actions", "h_out", "vel_est"]

@@ -1,0 +1,54 @@
+"""PointNet-style encoder for the flattened LiDAR / reference point clouds.
+
+The env delivers a cloud as ``[..., num_points * 3]`` floats, point-major (``x0, y0, z0, x1, ...``). The encoder runs
+one small MLP on every point independently (shared weights) and max-pools over the points, so the 64-d terrain feature
+``z_pc`` does not depend on the order of the points. The module is TorchScript- and ONNX-exportable.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+from rsl_rl.utils import resolve_nn_activation
+
+
+class PointNetEncoder(nn.Module):
+    """Shared per-point MLP (``point_dim -> hidden_dim -> feature_dim``) followed by a max-pool over the points."""
+
+    def __init__(
+        self,
+        num_points: int = 96,
+        point_dim: int = 3,
+        hidden_dim: int = 32,
+        feature_dim: int = 64,
+        activation: str = "elu",
+    ) -> None:
+        """Create the encoder.
+
+        Args:
+            num_points: Number of points in one cloud (96 for the 12x8 Mid-360 pattern).
+            point_dim: Coordinates per point (xyz).
+            hidden_dim: Width of the hidden layer of the per-point MLP (the paper only fixes the 64-d output).
+            feature_dim: Size of the pooled terrain feature ``z_pc``.
+            activation: Activation after each per-point layer (an rsl-rl activation name).
+        """
+        super().__init__()
+        self.num_points = num_points
+        self.point_dim = point_dim
+        self.feature_dim = feature_dim
+        self.input_dim = num_points * point_dim
+        self.point_mlp = nn.Sequential(
+            nn.Linear(point_dim, hidden_dim),
+            resolve_nn_activation(activation),
+            nn.Linear(hidden_dim, feature_dim),
+            resolve_nn_activation(activation),
+        )
+
+    def forward(self, cloud: torch.Tensor) -> torch.Tensor:
+        """Encode ``[..., num_points * point_dim]`` clouds into ``[..., feature_dim]`` features."""
+        lead_shape = cloud.shape[:-1]
+        points = cloud.reshape(-1, self.num_points, self.point_dim)  # [B', P, 3]
+        per_point = self.point_mlp(points)  # [B', P, F]
+        pooled = per_point.max(dim=1).values  # symmetric in the point order
+        return pooled.reshape(list(lead_shape) + [self.feature_dim])

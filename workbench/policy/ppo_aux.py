@@ -1,0 +1,193 @@
+"""PPO with the paper's auxiliary velocity loss, an optional PC feature-alignment loss, and the PC-similarity probe.
+
+How the extra losses reach the optimiser without re-implementing ``PPO.update()``
+---------------------------------------------------------------------------------
+``PPO.update()`` builds ``loss = surrogate + c_v * value - c_e * entropy`` inline and calls ``loss.backward()`` once per
+mini-batch; it has no hook for extra terms. Its mini-batch step, however, always runs the actor forward on the
+mini-batch (``actor(batch.observations, masks=..., hidden_state=...)``) and then back-propagates the surrogate through
+the action mean that the actor's fusion MLP (``actor.mlp``) produced. During :meth:`PPOWithAux.update` only, two
+standard PyTorch module hooks are installed:
+
+1. a forward *pre*-hook on the actor records the mini-batch TensorDict (which also holds the ``vel_target``,
+   ``pointcloud`` and ``reference`` groups, since the rollout storage keeps every env group) and its ``masks``;
+2. a forward hook on ``actor.mlp`` computes ``extra = aux_loss_coef * aux + align_loss_coef * align`` from that
+   mini-batch and returns the action mean wrapped in :class:`_AttachLoss`, an autograd function whose forward is the
+   identity and whose backward also sends a gradient of exactly 1 into ``extra``.
+
+The single upstream ``loss.backward()`` therefore computes the gradient of ``loss + extra``, and upstream gradient
+clipping, the adaptive KL schedule, the optimiser step and checkpointing are used unchanged (one optimiser, standard
+checkpoints). Loss values are unchanged, so the upstream logs stay correct. A counter checks that every attached term
+was back-propagated; if a future rsl-rl stopped doing so, :meth:`update` raises instead of silently dropping the loss.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict
+
+from rsl_rl.algorithms import PPO
+from rsl_rl.utils import unpad_trajectories
+
+
+class _AttachLoss(torch.autograd.Function):
+    """Identity on ``carrier``; in backward, also emits d(total)/d(extra) = 1 so ``extra`` joins the loss."""
+
+    @staticmethod
+    def forward(ctx, carrier: torch.Tensor, extra: torch.Tensor, counter: list) -> torch.Tensor:  # noqa: D102
+        ctx.extra_dtype, ctx.extra_device, ctx.counter = extra.dtype, extra.device, counter
+        return carrier.clone()
+
+    @staticmethod
+    def backward(ctx, grad_carrier: torch.Tensor):  # noqa: D102
+        ctx.counter[0] += 1
+        return grad_carrier, torch.ones((), dtype=ctx.extra_dtype, device=ctx.extra_device), None
+
+
+def attach_loss(carrier: torch.Tensor, extra: torch.Tensor, counter: list | None = None) -> torch.Tensor:
+    """Return ``carrier`` unchanged in value, such that back-propagating through it also back-propagates ``extra``."""
+    return _AttachLoss.apply(carrier, extra, counter if counter is not None else [0])
+
+
+class PPOWithAux(PPO):
+    """rsl-rl PPO plus the auxiliary velocity loss, optional feature alignment and the PC-similarity measurement.
+
+    Extra loss-dict keys: ``aux_vel`` (MSE of the velocity estimate), ``pc_align`` (only when ``align_loss_coef > 0``)
+    and ``pc_similarity`` (mean cosine similarity of ``z_pc`` between the reference and the LiDAR cloud over the
+    rollout, measured before the update with the encoder that collected it). Actors without an ``aux_prediction``
+    (Baseline A) skip the aux term; actors without ``encode_pc`` skip alignment and similarity.
+    """
+
+    def __init__(
+        self,
+        actor,
+        critic,
+        storage,
+        aux_loss_coef: float = 1.0,
+        align_loss_coef: float = 0.0,
+        aux_target_group: str = "vel_target",
+        lidar_group: str = "pointcloud",
+        reference_group: str = "reference",
+        similarity_max_samples: int = 4096,
+        **kwargs,
+    ) -> None:
+        """Create the algorithm.
+
+        Args:
+            actor, critic, storage: As for :class:`rsl_rl.algorithms.PPO`.
+            aux_loss_coef: Weight of ``MSE(actor.aux_prediction, obs[aux_target_group])``.
+            align_loss_coef: Weight of ``MSE(z_pc(lidar), z_pc(reference).detach())`` (0 disables it).
+            aux_target_group: Env group holding the true base linear velocity.
+            lidar_group: Env group holding the raw LiDAR cloud.
+            reference_group: Env group holding the reference (complete-terrain) cloud.
+            similarity_max_samples: Cap on rollout samples used for the similarity probe (evenly strided).
+            **kwargs: Forwarded to :class:`rsl_rl.algorithms.PPO` (everything ``construct_algorithm`` passes).
+        """
+        super().__init__(actor, critic, storage, **kwargs)
+        self.aux_loss_coef = float(aux_loss_coef)
+        self.align_loss_coef = float(align_loss_coef)
+        self.aux_target_group = aux_target_group
+        self.lidar_group = lidar_group
+        self.reference_group = reference_group
+        self.similarity_max_samples = int(similarity_max_samples)
+        self.has_aux_head = hasattr(self._raw_actor, "aux_prediction")
+        self.has_pc_encoder = callable(getattr(self._raw_actor, "encode_pc", None))
+        self.last_pc_similarity: float | None = None
+        self.last_aux_loss: float | None = None
+        self._batch: tuple[TensorDict, torch.Tensor | None] | None = None
+        self._sums: dict[str, float] = {}
+        self._num_attached = 0
+        self._backward_counter = [0]
+
+    # --------------------------------------------------------------------------------------------------- update
+    def update(self) -> dict[str, float]:
+        """Run the upstream PPO update with the extra losses attached; return its loss dict plus ours."""
+        stored = self.storage.observations.keys()
+        self.last_pc_similarity = self.measure_pc_similarity()
+        use_aux = self.has_aux_head and self.aux_target_group in stored
+        use_align = (
+            self.align_loss_coef > 0.0
+            and self.has_pc_encoder
+            and self.lidar_group in stored
+            and self.reference_group in stored
+        )
+        self._use_aux, self._use_align = use_aux, use_align
+        self._sums, self._num_attached, self._backward_counter[0] = {}, 0, 0
+
+        handles = []
+        if use_aux or use_align:
+            handles.append(self.actor.register_forward_pre_hook(self._remember_batch, with_kwargs=True))
+            handles.append(self._raw_actor.mlp.register_forward_hook(self._attach_extra_loss))
+        try:
+            loss_dict = super().update()
+        finally:
+            for handle in handles:
+                handle.remove()
+            self._batch = None
+
+        if self._backward_counter[0] != self._num_attached:
+            raise RuntimeError(
+                f"PPOWithAux: {self._num_attached} auxiliary losses were attached but {self._backward_counter[0]} were "
+                "back-propagated; PPO.update() no longer back-propagates through the actor's action mean."
+            )
+        for key, total in self._sums.items():
+            loss_dict[key] = total / max(self._num_attached, 1)
+        self.last_aux_loss = loss_dict.get("aux_vel")
+        if self.last_pc_similarity is not None:
+            loss_dict["pc_similarity"] = self.last_pc_similarity
+        return loss_dict
+
+    def _remember_batch(self, module, args, kwargs) -> None:
+        """Forward pre-hook on the actor: keep the mini-batch and its masks for the extra losses."""
+        if torch.is_grad_enabled():
+            obs = args[0] if args else kwargs["obs"]
+            self._batch = (obs, kwargs.get("masks", args[1] if len(args) > 1 else None))
+
+    def _attach_extra_loss(self, module, args, output: torch.Tensor) -> torch.Tensor | None:
+        """Forward hook on ``actor.mlp``: compute the extra losses and attach them to the action mean."""
+        if self._batch is None:
+            return None
+        obs, masks = self._batch
+        self._batch = None
+        extra = output.new_zeros(())
+        if self._use_aux:
+            target = obs[self.aux_target_group]
+            target = unpad_trajectories(target, masks) if masks is not None else target
+            aux = F.mse_loss(self._raw_actor.aux_prediction, target)
+            extra = extra + self.aux_loss_coef * aux
+            self._sums["aux_vel"] = self._sums.get("aux_vel", 0.0) + aux.item()
+        if self._use_align:
+            align = self.alignment_loss(obs, masks)
+            extra = extra + self.align_loss_coef * align
+            self._sums["pc_align"] = self._sums.get("pc_align", 0.0) + align.item()
+        self._num_attached += 1
+        return attach_loss(output, extra, self._backward_counter)
+
+    # ------------------------------------------------------------------------------------------ PC features
+    def alignment_loss(self, obs: TensorDict, masks: torch.Tensor | None = None) -> torch.Tensor:
+        """``MSE(z_pc(lidar), z_pc(reference).detach())`` over the valid (unpadded) samples of a batch."""
+        lidar, reference = obs[self.lidar_group], obs[self.reference_group]
+        if masks is not None:
+            lidar, reference = lidar[masks], reference[masks]
+        with torch.no_grad():
+            z_ref = self._raw_actor.encode_pc(reference)
+        return F.mse_loss(self._raw_actor.encode_pc(lidar), z_ref)
+
+    @torch.no_grad()
+    def measure_pc_similarity(self, obs: TensorDict | None = None) -> float | None:
+        """Mean cosine similarity between ``encode_pc(reference)`` and ``encode_pc(lidar)``.
+
+        Uses the rollout storage unless ``obs`` is given; returns ``None`` when the actor has no PC encoder or the
+        groups are missing.
+        """
+        obs = self.storage.observations if obs is None else obs
+        if not self.has_pc_encoder or self.lidar_group not in obs.keys() or self.reference_group not in obs.keys():
+            return None
+        reference = obs[self.reference_group].reshape(-1, obs[self.reference_group].shape[-1])
+        lidar = obs[self.lidar_group].reshape(-1, obs[self.lidar_group].shape[-1])
+        if reference.shape[0] > self.similarity_max_samples:
+            index = torch.linspace(0, reference.shape[0] - 1, self.similarity_max_samples, device=reference.device)
+            reference, lidar = reference[index.long()], lidar[index.long()]
+        z_ref = self._raw_actor.encode_pc(reference)
+        z_lidar = self._raw_actor.encode_pc(lidar)
+        return F.cosine_similarity(z_ref, z_lidar, dim=-1, eps=1e-8).mean().item()

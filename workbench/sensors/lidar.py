@@ -1,0 +1,140 @@
+"""Body-mounted LiDAR (Go2 Mid-360 mount), the reference cloud, and the sensor's blind region.
+
+Pattern: ``LidarCfg`` picks 12 azimuths x 8 elevations of the Mid-360's 360 deg x (-7..52 deg) field, in
+the sensor (``lidar`` site) frame, facing the walking direction. Ray ``r = e * num_azimuth + a`` has
+elevation index ``e`` (low to high) and azimuth index ``a`` (right to left). Each control step the rays
+are cast in C (``mujoco.batch.Batch.ray``, one call for all envs) against geom group 0 only: the
+terrain, never the robot. Output per env: 96 hit points in the robot (base) frame, flattened to 288
+floats point-major; a ray that misses reports the point at ``max_range_m`` along its direction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.config import LidarCfg, ReferenceCfg
+
+TERRAIN_GEOMGROUP = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)
+
+
+def ray_pattern(cfg: LidarCfg) -> np.ndarray:
+    """Unit ray directions in the sensor frame, (num_rays, 3), elevation-major."""
+    az = np.deg2rad(np.linspace(-cfg.azimuth_half_deg, cfg.azimuth_half_deg, cfg.num_azimuth))
+    el = np.deg2rad(np.linspace(cfg.elevation_min_deg, cfg.elevation_max_deg, cfg.num_elevation))
+    e, a = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1)
+    return d.reshape(-1, 3)
+
+
+@dataclass
+class LidarScan:
+    """One scan of N envs."""
+
+    origin_world: np.ndarray
+    """(N, 3) sensor position."""
+    dirs_world: np.ndarray
+    """(N, R, 3) unit ray directions."""
+    hit: np.ndarray
+    """(N, R) bool: the ray hit terrain within range."""
+    dist_m: np.ndarray
+    """(N, R) distance to the hit, ``max_range_m`` for misses."""
+    points_world: np.ndarray
+    """(N, R, 3) hit points (miss: the max-range point)."""
+    points_base: np.ndarray
+    """(N, R, 3) the same points in the base frame: the policy's cloud."""
+
+
+def sensor_pose(
+    base_pos: np.ndarray, base_rot: np.ndarray, site_pos_local: np.ndarray, site_rot_local: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World pose of a base-mounted sensor: ((N, 3), (N, 3, 3))."""
+    pos = base_pos + np.einsum("nij,j->ni", base_rot, site_pos_local)
+    rot = base_rot @ site_rot_local
+    return pos, rot
+
+
+def to_base_frame(points_world: np.ndarray, base_pos: np.ndarray, base_rot: np.ndarray) -> np.ndarray:
+    """(N, P, 3) world points -> base frame."""
+    return np.einsum("nji,npj->npi", base_rot, points_world - base_pos[:, None, :])
+
+
+def finish_scan(
+    cfg: LidarCfg, origin: np.ndarray, dirs: np.ndarray, dist: np.ndarray, base_pos: np.ndarray,
+    base_rot: np.ndarray,
+) -> LidarScan:
+    """Turn raw ray distances (-1 = miss) into a ``LidarScan``."""
+    hit = (dist >= 0.0) & (dist <= cfg.max_range_m)
+    d = np.where(hit, dist, cfg.max_range_m)
+    pts = origin[:, None, :] + dirs * d[..., None]
+    return LidarScan(origin, dirs, hit, d, pts, to_base_frame(pts, base_pos, base_rot))
+
+
+def cast(batch, cfg: LidarCfg, pattern: np.ndarray, origin: np.ndarray, rot: np.ndarray,
+         base_pos: np.ndarray, base_rot: np.ndarray) -> LidarScan:
+    """Cast the pattern from every env's sensor pose in one C call (threads of the batch)."""
+    dirs = np.einsum("nij,rj->nri", rot, pattern)
+    pnt = np.broadcast_to(origin[:, None, :], dirs.shape)
+    dist, _ = batch.ray(pnt, dirs, geomgroup=TERRAIN_GEOMGROUP)
+    return finish_scan(cfg, origin, dirs, dist, base_pos, base_rot)
+
+
+def reference_grid(cfg: ReferenceCfg) -> np.ndarray:
+    """(P, 2) grid offsets (x forward, y left) in the robot's yaw frame, P = num_x * num_y."""
+    gx = np.linspace(cfg.x_min_m, cfg.x_max_m, cfg.num_x)
+    gy = np.linspace(-cfg.y_half_m, cfg.y_half_m, cfg.num_y)
+    x, y = np.meshgrid(gx, gy, indexing="ij")
+    return np.stack([x.ravel(), y.ravel()], axis=-1)
+
+
+def reference_points_world(grid: np.ndarray, base_pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Grid points placed around each base, in world x/y: (N, P, 2)."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    x = base_pos[:, None, 0] + c * grid[None, :, 0] - s * grid[None, :, 1]
+    y = base_pos[:, None, 1] + s * grid[None, :, 0] + c * grid[None, :, 1]
+    return np.stack([x, y], axis=-1)
+
+
+# --- blind region -------------------------------------------------------------------------------------
+
+
+def fov_bounds(cfg: LidarCfg) -> tuple[float, float, float, float]:
+    """(az_min, az_max, el_min, el_max) of the pattern, radians, sensor frame."""
+    return (np.deg2rad(-cfg.azimuth_half_deg), np.deg2rad(cfg.azimuth_half_deg),
+            np.deg2rad(cfg.elevation_min_deg), np.deg2rad(cfg.elevation_max_deg))
+
+
+def fov_frustum(cfg: LidarCfg, origin: np.ndarray, rot: np.ndarray, range_m: float | None = None) -> np.ndarray:
+    """World corners of the field-of-view boundary for drawing: (K, 3) with K = 1 + 4 * segments.
+
+    Row 0 is the sensor origin; then the far boundary sampled along the four edges of the
+    (azimuth x elevation) window at ``range_m``: bottom (low elevation) right->left, left edge
+    bottom->top, top left->right, right edge top->bottom. ``origin`` (3,), ``rot`` (3, 3).
+    """
+    r = cfg.max_range_m if range_m is None else range_m
+    a0, a1, e0, e1 = fov_bounds(cfg)
+    n = 8
+    az = np.linspace(a0, a1, n)
+    el = np.linspace(e0, e1, n)
+    edge = np.concatenate([
+        np.stack([np.full(n, e0), az], -1), np.stack([el, np.full(n, a1)], -1),
+        np.stack([np.full(n, e1), az[::-1]], -1), np.stack([el[::-1], np.full(n, a0)], -1),
+    ])
+    d = np.stack([np.cos(edge[:, 0]) * np.cos(edge[:, 1]), np.cos(edge[:, 0]) * np.sin(edge[:, 1]),
+                  np.sin(edge[:, 0])], -1)
+    return np.concatenate([origin[None], origin + r * d @ rot.T])
+
+
+def outside_fov(cfg: LidarCfg, points_world: np.ndarray, origin: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """Which world points (N, P, 3) the sensor cannot see: outside its angular window or range. (N, P) bool.
+
+    Occlusion by nearer terrain is not counted here; the LiDAR scan itself shows it.
+    """
+    rel = np.einsum("nji,npj->npi", rot, points_world - origin[:, None, :])
+    dist = np.linalg.norm(rel, axis=-1)
+    az = np.arctan2(rel[..., 1], rel[..., 0])
+    el = np.arcsin(np.clip(rel[..., 2] / np.maximum(dist, 1e-9), -1.0, 1.0))
+    a0, a1, e0, e1 = fov_bounds(cfg)
+    inside = (az >= a0) & (az <= a1) & (el >= e0) & (el <= e1) & (dist <= cfg.max_range_m)
+    return ~inside

@@ -1,0 +1,387 @@
+"""``Go2StairsEnv``: N Go2s on their own stair tiles, an rsl-rl 5.5 ``VecEnv`` stepped in C threads.
+
+One control step (20 ms):
+  actions -> joint targets (position actuators, PD inside MuJoCo) -> ``Batch.step(nstep=4)`` on the
+  batch's thread pool -> numpy snapshot (``MdpState``) -> rewards / terminations / outcomes ->
+  auto-reset of finished envs (new tile geometry written in place into the expanded model fields) ->
+  LiDAR (``Batch.ray``, one C call) + reference cloud (closed form) -> TensorDict observations.
+
+There is no per-env Python loop on the hot path: every stage is vectorised over N. Each env has its
+own copy of the terrain fields (``Batch.expand``), so tiles differ in step height / tread / count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Callable
+
+import mujoco
+import mujoco.batch
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from workbench.config import DEFAULT_JOINT_POS, DIFFICULTY_GROUPS, EnvCfg
+from workbench.mdp import rewards as rew
+from workbench.mdp import terminations as term
+from workbench.mdp.state import MdpState
+from workbench.sensors import lidar as lidar_mod
+from workbench.sim.model import compile_model, write_stairs
+from workbench.terrain.stairs import StairGeometry, heights_at_batch, make_stairs
+from workbench.utils.rotations import quat_to_mat, wrap_angle, yaw_of, yaw_quat
+
+OBS_DIMS = {"proprio": 45, "pointcloud": 288, "reference": 288, "policy_pc": 288, "critic": 340, "vel_target": 3}
+SPAWN_HEIGHT_M = 0.32
+
+TileSampler = Callable[["Go2StairsEnv", np.ndarray], list[tuple[StairGeometry, str]]]
+"""(env, env ids) -> one (geometry, difficulty group) per id: decides the next tile of each resetting env."""
+
+
+def default_tile_sampler(env: "Go2StairsEnv", ids: np.ndarray) -> list[tuple[StairGeometry, str]]:
+    """Tiles of ``cfg.task`` and ``cfg.difficulty`` (the env's default when no curriculum is installed)."""
+    cfg = env.cfg
+    return [(make_stairs(cfg.stairs, cfg.task, cfg.difficulty, env.rng), cfg.difficulty) for _ in ids]
+
+
+@dataclass
+class EpisodeBuffers:
+    """Per-env running episode statistics."""
+
+    n: int
+    length: np.ndarray = field(init=False)
+    ret: np.ndarray = field(init=False)
+    stumble_steps: np.ndarray = field(init=False)
+    spawn_pos: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.length = np.zeros(self.n, dtype=np.int64)
+        self.ret = np.zeros(self.n)
+        self.stumble_steps = np.zeros(self.n, dtype=np.int64)
+        self.spawn_pos = np.zeros((self.n, 3))
+
+
+class Go2StairsEnv(VecEnv):
+    """Vectorised Go2 stair env. Observation groups and sizes: ``OBS_DIMS``; 12 actions in Unitree order."""
+
+    def __init__(self, cfg: EnvCfg | None = None, device: str = "cpu", tile_sampler: TileSampler | None = None):
+        self.cfg = cfg = dataclasses.replace(cfg) if cfg is not None else EnvCfg()
+        self.device = torch.device(device)
+        self.num_envs = n = cfg.num_envs
+        self.num_actions = 12
+        self.dt = cfg.sim.physics_dt_s * cfg.sim.decimation
+        self.max_episode_length = int(round(cfg.sim.episode_length_s / self.dt))
+        self.rng = np.random.default_rng(cfg.seed)
+        self.tile_sampler: TileSampler = tile_sampler or default_tile_sampler
+        self.pc_blend = float(cfg.pc_blend)
+        self.mask_pc = bool(cfg.obs.mask_pc)
+        self.num_unstable = 0
+        """Envs reset because their simulation diverged (NaN or a MuJoCo error), since construction."""
+
+        first = make_stairs(cfg.stairs, cfg.task if cfg.difficulty != "flat" else "flat", cfg.stairs.step_height_m,
+                            np.random.default_rng(0))
+        self.model, self.idx = compile_model(cfg, first)
+        self.batch = mujoco.batch.Batch(self.model, nsim=n, nthread=max(1, cfg.sim.num_threads), persistent=True)
+        self._bind()
+        self._tile_fields = {f: self.batch.expand(f) for f in ("geom_pos", "geom_size", "geom_rbound", "geom_aabb")}
+        if cfg.randomization.enabled:
+            self._friction = self.batch.expand("geom_friction")
+            self._mass = self.batch.expand("body_mass")
+            self._base_mass0 = float(self.model.body_mass[self.idx.base_body_id])
+
+        site = self.idx.lidar_site_id
+        self._lidar_pos_local = self.model.site_pos[site].copy()
+        self._lidar_rot_local = quat_to_mat(self.model.site_quat[site].copy())
+        self.lidar_pattern = lidar_mod.ray_pattern(cfg.lidar)
+        self.reference_grid = lidar_mod.reference_grid(cfg.reference)
+        self.default_joint_pos = np.array(DEFAULT_JOINT_POS)
+        self.home_key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "home")
+
+        self.tiles: list[StairGeometry] = [first] * n
+        self.tile_group = np.array([cfg.difficulty] * n, dtype=object)
+        self._tile_arrays = {k: np.zeros(n) for k in ("h", "tread", "nsteps", "x0", "hw", "total", "L", "W")}
+        self.task = np.array(["flat"] * n, dtype=object)
+        self.heading = np.zeros(n)
+        self.cmd_vx = np.zeros(n)
+        self.use_lidar = np.ones(n, dtype=bool)
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long)
+        self.ep = EpisodeBuffers(n)
+        self.last_action = np.zeros((n, 12))
+        self.last_joint_vel = np.zeros((n, 12))
+        self.air_time = np.zeros((n, 4))
+        self.last_scan: lidar_mod.LidarScan | None = None
+        self.last_reference_world: np.ndarray | None = None
+        self.last_state: MdpState | None = None
+        self.last_outcomes: term.EpisodeOutcome | None = None
+        self.reward_sums: dict[str, np.ndarray] = {}
+        self._reset_envs(np.arange(n))
+        self._obs = self._observe()
+
+    # --- MuJoCo bindings -------------------------------------------------------------------------------
+    def _bind(self) -> None:
+        b = self.batch
+        self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self._sensordata = b.bind("sensordata")
+        self._actuator_force = b.bind("actuator_force")
+
+    # --- VecEnv ------------------------------------------------------------------------------------------
+    def get_observations(self) -> TensorDict:
+        return self._obs
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        cfg = self.cfg
+        act = np.clip(actions.detach().cpu().numpy().astype(np.float64), -cfg.action.clip, cfg.action.clip)
+        act = np.nan_to_num(act, nan=0.0)
+        self._ctrl[:] = self.default_joint_pos + cfg.action.scale * act
+        unstable = self._physics_step()
+        state = self._snapshot(act)
+        unstable |= ~np.isfinite(state.base_pos_w).all(1) | ~np.isfinite(state.lin_vel_b).all(1)
+
+        self.episode_length_buf += 1
+        self.ep.length += 1
+        self.ep.stumble_steps += state.stumble
+        fell = term.fell(state, cfg.termination) | unstable
+        local_xy = state.base_pos_w[:, :2]
+        edge = term.reached_tile_edge(local_xy, self._tile_arrays["L"], self._tile_arrays["W"]) & ~fell
+        time_out = (self.episode_length_buf.numpy() >= self.max_episode_length) & ~fell & ~edge
+        reward, parts = rew.compute_rewards(state, cfg.reward, fell)
+        reward = np.where(unstable, 0.0, np.nan_to_num(reward))
+        for k, v in parts.items():
+            self.reward_sums[k] = self.reward_sums.get(k, np.zeros(self.num_envs)) + np.where(unstable, 0.0, v)
+        self.ep.ret += reward
+        done = fell | edge | time_out
+
+        self.last_action = act
+        self.last_joint_vel = state.joint_vel
+        self.last_state = state
+        extras: dict = {"time_outs": torch.from_numpy(time_out | edge).to(self.device)}
+        ids = np.flatnonzero(done)
+        if len(ids):
+            outcome = self._outcomes(ids, state, time_out, edge, fell, unstable)
+            self.last_outcomes = outcome
+            extras["episode"] = self._episode_log(ids, outcome)
+            extras["outcomes"] = outcome
+            self.num_unstable += int(unstable.sum())
+            self._reset_envs(ids)
+        else:
+            self.last_outcomes = None
+        self._obs = self._observe()
+        return (self._obs, torch.from_numpy(reward.astype(np.float32)).to(self.device),
+                torch.from_numpy(done).to(self.device), extras)
+
+    # --- physics ----------------------------------------------------------------------------------------
+    def _physics_step(self) -> np.ndarray:
+        """Step every env ``decimation`` substeps in C; returns (N,) bool of envs whose simulation failed."""
+        try:
+            self.batch.step(nstep=self.cfg.sim.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
+        except mujoco.batch.SimulationError:
+            pass  # failed envs are flagged in status; the others completed their step
+        return np.asarray(self.batch.status) != 0
+
+    def _snapshot(self, act: np.ndarray) -> MdpState:
+        qpos, qvel, sd = self._qpos, self._qvel, self._sensordata
+        base_pos = qpos[:, 0:3].copy()
+        quat = qpos[:, 3:7] / np.maximum(np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True), 1e-9)
+        rot = quat_to_mat(quat)
+        lin_vel_b = np.einsum("nji,nj->ni", rot, qvel[:, 0:3])
+        ang_vel_b = qvel[:, 3:6].copy()
+        gravity_b = -rot[:, 2, :]
+        joint_vel = qvel[:, 6:].copy()
+        foot_force = np.stack([sd[:, a:a + 3] for a in self.idx.foot_force_adr], axis=1)
+        contact = sd[:, self.idx.foot_found_adr] > 0
+        first = contact & (self.air_time > 0)
+        last_air = np.where(first, self.air_time, 0.0)
+        self.air_time = np.where(contact, 0.0, self.air_time + self.dt)
+        ta = self._tile_arrays
+        ground = heights_at_batch(ta["h"], ta["tread"], ta["nsteps"], ta["x0"], ta["hw"],
+                                  base_pos[:, 0:1], base_pos[:, 1:2])[:, 0]
+        return MdpState(
+            base_pos_w=base_pos, base_rot_w=rot, lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, gravity_b=gravity_b,
+            joint_pos=qpos[:, 7:].copy(), joint_vel=joint_vel, joint_acc=(joint_vel - self.last_joint_vel) / self.dt,
+            torques=self._actuator_force.copy(), action=act, last_action=self.last_action,
+            command=self._command(quat), foot_contact=contact, foot_force_w=foot_force, first_contact=first,
+            last_air_time_s=last_air, calf_contact=sd[:, self.idx.calf_found_adr] > 0,
+            fall_contact=(sd[:, self.idx.fall_found_adr] > 0).any(axis=1), base_height_m=base_pos[:, 2] - ground,
+            stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt,
+        )
+
+    def _command(self, quat: np.ndarray) -> np.ndarray:
+        """(vx, 0, yaw rate) with heading hold towards the tile's walking direction."""
+        err = wrap_angle(self.heading - yaw_of(quat))
+        wz = np.clip(self.cfg.command.heading_stiffness * err, -1.0, 1.0)
+        return np.stack([self.cmd_vx, np.zeros_like(wz), wz], axis=1)
+
+    # --- episodes --------------------------------------------------------------------------------------
+    def _outcomes(self, ids, state, time_out, edge, fell, unstable) -> term.EpisodeOutcome:
+        oc = self.cfg.outcome
+        pos = state.base_pos_w[ids]
+        progress = np.linalg.norm(pos[:, :2] - self.ep.spawn_pos[ids, :2], axis=1)
+        dz = pos[:, 2] - self.ep.spawn_pos[ids, 2]
+        h_target = oc.height_fraction * self._tile_arrays["total"][ids]
+        task = self.task[ids].astype(str)
+        ok = progress >= oc.progress_min_m
+        succ = term.success(task, time_out[ids], edge[ids], ok, dz, h_target, fell[ids])
+        return term.EpisodeOutcome(
+            task=task, group=self.tile_group[ids].astype(str), step_height_m=self._tile_arrays["h"][ids].copy(),
+            time_out=time_out[ids], reached_tile_edge=edge[ids], fell=fell[ids], progress_m=progress,
+            progress_ok=ok, delta_z_m=dz, h_target_m=h_target, success=succ,
+            stumble_steps=self.ep.stumble_steps[ids].copy(), steps=self.ep.length[ids].copy(),
+            unstable=unstable[ids],
+        )
+
+    def _episode_log(self, ids: np.ndarray, outcome: term.EpisodeOutcome) -> dict:
+        log = {f"Episode_Reward/{k}": float(np.mean(v[ids]) / max(self.cfg.sim.episode_length_s, 1e-9))
+               for k, v in self.reward_sums.items()}
+        log["Episode/success"] = float(np.mean(outcome.success))
+        log["Episode/fell"] = float(np.mean(outcome.fell))
+        log["Episode/reached_edge"] = float(np.mean(outcome.reached_tile_edge))
+        log["Episode/progress_m"] = float(np.mean(outcome.progress_m))
+        log["Episode/stumble_rate"] = float(np.sum(outcome.stumble_steps) / max(np.sum(outcome.steps), 1))
+        log["Episode/step_height_m"] = float(np.mean(outcome.step_height_m))
+        log["Episode/unstable_total"] = float(self.num_unstable)
+        for k in self.reward_sums:
+            self.reward_sums[k][ids] = 0.0
+        return log
+
+    def set_tiles(self, ids: np.ndarray, tiles: list[tuple[StairGeometry, str]]) -> None:
+        """Give envs ``ids`` new tiles (geometry, group name): written in place into their model fields."""
+        fields = self._tile_fields
+        ta = self._tile_arrays
+        for i, (geom, group) in zip(ids, tiles):
+            write_stairs({k: v[i] for k, v in fields.items()}, self.idx, geom, self.cfg.stairs.max_steps)
+            self.tiles[i] = geom
+            self.tile_group[i] = group
+            self.task[i] = geom.task
+            ta["h"][i] = geom.step_height_m if geom.task != "flat" else 0.0
+            ta["tread"][i] = geom.tread_m
+            ta["nsteps"][i] = geom.num_steps
+            ta["x0"][i] = geom.stairs_start_x_m
+            ta["hw"][i] = geom.stair_width_m / 2
+            ta["total"][i] = geom.total_height_m
+            ta["L"][i] = geom.tile_length_m
+            ta["W"][i] = geom.tile_width_m
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        """New tile, spawn pose, command and cloud source for envs ``ids``; physics state from 'home'."""
+        cfg = self.cfg
+        self.set_tiles(ids, self.tile_sampler(self, ids))
+        self.batch.reset(ids, keyframe=self.home_key, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        m = len(ids)
+        spawn = np.array([self.tiles[i].spawn_pose() for i in ids]).reshape(m, 3)
+        yaw = spawn[:, 2] + self.rng.uniform(-0.1, 0.1, m)
+        pos = np.stack([spawn[:, 0] + self.rng.uniform(-0.2, 0.2, m), self.rng.uniform(-0.3, 0.3, m),
+                        spawn[:, 1] + SPAWN_HEIGHT_M], axis=1)
+        self._qpos[ids, 0:3] = pos
+        self._qpos[ids, 3:7] = yaw_quat(yaw)
+        self._qpos[ids, 7:] = self.default_joint_pos
+        self._qvel[ids] = 0.0
+        self._ctrl[ids] = self.default_joint_pos
+        if cfg.randomization.enabled:
+            self._randomize(ids)
+        self.batch.forward(ids)
+        self.heading[ids] = spawn[:, 2]
+        c = cfg.command
+        self.cmd_vx[ids] = c.fixed_vx_mps if c.fixed_vx_mps is not None else self.rng.uniform(c.vx_min_mps,
+                                                                                              c.vx_max_mps, m)
+        self.use_lidar[ids] = self.rng.random(m) < self.pc_blend
+        self.episode_length_buf[torch.as_tensor(ids)] = 0
+        self.ep.length[ids] = 0
+        self.ep.ret[ids] = 0.0
+        self.ep.stumble_steps[ids] = 0
+        self.ep.spawn_pos[ids] = pos
+        self.last_action[ids] = 0.0
+        self.last_joint_vel[ids] = 0.0
+        self.air_time[ids] = 0.0
+
+    def _randomize(self, ids: np.ndarray) -> None:
+        r = self.cfg.randomization
+        fr = self.rng.uniform(*r.friction_range, len(ids))
+        self._friction[np.ix_(ids, self.idx.foot_geom_ids, [0])] = fr[:, None, None]
+        self._mass[ids, self.idx.base_body_id] = self._base_mass0 + self.rng.uniform(*r.added_base_mass_kg, len(ids))
+        self.batch.set_const(ids)
+
+    def reset(self) -> tuple[TensorDict, dict]:
+        """Reset every env (not used by rsl-rl's runner, which relies on auto-reset; handy for eval/UI)."""
+        self._reset_envs(np.arange(self.num_envs))
+        self._obs = self._observe()
+        return self._obs, {}
+
+    # --- observations ----------------------------------------------------------------------------------
+    def _observe(self) -> TensorDict:
+        cfg = self.cfg
+        qpos, qvel = self._qpos, self._qvel
+        base_pos = qpos[:, 0:3].copy()
+        quat = qpos[:, 3:7] / np.maximum(np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True), 1e-9)
+        rot = quat_to_mat(quat)
+        origin, srot = lidar_mod.sensor_pose(base_pos, rot, self._lidar_pos_local, self._lidar_rot_local)
+        scan = lidar_mod.cast(self.batch, cfg.lidar, self.lidar_pattern, origin, srot, base_pos, rot)
+        self.last_scan = scan
+        self.last_sensor_rot = srot
+        ref_xy = lidar_mod.reference_points_world(self.reference_grid, base_pos, yaw_of(quat))
+        ta = self._tile_arrays
+        ref_z = heights_at_batch(ta["h"], ta["tread"], ta["nsteps"], ta["x0"], ta["hw"], ref_xy[..., 0],
+                                 ref_xy[..., 1])
+        ref_world = np.concatenate([ref_xy, ref_z[..., None]], axis=-1)
+        self.last_reference_world = ref_world
+        reference = lidar_mod.to_base_frame(ref_world, base_pos, rot).reshape(self.num_envs, -1)
+        cloud = scan.points_base.reshape(self.num_envs, -1)
+
+        ang_vel = qvel[:, 3:6].copy()
+        gravity = -rot[:, 2, :]
+        jpos = qpos[:, 7:] - self.default_joint_pos
+        jvel = qvel[:, 6:].copy()
+        if cfg.obs.noise:
+            o, u = cfg.obs, lambda s, a: self.rng.uniform(-a, a, s)  # noqa: E731
+            ang_vel += u(ang_vel.shape, o.ang_vel_noise)
+            gravity += u(gravity.shape, o.gravity_noise)
+            jpos += u(jpos.shape, o.joint_pos_noise)
+            jvel += u(jvel.shape, o.joint_vel_noise)
+            cloud = cloud + u(cloud.shape, o.pointcloud_noise_m)
+        proprio = np.concatenate([ang_vel, gravity, self._command(quat), jpos, jvel, self.last_action], axis=1)
+        policy_pc = np.where(self.use_lidar[:, None], cloud, reference)
+        if self.mask_pc:
+            policy_pc = np.zeros_like(policy_pc)
+        lin_vel = np.einsum("nji,nj->ni", rot, qvel[:, 0:3])
+        contacts = (self._sensordata[:, self.idx.foot_found_adr] > 0).astype(np.float64)
+        critic = np.concatenate([proprio, lin_vel, reference, contacts], axis=1)
+        groups = {"proprio": proprio, "pointcloud": cloud, "reference": reference, "policy_pc": policy_pc,
+                  "critic": critic, "vel_target": lin_vel}
+        return TensorDict({k: torch.from_numpy(np.nan_to_num(v).astype(np.float32)) for k, v in groups.items()},
+                          batch_size=[self.num_envs], device=self.device)
+
+    # --- helpers for the UI, eval and tests --------------------------------------------------------------
+    def set_mask_pc(self, masked: bool) -> None:
+        """Zero the policy's cloud from the next observation on (and refresh the current one)."""
+        self.mask_pc = bool(masked)
+        self._obs = self._observe()
+
+    def blind_mask(self) -> np.ndarray:
+        """(N, P) bool: reference terrain points (around/ahead of each robot) outside the LiDAR's field of view."""
+        assert self.last_reference_world is not None
+        return lidar_mod.outside_fov(self.cfg.lidar, self.last_reference_world, self.last_scan.origin_world,
+                                     self.last_sensor_rot)
+
+    def get_data(self, i: int) -> mujoco.MjData:
+        """MjData of env ``i`` (for rendering)."""
+        return self.batch.get_data(i)
+
+    def get_model(self, i: int) -> mujoco.MjModel:
+        """MjModel of env ``i`` with its own tile."""
+        return self.batch.get_model(i)
+
+    def teleport(self, i: int, pos: np.ndarray, yaw: float | None = None) -> None:
+        """Place env ``i``'s base at world ``pos`` (tests and the UI's reset)."""
+        self._qpos[i, 0:3] = pos
+        if yaw is not None:
+            self._qpos[i, 3:7] = yaw_quat(np.array(yaw))
+        self._qvel[i] = 0.0
+        self.batch.forward([i])
+
+    def close(self) -> None:
+        self.batch = None  # frees the thread pool and data
+
+
+def group_step_range(group: str) -> tuple[float, float]:
+    """Step-height range (m) of a difficulty group."""
+    return DIFFICULTY_GROUPS[group]

@@ -1,0 +1,165 @@
+"""assets/go2/go2.xml + a stair tile -> one compiled ``MjModel`` (built with MjSpec).
+
+The world adds, to the robot: a floor plane, lights, ``max_steps + 1`` box slots for the stairs
+(group 0, the only geoms the LiDAR sees), and the sensors the MDP reads in C inside the batch threads:
+per-foot net contact force (for stumbles and air time), and "found" contact counts for the bodies whose
+terrain contact is a fall (trunk/head, thighs) or is discouraged (calves).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from workbench.config import FOOT_NAMES, JOINT_NAMES, THIGH_BODIES, EnvCfg
+from workbench.terrain.stairs import StairGeometry, box_layout
+
+TERRAIN_GROUP = 0
+CALF_BODIES: tuple[str, ...] = ("FR_calf", "FL_calf", "RR_calf", "RL_calf")
+
+
+class AssetError(RuntimeError):
+    """The robot description is missing or cannot be compiled."""
+
+
+@dataclass(frozen=True)
+class ModelIndex:
+    """Ids and sensordata slices the env needs, resolved once per compiled model."""
+
+    stair_geom_ids: np.ndarray
+    """(max_steps + 1,) geom ids of the stair slots (last = platform)."""
+    floor_geom_id: int
+    lidar_site_id: int
+    base_body_id: int
+    foot_geom_ids: np.ndarray
+    foot_force_adr: np.ndarray
+    """(4,) sensordata addresses of each foot's net contact force (3 floats, world frame)."""
+    foot_found_adr: np.ndarray
+    fall_found_adr: np.ndarray
+    """sensordata addresses of contact counts whose non-zero value is a fall."""
+    calf_found_adr: np.ndarray
+    default_qpos: np.ndarray
+    """(19,) the 'home' keyframe."""
+
+
+def load_robot_spec(xml_path: str | Path) -> mujoco.MjSpec:
+    """Parse the robot MJCF, turning MuJoCo's errors into an ``AssetError`` naming the file."""
+    path = Path(xml_path)
+    if not path.is_file():
+        raise AssetError(f"robot description not found: {path} (expected the Go2 MJCF shipped in assets/go2/)")
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:  # mujoco raises ValueError with parser details
+        raise AssetError(f"cannot parse robot description {path}: {exc}") from None
+    missing = [j for j in JOINT_NAMES if spec.joint(j) is None]
+    if missing:
+        raise AssetError(f"robot description {path} lacks joints {missing}")
+    return spec
+
+
+def _add_world(spec: mujoco.MjSpec, cfg: EnvCfg, geom: StairGeometry) -> None:
+    wb = spec.worldbody
+    spec.add_texture(
+        name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.30, 0.33, 0.37], rgb2=[0.24, 0.27, 0.30], width=512, height=512, mark=mujoco.mjtMark.mjMARK_EDGE,
+        markrgb=[0.45, 0.5, 0.55],
+    )
+    spec.add_texture(
+        name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.55, 0.68, 0.82], rgb2=[0.12, 0.14, 0.18], width=256, height=256,
+    )
+    spec.add_material(name="floor", textures=["", "grid"], texrepeat=[8, 8], reflectance=0.05)
+    spec.add_material(name="stairs", rgba=[0.78, 0.62, 0.42, 1.0], specular=0.2)
+    spec.add_material(name="platform", rgba=[0.70, 0.55, 0.38, 1.0], specular=0.2)
+    wb.add_light(name="sun", pos=[0, 0, 6], dir=[0.3, 0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                 diffuse=[0.7, 0.7, 0.7], castshadow=True)
+    wb.add_light(name="fill", pos=[-3, -3, 4], dir=[0.5, 0.5, -0.6], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                 diffuse=[0.3, 0.3, 0.32], castshadow=False)
+    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], material="floor",
+                contype=1, conaffinity=2, group=TERRAIN_GROUP, condim=3, friction=[1.0, 0.005, 0.0001])
+    pos, half = box_layout(geom, cfg.stairs.max_steps)
+    for k in range(cfg.stairs.max_steps + 1):
+        name = "platform" if k == cfg.stairs.max_steps else f"stair_{k}"
+        wb.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos[k], size=half[k],
+                    material="platform" if k == cfg.stairs.max_steps else "stairs",
+                    contype=1, conaffinity=2, group=TERRAIN_GROUP, condim=3, friction=[1.0, 0.005, 0.0001])
+
+
+def _add_sensors(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
+    found = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
+    force = 1 << int(mujoco.mjtConDataField.mjCONDATA_FORCE)
+    contact = mujoco.mjtSensor.mjSENS_CONTACT
+    geom_t, body_t = mujoco.mjtObj.mjOBJ_GEOM, mujoco.mjtObj.mjOBJ_BODY
+    # reduce = 3: "netforce" (sum over matching contacts, world frame); intprm = [dataspec, reduce, num].
+    for foot in FOOT_NAMES:
+        spec.add_sensor(name=f"{foot}_contact", type=contact, objtype=geom_t, objname=foot,
+                        reftype=body_t, refname="world", intprm=[found | force, 3, 1])
+    for body in cfg.termination.fall_contact_bodies + CALF_BODIES:
+        spec.add_sensor(name=f"{body}_contact", type=contact, objtype=body_t, objname=body,
+                        reftype=body_t, refname="world", intprm=[found, 3, 1])
+
+
+def build_spec(cfg: EnvCfg, geom: StairGeometry) -> mujoco.MjSpec:
+    """The full scene as an editable spec: robot + floor + stairs + sensors."""
+    spec = load_robot_spec(cfg.sim.xml_path)
+    spec.option.timestep = cfg.sim.physics_dt_s
+    _add_world(spec, cfg, geom)
+    _add_sensors(spec, cfg)
+    return spec
+
+
+def compile_model(cfg: EnvCfg, geom: StairGeometry) -> tuple[mujoco.MjModel, ModelIndex]:
+    """Compile the scene and resolve the ids the env reads."""
+    spec = build_spec(cfg, geom)
+    try:
+        model = spec.compile()
+    except Exception as exc:
+        raise AssetError(f"cannot compile the scene from {cfg.sim.xml_path}: {exc}") from None
+    return model, index_model(model, cfg)
+
+
+def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
+    """Resolve geom/site/sensor ids by name."""
+    gid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
+    sadr = lambda n: int(model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, n)])  # noqa: E731
+    stairs = [gid(f"stair_{k}") for k in range(cfg.stairs.max_steps)] + [gid("platform")]
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, cfg.lidar.site_name)
+    if site < 0:
+        raise AssetError(f"robot description has no site {cfg.lidar.site_name!r} for the LiDAR")
+    foot_ids = np.array([gid(f) for f in FOOT_NAMES])
+    if (foot_ids < 0).any():
+        raise AssetError(f"robot description lacks foot geoms {list(FOOT_NAMES)}")
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+    if key < 0:
+        raise AssetError("robot description lacks the 'home' keyframe")
+    return ModelIndex(
+        stair_geom_ids=np.array(stairs),
+        floor_geom_id=gid("floor"),
+        lidar_site_id=site,
+        base_body_id=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "base"),
+        foot_geom_ids=foot_ids,
+        foot_force_adr=np.array([sadr(f"{f}_contact") + 1 for f in FOOT_NAMES]),
+        foot_found_adr=np.array([sadr(f"{f}_contact") for f in FOOT_NAMES]),
+        fall_found_adr=np.array([sadr(f"{b}_contact") for b in cfg.termination.fall_contact_bodies]),
+        calf_found_adr=np.array([sadr(f"{b}_contact") for b in CALF_BODIES]),
+        default_qpos=model.key_qpos[key].copy(),
+    )
+
+
+def write_stairs(model_fields: dict[str, np.ndarray], idx: ModelIndex, geom: StairGeometry, max_steps: int) -> None:
+    """Write a tile's boxes into (per-env or shared) model arrays in place: geom_pos/size/rbound/aabb.
+
+    ``model_fields`` maps field name -> array indexed [geom, ...] (a view of one env's expanded fields or
+    of an MjModel). Bounding data must follow the sizes, or collision culling misses contacts.
+    """
+    pos, half = box_layout(geom, max_steps)
+    ids = idx.stair_geom_ids
+    model_fields["geom_pos"][ids] = pos
+    model_fields["geom_size"][ids] = half
+    model_fields["geom_rbound"][ids] = np.linalg.norm(half, axis=1)
+    aabb = model_fields["geom_aabb"]
+    aabb[ids, :3] = 0.0  # box aabb is centred in the geom frame
+    aabb[ids, 3:] = half
