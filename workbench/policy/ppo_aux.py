@@ -52,10 +52,11 @@ def attach_loss(carrier: torch.Tensor, extra: torch.Tensor, counter: list | None
 class PPOWithAux(PPO):
     """rsl-rl PPO plus the auxiliary velocity loss, optional feature alignment and the PC-similarity measurement.
 
-    Extra loss-dict keys: ``aux_vel`` (MSE of the velocity estimate), ``pc_align`` (only when ``align_loss_coef > 0``)
-    and ``pc_similarity`` (mean cosine similarity of ``z_pc`` between the reference and the LiDAR cloud over the
-    rollout, measured before the update with the encoder that collected it). Actors without an ``aux_prediction``
-    (Baseline A) skip the aux term; actors without ``encode_pc`` skip alignment and similarity.
+    Extra loss-dict keys: ``aux_vel`` (MSE of the velocity estimate), ``pc_align`` (only when ``align_loss_coef > 0``),
+    ``pc_similarity`` (mean cosine similarity of ``z_pc`` between the reference and the LiDAR cloud over the rollout,
+    measured before the update with the encoder that collected it) and ``pc_similarity_centered`` (the same after
+    removing the mean reference feature; the more discriminative signal, see :meth:`pc_similarities`). Actors without
+    an ``aux_prediction`` (Baseline A) skip the aux term; actors without ``encode_pc`` skip alignment and similarity.
     """
 
     def __init__(
@@ -93,6 +94,7 @@ class PPOWithAux(PPO):
         self.has_aux_head = hasattr(self._raw_actor, "aux_prediction")
         self.has_pc_encoder = callable(getattr(self._raw_actor, "encode_pc", None))
         self.last_pc_similarity: float | None = None
+        self.last_pc_similarity_centered: float | None = None
         self.last_aux_loss: float | None = None
         self._batch: tuple[TensorDict, torch.Tensor | None] | None = None
         self._sums: dict[str, float] = {}
@@ -103,7 +105,8 @@ class PPOWithAux(PPO):
     def update(self) -> dict[str, float]:
         """Run the upstream PPO update with the extra losses attached; return its loss dict plus ours."""
         stored = self.storage.observations.keys()
-        self.last_pc_similarity = self.measure_pc_similarity()
+        sims = self.pc_similarities()
+        self.last_pc_similarity, self.last_pc_similarity_centered = sims if sims is not None else (None, None)
         use_aux = self.has_aux_head and self.aux_target_group in stored
         use_align = (
             self.align_loss_coef > 0.0
@@ -135,6 +138,7 @@ class PPOWithAux(PPO):
         self.last_aux_loss = loss_dict.get("aux_vel")
         if self.last_pc_similarity is not None:
             loss_dict["pc_similarity"] = self.last_pc_similarity
+            loss_dict["pc_similarity_centered"] = self.last_pc_similarity_centered
         return loss_dict
 
     def _remember_batch(self, module, args, kwargs) -> None:
@@ -174,11 +178,24 @@ class PPOWithAux(PPO):
         return F.mse_loss(self._raw_actor.encode_pc(lidar), z_ref)
 
     @torch.no_grad()
-    def measure_pc_similarity(self, obs: TensorDict | None = None) -> float | None:
+    def measure_pc_similarity(self, obs: TensorDict | None = None, centered: bool = False) -> float | None:
         """Mean cosine similarity between ``encode_pc(reference)`` and ``encode_pc(lidar)``.
 
         Uses the rollout storage unless ``obs`` is given; returns ``None`` when the actor has no PC encoder or the
-        groups are missing.
+        groups are missing. ``centered=True`` first subtracts the batch mean of the reference features from both
+        (see :meth:`pc_similarities`).
+        """
+        sims = self.pc_similarities(obs)
+        return None if sims is None else sims[1 if centered else 0]
+
+    @torch.no_grad()
+    def pc_similarities(self, obs: TensorDict | None = None) -> tuple[float, float] | None:
+        """``(raw, centered)`` mean cosine similarity of reference vs LiDAR ``z_pc`` over a batch.
+
+        The raw cosine of max-pooled ELU features is close to 1 for *any* two clouds (all features share a large
+        positive offset), so it barely separates "LiDAR sees the same terrain" from "unrelated terrain". The centered
+        value removes the per-dimension batch mean of the reference features first; it is ~0 for unrelated clouds and
+        1 when the LiDAR features equal the reference features.
         """
         obs = self.storage.observations if obs is None else obs
         if not self.has_pc_encoder or self.lidar_group not in obs.keys() or self.reference_group not in obs.keys():
@@ -190,4 +207,7 @@ class PPOWithAux(PPO):
             reference, lidar = reference[index.long()], lidar[index.long()]
         z_ref = self._raw_actor.encode_pc(reference)
         z_lidar = self._raw_actor.encode_pc(lidar)
-        return F.cosine_similarity(z_ref, z_lidar, dim=-1, eps=1e-8).mean().item()
+        raw = F.cosine_similarity(z_ref, z_lidar, dim=-1, eps=1e-8).mean().item()
+        mean = z_ref.mean(dim=0, keepdim=True)
+        centered = F.cosine_similarity(z_ref - mean, z_lidar - mean, dim=-1, eps=1e-8).mean().item()
+        return raw, centered

@@ -115,6 +115,8 @@ class Go2StairsEnv(VecEnv):
         self.last_state: MdpState | None = None
         self.last_outcomes: term.EpisodeOutcome | None = None
         self.reward_sums: dict[str, np.ndarray] = {}
+        self.episode_end_hooks: list[Callable[[np.ndarray, term.EpisodeOutcome], None]] = []
+        """Called with (env ids, outcome) for finished envs before they reset (curricula, evaluation)."""
         self._reset_envs(np.arange(n))
         self._obs = self._observe()
 
@@ -163,6 +165,8 @@ class Go2StairsEnv(VecEnv):
             extras["episode"] = self._episode_log(ids, outcome)
             extras["outcomes"] = outcome
             self.num_unstable += int(unstable.sum())
+            for hook in self.episode_end_hooks:
+                hook(ids, outcome)
             self._reset_envs(ids)
         else:
             self.last_outcomes = None
@@ -201,7 +205,7 @@ class Go2StairsEnv(VecEnv):
             joint_pos=qpos[:, 7:].copy(), joint_vel=joint_vel, joint_acc=(joint_vel - self.last_joint_vel) / self.dt,
             torques=self._actuator_force.copy(), action=act, last_action=self.last_action,
             command=self._command(quat), foot_contact=contact, foot_force_w=foot_force, first_contact=first,
-            last_air_time_s=last_air, calf_contact=sd[:, self.idx.calf_found_adr] > 0,
+            last_air_time_s=last_air, calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
             fall_contact=(sd[:, self.idx.fall_found_adr] > 0).any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt,
         )
@@ -240,6 +244,9 @@ class Go2StairsEnv(VecEnv):
         log["Episode/stumble_rate"] = float(np.sum(outcome.stumble_steps) / max(np.sum(outcome.steps), 1))
         log["Episode/step_height_m"] = float(np.mean(outcome.step_height_m))
         log["Episode/unstable_total"] = float(self.num_unstable)
+        log["Episode/tracking_fraction"] = float(np.mean(self.reward_sums.get("track_lin_vel_xy", np.zeros(1))[ids]
+                                                 / np.maximum(outcome.steps * self.dt, 1e-9))
+                                                 / max(self.cfg.reward.track_lin_vel_xy, 1e-9))
         for k in self.reward_sums:
             self.reward_sums[k][ids] = 0.0
         return log

@@ -18,7 +18,9 @@ from workbench.config import FOOT_NAMES, JOINT_NAMES, THIGH_BODIES, EnvCfg
 from workbench.terrain.stairs import StairGeometry, box_layout
 
 TERRAIN_GROUP = 0
-CALF_BODIES: tuple[str, ...] = ("FR_calf", "FL_calf", "RR_calf", "RL_calf")
+CALF_GEOMS: tuple[str, ...] = tuple(
+    f"{leg}_calf_{part}_collision" for leg in ("FR", "FL", "RR", "RL") for part in ("upper", "lower")
+)
 
 
 class AssetError(RuntimeError):
@@ -41,6 +43,7 @@ class ModelIndex:
     fall_found_adr: np.ndarray
     """sensordata addresses of contact counts whose non-zero value is a fall."""
     calf_found_adr: np.ndarray
+    """(8,) contact counts of the calf cylinders, leg-major (FR upper, FR lower, FL upper, ...)."""
     default_qpos: np.ndarray
     """(19,) the 'home' keyframe."""
 
@@ -97,7 +100,11 @@ def _add_sensors(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
     for foot in FOOT_NAMES:
         spec.add_sensor(name=f"{foot}_contact", type=contact, objtype=geom_t, objname=foot,
                         reftype=body_t, refname="world", intprm=[found | force, 3, 1])
-    for body in cfg.termination.fall_contact_bodies + CALF_BODIES:
+    # Shin contacts: the calf's two cylinders only (the foot sphere belongs to the calf body too).
+    for geom in CALF_GEOMS:
+        spec.add_sensor(name=f"{geom}_contact", type=contact, objtype=geom_t, objname=geom,
+                        reftype=body_t, refname="world", intprm=[found, 3, 1])
+    for body in cfg.termination.fall_contact_bodies:
         spec.add_sensor(name=f"{body}_contact", type=contact, objtype=body_t, objname=body,
                         reftype=body_t, refname="world", intprm=[found, 3, 1])
 
@@ -144,7 +151,7 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
         foot_force_adr=np.array([sadr(f"{f}_contact") + 1 for f in FOOT_NAMES]),
         foot_found_adr=np.array([sadr(f"{f}_contact") for f in FOOT_NAMES]),
         fall_found_adr=np.array([sadr(f"{b}_contact") for b in cfg.termination.fall_contact_bodies]),
-        calf_found_adr=np.array([sadr(f"{b}_contact") for b in CALF_BODIES]),
+        calf_found_adr=np.array([sadr(f"{g}_contact") for g in CALF_GEOMS]),
         default_qpos=model.key_qpos[key].copy(),
     )
 

@@ -1,0 +1,292 @@
+"""Training: rsl-rl PPO (``PPOWithAux``) on ``Go2StairsEnv`` with the terrain, command and PC-blend curricula.
+
+A run folder holds::
+
+    config.json          resolved env cfg + runner cfg + obs dims (``load_policy`` rebuilds the actor from it)
+    model_<it>.pt        checkpoints, written atomically (tmp file + rename), every ``save_every`` iterations
+    events.jsonl         one JSON object per iteration (the web UI and ``TrainProcess`` read these)
+    events.out.tfevents* TensorBoard logs (rsl-rl's writer)
+
+Each checkpoint's ``infos`` carries the curricula state, env steps and wall time, so ``--resume`` continues
+the iteration counter, the optimiser, and all three curricula. SIGINT / SIGTERM or a ``STOP`` file in the
+run folder stop the run after the current iteration with a checkpoint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import dataclasses
+import io
+import json
+import os
+import re
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("GIT_PYTHON_REFRESH", "quiet")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from rsl_rl.runners import OnPolicyRunner  # noqa: E402
+
+from workbench.config import EnvCfg, TerrainCurriculumCfg, env_cfg_from_dict  # noqa: E402
+from workbench.policy.configs import baseline_a_train_cfg, baseline_e_train_cfg  # noqa: E402
+from workbench.sim.env import OBS_DIMS, Go2StairsEnv  # noqa: E402
+from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
+
+PROGRESS_PREFIX = "@@PROGRESS "
+POLICIES = ("baseline-e", "baseline-a")
+
+
+class StopTraining(Exception):
+    """Raised from the per-iteration hook to leave ``learn()`` cleanly."""
+
+
+@dataclass
+class TrainArgs:
+    policy: str = "baseline-e"
+    envs: int = 64
+    iterations: int = 100
+    """Total iterations of the run (a resumed run continues up to this count)."""
+    resume: str | None = None
+    """A run folder (or a checkpoint in one) to continue."""
+    run_dir: str | None = None
+    seed: int = 0
+    save_every: int = 10
+    max_level: int = 9
+    """Highest terrain-curriculum level (0 flat, 1-3 tiny, 4-6 medium, 7-9 hard)."""
+    init_max_level: int = 1
+    sim_threads: int = 2
+    torch_threads: int = 1
+    init_blend: float = 0.0
+    blend_threshold: float = 0.9
+    quiet: bool = False
+    """No progress bar (events are still printed with ``@@PROGRESS``)."""
+
+
+def default_env_cfg(args: TrainArgs) -> EnvCfg:
+    cfg = EnvCfg(num_envs=args.envs, seed=args.seed, pc_blend=args.init_blend)
+    cfg.sim.num_threads = args.sim_threads
+    cfg.curriculum = TerrainCurriculumCfg(enabled=True, max_level=args.max_level, init_max_level=args.init_max_level)
+    return cfg
+
+
+def train_cfg_for(policy: str) -> dict:
+    if policy == "baseline-e":
+        return baseline_e_train_cfg()
+    if policy == "baseline-a":
+        return baseline_a_train_cfg()
+    raise ValueError(f"--policy must be one of {list(POLICIES)}, got {policy!r}")
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def list_checkpoints(run_dir: str | Path) -> list[Path]:
+    """Checkpoints of a run, oldest first (by iteration)."""
+    items = []
+    for p in Path(run_dir).glob("model_*.pt"):
+        m = re.fullmatch(r"model_(\d+)\.pt", p.name)
+        if m:
+            items.append((int(m.group(1)), p))
+    return [p for _, p in sorted(items)]
+
+
+class WorkbenchRunner(OnPolicyRunner):
+    """``OnPolicyRunner`` whose checkpoints are atomic and carry the curricula (via ``infos``)."""
+
+    state_provider = None
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        if infos is None and self.state_provider is not None:
+            infos = self.state_provider()
+        tmp = path + ".tmp"
+        super().save(tmp, infos)
+        os.replace(tmp, path)
+
+
+class Trainer:
+    """Owns env, runner and curricula of one run; ``train()`` runs it to ``args.iterations``."""
+
+    def __init__(self, args: TrainArgs):
+        if args.policy not in POLICIES:
+            raise ValueError(f"--policy must be one of {list(POLICIES)}, got {args.policy!r}")
+        if args.envs < 2 or args.envs % 2:
+            raise ValueError(f"--envs must be an even number >= 2 (recurrent mini-batches split envs), got {args.envs}")
+        self.args = args
+        torch.set_num_threads(args.torch_threads)
+        resume_ckpt = None
+        if args.resume:
+            resume_dir = Path(args.resume)
+            if resume_dir.is_file():
+                resume_ckpt, resume_dir = resume_dir, resume_dir.parent
+            saved = json.loads((resume_dir / "config.json").read_text())
+            env_cfg = env_cfg_from_dict(saved["env_cfg"])
+            env_cfg.num_envs = args.envs if args.envs else env_cfg.num_envs
+            env_cfg.sim.num_threads = args.sim_threads
+            train_cfg = saved["train_cfg"]
+            self.run_dir = resume_dir
+            if resume_ckpt is None:
+                ckpts = list_checkpoints(resume_dir)
+                if not ckpts:
+                    raise FileNotFoundError(f"no checkpoint model_<it>.pt in {resume_dir} to resume from")
+                resume_ckpt = ckpts[-1]
+            args.policy = saved.get("kind", args.policy)
+        else:
+            env_cfg = default_env_cfg(args)
+            train_cfg = train_cfg_for(args.policy)
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
+        train_cfg["save_interval"] = args.save_every
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.env_cfg, self.train_cfg = env_cfg, train_cfg
+
+        self.env = Go2StairsEnv(env_cfg)
+        rng = np.random.default_rng(env_cfg.seed + 1)
+        self.terrain = TerrainCurriculum(env_cfg.curriculum, env_cfg.stairs, env_cfg.num_envs, rng)
+        self.command = CommandCurriculum(env_cfg.command.vx_min_mps, env_cfg.command.vx_max_mps,
+                                         env_cfg.command.vx_limit_mps)
+        self.blend = PcBlendCurriculum(blend=env_cfg.pc_blend, threshold=args.blend_threshold)
+        if args.policy == "baseline-a":
+            self.blend.blend = 1.0  # the MLP sees no cloud; keep the env's cloud = LiDAR for logging only
+        self.env.tile_sampler = self.terrain.sample
+        self.env.episode_end_hooks.append(self._on_episode_end)
+        self.env.pc_blend = self.blend.blend
+        self.env.reset()
+
+        atomic_write_text(self.run_dir / "config.json", json.dumps({
+            "kind": args.policy, "env_cfg": dataclasses.asdict(env_cfg), "train_cfg": train_cfg,
+            "obs_dims": OBS_DIMS, "num_actions": 12, "args": dataclasses.asdict(args),
+        }, indent=2))
+        self.runner = WorkbenchRunner(self.env, copy.deepcopy(train_cfg), log_dir=str(self.run_dir), device="cpu")
+        self.runner.state_provider = self.state
+        self.env_steps = 0
+        self.wall_s = 0.0
+        if resume_ckpt is not None:
+            infos = self.runner.load(str(resume_ckpt)) or {}
+            self._load_state(infos)
+            self.runner.current_learning_iteration += 1
+        self._stop = False
+        self._events = open(self.run_dir / "events.jsonl", "a")
+        self._orig_log = self.runner.logger.log
+        self.runner.logger.log = self._log_hook
+        self._bar = None
+
+    # --- curricula ------------------------------------------------------------------------------------
+    def _on_episode_end(self, ids: np.ndarray, outcome) -> None:
+        commanded = self.env.cmd_vx[ids] * outcome.steps * self.env.dt
+        self.terrain.update(ids, outcome, commanded)
+
+    def state(self) -> dict:
+        return {"terrain": self.terrain.state_dict(), "command": self.command.state_dict(),
+                "blend": self.blend.state_dict(), "env_steps": self.env_steps, "wall_s": self.wall_s}
+
+    def _load_state(self, infos: dict) -> None:
+        if "terrain" in infos:
+            self.terrain.load_state_dict(infos["terrain"])
+            self.command.load_state_dict(infos["command"])
+            self.blend.load_state_dict(infos["blend"])
+        self.env_steps = int(infos.get("env_steps", 0))
+        self.wall_s = float(infos.get("wall_s", 0.0))
+        self._apply_curricula()
+
+    def _apply_curricula(self) -> None:
+        self.env.pc_blend = self.blend.blend
+        self.env.cfg.command.vx_min_mps, self.env.cfg.command.vx_max_mps = self.command.vx_min, self.command.vx_max
+
+    # --- per-iteration hook ---------------------------------------------------------------------------
+    def _log_hook(self, **kw) -> None:
+        logger = self.runner.logger
+        tracking = [float(e["Episode/tracking_fraction"]) for e in logger.ep_extras if "Episode/tracking_fraction" in e]
+        success = [float(e["Episode/success"]) for e in logger.ep_extras if "Episode/success" in e]
+        loss = {k: float(v) for k, v in kw["loss_dict"].items()}
+        sim = loss.get("pc_similarity")
+        if self.args.policy == "baseline-e":
+            self.blend.update(sim)
+        self.command.update(float(np.mean(tracking)) if tracking else None)
+        self._apply_curricula()
+        n_steps = self.train_cfg["num_steps_per_env"] * self.env.num_envs
+        self.env_steps += n_steps
+        it_time = kw["collect_time"] + kw["learn_time"]
+        self.wall_s += it_time
+        if logger.writer is not None:
+            w = logger.writer
+            w.add_scalar("Curriculum/pc_blend", self.blend.blend, kw["it"])
+            w.add_scalar("Curriculum/terrain_level", self.terrain.mean_level(), kw["it"])
+            w.add_scalar("Curriculum/vx_max", self.command.vx_max, kw["it"])
+            if sim is not None:
+                w.add_scalar("Curriculum/pc_similarity", sim, kw["it"])
+        with contextlib.redirect_stdout(io.StringIO()):
+            self._orig_log(**kw)
+        event = {
+            "iteration": kw["it"], "total_iterations": self.args.iterations,
+            "reward": float(np.mean(logger.rewbuffer)) if len(logger.rewbuffer) else None,
+            "episode_length": float(np.mean(logger.lenbuffer)) if len(logger.lenbuffer) else None,
+            "success": float(np.mean(success)) if success else None,
+            "losses": loss, "pc_blend": self.blend.blend, "pc_similarity": sim,
+            "terrain_level": self.terrain.mean_level(), "vx_range": [self.command.vx_min, self.command.vx_max],
+            "steps_per_s": n_steps / max(it_time, 1e-9), "collect_s": kw["collect_time"], "learn_s": kw["learn_time"],
+            "env_steps": self.env_steps, "wall_s": self.wall_s, "unstable": self.env.num_unstable,
+        }
+        self._emit(event)
+        if self._stop or (self.run_dir / "STOP").exists():
+            raise StopTraining()
+
+    def _emit(self, event: dict) -> None:
+        line = json.dumps(event)
+        self._events.write(line + "\n")
+        self._events.flush()
+        print(PROGRESS_PREFIX + line, flush=True)
+        if self._bar is not None:
+            self._bar.update(1)
+            self._bar.set_postfix(rew=f"{event['reward'] or 0:.2f}", len=f"{event['episode_length'] or 0:.0f}",
+                                  lvl=f"{event['terrain_level']:.2f}", blend=f"{event['pc_blend']:.2f}",
+                                  sps=f"{event['steps_per_s']:.0f}", refresh=False)
+
+    # --- run --------------------------------------------------------------------------------------------
+    def train(self) -> Path:
+        """Run to ``args.iterations``; returns the last checkpoint path."""
+        start = self.runner.current_learning_iteration
+        remaining = self.args.iterations - start
+        if not self.args.quiet:
+            from tqdm import tqdm
+            self._bar = tqdm(total=self.args.iterations, initial=start, desc=f"train {self.args.policy}",
+                             file=sys.stderr, dynamic_ncols=True)
+
+        def _request_stop(signum, frame):
+            self._stop = True
+
+        old = signal.signal(signal.SIGTERM, _request_stop)
+        try:
+            if remaining > 0:
+                self.runner.learn(num_learning_iterations=remaining)
+        except (StopTraining, KeyboardInterrupt):
+            pass
+        finally:
+            signal.signal(signal.SIGTERM, old)
+            if self._bar is not None:
+                self._bar.close()
+        it = self.runner.current_learning_iteration
+        path = self.run_dir / f"model_{it}.pt"
+        self.runner.save(str(path))
+        self._emit_done(path)
+        (self.run_dir / "STOP").unlink(missing_ok=True)
+        return path
+
+    def _emit_done(self, path: Path) -> None:
+        line = json.dumps({"done": True, "checkpoint": str(path), "iteration": self.runner.current_learning_iteration,
+                           "env_steps": self.env_steps, "wall_s": self.wall_s})
+        self._events.write(line + "\n")
+        self._events.flush()
+        print(PROGRESS_PREFIX + line, flush=True)
+
+
+def train(args: TrainArgs) -> Path:
+    return Trainer(args).train()
