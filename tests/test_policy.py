@@ -429,6 +429,13 @@ def test_runner_smoke_two_iterations_then_save_and_load(kind, tmp_path):
     write_config(tmp_path, runner.cfg, OBS_DIMS)
     policy = load_policy(ckpt)
     assert policy.kind == kind
+    if kind == "baseline-e":  # the runner's own exporter must pick up the PointNet+GRU+aux graph
+        runner.export_policy_to_jit(str(tmp_path / "export"))
+        jit_policy = torch.jit.load(str(tmp_path / "export" / "policy.pt"))
+        one = DummyStairEnv(num_envs=1, seed=4).get_observations()
+        policy.reset(1)
+        torch.testing.assert_close(jit_policy(actor_input(policy.actor, one)), policy.act(one), atol=1e-6, rtol=1e-5)
+        torch.testing.assert_close(jit_policy.vel_estimate, policy.vel_estimate(), atol=1e-6, rtol=1e-5)
     reference = runner.get_inference_policy("cpu")
     env = DummyStairEnv(num_envs=3, seed=9)
     policy.reset(3)

@@ -2,7 +2,7 @@
 
 * :mod:`.pointnet` -- :class:`PointNetEncoder` (per-point MLP + max-pool -> 64-d ``z_pc``).
 * :mod:`.models` -- :class:`PointNetGRUActor`, an rsl-rl ``MLPModel`` subclass with its own JIT/ONNX exporters.
-* :mod:`.ppo_aux` -- :class:`PPOWithAux`, rsl-rl PPO plus the aux velocity / alignment losses and the PC-similarity probe.
+* :mod:`.ppo_aux` -- :class:`PPOWithAux`: PPO plus the aux velocity / alignment losses and the PC-similarity probe.
 * :mod:`.configs` -- runner cfg dicts for both baselines.
 * :mod:`.loading` -- :func:`load_policy` / :func:`untrained_policy` for inference and the UI.
 """

@@ -72,7 +72,7 @@ def baseline_e_train_cfg(fast: bool = True) -> dict:
             "lidar_group": "pointcloud",
             "reference_group": "reference",
             # Strided subsample of the rollout for the per-update PC-similarity probe (bounded cost).
-            "similarity_max_samples": 2048,
+            "similarity_max_samples": 1024,
         }
     )
     return {
@@ -80,7 +80,7 @@ def baseline_e_train_cfg(fast: bool = True) -> dict:
         "experiment_name": "go2_stairs_baseline_e",
         # 24 steps/env: rsl-rl's locomotion default; also the BPTT length of the GRU (no truncation in rsl-rl).
         "num_steps_per_env": 24,
-        # A checkpoint every 25 iterations: a few minutes of CPU training, cheap to write (~2 MB).
+        # A checkpoint every 25 iterations: about a minute of CPU training at 64 envs; ~9 MB each with optimiser state.
         "save_interval": 25,
         "check_for_nan": True,
         "obs_groups": {"actor": ["proprio", "policy_pc"], "critic": ["critic"]},
@@ -89,7 +89,7 @@ def baseline_e_train_cfg(fast: bool = True) -> dict:
             "class_name": ACTOR_E,
             "cloud_group": "policy_pc",
             "num_points": 96,
-            # Per-point MLP 3 -> 32 -> 64: the paper fixes only the 64-d output; width 32 gave ~1.6x the update
+            # Per-point MLP 3 -> 32 -> 64: the paper fixes only the 64-d output; width 32 gave ~1.5x the update
             # throughput of 64 on 1 thread (training-budget.md). 64 on a GPU machine.
             "pointnet_hidden_dim": 32 if fast else 64,
             "point_feature_dim": 64,

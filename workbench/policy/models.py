@@ -158,7 +158,13 @@ class PointNetGRUActor(MLPModel):
         and returns unpadded ``[T, n_envs, H]`` outputs, so ``z_pc`` is unpadded here to match.
         """
         proprio, cloud = self.split_obs(obs)
-        z_pc = self.pointnet(cloud)
+        if masks is None:
+            z_pc = self.pointnet(cloud)
+        else:
+            # Encode only the valid steps: a padded batch holds ~2x more entries than real samples, and the padding
+            # after the end of a trajectory cannot influence its valid (earlier) GRU steps, so zeros are fine there.
+            z_pc = cloud.new_zeros(*masks.shape, self.point_feature_dim)
+            z_pc[masks] = self.pointnet(cloud[masks])
         z_rnn = self.rnn(torch.cat([self.obs_normalizer(proprio), z_pc], dim=-1), masks, hidden_state)
         if masks is None:
             z_rnn = z_rnn.squeeze(0)

@@ -100,6 +100,7 @@ class PPOWithAux(PPO):
         self._sums: dict[str, float] = {}
         self._num_attached = 0
         self._backward_counter = [0]
+        self._use_aux = self._use_align = False
 
     # --------------------------------------------------------------------------------------------------- update
     def update(self) -> dict[str, float]:

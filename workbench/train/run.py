@@ -63,7 +63,10 @@ class TrainArgs:
     sim_threads: int = 2
     torch_threads: int = 1
     init_blend: float = 0.0
-    blend_threshold: float = 0.9
+    blend_threshold: float = 0.8
+    """Centered feature similarity (see ``PPOWithAux.pc_similarities``) at which the PC blend advances."""
+    align_loss_coef: float = 0.5
+    """Weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)."""
     quiet: bool = False
     """No progress bar (events are still printed with ``@@PROGRESS``)."""
 
@@ -145,6 +148,9 @@ class Trainer:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
         train_cfg["save_interval"] = args.save_every
+        if not args.resume and "align_loss_coef" in train_cfg["algorithm"]:
+            train_cfg["algorithm"]["align_loss_coef"] = args.align_loss_coef
+            train_cfg["algorithm"]["similarity_max_samples"] = 512
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.env_cfg, self.train_cfg = env_cfg, train_cfg
 
@@ -207,7 +213,7 @@ class Trainer:
         tracking = [float(e["Episode/tracking_fraction"]) for e in logger.ep_extras if "Episode/tracking_fraction" in e]
         success = [float(e["Episode/success"]) for e in logger.ep_extras if "Episode/success" in e]
         loss = {k: float(v) for k, v in kw["loss_dict"].items()}
-        sim = loss.get("pc_similarity")
+        sim = loss.get("pc_similarity_centered", loss.get("pc_similarity"))
         if self.args.policy == "baseline-e":
             self.blend.update(sim)
         self.command.update(float(np.mean(tracking)) if tracking else None)

@@ -1,0 +1,129 @@
+"""``go2-workbench``: serve | train | eval | bench {sim,train,serve,eval} | screenshot.
+
+Imports are deferred to each subcommand so that ``--help`` is instant and a missing optional piece
+(e.g. no OpenGL for ``screenshot``) only affects the command that needs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train Baseline E (PointNet+GRU) or Baseline A (proprio MLP) with PPO")
+    p.add_argument("--policy", default="baseline-e", choices=["baseline-e", "baseline-a"])
+    p.add_argument("--envs", type=int, default=64)
+    p.add_argument("--iterations", type=int, default=1000, help="total iterations of the run (resume continues to it)")
+    p.add_argument("--resume", default=None, help="run folder (or checkpoint) to continue")
+    p.add_argument("--run-dir", default=None, help="where to write the run (default runs/<time>_<policy>)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--save-every", type=int, default=10)
+    p.add_argument("--max-level", type=int, default=9, help="highest terrain level: 0 flat, 1-3 tiny, 4-6 medium, 7-9 hard")
+    p.add_argument("--init-max-level", type=int, default=1)
+    p.add_argument("--sim-threads", type=int, default=2)
+    p.add_argument("--torch-threads", type=int, default=1)
+    p.add_argument("--align-loss-coef", type=float, default=0.5)
+    p.add_argument("--blend-threshold", type=float, default=0.8)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _run_train(a: argparse.Namespace) -> int:
+    from workbench.train.run import TrainArgs, train
+
+    args = TrainArgs(policy=a.policy, envs=a.envs, iterations=a.iterations, resume=a.resume, run_dir=a.run_dir,
+                     seed=a.seed, save_every=a.save_every, max_level=a.max_level, init_max_level=a.init_max_level,
+                     sim_threads=a.sim_threads, torch_threads=a.torch_threads, align_loss_coef=a.align_loss_coef,
+                     blend_threshold=a.blend_threshold, quiet=a.quiet)
+    path = train(args)
+    print(f"checkpoint: {path}")
+    return 0
+
+
+def _add_screenshot(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("screenshot", help="render an offscreen MuJoCo frame (OSMesa) with LiDAR hits")
+    p.add_argument("--task", default="stair-ascend", choices=["stair-ascend", "stair-descend", "flat"])
+    p.add_argument("--step-height", type=float, default=0.15, help="m")
+    p.add_argument("--tread", type=float, default=0.30, help="m")
+    p.add_argument("--num-steps", type=int, default=8)
+    p.add_argument("--sim-steps", type=int, default=25, help="control steps to settle before the frame")
+    p.add_argument("--reference", action="store_true", help="also draw the reference cloud")
+    p.add_argument("--out", default="shot.png")
+
+
+def _run_screenshot(a: argparse.Namespace) -> int:
+    from workbench.render import screenshot
+
+    screenshot(a.task, a.step_height, a.out, steps=a.sim_steps, tread_m=a.tread, num_steps=a.num_steps,
+               show_reference=a.reference)
+    print(f"wrote {a.out}")
+    return 0
+
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="speed benchmarks (not tests)")
+    p.add_argument("what", choices=["sim", "train", "serve", "eval"])
+    p.add_argument("--quick", action="store_true", help="shorter measurements")
+
+
+def _run_bench(a: argparse.Namespace) -> int:
+    from workbench import bench
+
+    return {"sim": bench.bench_sim, "train": bench.bench_train, "serve": bench.bench_serve,
+            "eval": bench.bench_eval}[a.what](quick=a.quick)
+
+
+def _add_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="the paper's evaluation protocol (Tables I/II)")
+    p.add_argument("--checkpoint", default=None)
+    p.add_argument("--task", default="stair-ascend", choices=["stair-ascend", "stair-descend"])
+    p.add_argument("--episodes", type=int, default=500)
+    p.add_argument("--envs", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mask-pc", action="store_true", help="zero the point cloud at inference (blind PC)")
+    p.add_argument("--mask-from-step", type=int, default=None, help="mask the cloud from this control step on")
+    p.add_argument("--table", action="store_true", help="run the paper's three settings on both tasks")
+    p.add_argument("--baseline-a", default=None, help="Baseline A checkpoint for --table")
+    p.add_argument("--sweep", action="store_true", help="step-height sweep (0.02..0.25 m) instead of the groups")
+    p.add_argument("--probes", action="store_true", help="fit hidden-state probes and save them beside the checkpoint")
+    p.add_argument("--out", default=None, help="output folder (default: eval/ beside the checkpoint)")
+
+
+def _run_eval(a: argparse.Namespace) -> int:
+    from workbench.eval import cli as eval_cli
+
+    return eval_cli.run(a)
+
+
+def _add_serve(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("serve", help="start the web workbench (viser)")
+    p.add_argument("--checkpoint", default=None, help="policy to run (default: the shipped checkpoint)")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--host", default="127.0.0.1")
+
+
+def _run_serve(a: argparse.Namespace) -> int:
+    from workbench.server.app import serve
+
+    return serve(checkpoint=a.checkpoint, host=a.host, port=a.port)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="go2-workbench", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    for add in (_add_serve, _add_train, _add_eval, _add_bench, _add_screenshot):
+        add(sub)
+    a = parser.parse_args(argv)
+    run = {"serve": _run_serve, "train": _run_train, "eval": _run_eval, "bench": _run_bench,
+           "screenshot": _run_screenshot}[a.cmd]
+    try:
+        return int(run(a) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except (ValueError, FileNotFoundError, OSError, RuntimeError) as exc:
+        print(f"go2-workbench {a.cmd}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
