@@ -34,6 +34,8 @@ from workbench.utils.rotations import quat_to_mat, wrap_angle, yaw_of, yaw_quat
 
 OBS_DIMS = {"proprio": 45, "pointcloud": 288, "reference": 288, "policy_pc": 288, "critic": 340, "vel_target": 3}
 SPAWN_HEIGHT_M = 0.32
+BAD_STATE_WARNINGS = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                       mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL)]
 
 TileSampler = Callable[["Go2StairsEnv", np.ndarray], list[tuple[StairGeometry, str]]]
 """(env, env ids) -> one (geometry, difficulty group) per id: decides the next tile of each resetting env."""
@@ -175,13 +177,22 @@ class Go2StairsEnv(VecEnv):
                 torch.from_numpy(done).to(self.device), extras)
 
     # --- physics ----------------------------------------------------------------------------------------
+    def _bad_state_warnings(self) -> np.ndarray:
+        """(N,) count of MuJoCo's bad-state warnings (bad qpos/qvel/qacc/ctrl) raised so far per env."""
+        return self.batch.warning[:, BAD_STATE_WARNINGS, 1].sum(axis=1)
+
     def _physics_step(self) -> np.ndarray:
-        """Step every env ``decimation`` substeps in C; returns (N,) bool of envs whose simulation failed."""
+        """Step every env ``decimation`` substeps in C; returns (N,) bool of envs whose simulation failed.
+
+        MuJoCo resets a diverged MjData by itself (to the model's default pose) and counts a warning; an env
+        whose warning count grew, or whose step raised, is reported here so the env resets it properly.
+        """
+        before = self._bad_state_warnings()
         try:
             self.batch.step(nstep=self.cfg.sim.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
         except mujoco.batch.SimulationError:
             pass  # failed envs are flagged in status; the others completed their step
-        return np.asarray(self.batch.status) != 0
+        return (np.asarray(self.batch.status) != 0) | (self._bad_state_warnings() > before)
 
     def _snapshot(self, act: np.ndarray) -> MdpState:
         qpos, qvel, sd = self._qpos, self._qvel, self._sensordata

@@ -1,0 +1,275 @@
+"""Simulation core: terrain, env contract, outcomes, LiDAR, blind region, bad input, rendering."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from workbench.config import DIFFICULTY_GROUPS, EnvCfg, LidarCfg, StairsCfg
+from workbench.sensors import lidar
+from workbench.sim.env import OBS_DIMS, Go2StairsEnv
+from workbench.sim.model import AssetError, compile_model
+from workbench.terrain.stairs import TerrainError, height_at, make_stairs, next_step_features
+from workbench.utils.rotations import quat_to_mat, rot_y
+
+torch.set_num_threads(1)
+
+
+def small_env(n: int = 2, task: str = "stair-ascend", difficulty: str = "medium", **kw) -> Go2StairsEnv:
+    cfg = EnvCfg(num_envs=n, task=task, difficulty=difficulty, **kw)
+    cfg.sim.num_threads = 1
+    return Go2StairsEnv(cfg)
+
+
+def fixed_height_env(h: float, task: str = "stair-ascend", n: int = 1) -> Go2StairsEnv:
+    cfg = EnvCfg(num_envs=n, task=task)
+    cfg.sim.num_threads = 1
+    return Go2StairsEnv(cfg, tile_sampler=lambda env, ids: [(make_stairs(cfg.stairs, task, h, env.rng), "x")
+                                                            for _ in ids])
+
+
+# --- terrain ------------------------------------------------------------------------------------------
+
+
+def test_terrain_is_reproducible_from_the_generator():
+    cfg = StairsCfg()
+    a = [make_stairs(cfg, "stair-ascend", "hard", np.random.default_rng(7)) for _ in range(3)]
+    b = make_stairs(cfg, "stair-ascend", "hard", np.random.default_rng(8))
+    assert a[0] == a[1] == a[2]
+    assert a[0] != b
+
+
+@pytest.mark.parametrize("group", ["tiny", "medium", "hard"])
+def test_difficulty_groups_sample_inside_the_papers_ranges(group):
+    lo, hi = DIFFICULTY_GROUPS[group]
+    rng = np.random.default_rng(0)
+    h = np.array([make_stairs(StairsCfg(), "stair-ascend", group, rng).step_height_m for _ in range(300)])
+    assert h.min() >= lo and h.max() <= hi
+    assert h.max() - h.min() > 0.6 * (hi - lo)  # the whole range is used, not one value
+
+
+def test_flat_group_has_no_steps():
+    g = make_stairs(StairsCfg(), "stair-ascend", "flat", np.random.default_rng(0))
+    assert g.task == "flat" and g.total_height_m == 0.0
+    assert np.all(height_at(g, np.linspace(-4, 4, 50), np.zeros(50)) == 0.0)
+
+
+def test_height_function_is_a_staircase():
+    g = make_stairs(StairsCfg(num_steps=5, tread_m=0.3), "stair-ascend", 0.1, np.random.default_rng(0))
+    x0 = g.stairs_start_x_m
+    xs = np.array([x0 - 0.1, x0 + 0.05, x0 + 0.35, x0 + 1.45, x0 + 3.0])
+    np.testing.assert_allclose(height_at(g, xs, np.zeros(5)), [0.0, 0.1, 0.2, 0.5, 0.5])
+    f = next_step_features(g, np.array([x0 - 0.2, x0 + 0.1]), np.array([1.0, -1.0]))
+    np.testing.assert_allclose(f["dist_to_edge_m"], [0.2, 0.1])
+    np.testing.assert_allclose(f["next_step_height_m"], [0.1, -0.1])
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(difficulty=-0.05), "step_height_m"),
+    (dict(difficulty=0.5), "step_height_m"),
+    (dict(difficulty=0.1, num_steps=0), "num_steps"),
+    (dict(difficulty=0.1, tread_m=0.05), "tread_m"),
+    (dict(difficulty=0.1, num_steps=16, tread_m=0.6), "num_steps"),
+])
+def test_out_of_range_terrain_names_the_parameter_and_range(kwargs, name):
+    difficulty = kwargs.pop("difficulty")
+    with pytest.raises(TerrainError, match=name) as e:
+        make_stairs(StairsCfg(), "stair-ascend", difficulty, np.random.default_rng(0), **kwargs)
+    assert "[" in str(e.value)  # the allowed range is stated
+
+
+def test_missing_or_broken_asset_gives_a_clear_error(tmp_path):
+    cfg = EnvCfg()
+    geom = make_stairs(cfg.stairs, "flat", "flat", np.random.default_rng(0))
+    cfg.sim.xml_path = str(tmp_path / "nope.xml")
+    with pytest.raises(AssetError, match="not found"):
+        compile_model(cfg, geom)
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body><geom type='sphere'/></worldbody></mujoco>")
+    cfg.sim.xml_path = str(bad)
+    with pytest.raises(AssetError, match="bad.xml"):
+        compile_model(cfg, geom)
+
+
+# --- env contract --------------------------------------------------------------------------------------
+
+
+def test_vecenv_shapes_dtypes_and_groups():
+    env = small_env(3)
+    obs = env.get_observations()
+    assert obs.batch_size == torch.Size([3])
+    for k, d in OBS_DIMS.items():
+        assert obs[k].shape == (3, d) and obs[k].dtype == torch.float32
+    obs, rew, done, extras = env.step(torch.zeros(3, 12))
+    assert rew.shape == (3,) and rew.dtype == torch.float32
+    assert done.shape == (3,) and done.dtype == torch.bool
+    assert extras["time_outs"].shape == (3,)
+    assert env.num_actions == 12 and env.max_episode_length == 1000
+
+
+def test_robot_stands_with_zero_actions():
+    env = small_env(2, task="flat", difficulty="flat")
+    for _ in range(100):  # 2 s
+        _, _, done, _ = env.step(torch.zeros(2, 12))
+        assert not done.any()
+    s = env.last_state
+    assert np.all(s.base_height_m > 0.2) and np.all(s.gravity_b[:, 2] < -0.97)
+
+
+def test_fall_terminates_and_auto_resets():
+    env = small_env(2, task="flat", difficulty="flat")
+    env.step(torch.zeros(2, 12))
+    env.teleport(0, np.array([0.0, 0.0, 0.08]), yaw=0.0)  # base on the ground
+    _, _, done, extras = env.step(torch.zeros(2, 12))
+    assert done.tolist() == [True, False]
+    out = extras["outcomes"]
+    assert out.fell[0] and not out.success[0]
+    assert env.episode_length_buf[0] == 0 and env.episode_length_buf[1] == 2
+    assert env.get_observations()["proprio"][0, 5] < -0.99  # reset upright: gravity along -z
+
+
+def test_ascend_success_when_base_reaches_the_top_edge():
+    env = fixed_height_env(0.12)
+    geom = env.tiles[0]
+    top = geom.total_height_m
+    env.step(torch.zeros(1, 12))
+    env.teleport(0, np.array([geom.tile_length_m / 2 + 0.02, 0.0, top + 0.3]), yaw=0.0)
+    _, _, done, extras = env.step(torch.zeros(1, 12))
+    out = extras["outcomes"]
+    assert done[0] and out.reached_tile_edge[0] and out.progress_ok[0]
+    assert out.delta_z_m[0] >= out.h_target_m[0] > 0 and out.success[0]
+
+
+def test_fall_on_the_stairs_is_not_a_success():
+    env = fixed_height_env(0.12)
+    geom = env.tiles[0]
+    env.step(torch.zeros(1, 12))
+    env.teleport(0, np.array([geom.stairs_end_x_m + 0.5, 0.0, geom.total_height_m + 0.06]), yaw=0.0)
+    _, _, done, extras = env.step(torch.zeros(1, 12))
+    assert done[0] and extras["outcomes"].fell[0] and not extras["outcomes"].success[0]
+
+
+def test_descend_success_requires_going_down():
+    env = fixed_height_env(0.10, task="stair-descend")
+    geom = env.tiles[0]
+    env.step(torch.zeros(1, 12))
+    env.teleport(0, np.array([-geom.tile_length_m / 2 - 0.02, 0.0, 0.3]), yaw=np.pi)
+    _, _, _, extras = env.step(torch.zeros(1, 12))
+    out = extras["outcomes"]
+    assert out.task[0] == "stair-descend" and out.delta_z_m[0] <= -out.h_target_m[0] and out.success[0]
+
+
+def test_unstable_env_is_reset_and_counted_without_poisoning_the_batch():
+    env = small_env(3, task="flat", difficulty="flat")
+    env.step(torch.zeros(3, 12))
+    env._qvel[1, :] = np.nan
+    obs, rew, done, _ = env.step(torch.zeros(3, 12))
+    assert done.tolist() == [False, True, False]
+    assert env.num_unstable == 1
+    assert torch.isfinite(rew).all() and all(torch.isfinite(v).all() for v in obs.values())
+    for _ in range(5):
+        obs, rew, done, _ = env.step(torch.zeros(3, 12))
+    assert not done.any()
+
+
+def test_mask_zeroes_only_the_policy_cloud():
+    env = small_env(2)
+    env.set_mask_pc(True)
+    obs = env.get_observations()
+    assert torch.all(obs["policy_pc"] == 0) and torch.any(obs["pointcloud"] != 0)
+    env.set_mask_pc(False)
+    assert torch.any(env.get_observations()["policy_pc"] != 0)
+
+
+def test_live_stair_edit_changes_what_the_lidar_sees():
+    env = fixed_height_env(0.05)
+    z_low = env.last_scan.points_world[0, env.last_scan.hit[0], 2].max()
+    geom = make_stairs(env.cfg.stairs, "stair-ascend", 0.20, env.rng)
+    env.set_tiles(np.array([0]), [(geom, "x")])
+    env.step(torch.zeros(1, 12))
+    z_high = env.last_scan.points_world[0, env.last_scan.hit[0], 2].max()
+    assert z_high > z_low + 0.1
+
+
+# --- sensors -------------------------------------------------------------------------------------------
+
+
+def _march(geom, origin, direction, max_range, step=1e-4):
+    """Reference ray-terrain intersection by marching the closed-form height function."""
+    t = np.arange(0, max_range, step)
+    p = origin + t[:, None] * direction
+    below = p[:, 2] <= height_at(geom, p[:, 0], p[:, 1])
+    return p[np.argmax(below)] if below.any() else None
+
+
+def test_lidar_hits_land_where_a_hand_computed_ray_meets_the_stairs():
+    env = fixed_height_env(0.15)
+    scan, geom = env.last_scan, env.tiles[0]
+    on_steps = 0
+    for r in range(0, lidar.ray_pattern(env.cfg.lidar).shape[0], 7):
+        expected = _march(geom, scan.origin_world[0], scan.dirs_world[0, r], env.cfg.lidar.max_range_m)
+        if expected is None:
+            assert not scan.hit[0, r]
+            continue
+        assert scan.hit[0, r]
+        np.testing.assert_allclose(scan.points_world[0, r], expected, atol=2e-3)
+        on_steps += expected[2] > 0.01
+    assert on_steps >= 2  # some of the checked rays really land on the steps
+
+
+def test_cloud_is_in_the_base_frame_and_misses_report_max_range():
+    env = small_env(1, task="flat", difficulty="flat")
+    scan = env.last_scan
+    s_rot = env.last_sensor_rot[0]
+    # A ray pointing far above the horizon must miss and report max range.
+    up = np.array([[0.0, 0.0, 1.0]])
+    miss = lidar.finish_scan(env.cfg.lidar, scan.origin_world[:1], up[None], np.array([[-1.0]]),
+                             env._qpos[:1, 0:3], quat_to_mat(env._qpos[:1, 3:7]))
+    assert not miss.hit[0, 0] and np.isclose(miss.dist_m[0, 0], env.cfg.lidar.max_range_m)
+    base = env._qpos[0, 0:3]
+    rot = quat_to_mat(env._qpos[0, 3:7])
+    back = base + scan.points_base[0] @ rot.T
+    np.testing.assert_allclose(back, scan.points_world[0], atol=1e-9)
+    assert s_rot.shape == (3, 3)
+
+
+def test_blind_region_grows_when_the_robot_pitches_nose_up():
+    cfg = LidarCfg()
+    mount_pos = np.array([0.29515, 0.0, 0.16297])
+    mount_rot = rot_y(np.deg2rad(60.0))
+    xs, ys = np.meshgrid(np.linspace(0.0, 1.4, 15), np.linspace(-0.3, 0.3, 5), indexing="ij")
+    ground = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], -1)[None]
+    fractions = []
+    for pitch_deg in (0.0, -15.0, -30.0):  # negative about +y = nose up, as when climbing
+        base_rot = rot_y(np.deg2rad(pitch_deg))[None]
+        origin, srot = lidar.sensor_pose(np.array([[0.0, 0.0, 0.30]]), base_rot, mount_pos, mount_rot)
+        fractions.append(lidar.outside_fov(cfg, ground, origin, srot).mean())
+    assert fractions[0] < fractions[1] < fractions[2]
+    frustum = lidar.fov_frustum(cfg, origin[0], srot[0])
+    assert frustum.shape[1] == 3 and np.allclose(frustum[0], origin[0])
+
+
+# --- rendering -----------------------------------------------------------------------------------------
+
+
+def test_screenshot_shows_robot_steps_and_lidar_markers(tmp_path):
+    import cv2
+
+    from workbench.render import screenshot
+
+    out = tmp_path / "shot.png"
+    img = screenshot("stair-ascend", 0.15, str(out), steps=5)
+    assert out.is_file() and img.shape == (720, 960, 3)
+    read = cv2.imread(str(out))[..., ::-1]
+    r, g, b = (read[..., i].astype(int) for i in range(3))
+    stairs = (r > 150) & (g > 110) & (g < 190) & (b < 130) & (r - b > 60)   # tan step material
+    shell = (r > 190) & (g > 190) & (b > 190)                              # white Go2 shell
+    markers = (g > 180) & (r < 120) & (b < 140)                            # green LiDAR hits
+    assert stairs.mean() > 0.05, stairs.mean()
+    assert shell.sum() > 500, shell.sum()
+    assert markers.sum() > 300, markers.sum()

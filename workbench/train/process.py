@@ -1,0 +1,144 @@
+"""Programmatic training API for the web UI: launch a run in a subprocess, stream its events, stop it.
+
+``TrainProcess.start(...)`` spawns ``python -m workbench.cli train ... --quiet``; a reader thread parses
+the child's ``@@PROGRESS {json}`` lines into a queue of event dicts. ``stop()`` asks the child to finish
+the current iteration and checkpoint (SIGTERM, which the trainer turns into a clean stop), and kills it
+only if it does not exit in time. A child that dies with an error produces a final ``{"error": ...}``
+event carrying the tail of its stderr, so the UI can show why.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from workbench.train.run import PROGRESS_PREFIX, list_checkpoints
+
+
+@dataclass
+class TrainRequest:
+    policy: str = "baseline-e"
+    envs: int = 16
+    iterations: int = 100
+    run_dir: str | None = None
+    max_level: int = 3
+    save_every: int = 10
+    resume: str | None = None
+    sim_threads: int = 1
+
+
+def parse_progress_line(line: str) -> dict | None:
+    """The event in one stdout line of a training child, or None if it is not a progress line."""
+    if not line.startswith(PROGRESS_PREFIX):
+        return None
+    try:
+        return json.loads(line[len(PROGRESS_PREFIX):])
+    except json.JSONDecodeError:
+        return None
+
+
+class TrainProcess:
+    """One training run in a child process."""
+
+    def __init__(self, request: TrainRequest, proc: subprocess.Popen, run_dir: Path):
+        self.request, self.proc, self.run_dir = request, proc, run_dir
+        self.events: queue.Queue[dict] = queue.Queue()
+        self.history: list[dict] = []
+        self._stderr_tail: collections.deque[str] = collections.deque(maxlen=40)
+        self._threads = [threading.Thread(target=self._read_stdout, daemon=True),
+                         threading.Thread(target=self._read_stderr, daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    @classmethod
+    def start(cls, request: TrainRequest, runs_root: str | Path = "runs") -> "TrainProcess":
+        """Validate the request and spawn the child (raises ValueError on bad parameters)."""
+        if request.policy not in ("baseline-e", "baseline-a"):
+            raise ValueError(f"policy must be 'baseline-e' or 'baseline-a', got {request.policy!r}")
+        if not (2 <= request.envs <= 1024) or request.envs % 2:
+            raise ValueError(f"envs must be an even number in [2, 1024], got {request.envs}")
+        if not (1 <= request.iterations <= 100000):
+            raise ValueError(f"iterations must be in [1, 100000], got {request.iterations}")
+        run_dir = Path(request.run_dir or Path(runs_root) / f"{time.strftime('%Y%m%d-%H%M%S')}_{request.policy}")
+        cmd = [sys.executable, "-m", "workbench.cli", "train", "--policy", request.policy, "--envs", str(request.envs),
+               "--iterations", str(request.iterations), "--run-dir", str(run_dir), "--max-level",
+               str(request.max_level), "--save-every", str(request.save_every), "--sim-threads",
+               str(request.sim_threads), "--quiet"]
+        if request.resume:
+            cmd += ["--resume", request.resume]
+        env = dict(os.environ, PYTHONUNBUFFERED="1", GIT_PYTHON_REFRESH="quiet")
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                                start_new_session=True)
+        return cls(request, proc, run_dir)
+
+    def _read_stdout(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            event = parse_progress_line(line.rstrip("\n"))
+            if event is not None:
+                self.history.append(event)
+                self.events.put(event)
+        code = self.proc.wait()
+        for t in self._threads[1:]:
+            t.join(timeout=2.0)
+        if code != 0 and not any(e.get("done") for e in self.history):
+            tail = "".join(self._stderr_tail).strip().splitlines()
+            msg = tail[-1] if tail else f"exit code {code}"
+            self.events.put({"error": msg, "exit_code": code, "stderr_tail": "\n".join(tail[-15:])})
+        self.events.put({"exited": True, "exit_code": code})
+
+    def _read_stderr(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self._stderr_tail.append(line)
+
+    def poll_events(self) -> list[dict]:
+        """All events received since the last call (non-blocking)."""
+        out = []
+        while True:
+            try:
+                out.append(self.events.get_nowait())
+            except queue.Empty:
+                return out
+
+    @property
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 60.0) -> int | None:
+        """Ask for a clean stop (checkpoint written), then kill if it takes longer than ``timeout_s``."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        return self.proc.returncode
+
+    def checkpoints(self) -> list[Path]:
+        return list_checkpoints(self.run_dir)
+
+
+def find_checkpoints(*roots: str | Path) -> list[Path]:
+    """Every checkpoint under the given folders (shipped ``checkpoints/`` and ``runs/``), newest run last."""
+    found: list[Path] = []
+    for root in roots:
+        root = Path(root)
+        if not root.is_dir():
+            continue
+        for cfg in sorted(root.rglob("config.json")):
+            found.extend(list_checkpoints(cfg.parent))
+    return found
