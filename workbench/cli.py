@@ -69,8 +69,10 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 def _run_bench(a: argparse.Namespace) -> int:
     from workbench import bench
 
-    return {"sim": bench.bench_sim, "train": bench.bench_train, "serve": bench.bench_serve,
-            "eval": bench.bench_eval}[a.what](quick=a.quick)
+    fn = getattr(bench, f"bench_{a.what}", None)
+    if fn is None:
+        raise RuntimeError(f"benchmark {a.what!r} is not available in this build")
+    return fn(quick=a.quick)
 
 
 def _add_eval(sub: argparse._SubParsersAction) -> None:

@@ -50,14 +50,14 @@ def sensor_pose(
     base_pos: np.ndarray, base_rot: np.ndarray, site_pos_local: np.ndarray, site_rot_local: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """World pose of a base-mounted sensor: ((N, 3), (N, 3, 3))."""
-    pos = base_pos + np.einsum("nij,j->ni", base_rot, site_pos_local)
+    pos = base_pos + base_rot @ site_pos_local
     rot = base_rot @ site_rot_local
     return pos, rot
 
 
 def to_base_frame(points_world: np.ndarray, base_pos: np.ndarray, base_rot: np.ndarray) -> np.ndarray:
     """(N, P, 3) world points -> base frame."""
-    return np.einsum("nji,npj->npi", base_rot, points_world - base_pos[:, None, :])
+    return np.matmul(points_world - base_pos[:, None, :], base_rot)  # p_b = R^T p_w, row-vector form
 
 
 def finish_scan(
@@ -74,7 +74,7 @@ def finish_scan(
 def cast(batch, cfg: LidarCfg, pattern: np.ndarray, origin: np.ndarray, rot: np.ndarray,
          base_pos: np.ndarray, base_rot: np.ndarray) -> LidarScan:
     """Cast the pattern from every env's sensor pose in one C call (threads of the batch)."""
-    dirs = np.einsum("nij,rj->nri", rot, pattern)
+    dirs = np.matmul(pattern[None], rot.transpose(0, 2, 1))
     pnt = np.broadcast_to(origin[:, None, :], dirs.shape)
     dist, _ = batch.ray(pnt, dirs, geomgroup=TERRAIN_GEOMGROUP)
     return finish_scan(cfg, origin, dirs, dist, base_pos, base_rot)
@@ -131,7 +131,7 @@ def outside_fov(cfg: LidarCfg, points_world: np.ndarray, origin: np.ndarray, rot
 
     Occlusion by nearer terrain is not counted here; the LiDAR scan itself shows it.
     """
-    rel = np.einsum("nji,npj->npi", rot, points_world - origin[:, None, :])
+    rel = np.matmul(points_world - origin[:, None, :], rot)
     dist = np.linalg.norm(rel, axis=-1)
     az = np.arctan2(rel[..., 1], rel[..., 0])
     el = np.arcsin(np.clip(rel[..., 2] / np.maximum(dist, 1e-9), -1.0, 1.0))

@@ -199,7 +199,7 @@ class Go2StairsEnv(VecEnv):
         base_pos = qpos[:, 0:3].copy()
         quat = qpos[:, 3:7] / np.maximum(np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True), 1e-9)
         rot = quat_to_mat(quat)
-        lin_vel_b = np.einsum("nji,nj->ni", rot, qvel[:, 0:3])
+        lin_vel_b = np.matmul(qvel[:, None, 0:3], rot)[:, 0]
         ang_vel_b = qvel[:, 3:6].copy()
         gravity_b = -rot[:, 2, :]
         joint_vel = qvel[:, 6:].copy()
@@ -360,7 +360,7 @@ class Go2StairsEnv(VecEnv):
         policy_pc = np.where(self.use_lidar[:, None], cloud, reference)
         if self.mask_pc:
             policy_pc = np.zeros_like(policy_pc)
-        lin_vel = np.einsum("nji,nj->ni", rot, qvel[:, 0:3])
+        lin_vel = np.matmul(qvel[:, None, 0:3], rot)[:, 0]
         contacts = (self._sensordata[:, self.idx.foot_found_adr] > 0).astype(np.float64)
         critic = np.concatenate([proprio, lin_vel, reference, contacts], axis=1)
         groups = {"proprio": proprio, "pointcloud": cloud, "reference": reference, "policy_pc": policy_pc,
