@@ -50,19 +50,28 @@ class PcBlendCurriculum:
 
 @dataclass
 class CommandCurriculum:
-    """Widen the forward-speed range by ``step`` when mean velocity tracking exceeds ``good_fraction``."""
+    """Widen the forward-speed range by ``step`` when mean velocity tracking exceeds ``good_fraction``.
+
+    At most once per ``interval`` updates (about one episode length of iterations), so that the policy
+    has met the widened range before it is judged again.
+    """
 
     vx_min: float = 0.3
     vx_max: float = 0.7
     vx_limit: float = 1.0
     step: float = 0.1
     good_fraction: float = 0.8
+    interval: int = 40
+    since_change: int = 0
 
     def update(self, tracking_fraction: float | None) -> tuple[float, float]:
         """``tracking_fraction``: episode-mean tracking reward / its maximum (0..1)."""
-        if tracking_fraction is not None and tracking_fraction > self.good_fraction:
+        self.since_change += 1
+        if (tracking_fraction is not None and tracking_fraction > self.good_fraction
+                and self.since_change >= self.interval):
             self.vx_min = max(0.0, self.vx_min - self.step)
             self.vx_max = min(self.vx_limit, self.vx_max + self.step)
+            self.since_change = 0
         return self.vx_min, self.vx_max
 
     def state_dict(self) -> dict:
@@ -70,7 +79,7 @@ class CommandCurriculum:
 
     def load_state_dict(self, d: dict) -> None:
         for k, v in d.items():
-            setattr(self, k, float(v))
+            setattr(self, k, int(v) if k in ("interval", "since_change") else float(v))
 
 
 def level_height(levels: tuple[str, ...], level: int, u: float) -> tuple[str, float]:
