@@ -170,13 +170,19 @@ class PPOWithAux(PPO):
 
     # ------------------------------------------------------------------------------------------ PC features
     def alignment_loss(self, obs: TensorDict, masks: torch.Tensor | None = None) -> torch.Tensor:
-        """``MSE(z_pc(lidar), z_pc(reference).detach())`` over the valid (unpadded) samples of a batch."""
+        """Normalised ``MSE(z_pc(lidar), z_pc(reference).detach())`` over the valid (unpadded) samples of a batch.
+
+        The squared error is divided by the variance of the reference features in the batch, so the loss is
+        scale-free (about 1 for unrelated features, 0 for identical ones) and its pull on the encoder does not
+        vanish when the features are small.
+        """
         lidar, reference = obs[self.lidar_group], obs[self.reference_group]
         if masks is not None:
             lidar, reference = lidar[masks], reference[masks]
         with torch.no_grad():
             z_ref = self._raw_actor.encode_pc(reference)
-        return F.mse_loss(self._raw_actor.encode_pc(lidar), z_ref)
+            scale = z_ref.var(dim=0, unbiased=False).mean().clamp_min(1e-6)
+        return F.mse_loss(self._raw_actor.encode_pc(lidar), z_ref) / scale
 
     @torch.no_grad()
     def measure_pc_similarity(self, obs: TensorDict | None = None, centered: bool = False) -> float | None:

@@ -1,0 +1,309 @@
+"""The one object web panels talk to: a command queue into the simulation thread and a read-only snapshot out.
+
+Threads:
+  * viser runs GUI callbacks on a thread pool. A callback only calls ``bridge.submit(SomeCommand(...))``.
+  * The simulation thread (``workbench.server.sim_loop.SimLoop``) owns the env and the policy. Between two
+    control steps it drains the queue, applies each command, then publishes a new ``Snapshot`` (numpy
+    copies, never views of MuJoCo buffers).
+  * The UI thread (``workbench.server.app``) reads ``bridge.snapshot()`` and pushes scene / GUI updates,
+    and shows the notifications the simulation thread posted with ``bridge.notify``.
+
+No panel touches MuJoCo data: everything it needs is in the snapshot.
+"""
+
+from __future__ import annotations
+
+import collections
+import queue
+import threading
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from workbench.terrain.stairs import StairGeometry
+
+# --- commands (GUI -> simulation thread) -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Command:
+    """Base class. ``client_id`` (if known) lets a failure notification go to the browser tab that asked."""
+
+    client_id: int | None = field(default=None, kw_only=True)
+
+
+@dataclass(frozen=True)
+class SetStairs(Command):
+    """Rebuild the live tile. Heights/lengths in metres; ``reset`` restarts the episode on the new tile."""
+
+    task: str
+    step_height_m: float
+    tread_m: float
+    num_steps: int
+    group: str = "custom"
+    reset: bool = False
+
+
+@dataclass(frozen=True)
+class SetMask(Command):
+    """Zero (True) or restore (False) the point cloud at the policy input, from the next step on."""
+
+    masked: bool
+
+
+@dataclass(frozen=True)
+class LoadCheckpoint(Command):
+    """Swap the policy; ``path=None`` loads the untrained fallback of ``kind``."""
+
+    path: str | None
+    kind: str = "baseline-e"
+
+
+@dataclass(frozen=True)
+class Pause(Command):
+    paused: bool
+
+
+@dataclass(frozen=True)
+class Step(Command):
+    """Advance ``n`` control steps (meant for when paused)."""
+
+    n: int = 1
+
+
+@dataclass(frozen=True)
+class Reset(Command):
+    """Start a new episode on the current tile (zeroes the recurrent state)."""
+
+
+@dataclass(frozen=True)
+class SetSpeed(Command):
+    """Simulated seconds per wall-clock second (1.0 = real time)."""
+
+    speed: float
+
+
+@dataclass(frozen=True)
+class SetCommand(Command):
+    """Forward speed command (m/s) for this and the following episodes."""
+
+    vx_mps: float
+
+
+@dataclass(frozen=True)
+class StartTraining(Command):
+    policy: str = "baseline-e"
+    envs: int = 16
+    iterations: int = 100
+    max_level: int = 3
+
+
+@dataclass(frozen=True)
+class StopTraining(Command):
+    pass
+
+
+@dataclass(frozen=True)
+class RunEvaluation(Command):
+    """Evaluate the loaded policy on ``task`` in a background thread (a copy of the policy)."""
+
+    task: str = "stair-ascend"
+    episodes: int = 40
+    envs: int = 8
+    masked: bool = False
+
+
+@dataclass(frozen=True)
+class RenderFrame(Command):
+    """MuJoCo offscreen render of the current state (needs an OpenGL backend, e.g. ``MUJOCO_GL=osmesa``)."""
+
+    width: int = 640
+    height: int = 480
+
+
+# --- snapshot (simulation thread -> UI) --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    """The paper's criteria evaluated on the running episode (as if it ended now), §III-B."""
+
+    steps: int
+    time_s: float
+    task: str
+    progress_m: float
+    progress_ok: bool
+    delta_z_m: float
+    h_target_m: float
+    height_ok: bool
+    stumble_steps: int
+    fell: bool
+    success_if_ended: bool
+    """(time_out or reached_tile_edge) would be required too; this flags the progress and height parts."""
+
+
+@dataclass(frozen=True)
+class PolicyInfo:
+    label: str
+    kind: str
+    path: str | None
+    untrained: bool
+    recurrent: bool
+    version: int
+    pca_source: str
+    """'file' (hidden_pca.npz beside the checkpoint), 'online' (fitted on recent states) or 'none'."""
+    probes: tuple[str, ...]
+    """Probe targets read from probes.npz beside the checkpoint (empty if none)."""
+
+
+@dataclass(frozen=True)
+class TrainingStatus:
+    running: bool = False
+    run_dir: str | None = None
+    request: dict | None = None
+    iteration: int = 0
+    total_iterations: int = 0
+    history: tuple[dict, ...] = ()
+    error: str | None = None
+    done_checkpoint: str | None = None
+    version: int = 0
+
+
+@dataclass(frozen=True)
+class EvalStatus:
+    running: bool = False
+    task: str | None = None
+    markdown: str | None = None
+    error: str | None = None
+    version: int = 0
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything the panels draw, for one published frame. Arrays are private copies; world frame, metres."""
+
+    frame: int
+    sim_time_s: float
+    paused: bool
+    speed: float
+    command_vx_mps: float
+    body_names: tuple[str, ...]
+    body_pos: np.ndarray          # (B, 3)
+    body_quat: np.ndarray         # (B, 4) wxyz
+    base_pos: np.ndarray          # (3,)
+    tile: StairGeometry
+    tile_group: str
+    tile_version: int
+    lidar_origin: np.ndarray      # (3,)
+    lidar_points: np.ndarray      # (R, 3)
+    lidar_hit: np.ndarray         # (R,) bool
+    reference_points: np.ndarray  # (P, 3)
+    reference_blind: np.ndarray   # (P,) bool: outside the LiDAR's field of view
+    masked: bool
+    policy_pc_abs_max: float
+    """max |policy_pc| of the observation the policy sees next: 0 while masked."""
+    policy: PolicyInfo
+    episode: EpisodeMetrics
+    last_outcome: dict | None
+    episodes_done: int
+    successes: int
+    trail_steps: np.ndarray       # (T,) global step index of each trail entry
+    trail_xy: np.ndarray          # (T, 2) hidden state projected on 2 principal components
+    trail_masked: np.ndarray      # (T,) bool
+    vel_est: np.ndarray           # (T, 3) auxiliary decoder's base-velocity estimate (NaN: Baseline A)
+    vel_true: np.ndarray          # (T, 3) true base velocity (base frame)
+    probe_pred: np.ndarray        # (T,) predicted next-step height (NaN without probes)
+    probe_true: np.ndarray        # (T,) true next-step height
+    mask_events: tuple[tuple[int, bool], ...]
+    """(step, masked) each time the mask checkbox changed."""
+    training: TrainingStatus
+    evaluation: EvalStatus
+    sim_steps_per_s: float
+    """Measured control steps per wall second over the last second."""
+    sim_step_ms: float
+    """Mean wall time of one control step (policy + physics + sensors), ms."""
+
+
+@dataclass(frozen=True)
+class Notification:
+    title: str
+    body: str
+    color: str | None = None
+    client_id: int | None = None
+
+
+@dataclass
+class View:
+    """A panel's periodic update: the UI thread calls ``update(snapshot)`` at most ``hz`` times a second."""
+
+    update: Callable[[Snapshot], None]
+    hz: float = 5.0
+    name: str = ""
+    last_s: float = field(default=-1e9, init=False)
+
+
+class Bridge:
+    """Command queue in, snapshot out, notifications sideways. Thread-safe."""
+
+    def __init__(self, checkpoint_roots: tuple[Path, ...] = (), runs_root: Path | None = None):
+        self._queue: queue.Queue[tuple[Command, Future]] = queue.Queue()
+        self._lock = threading.Lock()
+        self._snapshot: Snapshot | None = None
+        self._published = threading.Condition(self._lock)
+        self._notes: collections.deque[Notification] = collections.deque(maxlen=50)
+        self.checkpoint_roots = tuple(Path(p) for p in checkpoint_roots)
+        self.runs_root = Path(runs_root) if runs_root is not None else None
+        self.views: list[View] = []
+        self.static: dict[str, Any] = {}
+        """Facts fixed at start-up that panels need to build their GUI (set by the simulation loop)."""
+
+    # GUI side -------------------------------------------------------------------------------------------
+    def submit(self, command: Command) -> Future:
+        """Queue a command for the simulation thread; the future resolves once it has been applied."""
+        fut: Future = Future()
+        self._queue.put((command, fut))
+        return fut
+
+    def snapshot(self) -> Snapshot | None:
+        """The latest published snapshot (None before the first step)."""
+        with self._lock:
+            return self._snapshot
+
+    def wait_frame(self, after: int, timeout_s: float = 5.0) -> Snapshot | None:
+        """Block until a snapshot with ``frame > after`` is published (or the timeout)."""
+        with self._published:
+            self._published.wait_for(lambda: self._snapshot is not None and self._snapshot.frame > after, timeout_s)
+            return self._snapshot
+
+    def add_view(self, update: Callable[[Snapshot], None], hz: float = 5.0, name: str = "") -> View:
+        view = View(update, hz, name)
+        self.views.append(view)
+        return view
+
+    def pop_notifications(self) -> list[Notification]:
+        with self._lock:
+            out = list(self._notes)
+            self._notes.clear()
+            return out
+
+    # simulation side ------------------------------------------------------------------------------------
+    def drain(self) -> list[tuple[Command, Future]]:
+        """All queued commands, oldest first (non-blocking)."""
+        out = []
+        while True:
+            try:
+                out.append(self._queue.get_nowait())
+            except queue.Empty:
+                return out
+
+    def publish(self, snap: Snapshot) -> None:
+        with self._published:
+            self._snapshot = snap
+            self._published.notify_all()
+
+    def notify(self, title: str, body: str, color: str | None = None, client_id: int | None = None) -> None:
+        with self._lock:
+            self._notes.append(Notification(title, body, color, client_id))
