@@ -425,6 +425,7 @@ def run_protocol(
     if kind == "baseline-a" and mask_step is not None:
         notes.append("Baseline A does not read the point cloud: masking has no effect")
 
+    name = settings.setting_name or setting_name(kind, mask_step)
     sampler = QuotaSampler(schedule, n, base.stairs, settings.zone_margin_m)
     env = Go2StairsEnv(cfg, tile_sampler=sampler)
     records: dict[int, EpisodeRecord] = {}
@@ -440,7 +441,7 @@ def run_protocol(
     if settings.progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(schedule), desc=f"{settings.setting_name or kind} {settings.task}", unit="ep",
+        bar = tqdm(total=len(schedule), desc=f"{name}, {settings.task}", unit="ep",
                    file=sys.stderr, dynamic_ncols=True)
 
     def on_episode_end(ids: np.ndarray, oc: Any) -> None:
@@ -512,7 +513,7 @@ def run_protocol(
     ckpt = str(checkpoint) if checkpoint is not None else (str(getattr(policy, "path", None) or "") or None)
     sha = file_sha256(ckpt) if ckpt and Path(ckpt).is_file() else None
     return EvalResult(
-        setting=settings.setting_name or setting_name(kind, mask_step), task=settings.task, settings=settings,
+        setting=name, task=settings.task, settings=settings,
         records=[records[k] for k in sorted(records)], policy_kind=kind, checkpoint=ckpt, checkpoint_sha256=sha,
         n_envs=n, control_steps=steps, wall_s=wall, notes=notes, env_overrides=overrides,
     )

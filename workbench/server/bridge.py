@@ -99,6 +99,8 @@ class StartTraining(Command):
     envs: int = 16
     iterations: int = 100
     max_level: int = 3
+    resume: str | None = None
+    """A run folder or checkpoint to continue from."""
 
 
 @dataclass(frozen=True)

@@ -43,18 +43,28 @@ def plot_curves(events: list[dict], out: Path, title: str) -> None:
         vals = [(e.get(sub, {}) or {}).get(key) if sub else e.get(key) for e in events]
         return [float("nan") if v is None else v for v in vals]
 
+    def smooth(vals, k=15):
+        """Trailing mean over the last k iterations that had a value (episode-end metrics are sparse)."""
+        out, window = [], []
+        for v in vals:
+            if v == v:  # not NaN
+                window = (window + [v])[-k:]
+            out.append(sum(window) / len(window) if window else float("nan"))
+        return out
+
     fig, axes = plt.subplots(2, 3, figsize=(14, 7.5))
     panels = [
         ("mean episode return", [("reward", None)]),
         ("mean episode length (steps)", [("episode_length", None)]),
-        ("success / PC blend", [("success", None), ("pc_blend", None)]),
+        ("success (15-it mean) / PC blend", [("success", None), ("pc_blend", None)]),
         ("terrain level (0 flat .. 3 tiny)", [("terrain_level", None)]),
         ("PC feature similarity (centered)", [("pc_similarity", None)]),
         ("losses", [("value", "losses"), ("aux_vel", "losses"), ("pc_align", "losses")]),
     ]
     for ax, (name, keys) in zip(axes.ravel(), panels):
         for key, sub in keys:
-            ax.plot(steps, series(key, sub), label=key, lw=1.2)
+            ys = series(key, sub)
+            ax.plot(steps, smooth(ys) if key == "success" else ys, label=key, lw=1.2)
         ax.set_title(name, fontsize=10)
         ax.set_xlabel("env steps (M)")
         ax.grid(alpha=0.3)

@@ -1,0 +1,497 @@
+"""Tests for workbench.eval: intervals, aggregation, the quota schedule, real short rollouts (reproducibility,
+masking at the policy input, success criteria), probes on synthetic hidden states, writers and the CLI.
+
+Rollouts use 2-4 envs, short episodes (``episode_length_s`` of 0.3-1 s) and untrained or scripted policies.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+
+os.environ.setdefault("GIT_PYTHON_REFRESH", "quiet")
+
+import numpy as np
+import pytest
+import torch
+
+from workbench.config import DIFFICULTY_GROUPS, EnvCfg, StairsCfg
+from workbench.eval import probes as P
+from workbench.eval import tables
+from workbench.eval.protocol import (
+    FILLER,
+    EvalSettings,
+    QuotaSampler,
+    StepObserver,
+    group_cells,
+    make_schedule,
+    mask_observation,
+    quick_eval,
+    run_protocol,
+    split_quota,
+    sweep_cells,
+)
+from workbench.mdp import terminations as term
+
+torch.set_num_threads(1)
+
+
+def short_cfg(seconds: float = 1.0) -> EnvCfg:
+    cfg = EnvCfg()
+    cfg.sim.episode_length_s = seconds
+    return cfg
+
+
+class ZeroPolicy:
+    """Scripted policy: holds the default pose (action 0). Records nothing."""
+
+    kind = "scripted"
+
+    def reset(self, n_envs=None):
+        self.n = n_envs
+
+    def reset_envs(self, dones):
+        pass
+
+    def act(self, obs):
+        return torch.zeros(obs.batch_size[0], 12)
+
+
+class RecordingPolicy:
+    """Wraps a policy; keeps every ``policy_pc`` it is given and its own per-env episode step counter."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.kind = inner.kind
+        self.inputs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (policy_pc, proprio, step)
+
+    def reset(self, n_envs=None):
+        self.inner.reset(n_envs)
+        self.step = np.zeros(n_envs, dtype=np.int64)
+
+    def reset_envs(self, dones):
+        self.inner.reset_envs(dones)
+        self.step[dones.numpy().astype(bool)] = 0  # the next act() is step 0 of the new episode
+
+    def act(self, obs):
+        self.inputs.append((obs["policy_pc"].numpy().copy(), obs["proprio"].numpy().copy(), self.step.copy()))
+        out = self.inner.act(obs)
+        self.step = self.step + 1
+        return out
+
+    def hidden_state(self):
+        return self.inner.hidden_state()
+
+
+# --- intervals --------------------------------------------------------------------------------------------
+def test_wilson_interval_sanity():
+    lo, hi = tables.wilson_interval(50, 100)
+    assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
+    assert tables.wilson_interval(0, 10)[0] == 0.0 and tables.wilson_interval(0, 10)[1] > 0.2
+    assert tables.wilson_interval(10, 10)[1] == 1.0 and tables.wilson_interval(10, 10)[0] < 0.8
+    for k in range(0, 21):
+        lo, hi = tables.wilson_interval(k, 20)
+        assert 0.0 <= lo <= k / 20 <= hi <= 1.0
+    # more data -> narrower
+    w = [np.subtract(*tables.wilson_interval(n // 2, n)[::-1]) for n in (10, 100, 1000)]
+    assert w[0] > w[1] > w[2]
+    assert all(math.isnan(x) for x in tables.wilson_interval(0, 0))
+    with pytest.raises(ValueError):
+        tables.wilson_interval(5, 3)
+
+
+def test_ratio_interval():
+    r, lo, hi = tables.ratio_interval([1, 2, 3], [100, 200, 300])  # same rate in every episode: zero width
+    assert r == pytest.approx(0.01) and lo == pytest.approx(0.01) and hi == pytest.approx(0.01)
+    r, lo, hi = tables.ratio_interval([0, 10, 2, 5], [100, 100, 200, 50])
+    assert lo < r < hi and r == pytest.approx(17 / 450)
+    assert math.isnan(tables.ratio_interval([0], [0])[0])
+
+
+# --- success criteria and aggregation ---------------------------------------------------------------------
+def scripted_outcomes():
+    """(task, time_out, edge, progress_ok, dz, h_target, fell) -> expected success, per the paper's eqs. 1-3."""
+    return [
+        ("flat", True, False, False, 0.0, 0.0, False, True),           # (1): time-out alone suffices on flat
+        ("flat", False, True, False, 0.0, 0.0, False, True),
+        ("flat", False, False, True, 0.0, 0.0, True, False),           # fell
+        ("stair-ascend", True, False, True, 0.40, 0.384, False, True),  # (2)
+        ("stair-ascend", True, False, False, 0.40, 0.384, False, False),  # no progress
+        ("stair-ascend", False, True, True, 0.30, 0.384, False, False),   # not high enough
+        ("stair-ascend", False, True, True, 0.90, 0.384, True, False),    # fell
+        ("stair-descend", False, True, True, -0.40, 0.384, False, True),  # (3)
+        ("stair-descend", True, False, True, 0.40, 0.384, False, False),  # went up, not down
+        ("stair-descend", True, False, True, -0.38, 0.384, False, False),
+    ]
+
+
+def test_success_criteria_and_summary_counts():
+    rows = scripted_outcomes()
+    task = np.array([r[0] for r in rows])
+    to, edge, ok = (np.array([r[i] for r in rows]) for i in (1, 2, 3))
+    dz, ht, fell = (np.array([r[i] for r in rows]) for i in (4, 5, 6))
+    succ = term.success(task, to, edge, ok, dz, ht, fell)
+    assert succ.tolist() == [r[7] for r in rows]
+    cells = ["flat" if t == "flat" else ("tiny" if i % 2 else "hard") for i, t in enumerate(task)]
+    records = [{"cell": c, "success": bool(s), "stumble_steps": 2 * i, "steps": 100, "fell": bool(f),
+                "unstable": False} for i, (c, s, f) in enumerate(zip(cells, succ, fell))]
+    row = tables.summarize(records, "Baseline E (normal)", "stair-ascend")
+    assert sum(c.n for c in row.cells.values()) == row.n_total == len(records)
+    for g in tables.GROUPS:
+        mine = [r for r in records if r["cell"] == g]
+        assert row.cells[g].n == len(mine)
+        assert row.cells[g].successes == sum(r["success"] for r in mine)
+    assert row.cells["medium"].n == 0 and math.isnan(row.cells["medium"].success_pct)
+    assert row.stumble_pct == pytest.approx(100 * sum(2 * i for i in range(len(rows))) / (100 * len(rows)))
+    with pytest.raises(ValueError):
+        tables.summarize([{**records[0], "cell": "nope"}], "x", "stair-ascend")
+
+
+def test_markdown_layout_and_missing_row():
+    rec = [{"cell": g, "success": True, "stumble_steps": 1, "steps": 100, "fell": False, "unstable": False}
+           for g in tables.GROUPS]
+    rows = [tables.summarize(rec, "Baseline E (normal)", "stair-ascend"),
+            tables.missing_row("Baseline A", "stair-ascend", "no Baseline A checkpoint")]
+    md = tables.markdown_table(rows, "stair-ascend", with_paper=True)
+    assert "TABLE I" in md and "| Method | Flat | Tiny | Medium | Hard | Stumble (%) |" in md
+    assert "Baseline E (normal) (paper) | 100.0 | 98.4 | 100.0 | 100.0 | 0.79" in md
+    assert "n/a: no Baseline A checkpoint" in md and "Baseline A (paper) | 100.0 | 87.2" in md
+    assert "TABLE II" in tables.markdown_table(rows, "stair-descend")
+
+
+# --- schedule ---------------------------------------------------------------------------------------------
+def test_split_quota_and_schedule():
+    assert split_quota(500, 4) == (125, "")
+    q, note = split_quota(10, 4)
+    assert q * 4 in (8, 12) and "rounded" in note
+    with pytest.raises(ValueError):
+        split_quota(0, 4)
+    cells = group_cells()
+    sched = make_schedule(cells, 5, "stair-descend", StairsCfg(), seed=3)
+    assert [s.index for s in sched] == list(range(20))
+    for g in tables.GROUPS:
+        mine = [s for s in sched if s.cell == g]
+        assert len(mine) == 5
+        lo, hi = DIFFICULTY_GROUPS[g]
+        assert all(lo <= s.geom.step_height_m <= hi for s in mine)
+        assert all(s.geom.task == ("flat" if g == "flat" else "stair-descend") for s in mine)
+    again = make_schedule(cells, 5, "stair-descend", StairsCfg(), seed=3)
+    assert again == sched
+    assert make_schedule(cells, 5, "stair-descend", StairsCfg(), seed=4) != sched
+    bins = sweep_cells()
+    assert len(bins) == 23 and bins[0].height_range_m == pytest.approx((0.02, 0.03))
+    assert bins[-1].height_range_m == pytest.approx((0.24, 0.25))
+
+
+def test_quota_sampler_stops_after_schedule():
+    sched = make_schedule(group_cells(), 1, "stair-ascend", StairsCfg(), seed=0)
+    s = QuotaSampler(sched, 3, StairsCfg())
+    first = s(None, np.array([0, 1, 2]))
+    assert [c for _, c in first] == [x.cell for x in sched[:3]] and s.env_slot.tolist() == [0, 1, 2]
+    second = s(None, np.array([1, 2]))
+    assert second[0][1] == sched[3].cell and second[1][1] == FILLER
+    assert s.env_slot.tolist() == [0, 3, -1] and s.exhausted
+
+
+# --- real rollouts ----------------------------------------------------------------------------------------
+def test_rollout_quota_and_criteria_scripted_standing():
+    """Standing still (action 0) for 1 s: a time-out; success only on flat (eq. 1), stairs need progress."""
+    res = run_protocol(ZeroPolicy(), EvalSettings(task="stair-ascend", episodes=8, envs=3, seed=1), env_cfg=short_cfg(1.0))
+    assert res.counts() == {"flat": 2, "tiny": 2, "medium": 2, "hard": 2}
+    assert [r.index for r in res.records] == list(range(8))
+    row = res.summary()
+    assert sum(c.n for c in row.cells.values()) == row.n_total == 8
+    for r in res.records:
+        expected = term.success(np.array([r.tile_task]), np.array([r.time_out]), np.array([r.reached_tile_edge]),
+                                np.array([r.progress_ok]), np.array([r.delta_z_m]), np.array([r.h_target_m]),
+                                np.array([r.fell]))[0]
+        assert r.success == expected
+        assert r.tile_task == ("flat" if r.cell == "flat" else "stair-ascend")
+        lo, hi = DIFFICULTY_GROUPS[r.cell]
+        assert lo <= r.step_height_m <= hi
+        assert not r.progress_ok  # standing still
+    flat = [r for r in res.records if r.cell == "flat"]
+    assert all(r.time_out and not r.fell and r.success and r.steps == 50 for r in flat)
+    assert not any(r.success for r in res.records if r.cell != "flat")
+    assert row.cells["flat"].success_pct == 100.0 and row.cells["hard"].success_pct == 0.0
+
+
+def test_reproducible_with_seed():
+    from workbench.policy.loading import untrained_policy
+
+    torch.manual_seed(0)
+    pol = untrained_policy("baseline-e")
+    s = EvalSettings(task="stair-descend", episodes=8, envs=4, seed=7)
+    a = run_protocol(pol, s, env_cfg=short_cfg(0.6))
+    b = run_protocol(pol, s, env_cfg=short_cfg(0.6))
+    assert repr([dataclasses.astuple(r) for r in a.records]) == repr([dataclasses.astuple(r) for r in b.records])
+    assert repr(tables.long_rows([a.summary()])) == repr(tables.long_rows([b.summary()]))
+    c = run_protocol(pol, dataclasses.replace(s, seed=8), env_cfg=short_cfg(0.6))
+    assert [r.step_height_m for r in c.records] != [r.step_height_m for r in a.records]
+
+
+class StepLog(StepObserver):
+    def __init__(self):
+        self.steps = []
+
+    def after_act(self, env, obs_in, policy, ep_step, env_slot):
+        self.steps.append(ep_step.copy())
+
+
+def test_masking_zeroes_policy_input_from_step():
+    from workbench.policy.loading import untrained_policy
+
+    torch.manual_seed(0)
+    pol = RecordingPolicy(untrained_policy("baseline-e"))
+    T = 6
+    log = StepLog()
+    run_protocol(pol, EvalSettings(task="stair-ascend", episodes=8, envs=3, seed=2, mask_from_step=T),
+                 env_cfg=short_cfg(0.3), observers=[log])
+    assert len(pol.inputs) == len(log.steps) > 15
+    saw_reset = False
+    for (pc, proprio, step), proto_step in zip(pol.inputs, log.steps):
+        np.testing.assert_array_equal(step, proto_step)  # the protocol's per-env episode step is the policy's
+        saw_reset |= bool((step == 0).any() and len(pol.inputs) > 1)
+        for i in range(len(step)):
+            if step[i] >= T:
+                assert np.all(pc[i] == 0.0), f"env {i} step {step[i]}: cloud not masked"
+            else:
+                assert np.abs(pc[i]).sum() > 1.0, f"env {i} step {step[i]}: cloud masked too early"
+            assert np.abs(proprio[i]).sum() > 0.0
+    assert saw_reset and max(int(s.max()) for _, _, s in pol.inputs) >= T
+
+    pol2 = RecordingPolicy(ZeroPolicy())
+    run_protocol(pol2, EvalSettings(task="stair-ascend", episodes=4, envs=2, seed=2, mask_pc=True),
+                 env_cfg=short_cfg(0.2))
+    assert all(np.all(pc == 0.0) for pc, _, _ in pol2.inputs)
+
+
+def test_mask_observation_is_a_copy():
+    from tensordict import TensorDict
+
+    obs = TensorDict({"policy_pc": torch.ones(3, 6), "proprio": torch.ones(3, 2)}, batch_size=[3])
+    out = mask_observation(obs, np.array([False, True, False]))
+    assert out["policy_pc"][1].abs().sum() == 0 and out["policy_pc"][0].abs().sum() == 6
+    assert obs["policy_pc"].abs().sum() == 18  # original untouched
+
+
+def test_quick_eval_writers_and_blind_stats(tmp_path):
+    res = quick_eval(ZeroPolicy(), "stair-descend", episodes=4, envs=2, seed=0)
+    assert res.counts() == {g: 1 for g in tables.GROUPS}
+    md = res.to_markdown(with_paper=True)
+    assert "TABLE II" in md and "Stumble (%)" in md and "blind spots" in md
+    paths = res.write(tmp_path, "run")
+    rows = list(csv.DictReader(io.StringIO(paths["csv"].read_text())))
+    assert {r["cell"] for r in rows} == set(tables.GROUPS) | {"all"}
+    assert sum(int(r["n"]) for r in rows if r["cell"] != "all") == 4
+    data = json.loads(paths["json"].read_text())
+    assert data["seed"] == 0 and data["episodes"] == 4 and data["episodes_per_cell"] == {g: 1 for g in tables.GROUPS}
+    assert set(data["summary"]["cells"]["flat"]) >= {"ci_lo_pct", "ci_hi_pct", "success_pct", "n"}
+    assert len(data["episode_records"]) == 4
+    eps = list(csv.DictReader(io.StringIO(paths["episodes"].read_text())))
+    assert len(eps) == 4 and "blind_ahead_frac" in eps[0]
+    # Standing on the platform: the reference points ahead are measured every step.
+    assert all(0.0 <= r.blind_ahead_frac_all <= 1.0 for r in res.records)
+    bs = res.blind()
+    assert [b.cell for b in bs] == [*tables.GROUPS, "all"] and bs[-1].n == 4
+
+
+# --- probes -----------------------------------------------------------------------------------------------
+def synthetic(n_ep=40, steps=60, d=32, seed=0):
+    rng = np.random.default_rng(seed)
+    H = rng.normal(size=(n_ep * steps, d))
+    ep = np.repeat(np.arange(n_ep), steps)
+    w = rng.normal(size=d)
+    return H, ep, w, rng
+
+
+def test_ridge_recovers_planted_signal_and_fails_on_noise():
+    H, ep, w, rng = synthetic()
+    y = H @ w + 0.5 + 0.1 * rng.normal(size=len(H))
+    tr, te = P.split_by_episode(ep, 0.25, seed=0)
+    assert not set(ep[tr]) & set(ep[te])
+    alpha, scores = P.select_alpha(H[tr], y[tr], ep[tr])
+    wf, b = P.fit_ridge(H[tr], y[tr], alpha)
+    assert P.r2(y[te], P.predict(H[te], wf, b)) > 0.9
+    assert b == pytest.approx(0.5, abs=0.05)
+    noise = rng.normal(size=len(H))
+    wn, bn = P.fit_ridge(H[tr], noise[tr], 1.0)
+    assert P.r2(noise[te], P.predict(H[te], wn, bn)) < 0.05
+    assert math.isnan(P.r2(np.ones(5), np.zeros(5)))
+    W2, b2 = P.fit_ridge(H, np.stack([y, 2 * y], 1), 1e-3)  # multi-output
+    assert W2.shape == (H.shape[1], 2) and b2.shape == (2,)
+
+
+def test_logistic_and_pca():
+    H, ep, w, rng = synthetic(d=16)
+    y = (H @ w + 0.3 * rng.normal(size=len(H))) > 0.5
+    tr, te = P.split_by_episode(ep, 0.25)
+    wl, bl = P.fit_logistic(H[tr], y[tr])
+    pred = P.predict(H[te], wl, bl) > 0
+    assert P.accuracy(y[te], pred) > 0.9 and P.balanced_accuracy(y[te], pred) > 0.85
+    wn, bn = P.fit_logistic(H[tr], rng.random(tr.sum()) > 0.5)
+    assert P.balanced_accuracy(rng.random(te.sum()) > 0.5, P.predict(H[te], wn, bn) > 0) < 0.6
+    # PCA recovers a planted dominant direction
+    u = np.zeros(16)
+    u[3] = 1.0
+    X = rng.normal(size=(500, 16)) * 0.1 + rng.normal(size=(500, 1)) * 3.0 * u + 7.0
+    pca = P.fit_pca(X, 3)
+    assert pca["mean"].shape == (16,) and pca["components"].shape == (3, 16)
+    assert abs(pca["components"][0] @ u) > 0.99 and pca["explained_variance_ratio"][0] > 0.9
+    np.testing.assert_allclose(pca["components"] @ pca["components"].T, np.eye(3), atol=1e-9)
+    assert np.all(np.diff(pca["explained_variance"]) <= 0)
+    assert P.project_pca(X, pca).shape == (500, 3)
+
+
+def test_probe_analysis_and_files_on_synthetic_recordings(tmp_path):
+    from workbench.eval import probe_run as PR
+
+    rng = np.random.default_rng(1)
+
+    def fake(n_ep, steps, seed_shift):
+        ep = np.repeat(np.arange(n_ep) + seed_shift, steps)
+        step = np.tile(np.arange(1, steps + 1), n_ep)
+        height = rng.choice([0.0, 0.05, 0.1, 0.2], size=n_ep).repeat(steps)
+        dist = rng.uniform(0, 2, size=len(ep))
+        on = dist < 1.0
+        H = np.stack([height, dist, on.astype(float)], 1) @ np.eye(3, 256) + 0.01 * rng.normal(size=(len(ep), 256))
+        return {"H": H.astype(np.float32), "H_control": rng.normal(size=(len(ep), 256)).astype(np.float32),
+                "episode": ep, "step": step, "cell": np.array(["x"] * len(ep)), "next_step_height_m": height,
+                "dist_to_edge_m": dist, "on_stairs": on}
+
+    vis, msk = fake(20, 30, 0), fake(10, 30, 100)
+    msk["H"][msk["step"] >= 10] = 0.0  # knowledge lost after masking at step 10
+    rep = PR.analyse(vis, msk, mask_from_step=10, seed=0, task="stair-ascend")
+    s = rep.scores
+    assert s["next_step_height_m"]["visible"] > 0.9 and s["dist_to_edge_m"]["visible"] > 0.9
+    assert s["next_step_height_m"]["control"] < 0.2
+    assert s["on_stairs"]["visible"] > 0.9
+    assert s["dist_to_edge_m"]["masked_before"] > 0.9 and s["dist_to_edge_m"]["masked_after"] < 0.1
+    assert "Persistence" in rep.to_markdown()
+    saved = PR.save_probe_files(rep, tmp_path, None)
+    pz = np.load(saved["probes"])
+    assert pz["next_step_height_m_w"].shape == (256,) and "on_stairs_b" in pz.files
+    pca = np.load(saved["pca"])
+    assert pca["mean"].shape == (256,) and pca["components"].shape == (3, 256)
+    assert pca["explained_variance"].shape == (3,)
+    paths = PR.write_probe_report(rep, tmp_path)
+    assert json.loads(paths["json"].read_text())["scores"]["on_stairs"]["visible"] > 0.9
+    assert paths["png"].stat().st_size > 1000
+
+
+# --- CLI ----------------------------------------------------------------------------------------------------
+def _args(**kw):
+    import argparse
+
+    base = dict(checkpoint=None, task="stair-ascend", episodes=4, envs=2, seed=0, mask_pc=False, mask_from_step=None,
+                table=False, baseline_a=None, sweep=False, probes=False, out=None, probe_episodes=8, sim_threads=1,
+                quiet=True)
+    base.update(kw)
+    return argparse.Namespace(**base)
+
+
+def make_checkpoint(run_dir, kind="baseline-e", episode_length_s=0.3):
+    from workbench.policy.loading import untrained_policy, write_config
+
+    torch.manual_seed(0)
+    pol = untrained_policy(kind)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg = short_cfg(episode_length_s)
+    write_config(run_dir, pol.cfg["train_cfg"], pol.obs_dims, kind=kind, env_cfg=dataclasses.asdict(cfg))
+    path = run_dir / "model_3.pt"
+    torch.save({"actor_state_dict": pol.actor.state_dict()}, path)
+    return path
+
+
+def test_cli_bad_input_exits_2(tmp_path, capsys):
+    from workbench.cli import main
+
+    assert main(["eval", "--checkpoint", str(tmp_path / "missing.pt")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("go2-workbench eval: error:") and "does not exist" in err and "\n" not in err
+    ck = make_checkpoint(tmp_path / "run")
+    ck.write_bytes(b"not a checkpoint")
+    assert main(["eval", "--checkpoint", str(ck), "--quiet"]) == 2
+    assert "not a readable torch checkpoint" in capsys.readouterr().err
+    assert main(["eval", "--quiet"]) == 2
+    assert "--checkpoint" in capsys.readouterr().err
+
+
+def test_cli_single_and_table(tmp_path, capsys):
+    from workbench.eval import cli as eval_cli
+
+    ck = make_checkpoint(tmp_path / "runs" / "e")
+    out = tmp_path / "out"
+    assert eval_cli.run(_args(checkpoint=str(ck.parent), episodes=6, out=str(out), mask_from_step=3)) == 0
+    cap = capsys.readouterr()
+    assert "rounded to" in cap.err and "PC masked from step 3" in cap.out
+    files = sorted(p.name for p in out.iterdir())
+    assert any(f.endswith("_episodes.csv") for f in files) and any(f.endswith(".json") for f in files)
+    data = json.loads(next(out.glob("*seed0.json")).read_text())
+    assert len(data["checkpoint_sha256"]) == 64 and data["episodes"] in (4, 8)
+
+    assert eval_cli.find_baseline_a(ck) is None
+    assert eval_cli.run(_args(checkpoint=str(ck), table=True, out=str(out))) == 0
+    md = (out / "tables_model_3_seed0.md").read_text()
+    assert "TABLE I" in md and "TABLE II" in md and "no Baseline A checkpoint" in md
+    assert "Baseline E (blind PC) (paper) | 39.2" in md
+    rows = list(csv.DictReader(io.StringIO((out / "tables_model_3_seed0.csv").read_text())))
+    assert {r["setting"] for r in rows} == set(tables.SETTINGS)
+    json.loads((out / "tables_model_3_seed0.json").read_text())
+
+    ca = make_checkpoint(tmp_path / "runs" / "a", kind="baseline-a")
+    assert eval_cli.find_baseline_a(ck) == ca
+
+
+def test_cli_probes_and_sweep(tmp_path, capsys):
+    from workbench.eval import cli as eval_cli
+
+    ck = make_checkpoint(tmp_path / "runs" / "e", episode_length_s=0.4)
+    out = tmp_path / "out"
+    assert eval_cli.run(_args(checkpoint=str(ck), probes=True, probe_episodes=8, envs=3, mask_from_step=5,
+                              out=str(out))) == 0
+    assert "Hidden-state probes" in capsys.readouterr().out
+    pz = np.load(ck.parent / "probes.npz")
+    assert pz["dist_to_edge_m_w"].shape == (256,) and str(pz["checkpoint_sha256"]).__len__() == 64
+    pca = np.load(ck.parent / "hidden_pca.npz")
+    assert pca["mean"].shape == (256,) and pca["components"].shape[1] == 256
+    assert list(out.glob("probes_*_persistence.png"))
+
+    assert eval_cli.run(_args(checkpoint=str(ck), sweep=True, episodes=23, envs=3, out=str(out))) == 0
+    rows = list(csv.DictReader(io.StringIO(next(out.glob("sweep_*.csv")).read_text())))
+    assert {r["setting"] for r in rows} == {"Baseline E (normal)", "Baseline E (blind PC)"}
+    assert len(rows) == 2 * 23 and all(int(r["n"]) == 1 for r in rows)
+    assert next(out.glob("sweep_*.png")).stat().st_size > 1000
+
+
+def test_probe_recorder_ground_truth_matches_next_step_features():
+    """HiddenRecorder's targets are next_step_features at the base x of each recorded observation."""
+    from workbench.eval.probe_run import HiddenRecorder
+    from workbench.policy.loading import untrained_policy
+    from workbench.terrain.stairs import next_step_features
+
+    class Check(HiddenRecorder):
+        def after_act(self, env, obs_in, policy, ep_step, env_slot):
+            n0 = sum(len(e) for e in self._cols["episode"])
+            super().after_act(env, obs_in, policy, ep_step, env_slot)
+            ids = np.flatnonzero((ep_step >= 1) & (env_slot >= 0) & (ep_step % self.stride == 0))
+            if len(ids):
+                got = self._cols["dist_to_edge_m"][-1]
+                for j, i in enumerate(ids):
+                    x = env.last_state.base_pos_w[i, 0]
+                    ref = next_step_features(env.tiles[i], np.array([x]), np.array([np.cos(env.heading[i])]))
+                    assert got[j] == pytest.approx(ref["dist_to_edge_m"][0])
+                assert sum(len(e) for e in self._cols["episode"]) == n0 + len(ids)
+
+    torch.manual_seed(0)
+    pol = untrained_policy("baseline-e")
+    rec = Check(stride=1)
+    run_protocol(pol, EvalSettings(task="stair-descend", episodes=4, envs=2, seed=0), env_cfg=short_cfg(0.3),
+                 observers=[rec])
+    arr = rec.arrays()
+    assert arr["H"].shape[1] == 256 and len(arr["H"]) == len(arr["episode"]) > 10
+    assert set(np.unique(arr["episode"])) <= set(range(4))

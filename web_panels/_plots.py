@@ -1,0 +1,88 @@
+"""Small plotting helpers shared by panels: uPlot configs for step-indexed series and a 2-D trail image."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import viser.uplot as up
+
+PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
+MASK_FILL = "rgba(255, 140, 0, 0.18)"
+
+
+def series(labels: tuple[str, ...], x_label: str, mask: bool = False, dashed: tuple[int, ...] = ()) -> tuple:
+    """uPlot series for (x, y1, y2, ...), plus a shaded 0/1 'masked' series on its own hidden scale."""
+    out = [up.Series(label=x_label)]
+    for i, lab in enumerate(labels):
+        s = up.Series(label=lab, stroke=PALETTE[i % len(PALETTE)], width=1.5)
+        if i in dashed:
+            s["dash"] = (6.0, 4.0)
+        out.append(s)
+    if mask:
+        out.append(up.Series(label="masked", stroke="rgba(255,140,0,0.8)", fill=MASK_FILL, width=1.0,
+                             scale="mask"))
+    return tuple(out)
+
+
+def scales(mask: bool = False) -> dict:
+    sc: dict = {"x": up.Scale(time=False)}
+    if mask:
+        sc["mask"] = up.Scale(auto=False, range=(0.0, 1.0))
+    return sc
+
+
+def axes(mask: bool = False) -> tuple:
+    ax = [up.Axis(), up.Axis()]
+    if mask:
+        ax.append(up.Axis(scale="mask", show=False))
+    return tuple(ax)
+
+
+def finite(a: np.ndarray) -> np.ndarray:
+    """uPlot auto-ranging breaks on NaN: hold the last finite value (0 before the first)."""
+    a = np.asarray(a, dtype=np.float64).copy()
+    bad = ~np.isfinite(a)
+    if bad.all():
+        return np.zeros_like(a)
+    if bad.any():
+        idx = np.where(~bad, np.arange(len(a)), 0)
+        np.maximum.accumulate(idx, out=idx)
+        a = a[idx]
+        a[: np.argmax(~bad)] = a[np.argmax(~bad)]
+    return a
+
+
+def trail_image(xy: np.ndarray, masked: np.ndarray, events: np.ndarray, size: tuple[int, int] = (320, 240),
+                title: str = "") -> np.ndarray:
+    """RGB image of a 2-D trail: grey line, points blue (cloud fed) / orange (masked), rings where the mask
+    changed (``events`` (T,) bool), the latest point large. Axes scale to the trail with a margin."""
+    w, h = size
+    img = np.full((h, w, 3), 250, np.uint8)
+    pad = 18
+    cv2.rectangle(img, (pad - 4, pad - 4), (w - pad + 4, h - pad + 4), (215, 215, 215), 1)
+    if title:
+        cv2.putText(img, title, (pad, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (60, 60, 60), 1, cv2.LINE_AA)
+    ok = np.isfinite(xy).all(axis=1) if len(xy) else np.zeros(0, bool)
+    if ok.sum() < 2:
+        cv2.putText(img, "collecting hidden states...", (pad + 10, h // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    (120, 120, 120), 1, cv2.LINE_AA)
+        return img
+    xy, masked, events = xy[ok], masked[ok], events[ok]
+    lo, hi = xy.min(0), xy.max(0)
+    span = np.maximum(hi - lo, 1e-6)
+    lo, span = lo - 0.08 * span, span * 1.16
+    px = np.empty((len(xy), 2), np.int32)
+    px[:, 0] = (pad + (xy[:, 0] - lo[0]) / span[0] * (w - 2 * pad)).astype(np.int32)
+    px[:, 1] = (h - pad - (xy[:, 1] - lo[1]) / span[1] * (h - 2 * pad)).astype(np.int32)
+    cv2.polylines(img, [px.reshape(-1, 1, 2)], False, (190, 190, 190), 1, cv2.LINE_AA)
+    blue, orange = (31, 119, 180), (255, 127, 14)
+    for p, m in zip(px, masked):
+        cv2.circle(img, (int(p[0]), int(p[1])), 2, orange if m else blue, -1, cv2.LINE_AA)
+    for p in px[events]:
+        cv2.circle(img, (int(p[0]), int(p[1])), 7, (200, 30, 30), 2, cv2.LINE_AA)
+    last = px[-1]
+    cv2.circle(img, (int(last[0]), int(last[1])), 6, orange if masked[-1] else blue, -1, cv2.LINE_AA)
+    cv2.circle(img, (int(last[0]), int(last[1])), 6, (20, 20, 20), 1, cv2.LINE_AA)
+    cv2.putText(img, "PC1", (w - pad - 24, h - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (90, 90, 90), 1, cv2.LINE_AA)
+    cv2.putText(img, "PC2", (2, pad + 8), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (90, 90, 90), 1, cv2.LINE_AA)
+    return img

@@ -1,0 +1,88 @@
+"""Checkpoints panel: a dropdown of the checkpoints in ``checkpoints/`` and in training run folders (rescanned
+every few seconds, so a running training's checkpoints appear), plus untrained fallbacks. Picking one sends
+``LoadCheckpoint``; a bad file comes back as a notification and the dropdown returns to the running policy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import viser
+
+from workbench.server import catalog
+from workbench.server.bridge import Bridge, LoadCheckpoint, Snapshot
+
+UNTRAINED = {"untrained baseline-e (random weights)": "baseline-e", "untrained baseline-a (random weights)": "baseline-a"}
+
+
+class CheckpointsPanel:
+    def __init__(self, server: viser.ViserServer, bridge: Bridge):
+        self.bridge = bridge
+        self.paths: dict[str, Path | None] = {}
+        snap = bridge.snapshot()
+        options = self._scan(snap)
+        gui = server.gui
+        self.dropdown = gui.add_dropdown("Checkpoint", options=options, initial_value=snap.policy.label,
+                                         hint="Shipped checkpoints and training runs; loading keeps the server up.")
+        self.info = gui.add_markdown("")
+        self._pending = None
+        self._shown_version = -1
+
+        @self.dropdown.on_update
+        def _(event: viser.GuiEvent) -> None:
+            label = self.dropdown.value
+            current = bridge.snapshot().policy.label
+            if label == current or label not in self.paths:
+                return
+            path = self.paths[label]
+            kind = UNTRAINED.get(label, "baseline-e")
+            self._pending = bridge.submit(LoadCheckpoint(None if path is None else str(path), kind=kind,
+                                                         client_id=event.client_id))
+
+        bridge.add_view(self.update, hz=4.0, name="checkpoints")
+        bridge.add_view(self.rescan, hz=0.5, name="checkpoints-scan")
+
+    def _scan(self, snap: Snapshot) -> list[str]:
+        found = catalog.scan(self.bridge.checkpoint_roots)
+        paths: dict[str, Path | None] = {catalog.label_of(p): p for p in found}
+        for label in UNTRAINED:
+            paths[label] = None
+        if snap.policy.label not in paths:  # e.g. a --checkpoint outside the scanned folders
+            paths[snap.policy.label] = Path(snap.policy.path) if snap.policy.path else None
+        self.paths = paths
+        return list(paths)
+
+    def rescan(self, snap: Snapshot) -> None:
+        options = self._scan(snap)
+        if tuple(options) != tuple(self.dropdown.options):
+            self.dropdown.options = options
+
+    def update(self, snap: Snapshot) -> None:
+        pending = self._pending
+        if pending is not None and pending.done():
+            self._pending = None
+            if self.dropdown.value != snap.policy.label:  # refused: show what is really running
+                self.dropdown.value = snap.policy.label
+        if snap.policy.version != self._shown_version:
+            self._shown_version = snap.policy.version
+            p = snap.policy
+            if self.dropdown.value != p.label and self._pending is None:
+                if p.label not in self.dropdown.options:
+                    self.rescan(snap)
+                self.dropdown.value = p.label
+            lines = [f"Running: **{p.kind}** {'(recurrent)' if p.recurrent else '(MLP)'}", f"`{p.label}`"]
+            if p.untrained:
+                lines.insert(0, "⚠️ **Untrained policy** (random weights): no shipped checkpoint was found. "
+                                "Train one in the *Train* tab or pass `--checkpoint`.")
+            extras = []
+            if p.pca_source == "file":
+                extras.append("hidden_pca.npz")
+            if p.probes:
+                extras.append(f"probes.npz ({', '.join(p.probes)})")
+            if extras:
+                lines.append("Beside it: " + ", ".join(extras))
+            self.info.content = "  \n".join(lines)
+
+
+def build(server: viser.ViserServer, bridge: Bridge) -> CheckpointsPanel:
+    """Checkpoint picker and the running policy's description."""
+    return CheckpointsPanel(server, bridge)

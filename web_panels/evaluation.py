@@ -1,0 +1,47 @@
+"""Evaluation panel: run a short version of the paper's protocol (flat/tiny/medium/hard at 0.5 m/s) on a copy of
+the loaded policy, in the background, and show the success / stumble table."""
+
+from __future__ import annotations
+
+import viser
+
+from workbench.server.bridge import Bridge, RunEvaluation, Snapshot
+
+
+class EvaluationPanel:
+    def __init__(self, server: viser.ViserServer, bridge: Bridge):
+        gui = server.gui
+        self.task = gui.add_dropdown("Eval task", options=["stair-ascend", "stair-descend"],
+                                     initial_value="stair-ascend")
+        self.episodes = gui.add_slider("Episodes", min=8, max=200, step=4, initial_value=40,
+                                       hint="Split evenly over flat, tiny, medium and hard tiles.")
+        self.envs = gui.add_slider("Parallel envs", min=1, max=16, step=1, initial_value=8)
+        self.blind = gui.add_checkbox("Blind PC (mask the cloud)", initial_value=False)
+        self.run = gui.add_button("Run evaluation", icon=viser.Icon.CHART_BAR)
+        self.table = gui.add_markdown("_No evaluation yet._")
+        self._version = -1
+
+        @self.run.on_click
+        def _(event: viser.GuiEvent) -> None:
+            bridge.submit(RunEvaluation(self.task.value, int(self.episodes.value), int(self.envs.value),
+                                        bool(self.blind.value), client_id=event.client_id))
+
+        bridge.add_view(self.update, hz=2.0, name="evaluation")
+
+    def update(self, snap: Snapshot) -> None:
+        ev = snap.evaluation
+        self.run.disabled = ev.running
+        if ev.version == self._version:
+            return
+        self._version = ev.version
+        if ev.running:
+            self.table.content = f"Evaluating **{snap.policy.label}** on `{ev.task}` ... (runs beside the live view)"
+        elif ev.error:
+            self.table.content = f"**Evaluation failed:** {ev.error}"
+        elif ev.markdown:
+            self.table.content = f"`{ev.task}` — {snap.policy.label}\n\n{ev.markdown}"
+
+
+def build(server: viser.ViserServer, bridge: Bridge) -> EvaluationPanel:
+    """Quick evaluation of the loaded checkpoint."""
+    return EvaluationPanel(server, bridge)

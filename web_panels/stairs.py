@@ -1,0 +1,108 @@
+"""Stairs panel: task, difficulty preset, step height / tread / number of steps, and whether an edit restarts the
+episode. Every change sends one ``SetStairs`` with the whole parameter set; the simulation thread validates it
+(``TerrainError`` -> notification, tile unchanged, sliders put back to the live tile)."""
+
+from __future__ import annotations
+
+import viser
+
+from workbench.config import DIFFICULTY_GROUPS, TASKS
+from workbench.server.bridge import Bridge, SetStairs, Snapshot
+
+PRESETS: dict[str, float] = {"flat": 0.0, "tiny": 0.04, "medium": 0.10, "hard": 0.175}
+"""Difficulty preset -> step height (m): the middle of the paper's group ranges (§III-A)."""
+CUSTOM = "custom"
+
+
+def preset_hint() -> str:
+    return ", ".join(f"{g} {lo:.2f}-{hi:.2f} m" for g, (lo, hi) in DIFFICULTY_GROUPS.items() if hi > 0)
+
+
+class StairsPanel:
+    def __init__(self, server: viser.ViserServer, bridge: Bridge):
+        self.bridge = bridge
+        st = bridge.static
+        cfg = st["stairs_cfg"]
+        snap = bridge.snapshot()
+        tile = snap.tile
+        gui = server.gui
+        self.task = gui.add_dropdown("Task", options=list(TASKS), initial_value=tile.task,
+                                     hint="Ascend, descend or flat ground; changing it restarts the episode.")
+        self.preset = gui.add_dropdown("Difficulty preset", options=[CUSTOM] + list(PRESETS),
+                                       initial_value=snap.tile_group if snap.tile_group in PRESETS else CUSTOM,
+                                       hint=f"Sets the step height to the middle of a group: {preset_hint()}.")
+        self.height = gui.add_slider("Step height (m)", min=0.0, max=float(cfg.max_step_height_m), step=0.005,
+                                     initial_value=round(tile.step_height_m, 3))
+        self.tread = gui.add_slider("Tread depth (m)", min=0.15, max=1.0, step=0.01, initial_value=tile.tread_m)
+        self.steps = gui.add_slider("Number of steps", min=1, max=int(cfg.max_steps), step=1,
+                                    initial_value=int(tile.num_steps))
+        self.reset = gui.add_checkbox("Reset robot on change", initial_value=False,
+                                      hint="Off: the robot keeps walking while the stairs change under it.")
+        self.info = gui.add_markdown("")
+        self._syncing = False
+        self._revert = False
+        self._tile_version = snap.tile_version
+
+        def send(event: viser.GuiEvent, group: str | None = None) -> None:
+            if self._syncing:
+                return
+            g = group if group is not None else (self.preset.value if self._preset_matches() else CUSTOM)
+            fut = bridge.submit(SetStairs(self.task.value, float(self.height.value), float(self.tread.value),
+                                          int(self.steps.value), group=g, reset=bool(self.reset.value),
+                                          client_id=event.client_id))
+            fut.add_done_callback(lambda f: setattr(self, "_revert", f.exception() is not None))
+
+        @self.preset.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if self._syncing or self.preset.value == CUSTOM:
+                return
+            self._syncing = True
+            try:
+                self.height.value = PRESETS[self.preset.value]
+            finally:
+                self._syncing = False
+            send(event, self.preset.value)
+
+        @self.height.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if not self._syncing and not self._preset_matches():
+                self._set_quietly(self.preset, CUSTOM)
+            send(event)
+
+        for handle in (self.task, self.tread, self.steps):
+            handle.on_update(send)
+        bridge.add_view(self.update, hz=4.0, name="stairs")
+
+    def _preset_matches(self) -> bool:
+        p = self.preset.value
+        return p in PRESETS and abs(PRESETS[p] - float(self.height.value)) < 1e-6
+
+    def _set_quietly(self, handle, value) -> None:
+        self._syncing = True
+        try:
+            handle.value = value
+        finally:
+            self._syncing = False
+
+    def update(self, snap: Snapshot) -> None:
+        t = snap.tile
+        if self._revert:  # the last edit was refused: show the live tile again
+            self._revert = False
+            self._set_quietly(self.task, t.task)
+            self._set_quietly(self.height, round(t.step_height_m, 3))
+            self._set_quietly(self.tread, t.tread_m)
+            self._set_quietly(self.steps, int(t.num_steps))
+        if snap.tile_version != self._tile_version or not self.info.content:
+            self._tile_version = snap.tile_version
+            if t.task == "flat" or t.step_height_m <= 0:
+                text = f"Live tile: **flat** ({t.tile_length_m:.0f} × {t.tile_width_m:.0f} m)"
+            else:
+                text = (f"Live tile: **{t.task}**, {t.num_steps} × {100 * t.step_height_m:.1f} cm steps, "
+                        f"tread {100 * t.tread_m:.0f} cm, total rise **{t.total_height_m:.2f} m** "
+                        f"(H_target {0.8 * t.total_height_m:.2f} m), group `{snap.tile_group}`")
+            self.info.content = text
+
+
+def build(server: viser.ViserServer, bridge: Bridge) -> StairsPanel:
+    """Live stair editing."""
+    return StairsPanel(server, bridge)

@@ -1,0 +1,218 @@
+"""``go2-workbench eval``: the protocol for one setting, ``--table`` (the paper's three settings on both tasks),
+``--sweep`` (step-height sweep) and ``--probes`` (hidden-state probes). Files go to ``--out`` (default: ``eval/``
+beside the checkpoint); probe weights and the PCA basis go beside the checkpoint (``probes.npz``,
+``hidden_pca.npz``) for the UI. Errors in the input (missing/corrupt checkpoint, bad numbers) are reported in one
+line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from workbench.eval import tables
+
+DEFAULT_PROBE_EPISODES = 96
+DEFAULT_PROBE_MASK_STEP = 100
+
+
+def _opt(a: argparse.Namespace, name: str, default: Any) -> Any:
+    v = getattr(a, name, None)
+    return default if v is None else v
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def find_baseline_a(checkpoint: Path) -> Path | None:
+    """A Baseline A checkpoint in a sibling run folder of ``checkpoint``'s run (the most recently written)."""
+    from workbench.eval.protocol import resolve_checkpoint
+
+    root = checkpoint.resolve().parent.parent
+    found: list[tuple[float, Path]] = []
+    try:
+        dirs = [d for d in root.iterdir() if d.is_dir()]
+    except OSError:
+        return None
+    for d in dirs:
+        cfg = d / "config.json"
+        if not cfg.is_file():
+            continue
+        try:
+            kind = json.loads(cfg.read_text()).get("kind")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if kind != "baseline-a":
+            continue
+        try:
+            ck = resolve_checkpoint(d)
+        except ValueError:
+            continue
+        found.append((ck.stat().st_mtime, ck))
+    return max(found)[1] if found else None
+
+
+def run(a: argparse.Namespace) -> int:
+    """Entry point called by ``workbench.cli``; returns the exit status."""
+    from workbench.policy.loading import CheckpointError
+
+    try:
+        return _run(a)
+    except (CheckpointError, ValueError) as exc:
+        msg = " ".join(str(exc).split())
+        _say(f"go2-workbench eval: error: {msg}")
+        return 2
+
+
+def _load(path: str | Path):
+    from workbench.eval.protocol import resolve_checkpoint
+    from workbench.policy.loading import load_policy
+
+    ckpt = resolve_checkpoint(path)
+    return ckpt, load_policy(ckpt)
+
+
+def _run(a: argparse.Namespace) -> int:
+    import torch
+
+    from workbench.eval.protocol import EvalSettings, run_protocol, split_quota
+
+    torch.set_num_threads(1)
+    if not a.checkpoint:
+        raise ValueError("--checkpoint PATH is required (a model_<iteration>.pt file or its run folder)")
+    if a.envs < 1:
+        raise ValueError(f"--envs must be >= 1, got {a.envs}")
+    if a.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
+    if a.mask_from_step is not None and a.mask_from_step < 0:
+        raise ValueError(f"--mask-from-step must be >= 0, got {a.mask_from_step}")
+    ckpt, policy = _load(a.checkpoint)
+    sim_threads = int(_opt(a, "sim_threads", 1))
+    progress = not bool(getattr(a, "quiet", False))
+    out = Path(a.out) if a.out else ckpt.parent / "eval"
+    tasks = ("stair-ascend", "stair-descend") if a.table else (a.task,)
+    quota, note = split_quota(a.episodes, len(tables.GROUPS))
+    episodes = quota * len(tables.GROUPS)
+    if note and (a.table or not (a.sweep or a.probes)):
+        _say(f"note: {note}")
+
+    def settings(task: str, mask: bool = False, mask_from: int | None = None, name: str | None = None):
+        return EvalSettings(task=task, episodes=episodes, envs=a.envs, seed=a.seed, mask_pc=mask,
+                            mask_from_step=mask_from, sim_threads=sim_threads, progress=progress, setting_name=name)
+
+    def report(res) -> None:
+        _say(f"{res.setting} / {res.task}: {len(res.records)} episodes in {res.wall_s:.1f} s "
+             f"({res.episodes_per_minute:.1f} episodes/min, {res.n_envs} envs)")
+
+    baseline_a: tuple[Path, Any] | None = None
+    a_note = ""
+    if a.baseline_a:
+        pa, pol_a = _load(a.baseline_a)
+        if pol_a.kind != "baseline-a":
+            raise ValueError(f"--baseline-a '{pa}' is a {pol_a.kind} checkpoint, not Baseline A")
+        baseline_a = (pa, pol_a)
+    elif a.table:
+        found = find_baseline_a(ckpt)
+        if found is not None:
+            baseline_a = (found, _load(found)[1])
+            a_note = f"Baseline A checkpoint found at {found}"
+            _say(f"note: {a_note} (pass --baseline-a to choose another)")
+    did = False
+
+    if a.table:
+        if policy.kind != "baseline-e":
+            raise ValueError(f"--table needs a Baseline E --checkpoint (got {policy.kind}); "
+                             "give Baseline A with --baseline-a")
+        md_parts, rows_all, runs = [], [], []
+        for task in tasks:
+            rows = []
+            for name, mask in (("Baseline E (normal)", False), ("Baseline E (blind PC)", True)):
+                res = run_protocol(policy, settings(task, mask=mask, name=name), checkpoint=ckpt)
+                report(res)
+                res.write(out, f"{ckpt.stem}_{task}_{_slug(name)}_seed{a.seed}")
+                rows.append(res.summary())
+                runs.append(res)
+            if baseline_a is not None:
+                res = run_protocol(baseline_a[1], settings(task, name="Baseline A"), checkpoint=baseline_a[0])
+                report(res)
+                res.write(out, f"{baseline_a[0].stem}_{task}_baseline-a_seed{a.seed}")
+                row = res.summary()
+                if a_note:
+                    row.note = "; ".join(x for x in (row.note, a_note) if x)
+                rows.append(row)
+                runs.append(res)
+            else:
+                rows.append(tables.missing_row("Baseline A", task, "no Baseline A checkpoint given (--baseline-a "
+                                               "PATH) or found in a sibling run folder; not evaluated"))
+            footer = [f"Seed {a.seed}, {min(a.envs, episodes)} envs, fixed command 0.5 m/s; Baseline E checkpoint "
+                      f"{ckpt} (sha256 {runs[0].checkpoint_sha256})."]
+            md_parts.append(tables.markdown_table(rows, task, with_paper=True, footer=footer))
+            md_parts += [tables.blind_markdown(r.blind(), f"{task}, {r.setting}") for r in runs if r.task == task]
+            rows_all += rows
+        md = "\n".join(md_parts)
+        stem = f"tables_{ckpt.stem}_seed{a.seed}"
+        tables.write_text(out / f"{stem}.md", md)
+        tables.write_csv(out / f"{stem}.csv", tables.long_rows(rows_all, with_paper=True))
+        tables.write_json(out / f"{stem}.json", {
+            "checkpoint": str(ckpt), "checkpoint_sha256": runs[0].checkpoint_sha256 if runs else None,
+            "baseline_a": str(baseline_a[0]) if baseline_a else None, "seed": a.seed, "episodes_per_setting": episodes,
+            "envs": a.envs, "rows": [tables.summary_dict(r) for r in rows_all], "paper": tables.PAPER_TABLES,
+            "runs": [{k: v for k, v in r.to_dict().items() if k != "episode_records"} for r in runs]})
+        print(md)
+        _say(f"wrote {out / stem}.md/.csv/.json")
+        did = True
+
+    if a.sweep:
+        from workbench.eval.sweep import run_sweep, write_sweep
+
+        setups: list[tuple[Any, Path, bool, str]] = []
+        if policy.kind == "baseline-e":
+            setups += [(policy, ckpt, False, "Baseline E (normal)"), (policy, ckpt, True, "Baseline E (blind PC)")]
+        else:
+            setups.append((policy, ckpt, False, "Baseline A"))
+        if baseline_a is not None and policy.kind == "baseline-e":
+            setups.append((baseline_a[1], baseline_a[0], False, "Baseline A"))
+        for task in tasks:
+            results = []
+            for pol, path, mask, name in setups:
+                res = run_sweep(pol, EvalSettings(task=task, episodes=a.episodes, envs=a.envs, seed=a.seed,
+                                                  mask_pc=mask, sim_threads=sim_threads, progress=progress,
+                                                  setting_name=name), checkpoint=path)
+                for n_ in res.notes:
+                    _say(f"note: {n_}")
+                report(res)
+                results.append(res)
+            paths = write_sweep(results, out, f"sweep_{ckpt.stem}_{task}_seed{a.seed}")
+            _say(f"wrote {paths['csv']}, {paths['png']}")
+        did = True
+
+    if a.probes:
+        from workbench.eval.probe_run import run_probes, save_probe_files, write_probe_report
+
+        t_mask = a.mask_from_step if a.mask_from_step is not None else DEFAULT_PROBE_MASK_STEP
+        n_ep = int(_opt(a, "probe_episodes", DEFAULT_PROBE_EPISODES))
+        rep = run_probes(policy, a.task, episodes=n_ep, envs=a.envs, seed=a.seed, mask_from_step=t_mask,
+                         sim_threads=sim_threads, progress=progress)
+        saved = save_probe_files(rep, ckpt.parent, ckpt)
+        paths = write_probe_report(rep, out, f"probes_{ckpt.stem}_{a.task}_seed{a.seed}")
+        print(rep.to_markdown())
+        _say(f"wrote {saved['probes']}, {saved['pca']}, {paths['md']}, {paths['png']}")
+        did = True
+
+    if not did:
+        mask_from = None if a.mask_pc else a.mask_from_step
+        res = run_protocol(policy, settings(a.task, mask=a.mask_pc, mask_from=mask_from), checkpoint=ckpt)
+        report(res)
+        paths = res.write(out, f"{ckpt.stem}_{a.task}_{_slug(res.setting)}_seed{a.seed}")
+        print(res.to_markdown(with_paper=True))
+        _say("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0

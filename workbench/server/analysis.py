@@ -1,0 +1,163 @@
+"""Read-outs of the policy's recurrent state for the hidden-state panel: PCA projection and linear probes.
+
+Both are optional files saved beside a checkpoint by the evaluation tools:
+  * ``hidden_pca.npz``: ``mean`` (256,) and ``components`` (k, 256). Without it the basis is fitted online
+    on the recent hidden states (refitted every ``refit_every`` steps, signs kept consistent between fits
+    so the trail does not flip).
+  * ``probes.npz``: linear read-outs ``y = h @ w + b`` per target. Accepted key layouts (first match wins):
+    ``{t}_w``/``{t}_b``, ``{t}_coef``/``{t}_intercept``, ``w_{t}``/``b_{t}``, or ``targets`` (names) with
+    ``W`` (k, 256) / ``b`` (k,). The panel plots the target whose name contains ``next_step_height``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+PCA_FILE = "hidden_pca.npz"
+PROBES_FILE = "probes.npz"
+
+
+class PcaFileError(ValueError):
+    """hidden_pca.npz exists but cannot be used."""
+
+
+def load_pca(path: str | Path, dim: int) -> dict[str, np.ndarray]:
+    """``{"mean": (dim,), "components": (2, dim)}`` from a hidden_pca.npz (raises PcaFileError)."""
+    try:
+        with np.load(path) as z:
+            mean, comps = np.asarray(z["mean"], np.float64), np.asarray(z["components"], np.float64)
+    except (OSError, KeyError, ValueError) as exc:
+        raise PcaFileError(f"cannot read '{path}' (needs arrays 'mean' and 'components'): {exc}") from exc
+    if mean.shape != (dim,) or comps.ndim != 2 or comps.shape[1] != dim or len(comps) < 2:
+        raise PcaFileError(f"'{path}': mean {mean.shape} / components {comps.shape} do not fit hidden size {dim}")
+    return {"mean": mean, "components": comps[:2]}
+
+
+def fit_pca_2d(H: np.ndarray) -> dict[str, np.ndarray]:
+    """Top-2 principal axes of (n, d) states: ``{"mean": (d,), "components": (2, d)}``.
+
+    Randomised (torch.pca_lowrank, single-threaded as the server sets torch): ~3 ms for 600 x 256, where a full
+    LAPACK SVD through numpy's multi-threaded OpenBLAS took ~0.5 s on a busy 2-core machine.
+    """
+    import torch
+
+    X = torch.from_numpy(np.ascontiguousarray(H, dtype=np.float64))
+    mean = X.mean(0)
+    _, _, v = torch.pca_lowrank(X - mean, q=min(6, X.shape[1], X.shape[0]), center=False, niter=3)
+    comps = v[:, :2].T.numpy().copy()
+    signs = np.sign(comps[np.arange(2), np.argmax(np.abs(comps), axis=1)])
+    return {"mean": mean.numpy().copy(), "components": comps * np.where(signs == 0, 1.0, signs)[:, None]}
+
+
+class HiddenProjector:
+    """Projects hidden states (d,) to 2-D: a fixed basis from a file, or one fitted on recent states."""
+
+    def __init__(self, dim: int, basis: dict[str, np.ndarray] | None = None, refit_every: int = 50,
+                 window: int = 600, min_samples: int = 20):
+        self.dim = dim
+        self.fixed = basis is not None
+        self.basis = basis
+        self.refit_every, self.min_samples = refit_every, min_samples
+        self._buf = np.zeros((window, dim))
+        self._n = 0
+        self._since_fit = 0
+
+    @property
+    def source(self) -> str:
+        return "file" if self.fixed else ("online" if self.basis is not None else "fitting")
+
+    def observe(self, h: np.ndarray) -> None:
+        """Record one hidden state; refit the online basis when due."""
+        if self.fixed:
+            return
+        self._buf[self._n % len(self._buf)] = h
+        self._n += 1
+        self._since_fit += 1
+        if self._n >= self.min_samples and (self.basis is None or self._since_fit >= self.refit_every):
+            self._fit()
+
+    def _fit(self) -> None:
+        H = self._buf[: min(self._n, len(self._buf))]
+        if np.ptp(H, axis=0).max() < 1e-9:
+            return
+        new = fit_pca_2d(H)
+        if self.basis is not None:  # keep orientation: flip a component that points against its predecessor
+            dots = np.sum(new["components"] * self.basis["components"], axis=1)
+            new["components"] = new["components"] * np.where(dots < 0, -1.0, 1.0)[:, None]
+        self.basis = {"mean": new["mean"], "components": new["components"]}
+        self._since_fit = 0
+
+    def project(self, H: np.ndarray) -> np.ndarray:
+        """(T, d) -> (T, 2); NaN until a basis exists."""
+        if self.basis is None or len(H) == 0:
+            return np.full((len(H), 2), np.nan)
+        return (H - self.basis["mean"]) @ self.basis["components"].T
+
+
+def _probe_pairs(z: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarray, float]]:
+    keys = set(z)
+    out: dict[str, tuple[np.ndarray, float]] = {}
+    if {"targets", "W", "b"} <= keys:
+        names = [str(t) for t in np.asarray(z["targets"]).ravel()]
+        W, b = np.atleast_2d(z["W"]), np.atleast_1d(z["b"])
+        for i, t in enumerate(names):
+            out[t] = (np.asarray(W[i], np.float64).ravel(), float(b[i]))
+        return out
+    for wsuf, bsuf in (("_w", "_b"), ("_coef", "_intercept"), ("/w", "/b")):
+        for k in keys:
+            if k.endswith(wsuf) and k[: -len(wsuf)] + bsuf in keys:
+                t = k[: -len(wsuf)]
+                out[t] = (np.asarray(z[k], np.float64).ravel(), float(np.asarray(z[t + bsuf]).ravel()[0]))
+    for k in keys:
+        if k.startswith("w_") and "b_" + k[2:] in keys:
+            out[k[2:]] = (np.asarray(z[k], np.float64).ravel(), float(np.asarray(z["b_" + k[2:]]).ravel()[0]))
+    return out
+
+
+class Probes:
+    """Linear probes on the hidden state, read from probes.npz."""
+
+    def __init__(self, weights: dict[str, tuple[np.ndarray, float]]):
+        self.weights = weights
+
+    @classmethod
+    def load(cls, path: str | Path, dim: int) -> "Probes":
+        with np.load(path, allow_pickle=False) as z:
+            pairs = _probe_pairs({k: z[k] for k in z.files})
+        pairs = {t: wb for t, wb in pairs.items() if wb[0].shape == (dim,)}
+        if not pairs:
+            raise ValueError(f"'{path}' holds no linear probe of width {dim} in a known key layout")
+        return cls(pairs)
+
+    @property
+    def targets(self) -> tuple[str, ...]:
+        return tuple(sorted(self.weights))
+
+    def target_like(self, fragment: str) -> str | None:
+        return next((t for t in self.targets if fragment in t), None)
+
+    def predict(self, target: str, h: np.ndarray) -> float:
+        w, b = self.weights[target]
+        return float(h @ w + b)
+
+
+def read_beside(checkpoint: str | Path | None, dim: int) -> tuple[dict | None, Probes | None, list[str]]:
+    """PCA basis and probes saved beside ``checkpoint`` (each None if absent), plus problems to report."""
+    if checkpoint is None:
+        return None, None, []
+    folder = Path(checkpoint).parent
+    problems: list[str] = []
+    basis = probes = None
+    if (folder / PCA_FILE).is_file():
+        try:
+            basis = load_pca(folder / PCA_FILE, dim)
+        except PcaFileError as exc:
+            problems.append(str(exc))
+    if (folder / PROBES_FILE).is_file():
+        try:
+            probes = Probes.load(folder / PROBES_FILE, dim)
+        except (OSError, ValueError, KeyError) as exc:
+            problems.append(f"probes: {exc}")
+    return basis, probes, problems

@@ -1,0 +1,61 @@
+"""Where checkpoints live: the shipped ``checkpoints/`` folder and training run folders (``runs/``)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from workbench.train.process import find_checkpoints
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+SHIPPED_DIR = PROJECT_ROOT / "checkpoints"
+
+
+def default_roots() -> tuple[Path, ...]:
+    """Shipped checkpoints first, then the run folders of the project and of the working directory."""
+    roots = [SHIPPED_DIR, PROJECT_ROOT / "runs", Path.cwd() / "runs"]
+    out: list[Path] = []
+    for r in roots:
+        if r.resolve() not in [o.resolve() for o in out]:
+            out.append(r)
+    return tuple(out)
+
+
+def label_of(path: str | Path) -> str:
+    """A short display name for a checkpoint: relative to the project or the working directory if possible."""
+    p = Path(path).resolve()
+    for base in (PROJECT_ROOT, Path.cwd()):
+        try:
+            return str(p.relative_to(base.resolve()))
+        except ValueError:
+            continue
+    return str(p)
+
+
+def scan(roots: tuple[Path, ...]) -> list[Path]:
+    """Every checkpoint (``model_<it>.pt`` beside a ``config.json``) under ``roots``, de-duplicated, in order."""
+    seen: set[str] = set()
+    out: list[Path] = []
+    for p in find_checkpoints(*roots):
+        key = os.path.realpath(p)
+        if key not in seen:
+            seen.add(key)
+            out.append(p)
+    return out
+
+
+def _kind(ckpt: Path) -> str | None:
+    try:
+        return json.loads((ckpt.parent / "config.json").read_text()).get("kind")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def default_checkpoint(shipped: Path = SHIPPED_DIR) -> Path | None:
+    """The shipped checkpoint to run when none is given: the last Baseline E one, else the last of any kind."""
+    found = scan((shipped,))
+    if not found:
+        return None
+    e = [p for p in found if _kind(p) == "baseline-e"]
+    return (e or found)[-1]

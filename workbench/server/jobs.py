@@ -1,0 +1,122 @@
+"""Background work the workbench starts on request: a training run (child process) and a quick evaluation
+(thread with its own env and a copy of the policy). Neither touches the live simulation."""
+
+from __future__ import annotations
+
+import threading
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+from workbench.server.bridge import EvalStatus, TrainingStatus
+
+MAX_HISTORY = 5000
+
+
+class TrainingJob:
+    """At most one training run at a time; ``poll()`` folds its progress events into a ``TrainingStatus``."""
+
+    def __init__(self, runs_root: Path, notify: Callable[..., None]):
+        self.runs_root = Path(runs_root)
+        self.notify = notify
+        self.proc = None
+        self.status = TrainingStatus()
+        self._history: list[dict] = []
+
+    def start(self, policy: str, envs: int, iterations: int, max_level: int, resume: str | None = None) -> None:
+        """Spawn ``go2-workbench train`` (raises ValueError for bad parameters or while a run is active)."""
+        from workbench.train.process import TrainProcess, TrainRequest
+
+        if self.proc is not None and self.proc.running:
+            raise ValueError(f"a training run is already active ({self.proc.run_dir}); stop it first")
+        if not (0 <= int(max_level) <= 9):
+            raise ValueError(f"max_level must be in [0, 9], got {max_level}")
+        req = TrainRequest(policy=policy, envs=int(envs), iterations=int(iterations), max_level=int(max_level),
+                           resume=resume, sim_threads=1)
+        self.runs_root.mkdir(parents=True, exist_ok=True)
+        self.proc = TrainProcess.start(req, runs_root=self.runs_root)
+        self._history = []
+        self.status = TrainingStatus(running=True, run_dir=str(self.proc.run_dir), request=dict(vars(req)),
+                                     total_iterations=int(iterations), version=self.status.version + 1)
+
+    def stop(self) -> None:
+        """Ask the run to checkpoint and exit; waits in a helper thread so the caller never blocks."""
+        proc = self.proc
+        if proc is None or not proc.running:
+            raise ValueError("no training run is active")
+        threading.Thread(target=proc.stop, name="train-stop", daemon=True).start()
+
+    def poll(self) -> bool:
+        """Fold new events into the status; True if it changed."""
+        if self.proc is None:
+            return False
+        events = self.proc.poll_events()
+        if not events:
+            return False
+        s = self.status
+        error, done_ckpt, iteration = s.error, s.done_checkpoint, s.iteration
+        running = s.running
+        for e in events:
+            if "error" in e:
+                error = str(e["error"])
+                tail = e.get("stderr_tail")
+                if tail:
+                    error = f"{error}\n\n{tail}"
+                self.notify("Training run failed", str(e["error"]), "red")
+            elif e.get("done"):
+                done_ckpt = e.get("checkpoint")
+            elif e.get("exited"):
+                running = False
+            elif "iteration" in e:
+                iteration = int(e["iteration"])
+                self._history.append(e)
+        del self._history[:-MAX_HISTORY]
+        self.status = TrainingStatus(
+            running=running, run_dir=s.run_dir, request=s.request, iteration=iteration,
+            total_iterations=s.total_iterations, history=tuple(self._history), error=error,
+            done_checkpoint=done_ckpt, version=s.version + 1,
+        )
+        return True
+
+    def close(self) -> None:
+        if self.proc is not None and self.proc.running:
+            self.proc.stop(timeout_s=10.0)
+
+
+class EvalJob:
+    """One quick evaluation at a time in a daemon thread; the result lands in ``status``."""
+
+    def __init__(self, notify: Callable[..., None]):
+        self.notify = notify
+        self.status = EvalStatus()
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+
+    def start(self, policy: Any, task: str, episodes: int, envs: int, masked: bool) -> None:
+        if self._thread is not None and self._thread.is_alive():
+            raise ValueError("an evaluation is already running")
+        try:
+            from workbench.eval.protocol import quick_eval
+        except Exception as exc:  # the evaluation package may be missing or broken: say so, keep serving
+            raise ValueError(f"evaluation is not available (workbench.eval.protocol.quick_eval: {exc})") from exc
+        with self._lock:
+            self.status = EvalStatus(running=True, task=task, version=self.status.version + 1)
+
+        def run() -> None:
+            try:
+                result = quick_eval(policy, task, episodes=int(episodes), envs=int(envs), seed=0, mask_pc=bool(masked))
+                md, err = result.to_markdown(), None
+            except Exception as exc:
+                md, err = None, f"{type(exc).__name__}: {exc}"
+                traceback.print_exc()
+                self.notify("Evaluation failed", err, "red")
+            with self._lock:
+                self.status = EvalStatus(running=False, task=task, markdown=md, error=err,
+                                         version=self.status.version + 1)
+
+        self._thread = threading.Thread(target=run, name="quick-eval", daemon=True)
+        self._thread.start()
+
+    def current(self) -> EvalStatus:
+        with self._lock:
+            return self.status
