@@ -35,11 +35,11 @@ class EvaluationPanel:
             return
         self._version = ev.version
         if ev.running:
-            self.table.content = f"Evaluating **{snap.policy.label}** on `{ev.task}` ... (runs beside the live view)"
+            self.table.content = f"Evaluating **{ev.policy_label}** on `{ev.task}` ... (runs beside the live view)"
         elif ev.error:
             self.table.content = f"**Evaluation failed:** {ev.error}"
         elif ev.markdown:
-            self.table.content = f"`{ev.task}` — {snap.policy.label}\n\n{ev.markdown}"
+            self.table.content = f"`{ev.task}`, {ev.policy_label}\n\n{ev.markdown}"
 
 
 def build(server: viser.ViserServer, bridge: Bridge) -> EvaluationPanel:

@@ -1,8 +1,170 @@
-"""Speed benchmarks (``go2-workbench bench ...``): measurements, not tests."""
+"""Speed benchmarks (``go2-workbench bench sim|train|serve|eval``). Targets live here, never in tests.
+
+Every benchmark prints a table and returns 0; numbers depend on the machine and on what else runs on it,
+so each prints the load average it started under.
+"""
 
 from __future__ import annotations
 
 import os
+import resource
+import time
+
+import numpy as np
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _header(title: str) -> None:
+    print(f"== {title} ==  (loadavg {os.getloadavg()[0]:.2f}, {os.cpu_count()} CPUs)")
+
+
+def _random_targets(rng: np.random.Generator, n: int, amp: float = 0.3) -> np.ndarray:
+    from workbench.config import DEFAULT_JOINT_POS
+
+    return np.asarray(DEFAULT_JOINT_POS) + rng.uniform(-amp, amp, (n, 12))
+
+
+def bench_sim(quick: bool = False) -> int:
+    """Raw ``mj_step`` throughput vs the full env (physics + LiDAR + reference cloud + obs + rewards)."""
+    import mujoco
+    import mujoco.batch
+    import torch
+
+    from workbench.config import EnvCfg
+    from workbench.sim.env import Go2StairsEnv
+    from workbench.sim.model import compile_model
+    from workbench.terrain.stairs import make_stairs
+
+    torch.set_num_threads(1)
+    _header("bench sim")
+    rng = np.random.default_rng(0)
+    cfg = EnvCfg()
+    decim = cfg.sim.decimation
+    geom = make_stairs(cfg.stairs, "stair-ascend", 0.10, rng)
+    model, idx = compile_model(cfg, geom)
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+
+    # 1) The model alone: one MjData, mj_step in C, random joint targets every 4 physics steps.
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, key)
+    data.qpos[0] = geom.spawn_pose()[0]
+    n_ctrl = 300 if quick else 1500
+    t = time.perf_counter()
+    for i in range(n_ctrl):
+        data.ctrl[:] = _random_targets(rng, 1, 0.2)[0]
+        mujoco.mj_step(model, data, decim)
+        if i % 250 == 249:
+            mujoco.mj_resetDataKeyframe(model, data, key)
+            data.qpos[0] = geom.spawn_pose()[0]
+    raw_1 = n_ctrl * decim / (time.perf_counter() - t)
+    print(f"raw mj_step, model alone, 1 thread: {raw_1:,.0f} physics steps/s = {raw_1 / decim:,.0f} control steps/s")
+
+    rows = []
+    for n in (64, 256):
+        for threads in (1, 2):
+            reps = (5 if quick else 20) if n == 256 else (10 if quick else 40)
+            # 2) Physics ceiling of the same batch: Batch.step only.
+            b = mujoco.batch.Batch(model, nsim=n, nthread=threads, persistent=True)
+            b.reset(keyframe=key, stage=mujoco.mjtStage.mjSTAGE_NONE)
+            b.bind("qpos")[:, 0] = geom.spawn_pose()[0] + rng.uniform(-0.2, 0.2, n)
+            b.bind("qpos")[:, 1] = rng.uniform(-0.3, 0.3, n)
+            b.forward()
+            ctrl = b.bind("ctrl")
+            b.step(nstep=decim)
+            t = time.perf_counter()
+            for _ in range(reps):
+                ctrl[:] = _random_targets(rng, n, 0.25)
+                b.step(nstep=decim, stage=mujoco.mjtStage.mjSTAGE_VEL)
+            raw = n * reps / (time.perf_counter() - t)
+            del b
+            # 3) The full env on the same terrain group.
+            ecfg = EnvCfg(num_envs=n, task="stair-ascend", difficulty="tiny")
+            ecfg.sim.num_threads = threads
+            m0 = _rss_mb()
+            env = Go2StairsEnv(ecfg)
+            mem = (_rss_mb() - m0) / n
+            acts = torch.from_numpy(rng.uniform(-1, 1, (reps, n, 12)).astype(np.float32))  # targets +-0.25 rad
+            env.step(acts[0])
+            t = time.perf_counter()
+            for k in range(reps):
+                env.step(acts[k])
+            full = n * reps / (time.perf_counter() - t)
+            env.close()
+            rows.append((n, threads, raw, full, mem))
+    print(f"{'N':>5} {'thr':>4} {'physics ctrl-steps/s':>21} {'env ctrl-steps/s':>17} {'env/raw':>8} {'MB/env':>7}")
+    for n, th, raw, full, mem in rows:
+        print(f"{n:>5} {th:>4} {raw:>21,.0f} {full:>17,.0f} {full / raw:>8.2f} {mem:>7.2f}")
+    for n in (64, 256):
+        one = [r for r in rows if r[0] == n and r[1] == 1][0]
+        two = [r for r in rows if r[0] == n and r[1] == 2][0]
+        print(f"N={n}: env cost / raw physics = {one[2] / one[3]:.2f}x (1 thread), {two[2] / two[3]:.2f}x (2 threads) "
+              f"[target <= 1.3x]; 1->2 thread scaling {two[3] / one[3]:.2f}x [target >= 1.8x]")
+    print(f"peak RSS {_peak_rss_mb():.0f} MB")
+    return 0
+
+
+def bench_train(quick: bool = False) -> int:
+    """Rollout collection with Baseline E in the loop, PPO update time, end-to-end env-steps/s."""
+    import copy
+
+    import torch
+
+    from workbench.policy.configs import baseline_e_train_cfg
+    from workbench.train.run import TrainArgs, WorkbenchRunner, default_env_cfg
+    from workbench.sim.env import Go2StairsEnv
+
+    _header("bench train (Baseline E)")
+    iters = 2 if quick else 4
+    print(f"{'N':>5} {'collect steps/s':>16} {'bare env steps/s':>17} {'update s/it':>12} {'total steps/s':>14} "
+          f"{'overhead':>9}")
+    for n in (64, 128):
+        torch.set_num_threads(1)
+        ecfg = default_env_cfg(TrainArgs(envs=n, max_level=3))
+        env = Go2StairsEnv(ecfg)
+        runner = WorkbenchRunner(env, copy.deepcopy(baseline_e_train_cfg()), log_dir=None, device="cpu")
+        alg = runner.alg
+        T = runner.cfg["num_steps_per_env"]
+        obs = env.get_observations()
+        collect, update = [], []
+        for it in range(iters + 1):
+            t0 = time.perf_counter()
+            with torch.inference_mode():
+                for _ in range(T):
+                    act = alg.act(obs)
+                    obs, rew, done, extras = env.step(act)
+                    alg.process_env_step(obs, rew, done, extras)
+                alg.compute_returns(obs)
+            t1 = time.perf_counter()
+            alg.update()
+            t2 = time.perf_counter()
+            if it:  # the first iteration warms up allocators
+                collect.append(t1 - t0)
+                update.append(t2 - t1)
+        # Bare env stepping of the same number of steps, for the overhead figure.
+        acts = torch.zeros(n, 12)
+        t0 = time.perf_counter()
+        for _ in range(T):
+            env.step(acts)
+        bare = (time.perf_counter() - t0)
+        c, u = float(np.median(collect)), float(np.median(update))
+        steps = n * T
+        overhead = 1.0 - bare / (c + u)
+        print(f"{n:>5} {steps / c:>16,.0f} {steps / bare:>17,.0f} {u:>12.2f} {steps / (c + u):>14,.0f} "
+              f"{overhead:>8.0%}")
+        env.close()
+    print("overhead = share of wall time not spent stepping the env (policy inference, storage, PPO update); "
+          "target < 50 %")
+    print(f"peak RSS {_peak_rss_mb():.0f} MB")
+    return 0
 
 
 def bench_eval(quick: bool = False) -> int:
@@ -20,6 +182,7 @@ def bench_eval(quick: bool = False) -> int:
     from workbench.eval.protocol import EvalSettings, run_protocol
     from workbench.policy.loading import untrained_policy
 
+    _header("bench eval")
     torch.set_num_threads(1)
     torch.manual_seed(0)
     envs, episodes, length_s = (16, 16, 4.0) if quick else (50, 50, 20.0)

@@ -44,7 +44,7 @@ class EpisodeOutcome:
     fell: np.ndarray
     progress_m: np.ndarray      # horizontal distance from spawn
     progress_ok: np.ndarray
-    delta_z_m: np.ndarray       # base height change since spawn
+    delta_z_m: np.ndarray       # change of the terrain height under the base since spawn
     h_target_m: np.ndarray      # 80 % of the tile's stair height
     success: np.ndarray
     stumble_steps: np.ndarray   # (M,) int

@@ -178,6 +178,7 @@ class TrainingStatus:
 class EvalStatus:
     running: bool = False
     task: str | None = None
+    policy_label: str | None = None
     markdown: str | None = None
     error: str | None = None
     version: int = 0

@@ -92,7 +92,7 @@ class EvalJob:
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
 
-    def start(self, policy: Any, task: str, episodes: int, envs: int, masked: bool) -> None:
+    def start(self, policy: Any, task: str, episodes: int, envs: int, masked: bool, label: str = "") -> None:
         if self._thread is not None and self._thread.is_alive():
             raise ValueError("an evaluation is already running")
         try:
@@ -100,7 +100,7 @@ class EvalJob:
         except Exception as exc:  # the evaluation package may be missing or broken: say so, keep serving
             raise ValueError(f"evaluation is not available (workbench.eval.protocol.quick_eval: {exc})") from exc
         with self._lock:
-            self.status = EvalStatus(running=True, task=task, version=self.status.version + 1)
+            self.status = EvalStatus(running=True, task=task, policy_label=label, version=self.status.version + 1)
 
         def run() -> None:
             try:
@@ -111,7 +111,7 @@ class EvalJob:
                 traceback.print_exc()
                 self.notify("Evaluation failed", err, "red")
             with self._lock:
-                self.status = EvalStatus(running=False, task=task, markdown=md, error=err,
+                self.status = EvalStatus(running=False, task=task, policy_label=label, markdown=md, error=err,
                                          version=self.status.version + 1)
 
         self._thread = threading.Thread(target=run, name="quick-eval", daemon=True)

@@ -235,7 +235,8 @@ class SimLoop:
             self.training.stop()
             return True
         if isinstance(cmd, RunEvaluation):
-            self.evaluation.start(copy.deepcopy(self.policy), cmd.task, cmd.episodes, cmd.envs, cmd.masked)
+            self.evaluation.start(copy.deepcopy(self.policy), cmd.task, cmd.episodes, cmd.envs, cmd.masked,
+                                  self.policy_info.label)
             return True
         if isinstance(cmd, RenderFrame):
             return self.render(cmd.width, cmd.height)

@@ -56,8 +56,10 @@ class EpisodeBuffers:
     ret: np.ndarray = field(init=False)
     stumble_steps: np.ndarray = field(init=False)
     spawn_pos: np.ndarray = field(init=False)
+    spawn_ground_m: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
+        self.spawn_ground_m = np.zeros(self.n)
         self.length = np.zeros(self.n, dtype=np.int64)
         self.ret = np.zeros(self.n)
         self.stumble_steps = np.zeros(self.n, dtype=np.int64)
@@ -232,7 +234,9 @@ class Go2StairsEnv(VecEnv):
         oc = self.cfg.outcome
         pos = state.base_pos_w[ids]
         progress = np.linalg.norm(pos[:, :2] - self.ep.spawn_pos[ids, :2], axis=1)
-        dz = pos[:, 2] - self.ep.spawn_pos[ids, 2]
+        # Height progression = change of the terrain height under the base: the base's own settling from the
+        # spawn height and its bobbing while walking are not progress.
+        dz = (pos[:, 2] - state.base_height_m[ids]) - self.ep.spawn_ground_m[ids]
         h_target = oc.height_fraction * self._tile_arrays["total"][ids]
         task = self.task[ids].astype(str)
         ok = progress >= oc.progress_min_m
@@ -308,6 +312,7 @@ class Go2StairsEnv(VecEnv):
         self.ep.ret[ids] = 0.0
         self.ep.stumble_steps[ids] = 0
         self.ep.spawn_pos[ids] = pos
+        self.ep.spawn_ground_m[ids] = spawn[:, 1]
         self.last_action[ids] = 0.0
         self.last_joint_vel[ids] = 0.0
         self.air_time[ids] = 0.0
