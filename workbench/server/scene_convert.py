@@ -30,15 +30,15 @@ def primitive_mesh(gtype: int, size: np.ndarray) -> trimesh.Trimesh | None:
     """A MuJoCo primitive (sphere, capsule, ellipsoid, cylinder, box) in its geom frame; None for others."""
     t = mujoco.mjtGeom
     if gtype == t.mjGEOM_SPHERE:
-        return trimesh.creation.icosphere(subdivisions=2, radius=float(size[0]))
+        return trimesh.creation.icosphere(subdivisions=1, radius=float(size[0]))
     if gtype == t.mjGEOM_CAPSULE:
-        return trimesh.creation.capsule(height=2.0 * float(size[1]), radius=float(size[0]), count=[16, 12])
+        return trimesh.creation.capsule(height=2.0 * float(size[1]), radius=float(size[0]), count=[12, 6])
     if gtype == t.mjGEOM_ELLIPSOID:
-        m = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+        m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
         m.apply_scale(np.asarray(size[:3], dtype=np.float64))
         return m
     if gtype == t.mjGEOM_CYLINDER:
-        return trimesh.creation.cylinder(radius=float(size[0]), height=2.0 * float(size[1]), sections=24)
+        return trimesh.creation.cylinder(radius=float(size[0]), height=2.0 * float(size[1]), sections=16)
     if gtype == t.mjGEOM_BOX:
         return trimesh.creation.box(extents=2.0 * np.asarray(size[:3], dtype=np.float64))
     return None

@@ -1,0 +1,161 @@
+"""Training machinery on the real env: smoke runs, resume, curricula rules, the subprocess API, packaging."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from workbench.config import StairsCfg, TerrainCurriculumCfg
+from workbench.mdp.terminations import EpisodeOutcome
+from workbench.policy.loading import load_policy
+from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum, level_height
+from workbench.train.package import package
+from workbench.train.process import TrainProcess, TrainRequest, find_checkpoints, parse_progress_line
+from workbench.train.run import TrainArgs, Trainer, list_checkpoints
+
+torch.set_num_threads(1)
+
+
+def _args(tmp_path, policy, iterations, **kw):
+    return TrainArgs(policy=policy, envs=4, iterations=iterations, run_dir=str(tmp_path / policy), save_every=1,
+                     sim_threads=1, quiet=True, **kw)
+
+
+@pytest.mark.parametrize("policy", ["baseline-e", "baseline-a"])
+def test_smoke_train_writes_checkpoints_resumes_and_reloads(tmp_path, policy):
+    path = Trainer(_args(tmp_path, policy, 2)).train()
+    run = tmp_path / policy
+    assert path.name == "model_1.pt" and [p.name for p in list_checkpoints(run)] == ["model_0.pt", "model_1.pt"]
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["kind"] == policy and cfg["obs_dims"]["proprio"] == 45
+    events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
+    its = [e for e in events if "losses" in e]
+    assert [e["iteration"] for e in its] == [0, 1]
+    for e in its:
+        assert all(math.isfinite(v) for v in e["losses"].values())
+    if policy == "baseline-e":
+        assert "aux_vel" in its[-1]["losses"] and its[-1]["pc_similarity"] is not None
+    ck = torch.load(path, weights_only=True)
+    assert ck["infos"]["env_steps"] == 2 * 4 * 24 and "terrain" in ck["infos"]
+
+    # Resume continues the iteration counter and the curricula.
+    resumed = Trainer(TrainArgs(policy=policy, envs=4, iterations=4, resume=str(run), save_every=1, sim_threads=1,
+                                quiet=True))
+    assert resumed.runner.current_learning_iteration == 2
+    assert resumed.env_steps == 2 * 4 * 24
+    last = resumed.train()
+    assert last.name == "model_3.pt"
+    events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
+    assert [e["iteration"] for e in events if "losses" in e] == [0, 1, 2, 3]
+
+    # Loading for inference reproduces the trained actor's outputs.
+    loaded = load_policy(last)
+    assert loaded.kind == policy
+    actor = resumed.runner.alg.actor
+    actor.eval()
+    obs = resumed.env.get_observations()
+    loaded.reset(4)
+    actor.reset()
+    with torch.inference_mode():
+        for _ in range(3):
+            a_ref = actor(obs)
+            a = loaded.act(obs)
+            assert torch.allclose(a, a_ref, atol=1e-6)
+            obs, _, _, _ = resumed.env.step(a)
+
+
+def test_stop_file_stops_after_the_current_iteration_with_a_checkpoint(tmp_path):
+    trainer = Trainer(_args(tmp_path, "baseline-a", 50))
+    (trainer.run_dir / "STOP").write_text("")
+    path = trainer.train()
+    assert path.name == "model_0.pt" and path.is_file()
+    assert not (trainer.run_dir / "STOP").exists()
+
+
+def test_blend_advances_only_when_similarity_passes_the_threshold():
+    c = PcBlendCurriculum(blend=0.0, threshold=0.8, step=0.1)
+    assert c.update(0.5) == 0.0
+    assert c.update(None) == 0.0
+    assert c.update(float("nan")) == 0.0
+    assert c.update(0.85) == pytest.approx(0.1)
+    for _ in range(20):
+        c.update(0.95)
+    assert c.blend == 1.0
+    c.load_state_dict({"blend": 0.3, "threshold": 0.8, "step": 0.1})
+    assert c.update(0.1) == 0.3
+
+
+def test_command_range_widens_only_with_good_tracking_and_at_most_once_per_interval():
+    c = CommandCurriculum(vx_min=0.3, vx_max=0.7, vx_limit=1.0, step=0.1, interval=5)
+    assert c.update(0.5) == (0.3, 0.7)
+    c.update(0.9)
+    assert c.update(0.9) == (0.3, 0.7)  # improves but the interval has not passed since the last change
+    c.since_change = 5
+    assert c.update(0.9) == pytest.approx((0.2, 0.8))
+    assert c.update(0.95) == pytest.approx((0.2, 0.8))
+
+
+def _outcome(n, edge=False, fell=False, progress=1.0, success=False):
+    b = lambda v: np.full(n, v)  # noqa: E731
+    return EpisodeOutcome(task=b("stair-ascend"), group=b("tiny"), step_height_m=b(0.04), time_out=b(not edge),
+                          reached_tile_edge=b(edge), fell=b(fell), progress_m=b(progress), progress_ok=b(progress > 1.5),
+                          delta_z_m=b(0.0), h_target_m=b(0.1), success=b(success), stumble_steps=b(0), steps=b(500),
+                          unstable=b(False))
+
+
+def test_terrain_levels_move_up_on_crossing_and_down_on_short_walks():
+    cfg = TerrainCurriculumCfg(enabled=True, max_level=9, init_max_level=4)
+    tc = TerrainCurriculum(cfg, StairsCfg(), 6, np.random.default_rng(0))
+    tc.levels[:] = 4
+    ids = np.arange(3)
+    tc.update(ids, _outcome(3, edge=True, progress=7.0), commanded_m=np.full(3, 7.0))
+    assert tc.levels[:3].tolist() == [5, 5, 5]
+    tc.update(ids, _outcome(3, progress=0.5), commanded_m=np.full(3, 10.0))
+    assert tc.levels[:3].tolist() == [4, 4, 4]
+    tc.update(ids, _outcome(3, fell=True, progress=3.0), commanded_m=np.full(3, 5.0))
+    assert tc.levels[:3].tolist() == [3, 3, 3]
+    assert tc.levels[3:].tolist() == [4, 4, 4]
+    tiles = tc.sample(None, np.arange(6))
+    for (geom, group), lv in zip(tiles, tc.levels):
+        assert group == cfg.levels[lv]
+    assert level_height(cfg.levels, 0, 0.5) == ("flat", 0.0)
+    g, h = level_height(cfg.levels, 9, 0.99)
+    assert g == "hard" and 0.2 < h <= 0.25
+
+
+def test_train_process_streams_events_and_reports_a_crash(tmp_path):
+    proc = TrainProcess.start(TrainRequest(policy="baseline-a", envs=2, iterations=2, run_dir=str(tmp_path / "r"),
+                                           save_every=1, max_level=1))
+    events = []
+    deadline = time.time() + 240
+    while time.time() < deadline and not any(e.get("exited") for e in events):
+        events += proc.poll_events()
+        time.sleep(0.2)
+    its = [e["iteration"] for e in events if "losses" in e]
+    assert its == [0, 1] and any(e.get("done") for e in events)
+    assert [p.name for p in proc.checkpoints()] == ["model_0.pt", "model_1.pt"]
+    assert tmp_path / "r" / "model_1.pt" in find_checkpoints(tmp_path)
+    # A run that cannot start (its resume folder has no config) ends with an error event, not silence.
+    bad = TrainProcess.start(TrainRequest(policy="baseline-a", envs=2, iterations=2, resume=str(tmp_path / "nothing")))
+    bad.proc.wait(timeout=120)
+    time.sleep(0.5)
+    errs = [e for e in bad.poll_events() if "error" in e]
+    assert errs and "config.json" in errs[0]["error"]
+    with pytest.raises(ValueError, match="envs"):
+        TrainProcess.start(TrainRequest(envs=3))
+    assert parse_progress_line("noise") is None
+
+
+def test_package_writes_a_small_loadable_checkpoint_with_curves(tmp_path):
+    Trainer(_args(tmp_path, "baseline-e", 2)).train()
+    out = package(tmp_path / "baseline-e", tmp_path / "ship")
+    assert out.stat().st_size < 6e6
+    assert (tmp_path / "ship" / "curves.png").stat().st_size > 10_000
+    assert "iterations" in (tmp_path / "ship" / "README.md").read_text()
+    assert "optimizer_state_dict" not in torch.load(out, weights_only=True)
+    assert load_policy(out).kind == "baseline-e"
