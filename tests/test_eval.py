@@ -167,7 +167,7 @@ def test_markdown_layout_and_missing_row():
 def test_split_quota_and_schedule():
     assert split_quota(500, 4) == (125, "")
     q, note = split_quota(10, 4)
-    assert q * 4 in (8, 12) and "rounded" in note
+    assert q == 3 and "rounded up to 12" in note
     with pytest.raises(ValueError):
         split_quota(0, 4)
     cells = group_cells()
@@ -200,7 +200,8 @@ def test_quota_sampler_stops_after_schedule():
 # --- real rollouts ----------------------------------------------------------------------------------------
 def test_rollout_quota_and_criteria_scripted_standing():
     """Standing still (action 0) for 1 s: a time-out; success only on flat (eq. 1), stairs need progress."""
-    res = run_protocol(ZeroPolicy(), EvalSettings(task="stair-ascend", episodes=8, envs=3, seed=1), env_cfg=short_cfg(1.0))
+    res = run_protocol(ZeroPolicy(), EvalSettings(task="stair-ascend", episodes=8, envs=3, seed=1),
+                       env_cfg=short_cfg(1.0))
     assert res.counts() == {"flat": 2, "tiny": 2, "medium": 2, "hard": 2}
     assert [r.index for r in res.records] == list(range(8))
     row = res.summary()
@@ -280,10 +281,11 @@ def test_mask_observation_is_a_copy():
 
 
 def test_quick_eval_writers_and_blind_stats(tmp_path):
-    res = quick_eval(ZeroPolicy(), "stair-descend", episodes=4, envs=2, seed=0)
+    # A 5 m stair-zone margin puts the standing robots inside the zone, so the blind fractions get measured.
+    res = quick_eval(ZeroPolicy(), "stair-ascend", episodes=4, envs=2, seed=0, zone_margin_m=5.0)
     assert res.counts() == {g: 1 for g in tables.GROUPS}
     md = res.to_markdown(with_paper=True)
-    assert "TABLE II" in md and "Stumble (%)" in md and "blind spots" in md
+    assert "TABLE I:" in md and "Stumble (%)" in md and "blind spots" in md
     paths = res.write(tmp_path, "run")
     rows = list(csv.DictReader(io.StringIO(paths["csv"].read_text())))
     assert {r["cell"] for r in rows} == set(tables.GROUPS) | {"all"}
@@ -296,8 +298,15 @@ def test_quick_eval_writers_and_blind_stats(tmp_path):
     assert len(eps) == 4 and "blind_ahead_frac" in eps[0]
     # Standing on the platform: the reference points ahead are measured every step.
     assert all(0.0 <= r.blind_ahead_frac_all <= 1.0 for r in res.records)
+    assert all(0.0 <= r.blind_ahead_frac <= 1.0 and 0.0 <= r.ray_miss_frac <= 1.0 and r.zone_steps > 100
+               for r in res.records)
     bs = res.blind()
     assert [b.cell for b in bs] == [*tables.GROUPS, "all"] and bs[-1].n == 4
+    assert 0.0 <= bs[-1].blind_ahead <= 1.0 and bs[-1].n_success + bs[-1].n_failure == 4
+    blind_md = tables.blind_markdown_settings([("A", bs), ("B", bs)], "stair-ascend")
+    assert blind_md.count("| A |") == 5
+    all_row = next(line for line in blind_md.splitlines() if line.startswith("| A | all |"))
+    assert "n/a" not in all_row.split("|")[4]  # the 'ahead points outside FOV' column is measured
 
 
 # --- probes -----------------------------------------------------------------------------------------------
@@ -428,11 +437,11 @@ def test_cli_single_and_table(tmp_path, capsys):
     out = tmp_path / "out"
     assert eval_cli.run(_args(checkpoint=str(ck.parent), episodes=6, out=str(out), mask_from_step=3)) == 0
     cap = capsys.readouterr()
-    assert "rounded to" in cap.err and "PC masked from step 3" in cap.out
+    assert "rounded up to 8" in cap.err and "PC masked from step 3" in cap.out
     files = sorted(p.name for p in out.iterdir())
     assert any(f.endswith("_episodes.csv") for f in files) and any(f.endswith(".json") for f in files)
     data = json.loads(next(out.glob("*seed0.json")).read_text())
-    assert len(data["checkpoint_sha256"]) == 64 and data["episodes"] in (4, 8)
+    assert len(data["checkpoint_sha256"]) == 64 and data["episodes"] == 8
 
     assert eval_cli.find_baseline_a(ck) is None
     assert eval_cli.run(_args(checkpoint=str(ck), table=True, out=str(out))) == 0

@@ -164,6 +164,14 @@ def test_descend_success_requires_going_down():
     assert out.task[0] == "stair-descend" and out.delta_z_m[0] <= -out.h_target_m[0] and out.success[0]
 
 
+def test_robot_stands_on_a_platform_taller_than_the_compiled_tile():
+    env = fixed_height_env(0.20, task="stair-descend", n=2)  # platform 1.6 m, compiled tile top 0.8 m
+    for _ in range(50):
+        _, _, done, _ = env.step(torch.zeros(2, 12))
+        assert not done.any()
+    assert np.all(env.last_state.base_height_m > 0.2)
+
+
 def test_unstable_env_is_reset_and_counted_without_poisoning_the_batch():
     env = small_env(3, task="flat", difficulty="flat")
     env.step(torch.zeros(3, 12))

@@ -9,31 +9,34 @@ from workbench.server.bridge import Bridge, Pause, Reset, SetCommand, SetMask, S
 
 
 def _flag(ok: bool) -> str:
-    return "✅" if ok else "❌"
+    # Plain words: headless/minimal browsers often lack an emoji font.
+    return "**ok**" if ok else "not yet"
 
 
 def metrics_markdown(snap: Snapshot) -> str:
-    """The running episode and the last finished one, as a small markdown table."""
+    """The running episode and the last finished one, as a compact markdown table."""
     e = snap.episode
-    rows = [("Episode", f"{e.time_s:.1f} s ({e.steps} steps), task `{e.task}`")]
-    rows.append(("Progress", f"{e.progress_m:.2f} m {_flag(e.progress_ok)} (≥ 1.5 m)"))
+    rows = [("Episode", f"{e.time_s:.1f} s, `{e.task}`, {e.stumble_steps} stumble steps")]
+    rows.append(("Progress", f"{e.progress_m:.2f} m: {_flag(e.progress_ok)} (need 1.5 m)"))
     if e.task == "flat":
         rows.append(("Δz", f"{e.delta_z_m:+.2f} m (flat: no height condition)"))
     else:
-        sign = "≥ +" if e.task == "stair-ascend" else "≤ −"
-        rows.append(("Δz", f"{e.delta_z_m:+.2f} m {_flag(e.height_ok)} ({sign}{e.h_target_m:.2f} m = 80 % of rise)"))
-    rows.append(("Stumbles", f"{e.stumble_steps} steps"))
-    rows.append(("Criteria so far", f"{_flag(e.success_if_ended)} (needs time-out or tile edge, no fall)"))
+        need = f"+{e.h_target_m:.2f}" if e.task == "stair-ascend" else f"−{e.h_target_m:.2f}"
+        rows.append(("Δz", f"{e.delta_z_m:+.2f} m: {_flag(e.height_ok)} (need {need} m, 80 % of the rise)"))
     oc = snap.last_outcome
     if oc is not None:
-        end = "fell" if oc["fell"] else ("reached tile edge" if oc["reached_tile_edge"] else "time-out")
-        rows.append(("Last episode", f"{'**success**' if oc['success'] else '**failure**'}: {end}, "
-                                     f"progress {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
+        end = "fell" if oc["fell"] else ("tile edge" if oc["reached_tile_edge"] else "time-out")
+        verdict = "**success**" if oc["success"] else "**failure**"
+        rows.append(("Last episode", f"{verdict} ({end}), {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
                                      f"{oc['stumble_steps']} stumbles"))
-    rows.append(("Episodes", f"{snap.episodes_done} done, {snap.successes} successful"))
     rate = "paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s"
-    rows.append(("Loop", f"{rate}, {snap.sim_step_ms:.1f} ms per step (policy + physics + LiDAR)"))
+    rows.append(("Totals", f"{snap.successes}/{snap.episodes_done} successful; {rate}, "
+                           f"{snap.sim_step_ms:.1f} ms/step"))
     return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
+
+
+RUN_OPTIONS = ("Pause", "Step", "Reset")
+PAUSED_OPTIONS = ("Play", "Step", "Reset")
 
 
 class EpisodePanel:
@@ -41,9 +44,8 @@ class EpisodePanel:
         self.bridge = bridge
         st = bridge.static
         gui = server.gui
-        self.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
-        self.step = gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT, hint="One 20 ms control step.")
-        self.reset = gui.add_button("Reset episode", icon=viser.Icon.REFRESH)
+        self.buttons = gui.add_button_group("Simulation", options=RUN_OPTIONS,
+                                            hint="Pause / play, one 20 ms control step, new episode.")
         self.mask = gui.add_checkbox("Mask point cloud", initial_value=False,
                                      hint="Zero the cloud at the policy input from the next step on (blind PC).")
         lo, hi = st["speed_range"]
@@ -54,22 +56,25 @@ class EpisodePanel:
         self._paused = False
         self._pending = None
 
-        @self.pause.on_click
+        @self.buttons.on_click
         def _(event: viser.GuiEvent) -> None:
-            self._paused = not self._paused
-            self._pending = bridge.submit(Pause(self._paused, client_id=event.client_id))
-            self._label()
+            choice = self.buttons.value
+            if choice in ("Pause", "Play"):
+                self._paused = choice == "Pause"
+                self._pending = bridge.submit(Pause(self._paused, client_id=event.client_id))
+                self._label()
+            elif choice == "Step":
+                bridge.submit(Step(1, client_id=event.client_id))
+            elif choice == "Reset":
+                bridge.submit(Reset(client_id=event.client_id))
 
-        self.step.on_click(lambda e: bridge.submit(Step(1, client_id=e.client_id)))
-        self.reset.on_click(lambda e: bridge.submit(Reset(client_id=e.client_id)))
         self.mask.on_update(lambda e: bridge.submit(SetMask(bool(self.mask.value), client_id=e.client_id)))
         self.speed.on_update(lambda e: bridge.submit(SetSpeed(float(self.speed.value), client_id=e.client_id)))
         self.command.on_update(lambda e: bridge.submit(SetCommand(float(self.command.value), client_id=e.client_id)))
         bridge.add_view(self.update, hz=4.0, name="episode")
 
     def _label(self) -> None:
-        self.pause.label = "Play" if self._paused else "Pause"
-        self.pause.icon = viser.Icon.PLAYER_PLAY if self._paused else viser.Icon.PLAYER_PAUSE
+        self.buttons.options = PAUSED_OPTIONS if self._paused else RUN_OPTIONS
 
     def update(self, snap: Snapshot) -> None:
         settled = self._pending is None or self._pending.done()

@@ -31,7 +31,7 @@ class LidarPanel:
         n = cfg.num_rays
         scene = server.scene
         self.hits = scene.add_point_cloud(f"{LIDAR}/hits", points=np.zeros((n, 3), np.float32),
-                                          colors=np.tile(HIT_RGB, (n, 1)), point_size=0.035, point_shape="circle",
+                                          colors=np.tile(HIT_RGB, (n, 1)), point_size=0.025, point_shape="circle",
                                           precision="float32")
         self.rays = scene.add_line_segments(f"{LIDAR}/rays", np.zeros((n, 2, 3), np.float32),
                                             colors=np.tile(HIT_RGB, (n, 2, 1)), thickness=1.5,
@@ -42,7 +42,7 @@ class LidarPanel:
         sensor = f"/world/go2/{st['sensor_body']}/lidar"
         scene.add_frame(sensor, position=st["sensor_pos_local"], wxyz=st["sensor_quat_local"], show_axes=False)
         fv, ff = fov_volume(cfg, range_m=cfg.max_range_m)
-        self.fov = scene.add_mesh_simple(f"{sensor}/fov", fv, ff, color=(80, 170, 255), opacity=0.13, side="double",
+        self.fov = scene.add_mesh_simple(f"{sensor}/fov", fv, ff, color=(70, 150, 255), opacity=0.18, side="double",
                                          cast_shadow=False, receive_shadow=False)
         edge = fov_frustum(cfg, np.zeros(3), np.eye(3), range_m=cfg.max_range_m)
         ring = edge[1:]
@@ -56,6 +56,8 @@ class LidarPanel:
         self.blind = scene.add_mesh_simple(f"{sensor}/blind", bv, bf, color=(255, 70, 50), opacity=0.28,
                                            side="double", cast_shadow=False, receive_shadow=False)
         self._frame = -1
+        self._hit = self._blind = None
+        self._stale_hits = self._stale_rays = False
 
         gui = server.gui
         self.show_hits = gui.add_checkbox("LiDAR hits", initial_value=True, hint="96 rays: green hit, red miss.")
@@ -65,7 +67,7 @@ class LidarPanel:
         self.show_fov = gui.add_checkbox("Field of view", initial_value=True)
         self.show_blind = gui.add_checkbox("Blind-spot wedge", initial_value=True,
                                            hint="Unseen region under and in front of the nose.")
-        self.point_size = gui.add_slider("Point size (m)", min=0.01, max=0.08, step=0.005, initial_value=0.035)
+        self.point_size = gui.add_slider("Point size (m)", min=0.01, max=0.08, step=0.005, initial_value=0.025)
         self.stats = gui.add_markdown("")
         for box, handles in ((self.show_hits, (self.hits,)), (self.show_rays, (self.rays,)),
                              (self.show_ref, (self.ref,)), (self.show_fov, (self.fov, self.fov_edges)),
@@ -80,17 +82,31 @@ class LidarPanel:
             return
         self._frame = snap.frame
         pts = snap.lidar_points.astype(np.float32)
-        colors = np.where(snap.lidar_hit[:, None], HIT_RGB, MISS_RGB).astype(np.uint8)
+        hit_changed = self._hit is None or not np.array_equal(self._hit, snap.lidar_hit)
+        if hit_changed:  # colours change only when a ray starts or stops hitting: skip the message otherwise
+            self._hit = snap.lidar_hit.copy()
+            colors = np.where(snap.lidar_hit[:, None], HIT_RGB, MISS_RGB).astype(np.uint8)
         if self.show_hits.value:
             self.hits.points = pts
-            self.hits.colors = colors
+            if hit_changed or self._stale_hits:
+                self.hits.colors = colors if hit_changed else np.where(self._hit[:, None], HIT_RGB, MISS_RGB)
+                self._stale_hits = False
+        elif hit_changed:
+            self._stale_hits = True
         if self.show_rays.value:
             origin = np.broadcast_to(snap.lidar_origin.astype(np.float32), pts.shape)
             self.rays.points = np.stack([origin, pts], axis=1)
-            self.rays.colors = np.repeat(colors[:, None, :], 2, axis=1)
+            if hit_changed or self._stale_rays:
+                c = np.where(self._hit[:, None], HIT_RGB, MISS_RGB).astype(np.uint8)
+                self.rays.colors = np.repeat(c[:, None, :], 2, axis=1)
+                self._stale_rays = False
+        elif hit_changed:
+            self._stale_rays = True
         if self.show_ref.value:
             self.ref.points = snap.reference_points.astype(np.float32)
-            self.ref.colors = np.where(snap.reference_blind[:, None], BLIND_RGB, SEEN_RGB).astype(np.uint8)
+            if self._blind is None or not np.array_equal(self._blind, snap.reference_blind):
+                self._blind = snap.reference_blind.copy()
+                self.ref.colors = np.where(self._blind[:, None], BLIND_RGB, SEEN_RGB).astype(np.uint8)
 
     def update_stats(self, snap: Snapshot) -> None:
         hit = int(snap.lidar_hit.sum())

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
+from web_panels._fast import PoseWriter
 from workbench.server.bridge import Bridge, RenderFrame, Snapshot
 from workbench.server.scene_convert import stair_instances, tile_outline, unit_box
 from workbench.terrain.stairs import height_at
@@ -35,7 +36,8 @@ class ScenePanel:
         st = bridge.static
         self.max_steps = int(st["max_steps"])
         scene = server.scene
-        scene.configure_default_lights(enabled=True, cast_shadow=True)
+        shadows = bool(st.get("shadows", True))
+        scene.configure_default_lights(enabled=True, cast_shadow=shadows)
         self.world = scene.add_frame(WORLD, show_axes=False)
         v, f = unit_box()
         self.floor = scene.add_mesh_simple(f"{WORLD}/floor", v, f, color=(176, 180, 186), flat_shading=True,
@@ -55,13 +57,15 @@ class ScenePanel:
             name: scene.add_mesh_trimesh(f"{ROBOT}/{name}", mesh, cast_shadow=True, receive_shadow=True)
             for name, mesh in st["body_meshes"].items()
         }
-        self.body_order = [self.bodies[n] for n in snap.body_names]
+        self.poses = PoseWriter([self.bodies[n] for n in snap.body_names])
         base = "base" if "base" in self.bodies else next(iter(self.bodies))
         self.label = scene.add_label(f"{ROBOT}/{base}/status_label", "status", font_screen_scale=1.1,
                                      anchor="bottom-center", depth_test=False, position=(0.0, 0.0, 0.32),
                                      visible=False)
-        server.initial_camera.position = (-1.6, -2.4, 1.25)
-        server.initial_camera.look_at = (0.55, 0.0, 0.15)
+        # Behind and to the right of the robot (which the following camera keeps at the origin), aimed between
+        # it and the first riser so both stay clear of the control panel on the right.
+        server.initial_camera.position = (-1.5, -2.7, 1.45)
+        server.initial_camera.look_at = (1.1, 0.25, 0.1)
         server.initial_camera.fov = np.deg2rad(50.0)
         self._tile_version = snap.tile_version
         self._frame = -1
@@ -72,7 +76,7 @@ class ScenePanel:
         self.follow = gui.add_checkbox("Follow robot", initial_value=True,
                                        hint="Keep the robot at the centre the camera orbits (moves the world).")
         self.show_grid = gui.add_checkbox("Ground grid", initial_value=True)
-        self.shadows = gui.add_checkbox("Shadows", initial_value=True, hint="Turn off for slow (software) browsers.")
+        self.shadows = gui.add_checkbox("Shadows", initial_value=shadows, hint="Turn off for slow (software) browsers.")
         self.show_grid.on_update(lambda _: setattr(self.grid, "visible", self.show_grid.value))
         self.shadows.on_update(lambda _: server.scene.configure_default_lights(True, cast_shadow=self.shadows.value))
         self.render_btn = gui.add_button("MuJoCo offscreen frame", icon=viser.Icon.CAMERA,
@@ -98,9 +102,7 @@ class ScenePanel:
             self.world.position = (-x, -y, -self._z)
         else:
             self.world.position = (0.0, 0.0, 0.0)
-        for h, p, q in zip(self.body_order, snap.body_pos, snap.body_quat):
-            h.position = p
-            h.wxyz = q
+        self.poses.write(snap.body_pos, snap.body_quat)
         if snap.tile_version != self._tile_version:
             self._tile_version = snap.tile_version
             q, p, s, c, vis = _stair_props(snap.tile, self.max_steps)

@@ -185,7 +185,7 @@ def bench_eval(quick: bool = False) -> int:
     _header("bench eval")
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    envs, episodes, length_s = (16, 16, 4.0) if quick else (50, 50, 20.0)
+    envs, episodes, length_s = (16, 16, 4.0) if quick else (50, 100, 20.0)
     threads = 1 if quick else max(1, min(os.cpu_count() or 1, 8))
     cfg = EnvCfg()
     cfg.sim.episode_length_s = length_s
@@ -203,4 +203,81 @@ def bench_eval(quick: bool = False) -> int:
           f"(episodes of {length_s:.0f} s)")
     print(f"  estimate, 20 s episodes: {60.0 / per_ep_s:.1f} episodes/min; 500-episode protocol with {envs} envs: "
           f"~{est_500 / 60:.1f} min (worst case, every episode times out)")
+    return 0
+
+
+def bench_serve(quick: bool = False) -> int:
+    """The workbench's loop: simulation + Baseline E policy rate, and the per-frame cost of pushing scene
+    updates with 0, 1 and 3 connected clients (headless websocket clients that receive everything a browser
+    tab would; the browser's own rendering cost is not the server's). Target: >= 30 frames/s with Baseline E in
+    the loop using < 1 core."""
+    import tempfile
+    from pathlib import Path
+
+    import torch
+
+    from workbench.server.app import Workbench, resolve_policy
+    from workbench.server.bridge import Bridge
+    from workbench.server.sim_loop import SimLoop
+    from workbench.server.wsclient import HeadlessClient
+
+    _header("bench serve")
+    torch.set_num_threads(1)
+    policy = resolve_policy(None)
+    print(f"policy: {policy.kind} ({'untrained' if policy.path is None else policy.path}); 1 env, 1 MuJoCo thread, "
+          "torch 1 thread")
+
+    # 1) The loop alone, unpaced: how fast can policy + physics + LiDAR + snapshot go?
+    sim = SimLoop(Bridge(), policy, realtime=False)
+    for _ in range(20):
+        sim.tick()
+    n = 300 if quick else 1500
+    c0, t0 = time.process_time(), time.perf_counter()
+    for _ in range(n):
+        sim.tick()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    sim.env.close()
+    print(f"sim + policy loop, unpaced: {n / wall:,.0f} steps/s ({1e3 * wall / n:.2f} ms/step wall, "
+          f"{1e3 * cpu / n:.2f} ms/step CPU incl. snapshot publishing)")
+
+    # 2) The served workbench, paced to real time (50 control steps/s), scene pushed every frame.
+    dur = 4.0 if quick else 12.0
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        wb = Workbench(policy, port=0, checkpoint_roots=(), runs_root=Path(tmp) / "runs").start()
+        clients: list[HeadlessClient] = []
+        try:
+            for k in (0, 1, 3):
+                while len(clients) < k:
+                    clients.append(HeadlessClient(wb.port))
+                deadline = time.time() + 10
+                while len(wb.server.get_clients()) < k and time.time() < deadline:
+                    time.sleep(0.05)
+                time.sleep(1.0)  # let the initial scene replay finish
+                f0, s0 = wb.frames_pushed, wb.sim.step_count
+                b0 = [c.bytes_received for c in clients]
+                c0, t0 = time.process_time(), time.perf_counter()
+                scene_ms, lidar_ms, frame_ms = [], [], []
+                while time.perf_counter() - t0 < dur:
+                    time.sleep(0.25)
+                    scene_ms.append(wb.view_ms.get("scene", 0.0))
+                    lidar_ms.append(wb.view_ms.get("lidar", 0.0))
+                    frame_ms.append(wb.frame_ms)
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                kb = [(c.bytes_received - b) / wall / 1024 for c, b in zip(clients, b0)]
+                rows.append((k, (wb.sim.step_count - s0) / wall, (wb.frames_pushed - f0) / wall,
+                             float(np.mean(scene_ms)) + float(np.mean(lidar_ms)), float(np.mean(frame_ms)),
+                             cpu / wall, float(np.mean(kb)) if kb else 0.0, wb.sim._step_ms))
+        finally:
+            for c in clients:
+                c.close()
+            wb.stop()
+    print(f"served, paced to real time, {dur:.0f} s per row (frame = every due view inside one atomic block):")
+    print(f"{'clients':>7} {'sim steps/s':>11} {'frames/s':>9} {'poses+points ms':>15} {'frame ms':>9} "
+          f"{'CPU cores':>9} {'KiB/s/client':>12} {'step ms':>8}")
+    for k, sps, fps, push, fms, cores, kbs, step_ms in rows:
+        print(f"{k:>7} {sps:>11.1f} {fps:>9.1f} {push:>15.2f} {fms:>9.2f} {cores:>9.2f} {kbs:>12.0f} {step_ms:>8.2f}")
+    ok = all(fps >= 30 and cores < 1.0 for _, _, fps, _, _, cores, _, _ in rows)
+    print(f"target >= 30 frames/s with < 1 core, Baseline E in the loop: {'met' if ok else 'NOT met'} "
+          "(CPU cores = this process's CPU time / wall time: simulation, policy, viser serialisation and sending)")
     return 0

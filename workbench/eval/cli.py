@@ -156,7 +156,8 @@ def _run(a: argparse.Namespace) -> int:
             footer = [f"Seed {a.seed}, {min(a.envs, episodes)} envs, fixed command 0.5 m/s; Baseline E checkpoint "
                       f"{ckpt} (sha256 {runs[0].checkpoint_sha256})."]
             md_parts.append(tables.markdown_table(rows, task, with_paper=True, footer=footer))
-            md_parts += [tables.blind_markdown(r.blind(), f"{task}, {r.setting}") for r in runs if r.task == task]
+            md_parts.append(tables.blind_markdown_settings([(r.setting, r.blind()) for r in runs if r.task == task],
+                                                           task))
             rows_all += rows
         md = "\n".join(md_parts)
         stem = f"tables_{ckpt.stem}_seed{a.seed}"

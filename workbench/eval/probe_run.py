@@ -264,12 +264,13 @@ def plot_persistence(report: ProbeReport, path: str | Path) -> Path:
     for t, colour in zip(REGRESSION_TARGETS, ("tab:blue", "tab:orange")):
         bins = report.persistence[t]
         x = [0.02 * 0.5 * (b["lo"] + min(b["hi"], 1000)) for b in bins]
-        ax.plot(x, [b["r2"] for b in bins], "o-", color=colour, label=f"{t} (masked)")
-        ax.plot(x, [b["r2"] for b in report.persistence[t + "_visible"]], "s--", color=colour, alpha=0.6,
+        floor = lambda v: np.clip(np.asarray(v, dtype=float), -0.45, 1.0)  # noqa: E731
+        ax.plot(x, floor([b["r2"] for b in bins]), "o-", color=colour, label=f"{t} (masked)")
+        ax.plot(x, floor([b["r2"] for b in report.persistence[t + "_visible"]]), "s--", color=colour, alpha=0.6,
                 label=f"{t} (visible)")
     ax.set_xscale("symlog", linthresh=0.5)
     ax.set_xlabel("time since the cloud was masked (s)")
-    ax.set_ylabel("held-out R²")
+    ax.set_ylabel("held-out R² (values < -0.45 drawn at -0.45)")
     ax.set_ylim(-0.5, 1.05)
     ax.axhline(0.0, color="grey", lw=0.8)
     ax.set_title(f"Stair knowledge after masking ({report.task})")

@@ -82,13 +82,13 @@ def sweep_cells(lo_m: float = 0.02, hi_m: float = 0.25, width_m: float = 0.01) -
 
 
 def split_quota(episodes: int, n_cells: int) -> tuple[int, str]:
-    """Episodes per cell and a note if ``episodes`` had to be rounded to a multiple of ``n_cells`` ('' if not)."""
+    """Episodes per cell and a note if ``episodes`` had to be rounded (up) to a multiple of ``n_cells`` ('' if not)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    quota = max(1, int(round(episodes / n_cells)))
+    quota = max(1, math.ceil(episodes / n_cells))
     note = ""
     if quota * n_cells != episodes:
-        note = (f"{episodes} episodes do not split evenly over {n_cells} cells: rounded to {quota * n_cells} "
+        note = (f"{episodes} episodes do not split evenly over {n_cells} cells: rounded up to {quota * n_cells} "
                 f"({quota} per cell)")
     return quota, note
 

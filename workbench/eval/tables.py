@@ -361,13 +361,23 @@ def blind_stats(records: Sequence[Any], cells: Sequence[str] = GROUPS) -> list[B
 
 
 def blind_markdown(stats: Sequence[BlindStats], task: str) -> str:
-    """Markdown table of the blind-spot statistics (percent)."""
+    """Markdown table of the blind-spot statistics (percent) of one setting."""
+    return blind_markdown_settings([("", stats)], task)
+
+
+def blind_markdown_settings(per_setting: Sequence[tuple[str, Sequence[BlindStats]]], task: str) -> str:
+    """One Markdown table of blind-spot statistics (percent) for several settings: [(setting, stats), ...]."""
     pct = lambda x: _fmt(100.0 * x if x is not None and not math.isnan(x) else math.nan)  # noqa: E731
-    lines = [f"**LiDAR blind spots on {task}** (stair zone: base within 0.5 m of the stair run)", "",
-             "| Cell | Episodes | Ahead points outside FOV (%) | Rays without hit (%) | "
-             "Ahead outside FOV: successes (%) | Ahead outside FOV: failures (%) |", "|---|---|---|---|---|---|"]
-    for s in stats:
-        lines.append(f"| {s.cell} | {s.n} | {pct(s.blind_ahead)} | {pct(s.ray_miss)} | "
-                     f"{pct(s.blind_ahead_success)} (n={s.n_success}) | {pct(s.blind_ahead_failure)} "
-                     f"(n={s.n_failure}) |")
+    named = any(name for name, _ in per_setting)
+    head = ("| Setting " if named else "") + (
+        "| Cell | Episodes | Ahead points outside FOV (%) | Rays without hit (%) | "
+        "Ahead outside FOV: successes (%) | Ahead outside FOV: failures (%) |")
+    lines = [f"**LiDAR blind spots on {task}** (means over the steps with the base within 0.5 m of the stair run; "
+             "'ahead' = reference points >= 0.2 m in front of the base)", "", head,
+             "|---" * (7 if named else 6) + "|"]
+    for name, stats in per_setting:
+        for s in stats:
+            lines.append((f"| {name} " if named else "") + f"| {s.cell} | {s.n} | {pct(s.blind_ahead)} | "
+                         f"{pct(s.ray_miss)} | {pct(s.blind_ahead_success)} (n={s.n_success}) | "
+                         f"{pct(s.blind_ahead_failure)} (n={s.n_failure}) |")
     return "\n".join(lines) + "\n"

@@ -189,10 +189,11 @@ class PointNetGRUActor(MLPModel):
         self.rnn.detach_hidden_state(dones)
 
     def update_normalization(self, obs: TensorDict) -> None:
-        """Update the running statistics of the proprioceptive normaliser from a flat ``[B, .]`` batch."""
+        """Update the running statistics of the proprio normaliser and of the terrain features (flat ``[B, .]``)."""
+        proprio, cloud = self.split_obs(obs)
         if self.obs_normalization:
-            proprio, _ = self.split_obs(obs)
             self.obs_normalizer.update(proprio)  # type: ignore[operator]
+        self.pointnet.update_stats(cloud)
 
     # ----------------------------------------------------------------------------------------------------- export
     def as_jit(self) -> nn.Module:

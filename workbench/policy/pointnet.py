@@ -10,11 +10,20 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from rsl_rl.modules import MLP
+from rsl_rl.modules import MLP, EmpiricalNormalization
 
 
 class PointNetEncoder(nn.Module):
-    """Shared per-point MLP (``point_dim -> hidden_dim -> feature_dim``) followed by a max-pool over the points."""
+    """Shared per-point MLP (``point_dim -> hidden_dim -> feature_dim``), max-pool over the points, running
+    feature normalisation.
+
+    Why the normalisation: max-pooled features of metric terrain clouds share a large common offset and differ
+    between terrains by ~1e-2 (feature variance across states ~3e-5 .. 1e-3 at initialisation), so the GRU and
+    the fusion MLP barely see the terrain, and the cosine similarity of any two features is ~0.99. Like
+    rsl-rl's observation normalisation, running mean/std statistics of ``z_pc`` (updated from each rollout in
+    ``update_stats``, frozen at inference) give the differences unit scale and remove the common offset, so the
+    plain cosine similarity of two features separates matching from unrelated clouds.
+    """
 
     def __init__(
         self,
@@ -41,11 +50,19 @@ class PointNetEncoder(nn.Module):
         # rsl-rl MLP convention: activation after the hidden layer, linear output layer. The max-pool supplies the
         # output non-linearity; an activation on the 64-wide per-point output would cost ~40 % of the encoder time.
         self.point_mlp = MLP(point_dim, feature_dim, [hidden_dim], activation)
+        self.feature_norm = EmpiricalNormalization(feature_dim)
 
     def forward(self, cloud: torch.Tensor) -> torch.Tensor:
         """Encode ``[..., num_points * point_dim]`` clouds into ``[..., feature_dim]`` features."""
         lead_shape = cloud.shape[:-1]
         points = cloud.reshape(-1, self.num_points, self.point_dim)  # [B', P, 3]
         per_point = self.point_mlp(points)  # [B', P, F]
-        pooled = per_point.max(dim=1).values  # symmetric in the point order
+        pooled = self.feature_norm(per_point.max(dim=1).values)  # max: symmetric in the point order
         return pooled.reshape(list(lead_shape) + [self.feature_dim])
+
+    @torch.jit.unused
+    @torch.no_grad()
+    def update_stats(self, cloud: torch.Tensor) -> None:
+        """Update the running feature statistics from a batch of clouds ``[..., num_points * point_dim]``."""
+        points = cloud.reshape(-1, self.num_points, self.point_dim)
+        self.feature_norm.update(self.point_mlp(points).max(dim=1).values)

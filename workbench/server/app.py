@@ -34,7 +34,8 @@ class Workbench:
 
     def __init__(self, policy: LoadedPolicy | None = None, host: str = "127.0.0.1", port: int = 8080,
                  checkpoint_roots: tuple[Path, ...] | None = None, runs_root: Path | None = None,
-                 realtime: bool = True, scene_hz: float = DEFAULT_SCENE_HZ, verbose: bool = False):
+                 realtime: bool = True, scene_hz: float = DEFAULT_SCENE_HZ, verbose: bool = False,
+                 shadows: bool = True):
         torch.set_num_threads(1)
         roots = tuple(checkpoint_roots) if checkpoint_roots is not None else catalog.default_roots()
         self.runs_root = Path(runs_root) if runs_root is not None else Path.cwd() / "runs"
@@ -42,6 +43,7 @@ class Workbench:
             roots = roots + (self.runs_root,)
         self.bridge = Bridge(roots, self.runs_root)
         self.bridge.static["scene_hz"] = scene_hz
+        self.bridge.static["shadows"] = shadows
         self.sim = SimLoop(self.bridge, policy, realtime=realtime, runs_root=self.runs_root)
         self.host, self.requested_port, self.scene_hz, self.verbose = host, port, scene_hz, verbose
         self.server: viser.ViserServer | None = None
@@ -90,15 +92,14 @@ class Workbench:
         server, bridge = self.server, self.bridge
         server.gui.configure_theme(show_share_button=False, control_width="large", brand_color=(38, 112, 196))
         server.gui.set_panel_label("Go2 stair workbench")
-        with server.gui.add_folder("Episode", expand_by_default=True):
-            ep_box = server.gui.add_folder("Controls and metrics", expand_by_default=True)
+        ep_box = server.gui.add_folder("Episode", expand_by_default=True)
         tabs = server.gui.add_tab_group()
-        t_stairs = tabs.add_tab("Stairs", icon=viser.Icon.STAIRS)
-        t_lidar = tabs.add_tab("LiDAR", icon=viser.Icon.RADAR)
-        t_hidden = tabs.add_tab("Hidden", icon=viser.Icon.BRAIN)
-        t_policy = tabs.add_tab("Policy", icon=viser.Icon.FILE)
-        t_train = tabs.add_tab("Train", icon=viser.Icon.BARBELL)
-        t_view = tabs.add_tab("View", icon=viser.Icon.EYE)
+        t_stairs = tabs.add_tab("Stairs")
+        t_lidar = tabs.add_tab("LiDAR")
+        t_hidden = tabs.add_tab("Hidden")
+        t_policy = tabs.add_tab("Policy")
+        t_train = tabs.add_tab("Train")
+        t_view = tabs.add_tab("View")
         # The scene goes first: the LiDAR volumes hang under the robot's body nodes.
         with t_view:
             self.panels["scene"] = scene.build(server, bridge)

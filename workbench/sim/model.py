@@ -113,6 +113,10 @@ def build_spec(cfg: EnvCfg, geom: StairGeometry) -> mujoco.MjSpec:
     """The full scene as an editable spec: robot + floor + stairs + sensors."""
     spec = load_robot_spec(cfg.sim.xml_path)
     spec.option.timestep = cfg.sim.physics_dt_s
+    # The world body's static BVH is built at compile time from the first tile; tiles written later in place
+    # (taller stairs, other treads) would fall outside it and their contacts be missed. Without the midphase,
+    # the broadphase's per-geom bounds (which write_stairs keeps current) decide; it costs ~6 % of a step.
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
     _add_world(spec, cfg, geom)
     _add_sensors(spec, cfg)
     return spec

@@ -1,0 +1,331 @@
+"""Tests for the web workbench without a browser: the simulation thread's command handling, the snapshot,
+the MuJoCo offscreen view (OSMesa), background training and evaluation wiring, and the server lifecycle
+(free port, clean stop, several tabs, a tab vanishing mid-update). Browser tests are in test_browser.py.
+
+Everything runs on the CPU with one env, one MuJoCo thread and one torch thread.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+import urllib.request
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from workbench.policy.loading import untrained_policy, write_config
+from workbench.server import catalog
+from workbench.server.app import Workbench
+from workbench.server.bridge import (
+    Bridge, LoadCheckpoint, Pause, RenderFrame, Reset, RunEvaluation, SetCommand, SetMask, SetSpeed, SetStairs,
+    StartTraining, Step,
+)
+from workbench.server.sim_loop import SimLoop
+from workbench.server.wsclient import HeadlessClient
+
+torch.set_num_threads(1)
+ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
+
+
+def write_checkpoint(folder: Path, kind: str = "baseline-e", iteration: int = 3, seed: int = 0) -> Path:
+    """A loadable checkpoint (fresh weights) + config.json, in the trainer's format."""
+    torch.manual_seed(seed)
+    pol = untrained_policy(kind)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_config(folder, pol.cfg["train_cfg"], pol.obs_dims, kind=kind)
+    path = folder / f"model_{iteration}.pt"
+    torch.save({"actor_state_dict": pol.actor.state_dict(), "iter": iteration}, path)
+    return path
+
+
+def write_bad_checkpoint(folder: Path, good_config: Path, iteration: int = 7) -> Path:
+    """A run folder whose config is fine but whose weights file is garbage."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "config.json").write_text(good_config.read_text())
+    path = folder / f"model_{iteration}.pt"
+    path.write_bytes(b"this is not a torch checkpoint")
+    return path
+
+
+def run(sim: SimLoop, fut, ticks: int = 3):
+    """Drive the loop by hand until ``fut`` resolves (commands apply at the next tick)."""
+    for _ in range(ticks):
+        sim.tick()
+        if fut.done():
+            break
+    return fut
+
+
+@pytest.fixture()
+def sim() -> SimLoop:
+    loop = SimLoop(Bridge(), untrained_policy("baseline-e"), realtime=False)
+    for _ in range(5):
+        loop.tick()
+    yield loop
+    loop.stop()
+
+
+# --- offscreen (OSMesa) view ----------------------------------------------------------------------------------
+def test_offscreen_frame_of_live_state_shows_robot_stairs_and_lidar_markers(sim):
+    """The MuJoCo offscreen render of the workbench state has the white robot, tan stairs and green hit markers."""
+    for _ in range(15):
+        sim.tick()
+    fut = run(sim, sim.bridge.submit(RenderFrame(480, 360)))
+    img = fut.result(timeout=1)
+    assert img.shape == (360, 480, 3) and img.dtype == np.uint8
+    ARTIFACTS.mkdir(exist_ok=True)
+    cv2.imwrite(str(ARTIFACTS / "offscreen_workbench.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    px = img.reshape(-1, 3).astype(int)
+    near = lambda rgb, tol: int((np.abs(px - np.array(rgb)).sum(1) < tol).sum())  # noqa: E731
+    assert img.std() > 20, "blank or uniform image"
+    assert near((26, 230, 77), 60) > 40, "no LiDAR hit markers (green) drawn"
+    assert near((199, 158, 107), 70) > 2000, "no stairs (tan) in view"
+    bright_grey = ((px.min(1) > 170) & (px.max(1) - px.min(1) < 25)).sum()
+    assert bright_grey > 300, "no robot shell (light grey) in view"
+
+
+# --- commands applied by the simulation thread --------------------------------------------------------------
+def test_stairs_edit_rebuilds_the_live_tile_while_the_robot_keeps_walking(sim):
+    steps_before = int(sim.env.ep.length[0])
+    fut = run(sim, sim.bridge.submit(SetStairs("stair-ascend", 0.15, 0.35, 6)))
+    geom = fut.result(timeout=1)
+    assert geom.step_height_m == pytest.approx(0.15) and geom.num_steps == 6
+    stair0 = sim.env.idx.stair_geom_ids[0]
+    half = sim.env.get_model(0).geom_size[stair0]
+    assert half[0] == pytest.approx(0.175) and half[2] == pytest.approx(0.075)
+    snap = sim.bridge.snapshot()
+    assert snap.tile.step_height_m == pytest.approx(0.15) and snap.tile_version == 1
+    assert int(sim.env.ep.length[0]) > steps_before, "a live edit must not restart the episode"
+    # With the reset box ticked the episode restarts on the new tile.
+    run(sim, sim.bridge.submit(SetStairs("stair-ascend", 0.05, 0.35, 6, reset=True))).result(timeout=1)
+    assert int(sim.env.ep.length[0]) <= 1
+
+
+def test_invalid_stairs_give_a_notification_and_leave_the_tile_unchanged(sim):
+    before = sim.bridge.snapshot().tile
+    fut = run(sim, sim.bridge.submit(SetStairs("stair-ascend", 0.10, 1.0, 16)))
+    assert fut.exception(timeout=1) is not None
+    notes = sim.bridge.pop_notifications()
+    assert notes and notes[-1].title == "Stairs not changed" and "num_steps" in notes[-1].body
+    assert sim.bridge.snapshot().tile == before
+
+
+def test_task_change_restarts_the_episode_facing_the_new_way(sim):
+    run(sim, sim.bridge.submit(SetStairs("stair-descend", 0.10, 0.30, 8))).result(timeout=1)
+    assert sim.env.task[0] == "stair-descend" and abs(np.cos(sim.env.heading[0]) + 1) < 1e-6
+    assert int(sim.env.ep.length[0]) <= 1
+
+
+def test_mask_zeroes_the_policy_cloud_from_the_next_step_and_back(sim):
+    assert sim.bridge.snapshot().policy_pc_abs_max > 0
+    run(sim, sim.bridge.submit(SetMask(True))).result(timeout=1)
+    snap = sim.bridge.snapshot()
+    assert snap.masked and snap.policy_pc_abs_max == 0.0
+    sim.tick()
+    snap = sim.bridge.snapshot()
+    assert snap.trail_masked[-1] and snap.mask_events[-1][1] is True
+    assert float(sim.env.get_observations()["pointcloud"].abs().max()) > 0, "the sensor itself still sees"
+    run(sim, sim.bridge.submit(SetMask(False))).result(timeout=1)
+    sim.tick()
+    snap = sim.bridge.snapshot()
+    assert not snap.masked and snap.policy_pc_abs_max > 0 and not snap.trail_masked[-1]
+
+
+def test_checkpoint_swap_and_a_bad_file_keeps_the_running_policy(sim, tmp_path):
+    good = write_checkpoint(tmp_path / "good")
+    bad = write_bad_checkpoint(tmp_path / "bad", good.parent / "config.json")
+    v0 = sim.policy_info.version
+    assert run(sim, sim.bridge.submit(LoadCheckpoint(str(good)))).result(timeout=1)
+    assert sim.policy_info.version == v0 + 1 and sim.policy_info.path == str(good)
+    running = sim.policy
+    fut = run(sim, sim.bridge.submit(LoadCheckpoint(str(bad))))
+    exc = fut.exception(timeout=1)
+    assert exc is not None and "not a readable torch checkpoint" in str(exc)
+    assert sim.policy is running and sim.policy_info.path == str(good)
+    note = sim.bridge.pop_notifications()[-1]
+    assert note.title == "Checkpoint not loaded" and "still running" in note.body
+    for _ in range(3):
+        sim.tick()  # still stepping
+    assert sim.bridge.snapshot().policy.path == str(good)
+
+
+def test_pause_step_reset_speed_and_command(sim):
+    run(sim, sim.bridge.submit(Pause(True))).result(timeout=1)
+    n = sim.step_count
+    for _ in range(3):
+        sim.tick()
+    assert sim.step_count == n, "paused: no steps"
+    run(sim, sim.bridge.submit(Step(2)))
+    sim.tick()
+    assert sim.step_count == n + 2
+    run(sim, sim.bridge.submit(Pause(False))).result(timeout=1)
+    run(sim, sim.bridge.submit(Reset())).result(timeout=1)
+    assert int(sim.env.ep.length[0]) <= 1
+    assert run(sim, sim.bridge.submit(SetSpeed(2.0))).result(timeout=1) == 2.0
+    assert run(sim, sim.bridge.submit(SetSpeed(100.0))).exception(timeout=1) is not None
+    run(sim, sim.bridge.submit(SetCommand(0.8))).result(timeout=1)
+    assert sim.env.cmd_vx[0] == pytest.approx(0.8)
+    assert float(sim.env.get_observations()["proprio"][0, 6]) == pytest.approx(0.8), "command is in proprio"
+    run(sim, sim.bridge.submit(Reset())).result(timeout=1)
+    assert sim.env.cmd_vx[0] == pytest.approx(0.8), "the command survives a reset"
+
+
+def test_hidden_state_uses_the_pca_and_probes_saved_beside_the_checkpoint(sim, tmp_path):
+    good = write_checkpoint(tmp_path / "run")
+    rng = np.random.default_rng(0)
+    comps = np.linalg.qr(rng.normal(size=(256, 3)))[0].T
+    np.savez(good.parent / "hidden_pca.npz", mean=np.zeros(256), components=comps)
+    w = rng.normal(size=256) * 0.01
+    np.savez(good.parent / "probes.npz", next_step_height_m_w=w, next_step_height_m_b=np.array(0.05))
+    run(sim, sim.bridge.submit(LoadCheckpoint(str(good)))).result(timeout=1)
+    for _ in range(10):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    assert snap.policy.pca_source == "file" and "next_step_height_m" in snap.policy.probes
+    h = sim.policy.hidden_state()[-1, 0].numpy()
+    np.testing.assert_allclose(snap.trail_xy[-1], comps[:2] @ h, atol=1e-5)
+    assert snap.probe_pred[-1] == pytest.approx(float(h @ w + 0.05), abs=1e-5)
+    assert np.isfinite(snap.vel_est[-1]).all() and np.isfinite(snap.probe_true[-1])
+
+
+def test_online_pca_fits_when_no_basis_is_saved(sim):
+    for _ in range(40):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    assert snap.policy.pca_source == "online"
+    assert snap.trail_xy.shape == (len(snap.trail_steps), 2) and np.isfinite(snap.trail_xy[-1]).all()
+
+
+def test_baseline_a_runs_without_hidden_state(sim):
+    run(sim, sim.bridge.submit(LoadCheckpoint(None, kind="baseline-a"))).result(timeout=1)
+    for _ in range(3):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    assert not snap.policy.recurrent and snap.policy.untrained and np.isnan(snap.vel_est[-1]).all()
+
+
+# --- the served workbench ---------------------------------------------------------------------------------------
+@pytest.fixture()
+def workbench(tmp_path):
+    good = write_checkpoint(tmp_path / "ckpts" / "good")
+    wb = Workbench(None, port=0, checkpoint_roots=(tmp_path / "ckpts",), runs_root=tmp_path / "runs").start()
+    wb.good = good
+    yield wb
+    wb.stop()
+
+
+def _free(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+            return True
+        except OSError:
+            return False
+
+
+def test_server_starts_on_a_free_port_serves_the_client_and_stops_cleanly(tmp_path):
+    wb = Workbench(None, port=0, checkpoint_roots=(), runs_root=tmp_path / "runs").start()
+    port = wb.port
+    assert wb.url.startswith("http://localhost:")
+    html = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10).read()
+    assert b"<html" in html.lower()
+    assert wb.sim.alive and wb._ui.is_alive()
+    f0 = wb.bridge.snapshot().frame
+    assert wb.bridge.wait_frame(f0 + 10, timeout_s=5).frame > f0 + 10, "the loop runs"
+    wb.stop()
+    assert not wb.sim.alive and not wb._ui.is_alive()
+    assert _free(port), "port released"
+    wb.stop()  # idempotent
+
+
+def test_several_tabs_see_the_same_live_scene_and_a_tab_vanishing_mid_update_is_harmless(workbench):
+    wb = workbench
+    a, b = HeadlessClient(wb.port), HeadlessClient(wb.port)
+    try:
+        assert a.wait_frames(40) and b.wait_frames(40), "both tabs receive the stream"
+        deadline = time.time() + 5
+        while len(wb.server.get_clients()) < 2 and time.time() < deadline:
+            time.sleep(0.05)
+        assert len(wb.server.get_clients()) == 2
+        a.drop()  # no closing handshake, while poses stream at 50 Hz
+        n = b.frames_received
+        assert b.wait_frames(n + 30), "the other tab keeps receiving"
+        deadline = time.time() + 5
+        while len(wb.server.get_clients()) != 1 and time.time() < deadline:
+            time.sleep(0.05)
+        assert len(wb.server.get_clients()) == 1
+        c = HeadlessClient(wb.port)  # a new tab replays the scene and streams
+        assert c.wait_frames(20)
+        c.close()
+        assert wb.sim.alive and wb._ui.is_alive() and not wb._failed_views
+    finally:
+        b.close()
+
+
+def test_checkpoint_dropdown_lists_shipped_runs_and_untrained(workbench):
+    panel = workbench.panels["checkpoints"]
+    options = list(panel.dropdown.options)
+    assert catalog.label_of(workbench.good) in options
+    assert any(o.startswith("untrained baseline-e") for o in options)
+    assert panel.dropdown.value == workbench.sim.policy_info.label
+
+
+def test_training_panel_reports_a_crash_then_runs_and_its_checkpoints_appear(workbench, tmp_path):
+    wb = workbench
+    panel = wb.panels["training"]
+    fut = wb.bridge.submit(StartTraining("baseline-e", 2, 1, 1, resume=str(tmp_path / "no_such_run")))
+    assert fut.result(timeout=10)
+    deadline = time.time() + 90
+    while not wb.bridge.snapshot().training.error and time.time() < deadline:
+        time.sleep(0.2)
+    status = wb.bridge.snapshot().training
+    assert status.error and "no_such_run" in status.error
+    deadline = time.time() + 5
+    while "Error" not in panel.status.content and time.time() < deadline:
+        time.sleep(0.1)
+    assert "crashed" in panel.status.content and "no_such_run" in panel.status.content
+    assert wb.sim.alive
+
+    run_dir = Path(wb.bridge.submit(StartTraining("baseline-e", 2, 2, 1)).result(timeout=10))
+    deadline = time.time() + 120
+    while not wb.bridge.snapshot().training.done_checkpoint and time.time() < deadline:
+        time.sleep(0.25)
+    status = wb.bridge.snapshot().training
+    assert status.done_checkpoint and not status.error, status.error
+    assert len(status.history) >= 1 and "reward" in status.history[-1]
+    deadline = time.time() + 5
+    want = catalog.label_of(status.done_checkpoint)
+    while want not in wb.panels["checkpoints"].dropdown.options and time.time() < deadline:
+        time.sleep(0.2)
+    assert want in wb.panels["checkpoints"].dropdown.options
+    assert json.loads((run_dir / "config.json").read_text())["kind"] == "baseline-e"
+
+
+def test_evaluation_button_shows_the_table(workbench, monkeypatch):
+    import workbench.eval.protocol as protocol
+
+    calls = []
+
+    class Result:
+        def to_markdown(self) -> str:
+            return "| setting | Flat |\n|---|---|\n| Baseline E (normal) | 100.0 |"
+
+    def fake_quick_eval(policy, task, episodes=40, envs=8, seed=0, **kw):
+        calls.append((policy.kind, task, episodes, envs, kw))
+        return Result()
+
+    monkeypatch.setattr(protocol, "quick_eval", fake_quick_eval)
+    wb = workbench
+    assert wb.bridge.submit(RunEvaluation("stair-descend", 8, 2, masked=True)).result(timeout=10)
+    panel = wb.panels["evaluation"]
+    deadline = time.time() + 10
+    while "Baseline E (normal)" not in panel.table.content and time.time() < deadline:
+        time.sleep(0.1)
+    assert "Baseline E (normal)" in panel.table.content
+    assert calls == [("baseline-e", "stair-descend", 8, 2, {"mask_pc": True})]
+    assert wb.sim.policy is not None and wb.sim.alive
