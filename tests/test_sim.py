@@ -185,6 +185,24 @@ def test_unstable_env_is_reset_and_counted_without_poisoning_the_batch():
     assert not done.any()
 
 
+def test_randomisation_gives_each_env_its_own_friction_and_mass_and_noise_changes_obs():
+    from workbench.config import ObsCfg, RandomizationCfg
+
+    env = small_env(4, task="flat", difficulty="flat", randomization=RandomizationCfg(enabled=True))
+    foot = env.idx.foot_geom_ids[0]
+    fr = env.batch.expanded("geom_friction")[:, foot, 0]
+    mass = env.batch.expanded("body_mass")[:, env.idx.base_body_id]
+    assert len(set(np.round(fr, 6))) == 4 and np.all((fr >= 0.5) & (fr <= 1.25))
+    assert len(set(np.round(mass, 6))) == 4 and np.all(mass >= env._base_mass0 - 1.0)
+    for _ in range(10):
+        _, _, done, _ = env.step(torch.zeros(4, 12))
+        assert not done.any()
+    quiet, noisy = small_env(1, task="flat", difficulty="flat"), small_env(1, task="flat", difficulty="flat",
+                                                                           obs=ObsCfg(noise=True))
+    a, b = quiet.get_observations()["proprio"], noisy.get_observations()["proprio"]
+    assert not torch.allclose(a, b) and torch.allclose(a[:, 6:9], b[:, 6:9])  # the command is never noised
+
+
 def test_mask_zeroes_only_the_policy_cloud():
     env = small_env(2)
     env.set_mask_pc(True)
