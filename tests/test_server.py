@@ -22,8 +22,18 @@ from workbench.policy.loading import untrained_policy, write_config
 from workbench.server import catalog
 from workbench.server.app import Workbench
 from workbench.server.bridge import (
-    Bridge, LoadCheckpoint, Pause, RenderFrame, Reset, RunEvaluation, SetCommand, SetMask, SetSpeed, SetStairs,
-    StartTraining, Step,
+    Bridge,
+    LoadCheckpoint,
+    Pause,
+    RenderFrame,
+    Reset,
+    RunEvaluation,
+    SetCommand,
+    SetMask,
+    SetSpeed,
+    SetStairs,
+    StartTraining,
+    Step,
 )
 from workbench.server.sim_loop import SimLoop
 from workbench.server.wsclient import HeadlessClient
@@ -81,7 +91,7 @@ def test_offscreen_frame_of_live_state_shows_robot_stairs_and_lidar_markers(sim)
     ARTIFACTS.mkdir(exist_ok=True)
     cv2.imwrite(str(ARTIFACTS / "offscreen_workbench.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     px = img.reshape(-1, 3).astype(int)
-    near = lambda rgb, tol: int((np.abs(px - np.array(rgb)).sum(1) < tol).sum())  # noqa: E731
+    near = lambda rgb, tol: int((np.abs(px - np.array(rgb)).sum(1) < tol).sum())
     assert img.std() > 20, "blank or uniform image"
     assert near((26, 230, 77), 60) > 40, "no LiDAR hit markers (green) drawn"
     assert near((199, 158, 107), 70) > 2000, "no stairs (tan) in view"
@@ -220,7 +230,15 @@ def workbench(tmp_path):
 
 
 def _free(port: int) -> bool:
+    """Nothing listens on ``port`` any more and a server could bind it again (SO_REUSEADDR, as servers do:
+    the closed connections of the test may sit in TIME_WAIT)."""
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=1).close()
+        return False
+    except OSError:
+        pass
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
             return True
@@ -307,7 +325,7 @@ def test_training_panel_reports_a_crash_then_runs_and_its_checkpoints_appear(wor
 
 
 def test_evaluation_button_shows_the_table(workbench, monkeypatch):
-    import workbench.eval.protocol as protocol
+    from workbench.eval import protocol
 
     calls = []
 

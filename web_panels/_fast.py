@@ -27,7 +27,7 @@ class PoseWriter:
             self._pos_msg("/probe", (0.0, 0.0, 0.0))
             self._rot_msg("/probe", (1.0, 0.0, 0.0, 0.0))
             self.fast = True
-        except Exception:  # another viser version: use the public API
+        except Exception:  # noqa: BLE001 (another viser version: use the public API)
             self.fast = False
 
     def write(self, positions: np.ndarray, quats: np.ndarray) -> None:

@@ -69,17 +69,17 @@ class CheckpointsPanel:
                 if p.label not in self.dropdown.options:
                     self.rescan(snap)
                 self.dropdown.value = p.label
-            lines = [f"Running: **{p.kind}** {'(recurrent)' if p.recurrent else '(MLP)'}", f"`{p.label}`"]
+            lines = [f"Running **{p.kind}** ({'PointNet + GRU' if p.recurrent else 'proprioceptive MLP'})"]
             if p.untrained:
-                lines.insert(0, "⚠️ **Untrained policy** (random weights): no shipped checkpoint was found. "
-                                "Train one in the *Train* tab or pass `--checkpoint`.")
+                lines[0] = (f"**UNTRAINED {p.kind}** (random weights): it will not walk. Pick a checkpoint above or "
+                            "train one (*Train* tab).")
             extras = []
             if p.pca_source == "file":
                 extras.append("hidden_pca.npz")
             if p.probes:
                 extras.append(f"probes.npz ({', '.join(p.probes)})")
             if extras:
-                lines.append("Beside it: " + ", ".join(extras))
+                lines.append("with " + ", ".join(extras))
             self.info.content = "  \n".join(lines)
 
 

@@ -27,11 +27,10 @@ def metrics_markdown(snap: Snapshot) -> str:
     if oc is not None:
         end = "fell" if oc["fell"] else ("tile edge" if oc["reached_tile_edge"] else "time-out")
         verdict = "**success**" if oc["success"] else "**failure**"
-        rows.append(("Last episode", f"{verdict} ({end}), {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
-                                     f"{oc['stumble_steps']} stumbles"))
+        rows.append(("Last episode", (f"{verdict} ({end}), {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
+                                      f"{oc['stumble_steps']} stumbles")))
     rate = "paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s"
-    rows.append(("Totals", f"{snap.successes}/{snap.episodes_done} successful; {rate}, "
-                           f"{snap.sim_step_ms:.1f} ms/step"))
+    rows.append(("Totals", f"{snap.successes}/{snap.episodes_done} successful; {rate}, {snap.sim_step_ms:.1f} ms/step"))
     return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
 
 
@@ -48,7 +47,7 @@ class EpisodePanel:
                                             hint="Pause / play, one 20 ms control step, new episode.")
         self.mask = gui.add_checkbox("Mask point cloud", initial_value=False,
                                      hint="Zero the cloud at the policy input from the next step on (blind PC).")
-        lo, hi = st["speed_range"]
+        hi = st["speed_range"][1]
         self.speed = gui.add_slider("Speed (× real time)", min=0.1, max=min(4.0, hi), step=0.1, initial_value=1.0)
         self.command = gui.add_slider("Command vx (m/s)", min=0.0, max=float(st["vx_limit_mps"]), step=0.05,
                                       initial_value=0.5, hint="Forward speed command (the paper evaluates at 0.5).")

@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import viser
 
+from workbench.sensors.lidar import fov_frustum
 from workbench.server.bridge import Bridge, Snapshot
 from workbench.server.scene_convert import blind_wedge, fov_volume
-from workbench.sensors.lidar import fov_frustum
 from workbench.utils.rotations import quat_to_mat
 
 HIT_RGB = np.array([40, 220, 90], np.uint8)

@@ -62,10 +62,10 @@ class ScenePanel:
         self.label = scene.add_label(f"{ROBOT}/{base}/status_label", "status", font_screen_scale=1.1,
                                      anchor="bottom-center", depth_test=False, position=(0.0, 0.0, 0.32),
                                      visible=False)
-        # Behind and to the right of the robot (which the following camera keeps at the origin), aimed between
-        # it and the first riser so both stay clear of the control panel on the right.
-        server.initial_camera.position = (-1.5, -2.7, 1.45)
-        server.initial_camera.look_at = (1.1, 0.25, 0.1)
+        # Behind the robot's left shoulder (the following camera keeps the robot at the origin), aimed past it at
+        # the stairs: the robot, its LiDAR fan and the whole flight stay clear of the control panel on the right.
+        server.initial_camera.position = (-2.6, 1.2, 1.6)
+        server.initial_camera.look_at = (1.2, -1.0, 0.1)
         server.initial_camera.fov = np.deg2rad(50.0)
         self._tile_version = snap.tile_version
         self._frame = -1

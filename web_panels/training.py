@@ -70,7 +70,10 @@ class TrainingPanel:
         if t.history:
             last = t.history[-1]
             sps = last.get("steps_per_s") or 0
-            lines.append(f"{sps:,.0f} env steps/s, return {last.get('reward')}, blend {last.get('pc_blend', 0):.2f}")
+            ret = last.get("reward")
+            ret = "n/a (no episode finished yet)" if ret is None else f"{ret:.2f}"
+            lines.append(f"{sps:,.0f} env steps/s, mean return {ret}, PC blend {last.get('pc_blend') or 0:.2f}, "
+                         f"terrain level {last.get('terrain_level') or 0:.2f}")
         if t.done_checkpoint:
             lines.append(f"Last checkpoint: `{t.done_checkpoint}` (in the Checkpoint dropdown)")
         if t.error:

@@ -123,7 +123,7 @@ class Probes:
         self.weights = weights
 
     @classmethod
-    def load(cls, path: str | Path, dim: int) -> "Probes":
+    def load(cls, path: str | Path, dim: int) -> Probes:
         with np.load(path, allow_pickle=False) as z:
             pairs = _probe_pairs({k: z[k] for k in z.files})
         pairs = {t: wb for t, wb in pairs.items() if wb[0].shape == (dim,)}

@@ -27,6 +27,8 @@ from workbench.server.bridge import Bridge
 from workbench.server.sim_loop import SimLoop
 
 DEFAULT_SCENE_HZ = 50.0
+MAX_NOTE_CHARS = 420
+"""Longer notification bodies (torch's unpickling errors run to a page) are cut; the log has the full text."""
 
 
 class Workbench:
@@ -58,7 +60,7 @@ class Workbench:
         self._failed_views: set[str] = set()
 
     # --- lifecycle -----------------------------------------------------------------------------------------
-    def start(self) -> "Workbench":
+    def start(self) -> Workbench:
         self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=self.verbose)
         self._build_gui()
         self.sim.start()
@@ -96,23 +98,21 @@ class Workbench:
         tabs = server.gui.add_tab_group()
         t_stairs = tabs.add_tab("Stairs")
         t_lidar = tabs.add_tab("LiDAR")
-        t_hidden = tabs.add_tab("Hidden")
-        t_policy = tabs.add_tab("Policy")
+        t_hidden = tabs.add_tab("Hidden state")
+        t_eval = tabs.add_tab("Eval")
         t_train = tabs.add_tab("Train")
         t_view = tabs.add_tab("View")
         # The scene goes first: the LiDAR volumes hang under the robot's body nodes.
         with t_view:
             self.panels["scene"] = scene.build(server, bridge)
-        with ep_box:
+        with ep_box:  # what runs, and how it is doing, stay in sight whatever tab is open
+            self.panels["checkpoints"] = checkpoints.build(server, bridge)
             self.panels["episode"] = episode.build(server, bridge)
         for name, tab, mod in (("stairs", t_stairs, stairs), ("lidar", t_lidar, lidar),
-                               ("hidden_state", t_hidden, hidden_state), ("checkpoints", t_policy, checkpoints),
+                               ("hidden_state", t_hidden, hidden_state), ("evaluation", t_eval, evaluation),
                                ("training", t_train, training)):
             with tab:
                 self.panels[name] = mod.build(server, bridge)
-        with t_policy:
-            with server.gui.add_folder("Evaluation", expand_by_default=True):
-                self.panels["evaluation"] = evaluation.build(server, bridge)
 
     # --- UI thread -----------------------------------------------------------------------------------------
     def _ui_loop(self) -> None:
@@ -143,7 +143,7 @@ class Workbench:
                 t = time.perf_counter()
                 try:
                     v.update(snap)
-                except Exception:  # one broken panel must not freeze the others
+                except Exception:  # noqa: BLE001 (one broken panel must not freeze the others)
                     if v.name not in self._failed_views:
                         self._failed_views.add(v.name)
                         traceback.print_exc()
@@ -158,12 +158,13 @@ class Workbench:
             return
         clients = self.server.get_clients()
         for n in notes:
+            body = n.body if len(n.body) <= MAX_NOTE_CHARS else n.body[: MAX_NOTE_CHARS - 1] + "…"
             targets = [clients[n.client_id]] if n.client_id in clients else list(clients.values())
             for c in targets:
                 try:
-                    c.add_notification(n.title, n.body, color=n.color, with_close_button=True,
+                    c.add_notification(n.title, body, color=n.color, with_close_button=True,
                                        auto_close_seconds=12.0)
-                except Exception:  # the tab may have just closed
+                except Exception:  # noqa: BLE001, S110 (the tab may have just closed)
                     pass
 
 
@@ -175,7 +176,7 @@ def resolve_policy(checkpoint: str | None) -> LoadedPolicy:
     if default is not None:
         try:
             return load_policy(default)
-        except Exception as exc:  # a broken shipped file should not stop the workbench from starting
+        except Exception as exc:  # noqa: BLE001 (a broken shipped file should not stop the workbench from starting)
             print(f"go2-workbench serve: shipped checkpoint {default} not usable ({exc}); using an untrained policy")
     else:
         print(f"go2-workbench serve: no checkpoint in {catalog.SHIPPED_DIR}; running an UNTRAINED policy "

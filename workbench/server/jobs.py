@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import threading
 import traceback
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from workbench.server.bridge import EvalStatus, TrainingStatus
 
@@ -97,7 +98,7 @@ class EvalJob:
             raise ValueError("an evaluation is already running")
         try:
             from workbench.eval.protocol import quick_eval
-        except Exception as exc:  # the evaluation package may be missing or broken: say so, keep serving
+        except Exception as exc:  # missing or broken evaluation package: say so, keep serving
             raise ValueError(f"evaluation is not available (workbench.eval.protocol.quick_eval: {exc})") from exc
         with self._lock:
             self.status = EvalStatus(running=True, task=task, policy_label=label, version=self.status.version + 1)
@@ -106,7 +107,7 @@ class EvalJob:
             try:
                 result = quick_eval(policy, task, episodes=int(episodes), envs=int(envs), seed=0, mask_pc=bool(masked))
                 md, err = result.to_markdown(), None
-            except Exception as exc:
+            except Exception as exc:  # noqa: BLE001
                 md, err = None, f"{type(exc).__name__}: {exc}"
                 traceback.print_exc()
                 self.notify("Evaluation failed", err, "red")

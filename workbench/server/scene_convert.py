@@ -90,9 +90,9 @@ class StairInstances:
     colors: np.ndarray
 
 
-STEP_RGB = (np.array([0.78, 0.62, 0.42]) * 255).astype(np.uint8)
-STEP_RGB_ALT = (np.array([0.70, 0.55, 0.37]) * 255).astype(np.uint8)
-PLATFORM_RGB = (np.array([0.66, 0.52, 0.36]) * 255).astype(np.uint8)
+STEP_RGB = (np.array([0.72, 0.54, 0.34]) * 255).astype(np.uint8)
+STEP_RGB_ALT = (np.array([0.62, 0.46, 0.29]) * 255).astype(np.uint8)
+PLATFORM_RGB = (np.array([0.58, 0.44, 0.30]) * 255).astype(np.uint8)
 
 
 def stair_instances(geom: StairGeometry, max_steps: int) -> StairInstances:

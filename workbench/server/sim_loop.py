@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import sys
 import threading
 import time
 import traceback
@@ -25,8 +26,23 @@ from workbench.config import EnvCfg
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, untrained_policy
 from workbench.server import analysis
 from workbench.server.bridge import (
-    Bridge, Command, EpisodeMetrics, LoadCheckpoint, Pause, PolicyInfo, RenderFrame, Reset, RunEvaluation, SetCommand,
-    SetMask, SetSpeed, SetStairs, Snapshot, StartTraining, Step, StopTraining,
+    Bridge,
+    Command,
+    EpisodeMetrics,
+    LoadCheckpoint,
+    Pause,
+    PolicyInfo,
+    RenderFrame,
+    Reset,
+    RunEvaluation,
+    SetCommand,
+    SetMask,
+    SetSpeed,
+    SetStairs,
+    Snapshot,
+    StartTraining,
+    Step,
+    StopTraining,
 )
 from workbench.server.catalog import label_of
 from workbench.server.jobs import EvalJob, TrainingJob
@@ -261,7 +277,7 @@ class SimLoop:
             self._install(policy)
         except CheckpointError as exc:
             raise CheckpointError(f"{exc} The current policy ({self.policy_info.label}) is still running.") from None
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001
             raise CheckpointError(f"cannot load '{cmd.path}': {type(exc).__name__}: {exc}. "
                                   f"The current policy ({self.policy_info.label}) is still running.") from None
         return self.policy_info.label
@@ -392,7 +408,7 @@ class SimLoop:
             try:
                 self.step_once()
                 stepped = True
-            except Exception as exc:  # a policy/sim bug must not take the server down: pause and say why
+            except Exception as exc:  # noqa: BLE001 (a policy/sim bug must not take the server down: pause and say why)
                 traceback.print_exc()
                 self.paused = True
                 self.bridge.notify("Simulation paused", f"{type(exc).__name__}: {exc}", "red")
@@ -420,8 +436,9 @@ class SimLoop:
                      StartTraining: "Training not started", RunEvaluation: "Evaluation not started",
                      RenderFrame: "Render failed"}.get(type(cmd), f"{type(cmd).__name__} refused")
             self.bridge.notify(title, str(exc), "red", cmd.client_id)
+            print(f"go2-workbench serve: {title}: {exc}", file=sys.stderr)
             return False, exc
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 (a bug in a command handler: report it, keep serving)
             traceback.print_exc()
             self.bridge.notify(f"{type(cmd).__name__} failed", f"{type(exc).__name__}: {exc}", "red", cmd.client_id)
             return False, exc
@@ -450,10 +467,13 @@ class SimLoop:
         self._thread.start()
 
     def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop stepping, join the thread, stop a training run started from here (it checkpoints first)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
         self.training.close()
+        if not self.alive and self.env.batch is not None:
+            self.env.close()  # free MuJoCo's thread pool now, not at interpreter teardown
 
     @property
     def alive(self) -> bool:

@@ -40,7 +40,7 @@ class HeadlessClient:
             for msg in self.ws:
                 self.bytes_received += len(msg)
                 self.frames_received += 1
-        except Exception:
+        except Exception:  # noqa: BLE001, S110 (the server closed the connection)
             pass
         finally:
             self.closed.set()

@@ -1,0 +1,177 @@
+"""BROWSER TESTS: the served workbench driven by a real browser (Debian's Chromium at /usr/bin/chromium, headless,
+software WebGL through SwiftShader) with Playwright. They need no display and no GPU, and never download a browser.
+
+One server and one page for the module (tests run in order): the 3-D scene draws, the step-height slider changes
+the simulated stairs, the mask checkbox zeroes the policy's cloud input, picking a checkpoint loads it, a bad
+checkpoint produces a notification while the server keeps serving. A screenshot goes to test-artifacts/.
+
+Software WebGL renders about one frame a second on this 2-core machine, and Playwright's actionability checks
+wait for animation frames, so a plain ``click()`` costs 10-15 s. The tests therefore send the same DOM events
+with ``dispatch_event`` (click on the checkbox / dropdown / option, a keydown on the slider's thumb: what the
+browser delivers to the React handlers for a real click or key press) and drive only controls that are in
+view without switching tabs. The server streams at 20 Hz with shadows off; assertions are on server state and
+on the page's DOM / three.js counters, never on frame rates.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from playwright.sync_api import sync_playwright
+
+from workbench.policy.loading import untrained_policy, write_config
+from workbench.server import catalog
+from workbench.server.app import Workbench
+from workbench.server.bridge import Pause
+
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--enable-unsafe-swiftshader"]
+ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
+torch.set_num_threads(1)
+
+
+def wait_for(pred, timeout_s: float = 30.0, every_s: float = 0.1):
+    """Poll ``pred()`` until it is truthy (returns it) or the timeout passes (returns the last value)."""
+    t0 = time.time()
+    value = pred()
+    while not value and time.time() - t0 < timeout_s:
+        time.sleep(every_s)
+        value = pred()
+    return value
+
+
+def write_checkpoint(folder: Path, iteration: int, seed: int) -> Path:
+    torch.manual_seed(seed)
+    pol = untrained_policy("baseline-e")
+    folder.mkdir(parents=True, exist_ok=True)
+    write_config(folder, pol.cfg["train_cfg"], pol.obs_dims, kind="baseline-e")
+    path = folder / f"model_{iteration}.pt"
+    torch.save({"actor_state_dict": pol.actor.state_dict(), "iter": iteration}, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    root = tmp_path_factory.mktemp("browser")
+    good = write_checkpoint(root / "ckpts" / "good_e", 3, seed=1)
+    bad_dir = root / "ckpts" / "broken_e"
+    bad_dir.mkdir(parents=True)
+    (bad_dir / "config.json").write_text((good.parent / "config.json").read_text())
+    bad = bad_dir / "model_7.pt"
+    bad.write_bytes(b"definitely not a torch file")
+    wb = Workbench(None, port=0, checkpoint_roots=(root / "ckpts",), runs_root=root / "runs", shadows=False,
+                   scene_hz=20.0).start()
+    yield wb, good, bad
+    wb.stop()
+
+
+@pytest.fixture(scope="module")
+def page(served):
+    wb = served[0]
+    with sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(tempfile.mkdtemp(prefix="chromium-"), executable_path=CHROMIUM,
+                                                   headless=True, args=FLAGS,
+                                                   viewport={"width": 1100, "height": 720})
+        pg = ctx.new_page()
+        pg.set_default_timeout(60_000)
+        pg.goto(wb.url)
+        assert wait_for(lambda: wb.server.get_clients(), 60), "the page never connected"
+        yield pg
+        ctx.close()
+
+
+def renderer_info(pg) -> dict | None:
+    return pg.evaluate("() => { const r = window.__viserTestpoints && window.__viserTestpoints.rendererInfo;"
+                       " return r ? {triangles: r.render.triangles, points: r.render.points, frame: r.render.frame}"
+                       " : null }")
+
+
+def test_browser_3d_scene_draws_robot_stairs_and_lidar(served, page):
+    info = wait_for(lambda: (i := renderer_info(page)) and i["triangles"] > 2000 and i["points"] >= 96 and i, 90)
+    assert info, f"three.js drew too little: {renderer_info(page)}"
+    names = page.evaluate("() => Object.keys(window.__viserSceneTree.getState())")
+    assert any(n.startswith("/world/go2/base") for n in names) and "/world/stairs" in names
+    assert "/world/lidar/hits" in names and "/world/go2/base/lidar/blind" in names, "LiDAR overlays"
+
+
+def test_browser_step_height_slider_changes_the_simulated_stairs(served, page):
+    wb = served[0]
+    slider = page.locator('[role="slider"][aria-valuemax="0.3"]')  # "Step height (m)", in the default tab
+    assert slider.count() == 1
+    h0 = wb.sim.geom.step_height_m
+    for k in range(1, 4):
+        slider.dispatch_event("keydown", {"key": "ArrowRight", "code": "ArrowRight"})
+        slider.dispatch_event("keyup", {"key": "ArrowRight", "code": "ArrowRight"})  # else: a key held down
+        expected = round(h0 + k * 0.005, 3)
+        assert wait_for(lambda want=expected: abs(wb.bridge.snapshot().tile.step_height_m - want) < 1e-6, 30), \
+            f"stairs not rebuilt: {wb.bridge.snapshot().tile.step_height_m} != {expected}"
+    assert float(slider.get_attribute("aria-valuenow")) == pytest.approx(expected)
+    half = wb.sim.env.get_model(0).geom_size[wb.sim.env.idx.stair_geom_ids[0]]
+    assert half[2] == pytest.approx(expected / 2), "MuJoCo's stair geom follows the slider"
+
+
+def test_browser_mask_checkbox_zeroes_the_policy_cloud_input(served, page):
+    wb = served[0]
+    box = page.get_by_role("checkbox", name="Mask point cloud")
+    box.dispatch_event("click")
+    assert wait_for(lambda: (s := wb.bridge.snapshot()).masked and s.policy_pc_abs_max == 0.0, 30)
+    assert box.is_checked()
+    box.dispatch_event("click")
+    assert wait_for(lambda: (s := wb.bridge.snapshot()) and not s.masked and s.policy_pc_abs_max > 0, 30)
+    events = wb.bridge.snapshot().mask_events
+    assert [m for _, m in events[-2:]] == [True, False], "the plots' mask marks"
+
+
+def _pick_checkpoint(page, label: str) -> None:
+    page.get_by_role("combobox", name="Checkpoint").dispatch_event("click")
+    option = page.get_by_role("option", name=label)
+    option.wait_for(state="attached", timeout=30_000)
+    option.dispatch_event("click")
+
+
+def test_browser_selecting_a_checkpoint_loads_it(served, page):
+    wb, good, _ = served
+    _pick_checkpoint(page, catalog.label_of(good))
+    assert wait_for(lambda: wb.bridge.snapshot().policy.path == str(good), 30), wb.bridge.snapshot().policy
+
+
+def test_browser_bad_checkpoint_notifies_and_the_server_keeps_serving(served, page):
+    wb, good, bad = served
+    _pick_checkpoint(page, catalog.label_of(bad))
+    note = page.get_by_text("not a readable torch checkpoint", exact=False)
+    note.first.wait_for(state="attached", timeout=60_000)
+    assert page.get_by_text("Checkpoint not loaded").count() >= 1
+    snap = wb.bridge.snapshot()
+    assert snap.policy.path == str(good), "the running policy is kept"
+    assert wb.bridge.wait_frame(snap.frame + 20, timeout_s=10).frame > snap.frame + 20, "still simulating"
+    assert b"<html" in urllib.request.urlopen(wb.url, timeout=10).read().lower()
+    assert len(wb.server.get_clients()) == 1 and wb._ui.is_alive() and not wb._failed_views
+    assert wait_for(lambda: wb.panels["checkpoints"].dropdown.value == catalog.label_of(good), 10)
+
+
+def test_browser_screenshot_artifact(served, page):
+    wb = served[0]
+    wb.bridge.submit(Pause(True)).result(timeout=10)  # a still scene lets software WebGL settle for the capture
+    client = next(iter(wb.server.get_clients().values()))
+    # The slider test's arrow keys also reached the viewer's keyboard camera controls; put the camera back (the
+    # server's copy of the camera may not know it moved, so nudge it first or the setters see no change).
+    cam = wb.server.initial_camera
+    for eps in (1e-3, 0.0):
+        client.camera.look_at = np.asarray(cam.look_at) + eps
+        client.camera.position = np.asarray(cam.position) + eps
+    time.sleep(3.0)
+    ARTIFACTS.mkdir(exist_ok=True)
+    out = ARTIFACTS / "browser_workbench.png"
+    page.screenshot(path=str(out), timeout=90_000)
+    assert out.stat().st_size > 20_000
+    img = client.get_render(height=360, width=640, transport_format="png", timeout=60)
+    assert img.shape == (360, 640, 4) and np.asarray(img)[..., :3].std() > 10, "the 3-D canvas is not blank"
+    wb.bridge.submit(Pause(False)).result(timeout=10)
