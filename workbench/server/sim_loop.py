@@ -48,7 +48,7 @@ from workbench.server.catalog import label_of
 from workbench.server.jobs import EvalJob, TrainingJob
 from workbench.server.scene_convert import body_meshes
 from workbench.sim.env import Go2StairsEnv
-from workbench.terrain.stairs import StairGeometry, TerrainError, make_stairs, next_step_features
+from workbench.terrain.stairs import height_at, StairGeometry, TerrainError, make_stairs, next_step_features
 
 SPEED_RANGE = (0.05, 8.0)
 DEFAULT_STEP_HEIGHT_M = 0.10
@@ -339,7 +339,9 @@ class SimLoop:
         pos = self._xpos[0, self.base_id]
         spawn = env.ep.spawn_pos[0]
         progress = float(np.linalg.norm(pos[:2] - spawn[:2]))
-        dz = float(pos[2] - spawn[2])
+        # Same definition as the env's outcome: change of the terrain height under the base since spawn.
+        geom = env.tiles[0]
+        dz = float(height_at(geom, np.array([pos[0]]), np.array([pos[1]]))[0] - env.ep.spawn_ground_m[0])
         task = str(env.task[0])
         h_target = oc.height_fraction * float(env.tiles[0].total_height_m)
         height_ok = True if task == "flat" else (dz >= h_target if task == "stair-ascend" else dz <= -h_target)
