@@ -24,7 +24,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sim-threads", type=int, default=2)
     p.add_argument("--torch-threads", type=int, default=1)
     p.add_argument("--align-loss-coef", type=float, default=0.5)
-    p.add_argument("--blend-threshold", type=float, default=0.8)
+    p.add_argument("--blend-threshold", type=float, default=0.5,
+                   help="centered z_pc similarity at which the PC blend advances")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -63,7 +63,7 @@ class TrainArgs:
     sim_threads: int = 2
     torch_threads: int = 1
     init_blend: float = 0.0
-    blend_threshold: float = 0.8
+    blend_threshold: float = 0.5
     """Centered feature similarity (see ``PPOWithAux.pc_similarities``) at which the PC blend advances."""
     align_loss_coef: float = 0.5
     """Weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)."""
