@@ -119,7 +119,7 @@ def bench_train(quick: bool = False) -> int:
     import torch
 
     from workbench.policy.configs import baseline_e_train_cfg
-    from workbench.train.run import TrainArgs, WorkbenchRunner, default_env_cfg
+    from workbench.train.run import TrainArgs, WorkbenchRunner, default_env_cfg, with_torch_threads
     from workbench.sim.env import Go2StairsEnv
 
     _header("bench train (Baseline E)")
@@ -127,11 +127,12 @@ def bench_train(quick: bool = False) -> int:
     print(f"{'N':>5} {'collect steps/s':>16} {'bare env steps/s':>17} {'update s/it':>12} {'total steps/s':>14} "
           f"{'overhead':>9}")
     for n in (64, 128):
-        torch.set_num_threads(1)
+        torch.set_num_threads(TrainArgs().torch_threads)
         ecfg = default_env_cfg(TrainArgs(envs=n, max_level=3))
         env = Go2StairsEnv(ecfg)
         runner = WorkbenchRunner(env, copy.deepcopy(baseline_e_train_cfg()), log_dir=None, device="cpu")
         alg = runner.alg
+        run_update = with_torch_threads(alg.update, TrainArgs().update_threads)  # as the trainer runs it
         T = runner.cfg["num_steps_per_env"]
         obs = env.get_observations()
         collect, update = [], []
@@ -144,7 +145,7 @@ def bench_train(quick: bool = False) -> int:
                     alg.process_env_step(obs, rew, done, extras)
                 alg.compute_returns(obs)
             t1 = time.perf_counter()
-            alg.update()
+            run_update()
             t2 = time.perf_counter()
             if it:  # the first iteration warms up allocators
                 collect.append(t1 - t0)

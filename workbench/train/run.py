@@ -62,6 +62,9 @@ class TrainArgs:
     init_max_level: int = 1
     sim_threads: int = 2
     torch_threads: int = 1
+    """Torch threads during rollout collection (the MuJoCo batch threads run beside it)."""
+    update_threads: int = 2
+    """Torch threads during the PPO update, when the simulation is idle (measured 1.65x faster than 1 on 2 cores)."""
     init_blend: float = 0.0
     blend_threshold: float = 0.5
     """Centered feature similarity (see ``PPOWithAux.pc_similarities``) at which the PC blend advances."""
@@ -100,6 +103,20 @@ def list_checkpoints(run_dir: str | Path) -> list[Path]:
         if m:
             items.append((int(m.group(1)), p))
     return [p for _, p in sorted(items)]
+
+
+def with_torch_threads(fn, threads: int):
+    """Wrap ``fn`` so it runs with ``threads`` torch threads and restores the previous count afterwards."""
+
+    def run(*args, **kwargs):
+        previous = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            torch.set_num_threads(previous)
+
+    return run
 
 
 class WorkbenchRunner(OnPolicyRunner):
@@ -173,6 +190,7 @@ class Trainer:
         }, indent=2))
         self.runner = WorkbenchRunner(self.env, copy.deepcopy(train_cfg), log_dir=str(self.run_dir), device="cpu")
         self.runner.state_provider = self.state
+        self.runner.alg.update = with_torch_threads(self.runner.alg.update, args.update_threads)
         self.env_steps = 0
         self.wall_s = 0.0
         if resume_ckpt is not None:
