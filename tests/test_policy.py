@@ -36,7 +36,7 @@ from workbench.policy.ppo_aux import attach_loss
 
 torch.set_num_threads(1)
 
-OBS_DIMS = {"proprio": 45, "pointcloud": 288, "reference": 288, "policy_pc": 288, "critic": 340, "vel_target": 3}
+from workbench.config import OBS_DIMS  # noqa: E402
 NUM_POINTS = 96
 
 

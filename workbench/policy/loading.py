@@ -17,17 +17,12 @@ from tensordict import TensorDict
 
 from rsl_rl.utils import resolve_class
 
+from workbench.config import OBS_DIMS
+
 CONFIG_NAME = "config.json"
 NUM_ACTIONS = 12
 #: Observation widths of the env contract (used when a caller gives none).
-DEFAULT_OBS_DIMS = {
-    "proprio": 45,
-    "pointcloud": 288,
-    "reference": 288,
-    "policy_pc": 288,
-    "critic": 340,
-    "vel_target": 3,
-}
+DEFAULT_OBS_DIMS = OBS_DIMS
 
 
 class CheckpointError(RuntimeError):

@@ -23,7 +23,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from workbench.config import DEFAULT_JOINT_POS, DIFFICULTY_GROUPS, EnvCfg
+from workbench.config import DEFAULT_JOINT_POS, DIFFICULTY_GROUPS, OBS_DIMS, EnvCfg  # noqa: F401 (OBS_DIMS re-exported)
 from workbench.mdp import rewards as rew
 from workbench.mdp import terminations as term
 from workbench.mdp.state import MdpState
@@ -32,7 +32,6 @@ from workbench.sim.model import compile_model, write_stairs
 from workbench.terrain.stairs import StairGeometry, heights_at_batch, make_stairs
 from workbench.utils.rotations import quat_to_mat, wrap_angle, yaw_of, yaw_quat
 
-OBS_DIMS = {"proprio": 45, "pointcloud": 288, "reference": 288, "policy_pc": 288, "critic": 340, "vel_target": 3}
 SPAWN_HEIGHT_M = 0.32
 BAD_STATE_WARNINGS = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                                        mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL)]
