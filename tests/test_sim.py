@@ -248,6 +248,77 @@ def test_lidar_hits_land_where_a_hand_computed_ray_meets_the_stairs():
     assert on_steps >= 2  # some of the checked rays really land on the steps
 
 
+@pytest.mark.parametrize("task", ["stair-ascend", "stair-descend", "flat"])
+@pytest.mark.parametrize("stair_width", [4.0, 1.2])
+def test_closed_form_stair_rays_match_mujoco_ray_casting(task, stair_width):
+    """The default caster's distances equal MuJoCo's ray-box tests for rays in every direction."""
+    import mujoco.batch
+
+    from workbench.sensors.stair_rays import cast_stairs, inside_strip
+
+    rng = np.random.default_rng(7)
+    cfg = EnvCfg()
+    cfg.stairs.stair_width_m = stair_width
+    geom = make_stairs(cfg.stairs, task, 0.17, rng)
+    model, _ = compile_model(cfg, geom)
+    batch = mujoco.batch.Batch(model, nsim=6, nthread=1, persistent=True)
+    batch.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+    batch.bind("qpos")[:, 2] = -50.0  # the robot out of the way (rays ignore it anyway)
+    batch.forward()
+    n, r = 6, 400
+    origin = np.stack([rng.uniform(-4.0, 4.0, n), rng.uniform(-0.45, 0.45, n) * stair_width, np.zeros(n)], 1)
+    origin[:, 2] = height_at(geom, origin[:, 0], origin[:, 1]) + rng.uniform(0.05, 0.6, n)
+    dirs = rng.normal(size=(n, r, 3))
+    dirs[..., 2] -= 0.5
+    dirs /= np.linalg.norm(dirs, axis=2, keepdims=True)
+    expected, _ = batch.ray(np.broadcast_to(origin[:, None], dirs.shape).copy(), dirs,
+                            geomgroup=lidar.TERRAIN_GEOMGROUP)
+    full = lambda v: np.full(n, float(v))  # noqa: E731
+    h = 0.0 if task == "flat" else geom.step_height_m
+    with np.errstate(all="ignore"):
+        got = cast_stairs(origin, dirs, full(h), full(geom.tread_m), full(geom.num_steps), full(geom.stairs_start_x_m),
+                          full(stair_width / 2), full(geom.platform_end_x_m))
+    assert inside_strip(origin, full(stair_width / 2), full(geom.platform_end_x_m)).all()
+    hits = expected >= 0
+    assert 0.3 < hits.mean() < 1.0  # both hits and misses are exercised
+    np.testing.assert_array_equal(got >= 0, hits)
+    np.testing.assert_allclose(got[hits], expected[hits], atol=1e-9)
+
+
+def test_both_casters_give_the_same_cloud_and_off_strip_origins_fall_back():
+    clouds = {}
+    for caster in ("stairs", "mujoco"):
+        env = fixed_height_env(0.12, n=2)
+        env.cfg.lidar.caster = caster
+        for _ in range(5):
+            obs, *_ = env.step(torch.zeros(2, 12))
+        clouds[caster] = obs["pointcloud"]
+    torch.testing.assert_close(clouds["stairs"], clouds["mujoco"], atol=1e-6, rtol=0)
+    # A robot beside narrow stairs: the closed form does not apply, MuJoCo's caster answers instead.
+    cfg = EnvCfg(num_envs=1, task="stair-ascend")
+    cfg.sim.num_threads = 1
+    cfg.stairs.stair_width_m = 0.6
+    env = Go2StairsEnv(cfg, tile_sampler=lambda env, ids: [(make_stairs(cfg.stairs, "stair-ascend", 0.15, env.rng),
+                                                            "x") for _ in ids])
+    env.teleport(0, np.array([-1.5, 1.0, 0.32]), yaw=-1.2)  # left of the stairs, looking at their side
+    env._observe()
+    scan = env.last_scan
+    from workbench.sensors.stair_rays import inside_strip
+
+    assert not inside_strip(scan.origin_world, env._tile_arrays["hw"], env._tile_arrays["xend"]).any()
+    ref = lidar.cast(env.batch, dataclasses.replace(env.cfg.lidar, caster="mujoco"), env.lidar_pattern,
+                     scan.origin_world, env.last_sensor_rot, env._qpos[:, 0:3], quat_to_mat(env._qpos[:, 3:7]))
+    np.testing.assert_allclose(scan.dist_m, ref.dist_m, atol=1e-9)
+    assert (scan.points_world[0, scan.hit[0], 2] > 0.01).any()  # it sees the side of the stairs
+
+
+def test_unknown_caster_is_rejected():
+    cfg = EnvCfg(num_envs=1)
+    cfg.lidar.caster = "raytrace"
+    with pytest.raises(ValueError, match="caster"):
+        Go2StairsEnv(cfg)
+
+
 def test_cloud_is_in_the_base_frame_and_misses_report_max_range():
     env = small_env(1, task="flat", difficulty="flat")
     scan = env.last_scan

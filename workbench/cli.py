@@ -16,6 +16,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--envs", type=int, default=64)
     p.add_argument("--iterations", type=int, default=1000, help="total iterations of the run (resume continues to it)")
     p.add_argument("--resume", default=None, help="run folder (or checkpoint) to continue")
+    p.add_argument("--init-from", default=None,
+                   help="start a new run from this checkpoint's weights, optimiser and curricula (fine-tuning)")
     p.add_argument("--run-dir", default=None, help="where to write the run (default runs/<time>_<policy>)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--save-every", type=int, default=10)
@@ -33,7 +35,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 def _run_train(a: argparse.Namespace) -> int:
     from workbench.train.run import TrainArgs, train
 
-    args = TrainArgs(policy=a.policy, envs=a.envs, iterations=a.iterations, resume=a.resume, run_dir=a.run_dir,
+    args = TrainArgs(policy=a.policy, envs=a.envs, iterations=a.iterations, resume=a.resume, init_from=a.init_from, run_dir=a.run_dir,
                      seed=a.seed, save_every=a.save_every, max_level=a.max_level, init_max_level=a.init_max_level,
                      sim_threads=a.sim_threads, torch_threads=a.torch_threads, update_threads=a.update_threads, align_loss_coef=a.align_loss_coef,
                      blend_threshold=a.blend_threshold, quiet=a.quiet)

@@ -105,6 +105,9 @@ class LidarCfg:
     max_range_m: float = 4.0
     """Rays that hit nothing within this range report the point at ``max_range_m`` along the ray."""
     site_name: str = "lidar"
+    caster: str = "stairs"
+    """"stairs": closed-form cast against the stair tile (exact, cheap); "mujoco": ``Batch.ray`` against the
+    terrain geoms (any terrain). Both give the same hits on stair tiles (tests/test_sim.py checks it)."""
 
     @property
     def num_rays(self) -> int:
@@ -179,6 +182,11 @@ class RewardCfg:
     action_rate: float = -0.01
     feet_air_time: float = 0.1
     feet_air_time_threshold_s: float = 0.3
+    foot_clearance: float = -4.0
+    """Per metre of swing-height shortfall (see ``rewards.foot_clearance``); 0 disables it."""
+    foot_clearance_target_m: float = 0.08
+    foot_clearance_speed_gain: float = 2.0
+    """tanh gain on the foot's horizontal speed (1/(m/s)): a foot moving at >= 1 m/s counts fully."""
     undesired_contacts: float = -1.0
     """Calf (shin) contacts with the terrain: allowed, but discouraged."""
     flat_orientation: float = -0.5

@@ -57,6 +57,17 @@ def feet_air_time(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return r * (np.linalg.norm(s.command[:, :2], axis=1) > 0.1)
 
 
+def foot_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise feet that move forward low: sum over feet of (target - clearance)+ * tanh(k * horizontal speed).
+
+    A swinging foot must lift ``foot_clearance_target_m`` above the terrain under it (the next tread once it is
+    over a riser), which is what a blind or a seeing policy needs to clear a riser instead of stubbing it. Feet
+    that stand (speed ~ 0) cost nothing, so standing and stance phases are not penalised.
+    """
+    shortfall = np.clip(cfg.foot_clearance_target_m - s.foot_clearance_m, 0.0, None)
+    return np.sum(shortfall * np.tanh(cfg.foot_clearance_speed_gain * s.foot_speed_xy), axis=1)
+
+
 def undesired_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     """Count calf (shin) contacts with the terrain."""
     return np.sum(s.calf_contact, axis=1).astype(np.float64)
@@ -81,6 +92,7 @@ TERMS = {
     "joint_acc": joint_acc,
     "action_rate": action_rate,
     "feet_air_time": feet_air_time,
+    "foot_clearance": foot_clearance,
     "undesired_contacts": undesired_contacts,
     "flat_orientation": flat_orientation,
     "stumble": stumble,

@@ -3,18 +3,22 @@
 Pattern: ``LidarCfg`` picks 12 azimuths x 8 elevations of the Mid-360's 360 deg x (-7..52 deg) field, in
 the sensor (``lidar`` site) frame, facing the walking direction. Ray ``r = e * num_azimuth + a`` has
 elevation index ``e`` (low to high) and azimuth index ``a`` (right to left). Each control step the rays
-are cast in C (``mujoco.batch.Batch.ray``, one call for all envs) against geom group 0 only: the
-terrain, never the robot. Output per env: 96 hit points in the robot (base) frame, flattened to 288
+are cast against the terrain only, never the robot: by default in closed form against the stair
+tile (``workbench.sensors.stair_rays``, exact for these tiles and ~4x cheaper than testing every box),
+or with ``LidarCfg.caster = "mujoco"`` in C (``mujoco.batch.Batch.ray``, one call for all envs) against
+geom group 0, which works for any terrain geoms and is the fallback when an origin leaves the stair strip. Output per env: 96 hit points in the robot (base) frame, flattened to 288
 floats point-major; a ray that misses reports the point at ``max_range_m`` along its direction.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from workbench.config import LidarCfg, ReferenceCfg
+from workbench.sensors import stair_rays
 
 TERRAIN_GEOMGROUP = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)
 
@@ -40,10 +44,13 @@ class LidarScan:
     """(N, R) bool: the ray hit terrain within range."""
     dist_m: np.ndarray
     """(N, R) distance to the hit, ``max_range_m`` for misses."""
-    points_world: np.ndarray
-    """(N, R, 3) hit points (miss: the max-range point)."""
     points_base: np.ndarray
-    """(N, R, 3) the same points in the base frame: the policy's cloud."""
+    """(N, R, 3) hit points (miss: the max-range point) in the base frame: the policy's cloud."""
+
+    @functools.cached_property
+    def points_world(self) -> np.ndarray:
+        """(N, R, 3) the same points in the world frame (computed on first use: the UI and tests need it)."""
+        return self.origin_world[:, None, :] + self.dirs_world * self.dist_m[..., None]
 
 
 def sensor_pose(
@@ -62,22 +69,48 @@ def to_base_frame(points_world: np.ndarray, base_pos: np.ndarray, base_rot: np.n
 
 def finish_scan(
     cfg: LidarCfg, origin: np.ndarray, dirs: np.ndarray, dist: np.ndarray, base_pos: np.ndarray,
-    base_rot: np.ndarray,
+    base_rot: np.ndarray, mount: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> LidarScan:
-    """Turn raw ray distances (-1 = miss) into a ``LidarScan``."""
+    """Turn raw ray distances (-1 = miss) into a ``LidarScan``.
+
+    ``mount``: (sensor position (3,), ray directions (R, 3)) in the base frame, constant for a body-mounted
+    sensor; with it the base-frame points need no per-env rotation.
+    """
     hit = (dist >= 0.0) & (dist <= cfg.max_range_m)
     d = np.where(hit, dist, cfg.max_range_m)
-    pts = origin[:, None, :] + dirs * d[..., None]
-    return LidarScan(origin, dirs, hit, d, pts, to_base_frame(pts, base_pos, base_rot))
+    if mount is None:
+        pts_base = to_base_frame(origin[:, None, :] + dirs * d[..., None], base_pos, base_rot)
+    else:
+        pts_base = mount[0] + d[..., None] * mount[1]
+    return LidarScan(origin, dirs, hit, d, pts_base)
+
+
+def mount_in_base(pattern: np.ndarray, site_pos_local: np.ndarray, site_rot_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(sensor position (3,), ray directions (R, 3)) in the base frame, for ``finish_scan(mount=...)``."""
+    return site_pos_local.copy(), pattern @ site_rot_local.T
 
 
 def cast(batch, cfg: LidarCfg, pattern: np.ndarray, origin: np.ndarray, rot: np.ndarray,
-         base_pos: np.ndarray, base_rot: np.ndarray) -> LidarScan:
-    """Cast the pattern from every env's sensor pose in one C call (threads of the batch)."""
-    dirs = np.matmul(pattern[None], rot.transpose(0, 2, 1))
-    pnt = np.broadcast_to(origin[:, None, :], dirs.shape)
-    dist, _ = batch.ray(pnt, dirs, geomgroup=TERRAIN_GEOMGROUP)
-    return finish_scan(cfg, origin, dirs, dist, base_pos, base_rot)
+         base_pos: np.ndarray, base_rot: np.ndarray, tiles: dict[str, np.ndarray] | None = None,
+         mount: tuple[np.ndarray, np.ndarray] | None = None) -> LidarScan:
+    """Cast the pattern from every env's sensor pose.
+
+    ``tiles``: the env's per-tile stair parameters (keys ``h, tread, nsteps, x0, hw, xend``, (N,) each). With
+    them and ``cfg.caster == "stairs"`` the closed form is used; otherwise, or when any origin is outside the
+    stair strip, one ``Batch.ray`` call in C (the batch's threads).
+    """
+    n = len(rot)
+    # dirs[n, r] = rot[n] @ pattern[r], as one (3N x 3) @ (3 x R) product (5x faster than a batched matmul).
+    dirs = (rot.reshape(3 * n, 3) @ pattern.T).reshape(n, 3, -1).transpose(0, 2, 1)
+    if cfg.caster == "stairs" and tiles is not None and stair_rays.inside_strip(origin, tiles["hw"], tiles["xend"]).all():
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            dist = stair_rays.cast_stairs(origin, dirs, tiles["h"], tiles["tread"], tiles["nsteps"], tiles["x0"],
+                                          tiles["hw"], tiles["xend"])
+    else:
+        dirs = np.ascontiguousarray(dirs)
+        pnt = np.broadcast_to(origin[:, None, :], dirs.shape)
+        dist, _ = batch.ray(pnt, dirs, geomgroup=TERRAIN_GEOMGROUP)
+    return finish_scan(cfg, origin, dirs, dist, base_pos, base_rot, mount)
 
 
 def reference_grid(cfg: ReferenceCfg) -> np.ndarray:

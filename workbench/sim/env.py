@@ -72,6 +72,8 @@ class Go2StairsEnv(VecEnv):
         self.cfg = cfg = dataclasses.replace(cfg) if cfg is not None else EnvCfg()
         self.device = torch.device(device)
         self.num_envs = n = cfg.num_envs
+        if cfg.lidar.caster not in ("stairs", "mujoco"):
+            raise ValueError(f"lidar.caster must be 'stairs' or 'mujoco', got {cfg.lidar.caster!r}")
         self.num_actions = 12
         self.dt = cfg.sim.physics_dt_s * cfg.sim.decimation
         self.max_episode_length = int(round(cfg.sim.episode_length_s / self.dt))
@@ -97,13 +99,19 @@ class Go2StairsEnv(VecEnv):
         self._lidar_pos_local = self.model.site_pos[site].copy()
         self._lidar_rot_local = quat_to_mat(self.model.site_quat[site].copy())
         self.lidar_pattern = lidar_mod.ray_pattern(cfg.lidar)
+        self._lidar_mount = lidar_mod.mount_in_base(self.lidar_pattern, self._lidar_pos_local, self._lidar_rot_local)
         self.reference_grid = lidar_mod.reference_grid(cfg.reference)
+        widths = {"proprio": 45, "pointcloud": 3 * cfg.lidar.num_rays, "reference": 3 * len(self.reference_grid),
+                  "policy_pc": 3 * cfg.lidar.num_rays, "critic": 48 + 3 * len(self.reference_grid) + 4, "vel_target": 3}
+        offsets = np.cumsum([0] + list(widths.values()))
+        self._obs_slices = {k: slice(int(a), int(b)) for k, a, b in zip(widths, offsets[:-1], offsets[1:])}
+        self._obs_width = int(offsets[-1])
         self.default_joint_pos = np.array(DEFAULT_JOINT_POS)
         self.home_key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "home")
 
         self.tiles: list[StairGeometry] = [first] * n
         self.tile_group = np.array([cfg.difficulty] * n, dtype=object)
-        self._tile_arrays = {k: np.zeros(n) for k in ("h", "tread", "nsteps", "x0", "hw", "total", "L", "W")}
+        self._tile_arrays = {k: np.zeros(n) for k in ("h", "tread", "nsteps", "x0", "hw", "xend", "total", "L", "W")}
         self.task = np.array(["flat"] * n, dtype=object)
         self.heading = np.zeros(n)
         self.cmd_vx = np.zeros(n)
@@ -209,15 +217,22 @@ class Go2StairsEnv(VecEnv):
         first = contact & (self.air_time > 0)
         last_air = np.where(first, self.air_time, 0.0)
         self.air_time = np.where(contact, 0.0, self.air_time + self.dt)
+        foot_pos = np.stack([sd[:, a:a + 3] for a in self.idx.foot_pos_adr], axis=1)
+        foot_vel = np.stack([sd[:, a:a + 2] for a in self.idx.foot_vel_adr], axis=1)
         ta = self._tile_arrays
-        ground = heights_at_batch(ta["h"], ta["tread"], ta["nsteps"], ta["x0"], ta["hw"],
-                                  base_pos[:, 0:1], base_pos[:, 1:2])[:, 0]
+        # One batched height lookup: column 0 under the base, columns 1..4 under the feet.
+        xs = np.concatenate([base_pos[:, 0:1], foot_pos[..., 0]], axis=1)
+        ys = np.concatenate([base_pos[:, 1:2], foot_pos[..., 1]], axis=1)
+        heights = heights_at_batch(ta["h"], ta["tread"], ta["nsteps"], ta["x0"], ta["hw"], xs, ys)
+        ground = heights[:, 0]
         return MdpState(
             base_pos_w=base_pos, base_rot_w=rot, lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, gravity_b=gravity_b,
             joint_pos=qpos[:, 7:].copy(), joint_vel=joint_vel, joint_acc=(joint_vel - self.last_joint_vel) / self.dt,
             torques=self._actuator_force.copy(), action=act, last_action=self.last_action,
             command=self._command(quat), foot_contact=contact, foot_force_w=foot_force, first_contact=first,
-            last_air_time_s=last_air, calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
+            last_air_time_s=last_air,
+            foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:],
+            foot_speed_xy=np.linalg.norm(foot_vel, axis=2), calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
             fall_contact=(sd[:, self.idx.fall_found_adr] > 0).any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt,
         )
@@ -279,6 +294,7 @@ class Go2StairsEnv(VecEnv):
             ta["nsteps"][i] = geom.num_steps
             ta["x0"][i] = geom.stairs_start_x_m
             ta["hw"][i] = geom.stair_width_m / 2
+            ta["xend"][i] = geom.platform_end_x_m
             ta["total"][i] = geom.total_height_m
             ta["L"][i] = geom.tile_length_m
             ta["W"][i] = geom.tile_width_m
@@ -337,7 +353,8 @@ class Go2StairsEnv(VecEnv):
         quat = qpos[:, 3:7] / np.maximum(np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True), 1e-9)
         rot = quat_to_mat(quat)
         origin, srot = lidar_mod.sensor_pose(base_pos, rot, self._lidar_pos_local, self._lidar_rot_local)
-        scan = lidar_mod.cast(self.batch, cfg.lidar, self.lidar_pattern, origin, srot, base_pos, rot)
+        scan = lidar_mod.cast(self.batch, cfg.lidar, self.lidar_pattern, origin, srot, base_pos, rot,
+                              tiles=self._tile_arrays, mount=self._lidar_mount)
         self.last_scan = scan
         self.last_sensor_rot = srot
         ref_xy = lidar_mod.reference_points_world(self.reference_grid, base_pos, yaw_of(quat))
@@ -360,17 +377,30 @@ class Go2StairsEnv(VecEnv):
             jpos += u(jpos.shape, o.joint_pos_noise)
             jvel += u(jvel.shape, o.joint_vel_noise)
             cloud = cloud + u(cloud.shape, o.pointcloud_noise_m)
-        proprio = np.concatenate([ang_vel, gravity, self._command(quat), jpos, jvel, self.last_action], axis=1)
-        policy_pc = np.where(self.use_lidar[:, None], cloud, reference)
+        # One float32 buffer for all groups (fresh per step: returned observations are never overwritten later).
+        buf = np.empty((self.num_envs, self._obs_width), dtype=np.float32)
+        g = {k: buf[:, sl] for k, sl in self._obs_slices.items()}
+        prop = g["proprio"]
+        prop[:, 0:3], prop[:, 3:6], prop[:, 6:9] = ang_vel, gravity, self._command(quat)
+        prop[:, 9:21], prop[:, 21:33], prop[:, 33:45] = jpos, jvel, self.last_action
+        g["pointcloud"][:] = cloud
+        g["reference"][:] = reference
         if self.mask_pc:
-            policy_pc = np.zeros_like(policy_pc)
+            g["policy_pc"][:] = 0.0
+        else:
+            np.copyto(g["policy_pc"], np.where(self.use_lidar[:, None], g["pointcloud"], g["reference"]))
         lin_vel = np.matmul(qvel[:, None, 0:3], rot)[:, 0]
-        contacts = (self._sensordata[:, self.idx.foot_found_adr] > 0).astype(np.float64)
-        critic = np.concatenate([proprio, lin_vel, reference, contacts], axis=1)
-        groups = {"proprio": proprio, "pointcloud": cloud, "reference": reference, "policy_pc": policy_pc,
-                  "critic": critic, "vel_target": lin_vel}
-        return TensorDict({k: torch.from_numpy(np.nan_to_num(v).astype(np.float32)) for k, v in groups.items()},
-                          batch_size=[self.num_envs], device=self.device)
+        crit = g["critic"]
+        crit[:, 0:45] = prop
+        crit[:, 45:48] = lin_vel
+        crit[:, 48:336] = g["reference"]
+        crit[:, 336:340] = self._sensordata[:, self.idx.foot_found_adr] > 0
+        g["vel_target"][:] = lin_vel
+        if not np.isfinite(buf).all():  # a diverged env (reset on this step) must not poison the batch
+            np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        t = torch.from_numpy(buf)
+        return TensorDict({k: t[:, sl] for k, sl in self._obs_slices.items()}, batch_size=[self.num_envs],
+                          device=self.device)
 
     # --- helpers for the UI, eval and tests --------------------------------------------------------------
     def set_mask_pc(self, masked: bool) -> None:

@@ -40,6 +40,11 @@ class ModelIndex:
     foot_force_adr: np.ndarray
     """(4,) sensordata addresses of each foot's net contact force (3 floats, world frame)."""
     foot_found_adr: np.ndarray
+    foot_pos_adr: np.ndarray
+    """(4,) sensordata addresses of each foot sphere's world position (3 floats)."""
+    foot_vel_adr: np.ndarray
+    """(4,) sensordata addresses of each foot sphere's world linear velocity (3 floats)."""
+    foot_radius_m: float
     fall_found_adr: np.ndarray
     """sensordata addresses of contact counts whose non-zero value is a fall."""
     calf_found_adr: np.ndarray
@@ -100,6 +105,10 @@ def _add_sensors(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
     for foot in FOOT_NAMES:
         spec.add_sensor(name=f"{foot}_contact", type=contact, objtype=geom_t, objname=foot,
                         reftype=body_t, refname="world", intprm=[found | force, 3, 1])
+    # Foot kinematics for the swing-clearance reward, computed in C with the rest of the step.
+    for foot in FOOT_NAMES:
+        spec.add_sensor(name=f"{foot}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=geom_t, objname=foot)
+        spec.add_sensor(name=f"{foot}_vel", type=mujoco.mjtSensor.mjSENS_FRAMELINVEL, objtype=geom_t, objname=foot)
     # Shin contacts: the calf's two cylinders only (the foot sphere belongs to the calf body too).
     for geom in CALF_GEOMS:
         spec.add_sensor(name=f"{geom}_contact", type=contact, objtype=geom_t, objname=geom,
@@ -154,6 +163,9 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
         foot_geom_ids=foot_ids,
         foot_force_adr=np.array([sadr(f"{f}_contact") + 1 for f in FOOT_NAMES]),
         foot_found_adr=np.array([sadr(f"{f}_contact") for f in FOOT_NAMES]),
+        foot_pos_adr=np.array([sadr(f"{f}_pos") for f in FOOT_NAMES]),
+        foot_vel_adr=np.array([sadr(f"{f}_vel") for f in FOOT_NAMES]),
+        foot_radius_m=float(model.geom_size[foot_ids[0], 0]),
         fall_found_adr=np.array([sadr(f"{b}_contact") for b in cfg.termination.fall_contact_bodies]),
         calf_found_adr=np.array([sadr(f"{g}_contact") for g in CALF_GEOMS]),
         default_qpos=model.key_qpos[key].copy(),

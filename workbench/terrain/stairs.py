@@ -55,6 +55,11 @@ class StairGeometry:
     def stairs_end_x_m(self) -> float:
         return self.stairs_start_x_m + self.num_steps * self.tread_m
 
+    @property
+    def platform_end_x_m(self) -> float:
+        """The upper platform runs 2 m past the tile end, so a robot leaving the tile does not fall off a cliff."""
+        return self.tile_length_m / 2 + 2.0
+
     def spawn_pose(self) -> tuple[float, float, float]:
         """(x, ground z, yaw) of the spawn point for this tile's task."""
         if self.task == "stair-descend":
@@ -140,8 +145,7 @@ def box_layout(geom: StairGeometry, max_steps: int) -> tuple[np.ndarray, np.ndar
         top = (k + 1) * geom.step_height_m
         pos[k] = (geom.stairs_start_x_m + (k + 0.5) * geom.tread_m, 0.0, top / 2)
         half[k] = (geom.tread_m / 2, hw, top / 2)
-    # The platform runs 2 m past the tile end so a robot leaving the tile does not fall off a cliff.
-    x0, x1 = geom.stairs_end_x_m, geom.tile_length_m / 2 + 2.0
+    x0, x1 = geom.stairs_end_x_m, geom.platform_end_x_m
     top = geom.total_height_m
     pos[max_steps] = ((x0 + x1) / 2, 0.0, top / 2)
     half[max_steps] = ((x1 - x0) / 2, hw, top / 2)

@@ -54,6 +54,11 @@ class TrainArgs:
     """Total iterations of the run (a resumed run continues up to this count)."""
     resume: str | None = None
     """A run folder (or a checkpoint in one) to continue."""
+    init_from: str | None = None
+    """Start a *new* run from this checkpoint (a ``model_<it>.pt`` with its run's config.json beside it): same
+    network and algorithm settings, actor/critic/optimiser weights and curricula taken over, iteration counter,
+    env-step and wall-time counters from 0 (the parent is recorded in config.json). The env config is the
+    parent's, with any reward terms added since then at their current defaults."""
     run_dir: str | None = None
     seed: int = 0
     save_every: int = 10
@@ -159,13 +164,27 @@ class Trainer:
                     raise FileNotFoundError(f"no checkpoint model_<it>.pt in {resume_dir} to resume from")
                 resume_ckpt = ckpts[-1]
             args.policy = saved.get("kind", args.policy)
+        elif args.init_from:
+            init_ckpt = Path(args.init_from)
+            if not init_ckpt.is_file():
+                raise FileNotFoundError(f"--init-from: no checkpoint file {init_ckpt}")
+            saved = json.loads((init_ckpt.parent / "config.json").read_text())
+            env_cfg = env_cfg_from_dict(saved["env_cfg"])
+            env_cfg.num_envs = args.envs
+            env_cfg.seed = args.seed
+            env_cfg.sim.num_threads = args.sim_threads
+            env_cfg.curriculum.max_level = args.max_level
+            train_cfg = saved["train_cfg"]
+            args.policy = saved.get("kind", args.policy)
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
         else:
             env_cfg = default_env_cfg(args)
             train_cfg = train_cfg_for(args.policy)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
         train_cfg["save_interval"] = args.save_every
-        if not args.resume and "align_loss_coef" in train_cfg["algorithm"]:
+        if not (args.resume or args.init_from) and "align_loss_coef" in train_cfg["algorithm"]:
             train_cfg["algorithm"]["align_loss_coef"] = args.align_loss_coef
             train_cfg["algorithm"]["similarity_max_samples"] = 512
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -197,6 +216,10 @@ class Trainer:
             infos = self.runner.load(str(resume_ckpt)) or {}
             self._load_state(infos)
             self.runner.current_learning_iteration += 1
+        elif args.init_from:
+            infos = self.runner.load(str(args.init_from), load_cfg={"actor": True, "critic": True, "optimizer": True,
+                                                                    "iteration": False}) or {}
+            self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
         self._stop = False
         self._events = open(self.run_dir / "events.jsonl", "a")
         self._orig_log = self.runner.logger.log
