@@ -331,7 +331,7 @@ def test_cloud_is_in_the_base_frame_and_misses_report_max_range():
     base = env._qpos[0, 0:3]
     rot = quat_to_mat(env._qpos[0, 3:7])
     back = base + scan.points_base[0] @ rot.T
-    np.testing.assert_allclose(back, scan.points_world[0], atol=1e-9)
+    np.testing.assert_allclose(back, scan.points_world[0], atol=1e-6)  # the base-frame cloud is float32
     assert s_rot.shape == (3, 3)
 
 

@@ -113,7 +113,10 @@ def test_terrain_levels_move_up_on_crossing_and_down_on_short_walks():
     tc = TerrainCurriculum(cfg, StairsCfg(), 6, np.random.default_rng(0))
     tc.levels[:] = 4
     ids = np.arange(3)
+    # Reaching a tile edge without the paper's success (drifting off the side, no height gained) is no crossing.
     tc.update(ids, _outcome(3, edge=True, progress=7.0), commanded_m=np.full(3, 7.0))
+    assert tc.levels[:3].tolist() == [4, 4, 4]
+    tc.update(ids, _outcome(3, edge=True, progress=7.0, success=True), commanded_m=np.full(3, 7.0))
     assert tc.levels[:3].tolist() == [5, 5, 5]
     tc.update(ids, _outcome(3, progress=0.5), commanded_m=np.full(3, 10.0))
     assert tc.levels[:3].tolist() == [4, 4, 4]
@@ -126,6 +129,19 @@ def test_terrain_levels_move_up_on_crossing_and_down_on_short_walks():
     assert level_height(cfg.levels, 0, 0.5) == ("flat", 0.0)
     g, h = level_height(cfg.levels, 9, 0.99)
     assert g == "hard" and 0.2 < h <= 0.25
+
+
+def test_terrain_levels_stay_above_min_level():
+    cfg = TerrainCurriculumCfg(enabled=True, max_level=3, min_level=1, init_max_level=1)
+    tc = TerrainCurriculum(cfg, StairsCfg(), 8, np.random.default_rng(0))
+    assert (tc.levels == 1).all()
+    ids = np.arange(8)
+    tc.update(ids, _outcome(8, fell=True), commanded_m=np.full(8, 5.0))
+    assert (tc.levels == 1).all()  # a fall on the lowest staircase keeps the staircase
+    for _ in range(4):
+        tc.update(ids, _outcome(8, progress=7.0, success=True), commanded_m=np.full(8, 7.0))
+    assert ((tc.levels >= 1) & (tc.levels <= 3)).all()
+    assert all(group == "tiny" for _, group in tc.sample(None, ids))
 
 
 def test_train_process_streams_events_and_reports_a_crash(tmp_path):

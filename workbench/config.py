@@ -182,8 +182,9 @@ class RewardCfg:
     action_rate: float = -0.01
     feet_air_time: float = 0.1
     feet_air_time_threshold_s: float = 0.3
-    foot_clearance: float = -4.0
-    """Per metre of swing-height shortfall (see ``rewards.foot_clearance``); 0 disables it."""
+    foot_clearance: float = -1.0
+    """Per metre of swing-height shortfall (see ``rewards.foot_clearance``); 0 disables it. At -4 (all feet,
+    stance included) a walking policy fine-tuned with it collapsed to standing within 600 iterations."""
     foot_clearance_target_m: float = 0.08
     foot_clearance_speed_gain: float = 2.0
     """tanh gain on the foot's horizontal speed (1/(m/s)): a foot moving at >= 1 m/s counts fully."""
@@ -235,6 +236,8 @@ class TerrainCurriculumCfg:
     levels: tuple[str, ...] = ("flat", "tiny", "tiny", "tiny", "medium", "medium", "medium", "hard", "hard", "hard")
     """Level -> group. Within a group the step height is interpolated by the level's rank inside the group."""
     max_level: int = 9
+    min_level: int = 0
+    """Lowest level used (e.g. 1 keeps every tile a staircase; each tile still has flat ground around it)."""
     init_max_level: int = 1
     tasks: tuple[str, ...] = ("stair-ascend", "stair-descend")
 

@@ -6,8 +6,6 @@ as in Isaac Lab) and returns the total and the per-term sums for logging.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from workbench.config import RewardCfg
@@ -58,14 +56,15 @@ def feet_air_time(s: MdpState, cfg: RewardCfg) -> np.ndarray:
 
 
 def foot_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
-    """Penalise feet that move forward low: sum over feet of (target - clearance)+ * tanh(k * horizontal speed).
+    """Penalise swing feet that move forward low: sum over airborne feet of (target - clearance)+ * tanh(k * speed).
 
-    A swinging foot must lift ``foot_clearance_target_m`` above the terrain under it (the next tread once it is
+    A swinging foot should lift ``foot_clearance_target_m`` above the terrain under it (the next tread once it is
     over a riser), which is what a blind or a seeing policy needs to clear a riser instead of stubbing it. Feet
-    that stand (speed ~ 0) cost nothing, so standing and stance phases are not penalised.
+    on the ground cost nothing (stance, standing), nor do feet that do not move horizontally.
     """
     shortfall = np.clip(cfg.foot_clearance_target_m - s.foot_clearance_m, 0.0, None)
-    return np.sum(shortfall * np.tanh(cfg.foot_clearance_speed_gain * s.foot_speed_xy), axis=1)
+    swing = ~s.foot_contact
+    return np.sum(shortfall * np.tanh(cfg.foot_clearance_speed_gain * s.foot_speed_xy) * swing, axis=1)
 
 
 def undesired_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:
@@ -101,8 +100,8 @@ TERMS = {
 
 def compute_rewards(s: MdpState, cfg: RewardCfg, terminated: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Total reward (N,) and each weighted term (N,). ``terminated`` (N,) bool adds the termination penalty."""
-    weights = dataclasses.asdict(cfg)
-    parts = {name: weights[name] * fn(s, cfg) * s.dt_s for name, fn in TERMS.items() if weights[name] != 0.0}
+    weights = {name: getattr(cfg, name) for name in TERMS}
+    parts = {name: (w * s.dt_s) * fn(s, cfg) for (name, fn), w in zip(TERMS.items(), weights.values()) if w != 0.0}
     parts["termination"] = cfg.termination * terminated.astype(np.float64)
     total = np.sum(np.stack(list(parts.values())), axis=0)
     return total, parts

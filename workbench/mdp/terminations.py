@@ -26,10 +26,9 @@ def stumbles(foot_force_w: np.ndarray, cfg: OutcomeCfg) -> np.ndarray:
     """Stumble definition used for the stumble rate: some foot has horizontal contact force above
     ``stumble_force_ratio`` x its vertical force while the total force exceeds ``stumble_min_force_n``
     (the foot is pushing into a riser rather than standing on a tread). (N, 4, 3) -> (N,) bool."""
-    fxy = np.linalg.norm(foot_force_w[..., :2], axis=-1)
-    fz = np.abs(foot_force_w[..., 2])
-    total = np.linalg.norm(foot_force_w, axis=-1)
-    return np.any((fxy > cfg.stumble_force_ratio * fz) & (total > cfg.stumble_min_force_n), axis=-1)
+    f2 = foot_force_w * foot_force_w  # compare squared magnitudes: same test, no square roots
+    fxy2, fz2 = f2[..., 0] + f2[..., 1], f2[..., 2]
+    return np.any((fxy2 > cfg.stumble_force_ratio**2 * fz2) & (fxy2 + fz2 > cfg.stumble_min_force_n**2), axis=-1)
 
 
 @dataclass

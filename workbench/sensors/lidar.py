@@ -4,7 +4,7 @@ Pattern: ``LidarCfg`` picks 12 azimuths x 8 elevations of the Mid-360's 360 deg 
 the sensor (``lidar`` site) frame, facing the walking direction. Ray ``r = e * num_azimuth + a`` has
 elevation index ``e`` (low to high) and azimuth index ``a`` (right to left). Each control step the rays
 are cast against the terrain only, never the robot: by default in closed form against the stair
-tile (``workbench.sensors.stair_rays``, exact for these tiles and ~4x cheaper than testing every box),
+tile (``workbench.sensors.stair_rays``: exact for these tiles, O(1) per ray, on numba threads),
 or with ``LidarCfg.caster = "mujoco"`` in C (``mujoco.batch.Batch.ray``, one call for all envs) against
 geom group 0, which works for any terrain geoms and is the fallback when an origin leaves the stair strip. Output per env: 96 hit points in the robot (base) frame, flattened to 288
 floats point-major; a ray that misses reports the point at ``max_range_m`` along its direction.
@@ -91,26 +91,30 @@ def mount_in_base(pattern: np.ndarray, site_pos_local: np.ndarray, site_rot_loca
 
 
 def cast(batch, cfg: LidarCfg, pattern: np.ndarray, origin: np.ndarray, rot: np.ndarray,
-         base_pos: np.ndarray, base_rot: np.ndarray, tiles: dict[str, np.ndarray] | None = None,
-         mount: tuple[np.ndarray, np.ndarray] | None = None) -> LidarScan:
-    """Cast the pattern from every env's sensor pose.
+         base_pos: np.ndarray, base_rot: np.ndarray, tiles: np.ndarray | None = None,
+         mount: tuple[np.ndarray, np.ndarray] | None = None, cloud_out: np.ndarray | None = None) -> LidarScan:
+    """Cast the pattern from every env's sensor pose (``origin`` (N, 3), ``rot`` (N, 3, 3)).
 
-    ``tiles``: the env's per-tile stair parameters (keys ``h, tread, nsteps, x0, hw, xend``, (N,) each). With
-    them and ``cfg.caster == "stairs"`` the closed form is used; otherwise, or when any origin is outside the
-    stair strip, one ``Batch.ray`` call in C (the batch's threads).
+    ``tiles``: the env's per-tile stair parameters, (N, >=6) in ``stair_rays.TILE_COLUMNS`` order. With
+    them, ``mount`` and ``cfg.caster == "stairs"`` the closed-form kernel runs (numba threads); otherwise, or
+    when any origin is outside the stair strip, one ``Batch.ray`` call in C (the batch's threads).
+    ``cloud_out`` (N, 3R), optional: where to write the base-frame cloud (e.g. the env's float32 obs buffer).
     """
-    n = len(rot)
+    n, r = len(rot), len(pattern)
+    cloud = cloud_out if cloud_out is not None else np.empty((n, 3 * r), dtype=np.float32)
+    if (cfg.caster == "stairs" and tiles is not None and mount is not None
+            and stair_rays.inside_strip(origin, tiles[:, 4], tiles[:, 5]).all()):
+        dirs, dist, hit = np.empty((n, r, 3)), np.empty((n, r)), np.empty((n, r), dtype=bool)
+        stair_rays.lidar_scan(origin, rot, pattern, tiles, float(cfg.max_range_m), mount[0], mount[1], dirs, dist,
+                              hit, cloud)
+        return LidarScan(origin, dirs, hit, dist, cloud.reshape(n, r, 3))
     # dirs[n, r] = rot[n] @ pattern[r], as one (3N x 3) @ (3 x R) product (5x faster than a batched matmul).
-    dirs = (rot.reshape(3 * n, 3) @ pattern.T).reshape(n, 3, -1).transpose(0, 2, 1)
-    if cfg.caster == "stairs" and tiles is not None and stair_rays.inside_strip(origin, tiles["hw"], tiles["xend"]).all():
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            dist = stair_rays.cast_stairs(origin, dirs, tiles["h"], tiles["tread"], tiles["nsteps"], tiles["x0"],
-                                          tiles["hw"], tiles["xend"])
-    else:
-        dirs = np.ascontiguousarray(dirs)
-        pnt = np.broadcast_to(origin[:, None, :], dirs.shape)
-        dist, _ = batch.ray(pnt, dirs, geomgroup=TERRAIN_GEOMGROUP)
-    return finish_scan(cfg, origin, dirs, dist, base_pos, base_rot, mount)
+    dirs = np.ascontiguousarray((rot.reshape(3 * n, 3) @ pattern.T).reshape(n, 3, r).transpose(0, 2, 1))
+    pnt = np.broadcast_to(origin[:, None, :], dirs.shape)
+    dist, _ = batch.ray(pnt, dirs, geomgroup=TERRAIN_GEOMGROUP)
+    scan = finish_scan(cfg, origin, dirs, dist, base_pos, base_rot, mount)
+    cloud[:] = scan.points_base.reshape(n, -1)
+    return scan
 
 
 def reference_grid(cfg: ReferenceCfg) -> np.ndarray:
@@ -119,14 +123,6 @@ def reference_grid(cfg: ReferenceCfg) -> np.ndarray:
     gy = np.linspace(-cfg.y_half_m, cfg.y_half_m, cfg.num_y)
     x, y = np.meshgrid(gx, gy, indexing="ij")
     return np.stack([x.ravel(), y.ravel()], axis=-1)
-
-
-def reference_points_world(grid: np.ndarray, base_pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """Grid points placed around each base, in world x/y: (N, P, 2)."""
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    x = base_pos[:, None, 0] + c * grid[None, :, 0] - s * grid[None, :, 1]
-    y = base_pos[:, None, 1] + s * grid[None, :, 0] + c * grid[None, :, 1]
-    return np.stack([x, y], axis=-1)
 
 
 # --- blind region -------------------------------------------------------------------------------------

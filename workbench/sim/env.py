@@ -28,9 +28,10 @@ from workbench.mdp import rewards as rew
 from workbench.mdp import terminations as term
 from workbench.mdp.state import MdpState
 from workbench.sensors import lidar as lidar_mod
+from workbench.sensors import stair_rays
 from workbench.sim.model import compile_model, write_stairs
-from workbench.terrain.stairs import StairGeometry, heights_at_batch, make_stairs
-from workbench.utils.rotations import quat_to_mat, wrap_angle, yaw_of, yaw_quat
+from workbench.terrain.stairs import StairGeometry, make_stairs
+from workbench.utils.rotations import base_pose, quat_to_mat, wrap_angle, yaw_quat
 
 SPAWN_HEIGHT_M = 0.32
 BAD_STATE_WARNINGS = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -99,6 +100,10 @@ class Go2StairsEnv(VecEnv):
         self._lidar_pos_local = self.model.site_pos[site].copy()
         self._lidar_rot_local = quat_to_mat(self.model.site_quat[site].copy())
         self.lidar_pattern = lidar_mod.ray_pattern(cfg.lidar)
+        cols = lambda adr, k: (np.asarray(adr)[:, None] + np.arange(k)).ravel()  # noqa: E731 (sensordata columns)
+        self._foot_force_cols = cols(self.idx.foot_force_adr, 3)
+        self._foot_pos_cols = cols(self.idx.foot_pos_adr, 3)
+        self._foot_vel_cols = cols(self.idx.foot_vel_adr, 2)  # horizontal velocity only
         self._lidar_mount = lidar_mod.mount_in_base(self.lidar_pattern, self._lidar_pos_local, self._lidar_rot_local)
         self.reference_grid = lidar_mod.reference_grid(cfg.reference)
         widths = {"proprio": 45, "pointcloud": 3 * cfg.lidar.num_rays, "reference": 3 * len(self.reference_grid),
@@ -111,7 +116,11 @@ class Go2StairsEnv(VecEnv):
 
         self.tiles: list[StairGeometry] = [first] * n
         self.tile_group = np.array([cfg.difficulty] * n, dtype=object)
-        self._tile_arrays = {k: np.zeros(n) for k in ("h", "tread", "nsteps", "x0", "hw", "xend", "total", "L", "W")}
+        # Per-env tile parameters: one (N, 9) array (the kernels read its first columns, stair_rays.TILE_COLUMNS)
+        # with named column views for everything else.
+        names = stair_rays.TILE_COLUMNS + ("total", "L", "W")
+        self._tile_params = np.zeros((n, len(names)))
+        self._tile_arrays = {k: self._tile_params[:, i] for i, k in enumerate(names)}
         self.task = np.array(["flat"] * n, dtype=object)
         self.heading = np.zeros(n)
         self.cmd_vx = np.zeros(n)
@@ -144,8 +153,8 @@ class Go2StairsEnv(VecEnv):
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         cfg = self.cfg
-        act = np.clip(actions.detach().cpu().numpy().astype(np.float64), -cfg.action.clip, cfg.action.clip)
-        act = np.nan_to_num(act, nan=0.0)
+        act = actions.detach().cpu().numpy().astype(np.float64)
+        np.clip(np.nan_to_num(act, copy=False, nan=0.0), -cfg.action.clip, cfg.action.clip, out=act)
         self._ctrl[:] = self.default_joint_pos + cfg.action.scale * act
         unstable = self._physics_step()
         state = self._snapshot(act)
@@ -159,9 +168,13 @@ class Go2StairsEnv(VecEnv):
         edge = term.reached_tile_edge(local_xy, self._tile_arrays["L"], self._tile_arrays["W"]) & ~fell
         time_out = (self.episode_length_buf.numpy() >= self.max_episode_length) & ~fell & ~edge
         reward, parts = rew.compute_rewards(state, cfg.reward, fell)
-        reward = np.where(unstable, 0.0, np.nan_to_num(reward))
+        reward = np.nan_to_num(reward, copy=False)
+        any_unstable = unstable.any()
+        if any_unstable:
+            reward[unstable] = 0.0
         for k, v in parts.items():
-            self.reward_sums[k] = self.reward_sums.get(k, np.zeros(self.num_envs)) + np.where(unstable, 0.0, v)
+            acc = self.reward_sums.setdefault(k, np.zeros(self.num_envs))
+            acc += np.where(unstable, 0.0, v) if any_unstable else v
         self.ep.ret += reward
         done = fell | edge | time_out
 
@@ -181,7 +194,7 @@ class Go2StairsEnv(VecEnv):
             self._reset_envs(ids)
         else:
             self.last_outcomes = None
-        self._obs = self._observe()
+        self._obs = self._observe(None if len(ids) else self._pose)
         return (self._obs, torch.from_numpy(reward.astype(np.float32)).to(self.device),
                 torch.from_numpy(done).to(self.device), extras)
 
@@ -206,42 +219,43 @@ class Go2StairsEnv(VecEnv):
     def _snapshot(self, act: np.ndarray) -> MdpState:
         qpos, qvel, sd = self._qpos, self._qvel, self._sensordata
         base_pos = qpos[:, 0:3].copy()
-        quat = qpos[:, 3:7] / np.maximum(np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True), 1e-9)
-        rot = quat_to_mat(quat)
-        lin_vel_b = np.matmul(qvel[:, None, 0:3], rot)[:, 0]
+        quat, rot, lin_vel_b, yaw = base_pose(qpos, qvel)
         ang_vel_b = qvel[:, 3:6].copy()
         gravity_b = -rot[:, 2, :]
         joint_vel = qvel[:, 6:].copy()
-        foot_force = np.stack([sd[:, a:a + 3] for a in self.idx.foot_force_adr], axis=1)
+        foot_force = sd[:, self._foot_force_cols].reshape(-1, 4, 3)
         contact = sd[:, self.idx.foot_found_adr] > 0
         first = contact & (self.air_time > 0)
         last_air = np.where(first, self.air_time, 0.0)
         self.air_time = np.where(contact, 0.0, self.air_time + self.dt)
-        foot_pos = np.stack([sd[:, a:a + 3] for a in self.idx.foot_pos_adr], axis=1)
-        foot_vel = np.stack([sd[:, a:a + 2] for a in self.idx.foot_vel_adr], axis=1)
-        ta = self._tile_arrays
+        foot_pos = sd[:, self._foot_pos_cols].reshape(-1, 4, 3)
+        foot_vel = sd[:, self._foot_vel_cols].reshape(-1, 4, 2)
         # One batched height lookup: column 0 under the base, columns 1..4 under the feet.
         xs = np.concatenate([base_pos[:, 0:1], foot_pos[..., 0]], axis=1)
         ys = np.concatenate([base_pos[:, 1:2], foot_pos[..., 1]], axis=1)
-        heights = heights_at_batch(ta["h"], ta["tread"], ta["nsteps"], ta["x0"], ta["hw"], xs, ys)
+        heights = stair_rays.heights_under(self._tile_params, xs, ys)
         ground = heights[:, 0]
+        command = self._command(yaw)
+        self._pose = (base_pos, quat, rot, lin_vel_b, yaw, command)  # reused by _observe when no env resets on this step
         return MdpState(
             base_pos_w=base_pos, base_rot_w=rot, lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, gravity_b=gravity_b,
             joint_pos=qpos[:, 7:].copy(), joint_vel=joint_vel, joint_acc=(joint_vel - self.last_joint_vel) / self.dt,
             torques=self._actuator_force.copy(), action=act, last_action=self.last_action,
-            command=self._command(quat), foot_contact=contact, foot_force_w=foot_force, first_contact=first,
+            command=command, foot_contact=contact, foot_force_w=foot_force, first_contact=first,
             last_air_time_s=last_air,
             foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:],
-            foot_speed_xy=np.linalg.norm(foot_vel, axis=2), calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
+            foot_speed_xy=np.sqrt(np.sum(foot_vel * foot_vel, axis=2)), calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
             fall_contact=(sd[:, self.idx.fall_found_adr] > 0).any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt,
         )
 
-    def _command(self, quat: np.ndarray) -> np.ndarray:
-        """(vx, 0, yaw rate) with heading hold towards the tile's walking direction."""
-        err = wrap_angle(self.heading - yaw_of(quat))
-        wz = np.clip(self.cfg.command.heading_stiffness * err, -1.0, 1.0)
-        return np.stack([self.cmd_vx, np.zeros_like(wz), wz], axis=1)
+    def _command(self, yaw: np.ndarray) -> np.ndarray:
+        """(vx, 0, yaw rate) with heading hold towards the tile's walking direction; ``yaw`` (N,) rad."""
+        err = wrap_angle(self.heading - yaw)
+        cmd = np.zeros((len(yaw), 3))
+        cmd[:, 0] = self.cmd_vx
+        np.clip(self.cfg.command.heading_stiffness * err, -1.0, 1.0, out=cmd[:, 2])
+        return cmd
 
     # --- episodes --------------------------------------------------------------------------------------
     def _outcomes(self, ids, state, time_out, edge, fell, unstable) -> term.EpisodeOutcome:
@@ -346,25 +360,29 @@ class Go2StairsEnv(VecEnv):
         return self._obs, {}
 
     # --- observations ----------------------------------------------------------------------------------
-    def _observe(self) -> TensorDict:
+    def _observe(self, pose: tuple | None = None) -> TensorDict:
+        """Observation groups from the current physics state. ``pose``: (base_pos, quat, rot, lin_vel_b, yaw,
+        command) if already computed for this state (by ``_snapshot``)."""
         cfg = self.cfg
         qpos, qvel = self._qpos, self._qvel
-        base_pos = qpos[:, 0:3].copy()
-        quat = qpos[:, 3:7] / np.maximum(np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True), 1e-9)
-        rot = quat_to_mat(quat)
+        if pose is None:
+            base_pos = qpos[:, 0:3].copy()
+            quat, rot, lin_vel, yaw = base_pose(qpos, qvel)
+            command = self._command(yaw)
+        else:
+            base_pos, quat, rot, lin_vel, yaw, command = pose
+        # One float32 buffer for all groups (fresh per step: returned observations are never overwritten later).
+        buf = np.empty((self.num_envs, self._obs_width), dtype=np.float32)
+        g = {k: buf[:, sl] for k, sl in self._obs_slices.items()}
         origin, srot = lidar_mod.sensor_pose(base_pos, rot, self._lidar_pos_local, self._lidar_rot_local)
         scan = lidar_mod.cast(self.batch, cfg.lidar, self.lidar_pattern, origin, srot, base_pos, rot,
-                              tiles=self._tile_arrays, mount=self._lidar_mount)
+                              tiles=self._tile_params, mount=self._lidar_mount, cloud_out=g["pointcloud"])
         self.last_scan = scan
         self.last_sensor_rot = srot
-        ref_xy = lidar_mod.reference_points_world(self.reference_grid, base_pos, yaw_of(quat))
-        ta = self._tile_arrays
-        ref_z = heights_at_batch(ta["h"], ta["tread"], ta["nsteps"], ta["x0"], ta["hw"], ref_xy[..., 0],
-                                 ref_xy[..., 1])
-        ref_world = np.concatenate([ref_xy, ref_z[..., None]], axis=-1)
+        ref_world = np.empty((self.num_envs, len(self.reference_grid), 3))
+        stair_rays.reference_cloud(base_pos, rot, yaw, self.reference_grid, self._tile_params, ref_world,
+                                   g["reference"])
         self.last_reference_world = ref_world
-        reference = lidar_mod.to_base_frame(ref_world, base_pos, rot).reshape(self.num_envs, -1)
-        cloud = scan.points_base.reshape(self.num_envs, -1)
 
         ang_vel = qvel[:, 3:6].copy()
         gravity = -rot[:, 2, :]
@@ -376,20 +394,14 @@ class Go2StairsEnv(VecEnv):
             gravity += u(gravity.shape, o.gravity_noise)
             jpos += u(jpos.shape, o.joint_pos_noise)
             jvel += u(jvel.shape, o.joint_vel_noise)
-            cloud = cloud + u(cloud.shape, o.pointcloud_noise_m)
-        # One float32 buffer for all groups (fresh per step: returned observations are never overwritten later).
-        buf = np.empty((self.num_envs, self._obs_width), dtype=np.float32)
-        g = {k: buf[:, sl] for k, sl in self._obs_slices.items()}
+            g["pointcloud"] += u(g["pointcloud"].shape, o.pointcloud_noise_m)
         prop = g["proprio"]
-        prop[:, 0:3], prop[:, 3:6], prop[:, 6:9] = ang_vel, gravity, self._command(quat)
+        prop[:, 0:3], prop[:, 3:6], prop[:, 6:9] = ang_vel, gravity, command
         prop[:, 9:21], prop[:, 21:33], prop[:, 33:45] = jpos, jvel, self.last_action
-        g["pointcloud"][:] = cloud
-        g["reference"][:] = reference
         if self.mask_pc:
             g["policy_pc"][:] = 0.0
         else:
             np.copyto(g["policy_pc"], np.where(self.use_lidar[:, None], g["pointcloud"], g["reference"]))
-        lin_vel = np.matmul(qvel[:, None, 0:3], rot)[:, 0]
         crit = g["critic"]
         crit[:, 0:45] = prop
         crit[:, 45:48] = lin_vel

@@ -164,17 +164,6 @@ def height_at(geom: StairGeometry, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.where(np.abs(y) <= geom.stair_width_m / 2, h, 0.0)
 
 
-def heights_at_batch(
-    step_height: np.ndarray, tread: np.ndarray, num_steps: np.ndarray, start_x: np.ndarray,
-    half_width: np.ndarray, x: np.ndarray, y: np.ndarray,
-) -> np.ndarray:
-    """``height_at`` for N tiles at once: per-tile params (N,), points (N, P) -> heights (N, P)."""
-    k = np.floor((x - start_x[:, None]) / tread[:, None]) + 1.0
-    k = np.clip(k, 0.0, num_steps[:, None])
-    h = k * step_height[:, None]
-    return np.where(np.abs(y) <= half_width[:, None], h, 0.0)
-
-
 def next_step_features(geom: StairGeometry, x: np.ndarray, heading_sign: np.ndarray) -> dict[str, np.ndarray]:
     """Ground truth the policy is never told: for base x positions and walking direction (+1 / -1).
 

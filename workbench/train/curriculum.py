@@ -95,25 +95,30 @@ def level_height(levels: tuple[str, ...], level: int, u: float) -> tuple[str, fl
 class TerrainCurriculum:
     """Per-env terrain levels (game-inspired, as in legged_gym / Isaac Lab).
 
-    Up one level when the robot crossed its tile (reached the tile edge, or succeeded by the paper's
-    criteria); down one when it fell or covered less than half the distance its command asked for.
-    Envs past ``max_level`` are re-sampled uniformly over all levels, so the hardest tiles never stall
+    Up one level when the robot crossed its tile (succeeded by the paper's criteria and moved > 2.5 m);
+    down one when it fell or covered less than half the distance its command asked for.
+    Levels stay within ``[min_level, max_level]``; envs past ``max_level`` are re-sampled uniformly over that
+    range, so the hardest tiles never stall
     the curriculum. Each reset draws the task (ascend / descend) uniformly from ``cfg.tasks``.
     """
 
     def __init__(self, cfg: TerrainCurriculumCfg, stairs: StairsCfg, num_envs: int, rng: np.random.Generator):
         self.cfg, self.stairs, self.rng = cfg, stairs, rng
         self.max_level = min(cfg.max_level, len(cfg.levels) - 1)
-        self.levels = rng.integers(0, min(cfg.init_max_level, self.max_level) + 1, num_envs)
+        self.min_level = min(max(cfg.min_level, 0), self.max_level)
+        self.levels = rng.integers(self.min_level, max(min(cfg.init_max_level, self.max_level), self.min_level) + 1,
+                                   num_envs)
 
     def update(self, ids: np.ndarray, outcome: EpisodeOutcome, commanded_m: np.ndarray) -> None:
         """Move levels of finished envs ``ids`` given their outcome and commanded distance (m)."""
-        up = outcome.reached_tile_edge | outcome.success & (outcome.progress_m > 2.5)
+        # Success by the paper's criteria (ascend/descend need the height change, so drifting off a tile's side
+        # edge does not count) and a real crossing, not a slow walk to the time-out.
+        up = outcome.success & (outcome.progress_m > 2.5)
         down = ~up & (outcome.fell | (outcome.progress_m < 0.5 * commanded_m))
         lv = self.levels[ids] + up.astype(int) - down.astype(int)
         over = lv > self.max_level
-        lv[over] = self.rng.integers(0, self.max_level + 1, int(over.sum()))
-        self.levels[ids] = np.clip(lv, 0, self.max_level)
+        lv[over] = self.rng.integers(self.min_level, self.max_level + 1, int(over.sum()))
+        self.levels[ids] = np.clip(lv, self.min_level, self.max_level)
 
     def sample(self, env, ids: np.ndarray) -> list[tuple[StairGeometry, str]]:
         """The env's tile sampler: one tile per resetting env from its level."""
@@ -133,4 +138,4 @@ class TerrainCurriculum:
     def load_state_dict(self, d: dict) -> None:
         lv = np.asarray(d["levels"], dtype=int)
         if lv.shape == self.levels.shape:
-            self.levels = lv
+            self.levels = np.clip(lv, self.min_level, self.max_level)

@@ -65,6 +65,8 @@ class TrainArgs:
     max_level: int = 9
     """Highest terrain-curriculum level (0 flat, 1-3 tiny, 4-6 medium, 7-9 hard)."""
     init_max_level: int = 1
+    min_level: int = 0
+    """Lowest terrain-curriculum level (1 = stairs on every tile)."""
     sim_threads: int = 2
     torch_threads: int = 1
     """Torch threads during rollout collection (the MuJoCo batch threads run beside it)."""
@@ -82,7 +84,8 @@ class TrainArgs:
 def default_env_cfg(args: TrainArgs) -> EnvCfg:
     cfg = EnvCfg(num_envs=args.envs, seed=args.seed, pc_blend=args.init_blend)
     cfg.sim.num_threads = args.sim_threads
-    cfg.curriculum = TerrainCurriculumCfg(enabled=True, max_level=args.max_level, init_max_level=args.init_max_level)
+    cfg.curriculum = TerrainCurriculumCfg(enabled=True, max_level=args.max_level, init_max_level=args.init_max_level,
+                                          min_level=args.min_level)
     return cfg
 
 
@@ -174,6 +177,7 @@ class Trainer:
             env_cfg.seed = args.seed
             env_cfg.sim.num_threads = args.sim_threads
             env_cfg.curriculum.max_level = args.max_level
+            env_cfg.curriculum.min_level = args.min_level
             train_cfg = saved["train_cfg"]
             args.policy = saved.get("kind", args.policy)
             stamp = time.strftime("%Y%m%d-%H%M%S")

@@ -2,23 +2,61 @@
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
+
+
+@numba.njit(cache=True)
+def _mat_rows(q: np.ndarray, out: np.ndarray) -> None:
+    for i in range(q.shape[0]):
+        w, x, y, z = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        out[i, 0, 0] = 1 - 2 * (y * y + z * z)
+        out[i, 0, 1] = 2 * (x * y - w * z)
+        out[i, 0, 2] = 2 * (x * z + w * y)
+        out[i, 1, 0] = 2 * (x * y + w * z)
+        out[i, 1, 1] = 1 - 2 * (x * x + z * z)
+        out[i, 1, 2] = 2 * (y * z - w * x)
+        out[i, 2, 0] = 2 * (x * z - w * y)
+        out[i, 2, 1] = 2 * (y * z + w * x)
+        out[i, 2, 2] = 1 - 2 * (x * x + y * y)
 
 
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions -> (..., 3, 3) rotation matrices (body -> world)."""
-    w, x, y, z = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
-    out = np.empty(q.shape[:-1] + (3, 3))
-    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    out[..., 0, 1] = 2 * (x * y - w * z)
-    out[..., 0, 2] = 2 * (x * z + w * y)
-    out[..., 1, 0] = 2 * (x * y + w * z)
-    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    out[..., 1, 2] = 2 * (y * z - w * x)
-    out[..., 2, 0] = 2 * (x * z - w * y)
-    out[..., 2, 1] = 2 * (y * z + w * x)
-    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
+    q = np.asarray(q, dtype=np.float64)
+    flat = np.ascontiguousarray(q.reshape(-1, 4))
+    out = np.empty((len(flat), 3, 3))
+    _mat_rows(flat, out)
+    return out.reshape(q.shape[:-1] + (3, 3))
+
+
+@numba.njit(cache=True)
+def _base_pose(qpos: np.ndarray, qvel: np.ndarray, quat: np.ndarray, rot: np.ndarray, lin_vel_b: np.ndarray,
+               yaw: np.ndarray) -> None:
+    for i in range(qpos.shape[0]):
+        norm = max(math.sqrt(qpos[i, 3] ** 2 + qpos[i, 4] ** 2 + qpos[i, 5] ** 2 + qpos[i, 6] ** 2), 1e-9)
+        for k in range(4):
+            quat[i, k] = qpos[i, 3 + k] / norm
+    _mat_rows(quat, rot)
+    for i in range(qpos.shape[0]):
+        for k in range(3):  # v_b = R^T v_w
+            lin_vel_b[i, k] = rot[i, 0, k] * qvel[i, 0] + rot[i, 1, k] * qvel[i, 1] + rot[i, 2, k] * qvel[i, 2]
+        w, x, y, z = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        yaw[i] = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def base_pose(qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Floating-base pose of N robots from MuJoCo ``qpos`` (N, >=7) and ``qvel`` (N, >=3), in one compiled pass.
+
+    Returns (unit quaternion (N, 4), body->world rotation (N, 3, 3), base linear velocity in the body frame
+    (N, 3) m/s, yaw (N,) rad).
+    """
+    n = len(qpos)
+    quat, rot, lin_vel_b, yaw = np.empty((n, 4)), np.empty((n, 3, 3)), np.empty((n, 3)), np.empty(n)
+    _base_pose(qpos, qvel, quat, rot, lin_vel_b, yaw)
+    return quat, rot, lin_vel_b, yaw
 
 
 def yaw_of(q: np.ndarray) -> np.ndarray:
