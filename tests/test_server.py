@@ -164,6 +164,35 @@ def test_checkpoint_swap_and_a_bad_file_keeps_the_running_policy(sim, tmp_path):
     assert sim.bridge.snapshot().policy.path == str(good)
 
 
+def test_checkpoint_with_other_sensor_settings_gets_an_env_built_from_its_config(sim, tmp_path):
+    import dataclasses
+    import json
+
+    from workbench.config import EnvCfg
+
+    same = write_checkpoint(tmp_path / "same")
+    cfg_path = same.parent / "config.json"
+    config = json.loads(cfg_path.read_text())
+    config["env_cfg"] = dataclasses.asdict(EnvCfg())
+    cfg_path.write_text(json.dumps(config))
+    env_before = sim.env
+    run(sim, sim.bridge.submit(LoadCheckpoint(str(same)))).result(timeout=1)
+    assert sim.env is env_before  # same observation settings: the live env is kept
+
+    other = write_checkpoint(tmp_path / "narrow")
+    env_cfg = EnvCfg()
+    env_cfg.lidar.azimuth_half_deg = 25.0
+    config["env_cfg"] = dataclasses.asdict(env_cfg)
+    (other.parent / "config.json").write_text(json.dumps(config))
+    run(sim, sim.bridge.submit(LoadCheckpoint(str(other)))).result(timeout=1)
+    assert sim.env is not env_before and sim.cfg.lidar.azimuth_half_deg == 25.0
+    assert sim.cfg.num_envs == 1 and sim.cfg.command.fixed_vx_mps == 0.5  # still the server's single env
+    assert sim.bridge.static["lidar_cfg"].azimuth_half_deg == 25.0
+    for _ in range(3):
+        sim.tick()
+    assert sim.bridge.snapshot().policy.path == str(other)
+
+
 def test_pause_step_reset_speed_and_command(sim):
     run(sim, sim.bridge.submit(Pause(True))).result(timeout=1)
     n = sim.step_count

@@ -39,22 +39,9 @@ class LidarPanel:
         self.ref = scene.add_point_cloud(f"{LIDAR}/reference", points=np.zeros((n, 3), np.float32),
                                          colors=np.tile(SEEN_RGB, (n, 1)), point_size=0.03, point_shape="diamond",
                                          precision="float32", visible=False)
-        sensor = f"/world/go2/{st['sensor_body']}/lidar"
-        scene.add_frame(sensor, position=st["sensor_pos_local"], wxyz=st["sensor_quat_local"], show_axes=False)
-        fv, ff = fov_volume(cfg, range_m=cfg.max_range_m)
-        self.fov = scene.add_mesh_simple(f"{sensor}/fov", fv, ff, color=(70, 150, 255), opacity=0.18, side="double",
-                                         cast_shadow=False, receive_shadow=False)
-        edge = fov_frustum(cfg, np.zeros(3), np.eye(3), range_m=cfg.max_range_m)
-        ring = edge[1:]
-        k = len(ring) // 4
-        corners = ring[[0, k, 2 * k, 3 * k]]
-        segs = np.concatenate([np.stack([ring, np.roll(ring, -1, 0)], 1),
-                               np.stack([np.zeros_like(corners), corners], 1)]).astype(np.float32)
-        self.fov_edges = scene.add_line_segments(f"{sensor}/fov_edges", segs, colors=(60, 140, 230), thickness=1.5,
-                                                 thickness_units="screen")
-        bv, bf = blind_wedge(cfg, quat_to_mat(np.asarray(st["sensor_quat_local"], np.float64)), range_m=1.2)
-        self.blind = scene.add_mesh_simple(f"{sensor}/blind", bv, bf, color=(255, 70, 50), opacity=0.28,
-                                           side="double", cast_shadow=False, receive_shadow=False)
+        self._sensor = f"/world/go2/{st['sensor_body']}/lidar"
+        scene.add_frame(self._sensor, position=st["sensor_pos_local"], wxyz=st["sensor_quat_local"], show_axes=False)
+        self._build_fov(cfg)
         self._frame = -1
         self._hit = self._blind = None
         self._stale_hits = self._stale_rays = False
@@ -70,17 +57,43 @@ class LidarPanel:
         self.point_size = gui.add_slider("Point size (m)", min=0.01, max=0.08, step=0.005, initial_value=0.025)
         self.stats = gui.add_markdown("")
         for box, handles in ((self.show_hits, (self.hits,)), (self.show_rays, (self.rays,)),
-                             (self.show_ref, (self.ref,)), (self.show_fov, (self.fov, self.fov_edges)),
-                             (self.show_blind, (self.blind,))):
+                             (self.show_ref, (self.ref,))):
             box.on_update(lambda _, b=box, hs=handles: [setattr(h, "visible", b.value) for h in hs])
+        self.show_fov.on_update(lambda _: [setattr(h, "visible", self.show_fov.value) for h in (self.fov, self.fov_edges)])
+        self.show_blind.on_update(lambda _: setattr(self.blind, "visible", self.show_blind.value))
         self.point_size.on_update(lambda _: setattr(self.hits, "point_size", self.point_size.value))
         bridge.add_view(self.update, hz=float(st.get("scene_hz", 50.0)), name="lidar")
         bridge.add_view(self.update_stats, hz=3.0, name="lidar-stats")
+
+    def _build_fov(self, cfg) -> None:
+        """Field-of-view volume, its edges and the blind wedge for ``cfg`` (rebuilt when a checkpoint brings its own
+        LiDAR settings)."""
+        scene, st, sensor = self.server.scene, self.bridge.static, self._sensor
+        self._cfg = cfg
+        fv, ff = fov_volume(cfg, range_m=cfg.max_range_m)
+        self.fov = scene.add_mesh_simple(f"{sensor}/fov", fv, ff, color=(70, 150, 255), opacity=0.18, side="double",
+                                         cast_shadow=False, receive_shadow=False)
+        edge = fov_frustum(cfg, np.zeros(3), np.eye(3), range_m=cfg.max_range_m)
+        ring = edge[1:]
+        k = len(ring) // 4
+        corners = ring[[0, k, 2 * k, 3 * k]]
+        segs = np.concatenate([np.stack([ring, np.roll(ring, -1, 0)], 1),
+                               np.stack([np.zeros_like(corners), corners], 1)]).astype(np.float32)
+        self.fov_edges = scene.add_line_segments(f"{sensor}/fov_edges", segs, colors=(60, 140, 230), thickness=1.5,
+                                                 thickness_units="screen")
+        bv, bf = blind_wedge(cfg, quat_to_mat(np.asarray(st["sensor_quat_local"], np.float64)), range_m=1.2)
+        self.blind = scene.add_mesh_simple(f"{sensor}/blind", bv, bf, color=(255, 70, 50), opacity=0.28,
+                                           side="double", cast_shadow=False, receive_shadow=False)
+        if hasattr(self, "show_fov"):  # a rebuild keeps the user's visibility choices
+            self.fov.visible = self.fov_edges.visible = self.show_fov.value
+            self.blind.visible = self.show_blind.value
 
     def update(self, snap: Snapshot) -> None:
         if snap.frame == self._frame:
             return
         self._frame = snap.frame
+        if self.bridge.static["lidar_cfg"] != self._cfg:
+            self._build_fov(self.bridge.static["lidar_cfg"])
         pts = snap.lidar_points.astype(np.float32)
         hit_changed = self._hit is None or not np.array_equal(self._hit, snap.lidar_hit)
         if hit_changed:  # colours change only when a ray starts or stops hitting: skip the message otherwise

@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 import torch
 
-from workbench.config import EnvCfg
+from workbench.config import EnvCfg, env_cfg_from_dict
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, untrained_policy
 from workbench.server import analysis
 from workbench.server.bridge import (
@@ -67,6 +67,23 @@ def server_env_cfg(base: EnvCfg | None = None) -> EnvCfg:
     return cfg
 
 
+def policy_env_cfg(policy: LoadedPolicy) -> EnvCfg | None:
+    """The env config a checkpoint was trained with (its ``config.json``), or None (untrained / not recorded)."""
+    data = policy.cfg.get("env_cfg") if isinstance(policy.cfg, dict) else None
+    if not data:
+        return None
+    try:
+        return env_cfg_from_dict(data)
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"'env_cfg' in the config beside {policy.path} is not a valid env config: {exc}") from None
+
+
+def observation_settings(cfg: EnvCfg) -> tuple:
+    """The parts of an env config that change what a policy sees or what its actions mean."""
+    return (cfg.lidar, cfg.reference, cfg.action, cfg.sim.physics_dt_s, cfg.sim.decimation, cfg.obs.noise,
+            cfg.command.heading_stiffness, cfg.sim.xml_path)
+
+
 class Ring:
     """Fixed-capacity ring of rows; ``ordered()`` returns a copy, oldest first."""
 
@@ -107,12 +124,12 @@ class SimLoop:
                  realtime: bool = True, trail_len: int = 300, runs_root: Path | None = None):
         torch.set_num_threads(1)
         self.bridge = bridge
+        if env_cfg is None and policy is not None:
+            env_cfg = policy_env_cfg(policy)
         self.cfg = server_env_cfg(env_cfg)
         self.rng = np.random.default_rng(self.cfg.seed)
         self.geom: StairGeometry = make_stairs(self.cfg.stairs, "stair-ascend", DEFAULT_STEP_HEIGHT_M, self.rng)
         self.group = "custom"
-        self.env = Go2StairsEnv(self.cfg, tile_sampler=self._sampler)
-        self.dt = self.env.dt
         self.realtime = realtime
         self.paused = False
         self.speed = 1.0
@@ -134,6 +151,18 @@ class SimLoop:
         self._last_poll = 0.0
         self._eval_seen = 0
 
+        self._build_env(self.cfg)
+        self.policy: LoadedPolicy
+        self.policy_info: PolicyInfo
+        self._policy_version = 0
+        self._install(policy if policy is not None else untrained_policy("baseline-e"))
+        self._publish()
+
+    def _build_env(self, cfg: EnvCfg) -> None:
+        """(Re)create the env for ``cfg`` on the current tile and publish what the browser draws from it."""
+        self.cfg = cfg
+        self.env = Go2StairsEnv(cfg, tile_sampler=self._sampler)
+        self.dt = self.env.dt
         model = self.env.model
         meshes = body_meshes(model)
         self.body_names = tuple(meshes)
@@ -142,18 +171,13 @@ class SimLoop:
         self._xpos = self.env.batch.bind("xpos")
         self._xquat = self.env.batch.bind("xquat")
         site = self.env.idx.lidar_site_id
-        bridge.static.update(
-            body_names=self.body_names, body_meshes=meshes, lidar_cfg=self.cfg.lidar, stairs_cfg=self.cfg.stairs,
-            max_steps=self.cfg.stairs.max_steps, dt=self.dt,
+        self.bridge.static.update(
+            body_names=self.body_names, body_meshes=meshes, lidar_cfg=cfg.lidar, stairs_cfg=cfg.stairs,
+            max_steps=cfg.stairs.max_steps, dt=self.dt,
             sensor_pos_local=model.site_pos[site].copy(), sensor_quat_local=model.site_quat[site].copy(),
             sensor_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.site_bodyid[site])),
-            vx_limit_mps=self.cfg.command.vx_limit_mps, speed_range=SPEED_RANGE,
+            vx_limit_mps=cfg.command.vx_limit_mps, speed_range=SPEED_RANGE,
         )
-        self.policy: LoadedPolicy
-        self.policy_info: PolicyInfo
-        self._policy_version = 0
-        self._install(policy if policy is not None else untrained_policy("baseline-e"))
-        self._publish()
 
     # --- tiles ---------------------------------------------------------------------------------------------
     def _sampler(self, env: Go2StairsEnv, ids: np.ndarray) -> list[tuple[StairGeometry, str]]:
@@ -274,6 +298,18 @@ class SimLoop:
     def _load(self, cmd: LoadCheckpoint) -> str:
         try:
             policy = untrained_policy(cmd.kind) if cmd.path is None else load_policy(cmd.path)
+            wanted = policy_env_cfg(policy)
+            if wanted is not None and observation_settings(wanted) != observation_settings(self.cfg):
+                old_cfg = self.cfg
+                self._build_env(server_env_cfg(wanted))  # its LiDAR / reference / action settings
+                try:
+                    self._install(policy)
+                except Exception:
+                    self._build_env(old_cfg)
+                    raise
+                self.bridge.notify("Env rebuilt", "The checkpoint was trained with other sensor or action "
+                                   "settings; the env now uses the checkpoint's.", "blue")
+                return self.policy_info.label
             self._install(policy)
         except CheckpointError as exc:
             raise CheckpointError(f"{exc} The current policy ({self.policy_info.label}) is still running.") from None
