@@ -106,8 +106,12 @@ class Go2StairsEnv(VecEnv):
         self._foot_vel_cols = cols(self.idx.foot_vel_adr, 2)  # horizontal velocity only
         self._lidar_mount = lidar_mod.mount_in_base(self.lidar_pattern, self._lidar_pos_local, self._lidar_rot_local)
         self.reference_grid = lidar_mod.reference_grid(cfg.reference)
-        widths = {"proprio": 45, "pointcloud": 3 * cfg.lidar.num_rays, "reference": 3 * len(self.reference_grid),
-                  "policy_pc": 3 * cfg.lidar.num_rays, "critic": 48 + 3 * len(self.reference_grid) + 4, "vel_target": 3}
+        # Column layout of the one float32 observation buffer (groups in OBS_DIMS order; widths follow the cfg).
+        # critic = [proprio (45), base lin vel (3), reference cloud, foot contacts (4)].
+        n_ref = 3 * len(self.reference_grid)
+        widths = {"proprio": 45, "pointcloud": 3 * cfg.lidar.num_rays, "reference": n_ref,
+                  "policy_pc": 3 * cfg.lidar.num_rays, "critic": 45 + 3 + n_ref + 4, "vel_target": 3}
+        assert list(widths) == list(OBS_DIMS)
         offsets = np.cumsum([0] + list(widths.values()))
         self._obs_slices = {k: slice(int(a), int(b)) for k, a, b in zip(widths, offsets[:-1], offsets[1:])}
         self._obs_width = int(offsets[-1])
@@ -405,8 +409,9 @@ class Go2StairsEnv(VecEnv):
         crit = g["critic"]
         crit[:, 0:45] = prop
         crit[:, 45:48] = lin_vel
-        crit[:, 48:336] = g["reference"]
-        crit[:, 336:340] = self._sensordata[:, self.idx.foot_found_adr] > 0
+        r = g["reference"].shape[1]
+        crit[:, 48:48 + r] = g["reference"]
+        crit[:, 48 + r:] = self._sensordata[:, self.idx.foot_found_adr] > 0
         g["vel_target"][:] = lin_vel
         if not np.isfinite(buf).all():  # a diverged env (reset on this step) must not poison the batch
             np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
