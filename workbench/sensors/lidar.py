@@ -4,10 +4,12 @@ Pattern: ``LidarCfg`` picks 12 azimuths x 8 elevations of the Mid-360's 360 deg 
 the sensor (``lidar`` site) frame, facing the walking direction. Ray ``r = e * num_azimuth + a`` has
 elevation index ``e`` (low to high) and azimuth index ``a`` (right to left). Each control step the rays
 are cast against the terrain only, never the robot: by default in closed form against the stair
-tile (``workbench.sensors.stair_rays``: exact for these tiles, O(1) per ray, on numba threads),
-or with ``LidarCfg.caster = "mujoco"`` in C (``mujoco.batch.Batch.ray``, one call for all envs) against
-geom group 0, which works for any terrain geoms and is the fallback when an origin leaves the stair strip. Output per env: 96 hit points in the robot (base) frame, flattened to 288
-floats point-major; a ray that misses reports the point at ``max_range_m`` along its direction.
+tile (``workbench.sensors.stair_rays``: exact for these tiles, O(1) per ray, compiled with numba), or
+with ``LidarCfg.caster = "mujoco"`` in C (``mujoco.batch.Batch.ray``, one call for all envs) against
+geom group 0, which works for any terrain geoms and is the fallback when an origin leaves the stair
+strip. Output per env: 96 hit points in the robot (base) frame, flattened to 288 floats point-major; a
+ray that misses reports the point at ``max_range_m`` along its direction. The reference cloud's grid is
+``reference_grid``; its heights come from ``stair_rays.reference_cloud``.
 """
 
 from __future__ import annotations
@@ -45,7 +47,8 @@ class LidarScan:
     dist_m: np.ndarray
     """(N, R) distance to the hit, ``max_range_m`` for misses."""
     points_base: np.ndarray
-    """(N, R, 3) hit points (miss: the max-range point) in the base frame: the policy's cloud."""
+    """(N, R, 3) hit points (miss: the max-range point) in the base frame: the policy's cloud (float32 when
+    cast by the env, a view of its observation buffer, observation noise included if enabled)."""
 
     @functools.cached_property
     def points_world(self) -> np.ndarray:
@@ -96,7 +99,7 @@ def cast(batch, cfg: LidarCfg, pattern: np.ndarray, origin: np.ndarray, rot: np.
     """Cast the pattern from every env's sensor pose (``origin`` (N, 3), ``rot`` (N, 3, 3)).
 
     ``tiles``: the env's per-tile stair parameters, (N, >=6) in ``stair_rays.TILE_COLUMNS`` order. With
-    them, ``mount`` and ``cfg.caster == "stairs"`` the closed-form kernel runs (numba threads); otherwise, or
+    them, ``mount`` and ``cfg.caster == "stairs"`` the closed-form kernel runs (compiled); otherwise, or
     when any origin is outside the stair strip, one ``Batch.ray`` call in C (the batch's threads).
     ``cloud_out`` (N, 3R), optional: where to write the base-frame cloud (e.g. the env's float32 obs buffer).
     """
