@@ -124,8 +124,8 @@ def bench_train(quick: bool = False) -> int:
 
     _header("bench train (Baseline E)")
     iters = 2 if quick else 4
-    print(f"{'N':>5} {'collect steps/s':>16} {'bare env steps/s':>17} {'update s/it':>12} {'total steps/s':>14} "
-          f"{'overhead':>9}")
+    print(f"{'N':>5} {'collect steps/s':>16} {'bare env steps/s':>17} {'inference s/it':>15} {'update s/it':>12} "
+          f"{'total steps/s':>14} {'overhead':>9}")
     for n in (64, 128):
         torch.set_num_threads(TrainArgs().torch_threads)
         ecfg = default_env_cfg(TrainArgs(envs=n, max_level=3))
@@ -135,12 +135,15 @@ def bench_train(quick: bool = False) -> int:
         run_update = with_torch_threads(alg.update, TrainArgs().update_threads)  # as the trainer runs it
         T = runner.cfg["num_steps_per_env"]
         obs = env.get_observations()
-        collect, update = [], []
+        collect, update, infer = [], [], []
         for it in range(iters + 1):
             t0 = time.perf_counter()
+            t_act = 0.0
             with torch.inference_mode():
                 for _ in range(T):
+                    ta = time.perf_counter()
                     act = alg.act(obs)
+                    t_act += time.perf_counter() - ta
                     obs, rew, done, extras = env.step(act)
                     alg.process_env_step(obs, rew, done, extras)
                 alg.compute_returns(obs)
@@ -150,6 +153,7 @@ def bench_train(quick: bool = False) -> int:
             if it:  # the first iteration warms up allocators
                 collect.append(t1 - t0)
                 update.append(t2 - t1)
+                infer.append(t_act)
         # Bare env stepping of the same number of steps, for the overhead figure.
         acts = torch.zeros(n, 12)
         t0 = time.perf_counter()
@@ -159,11 +163,11 @@ def bench_train(quick: bool = False) -> int:
         c, u = float(np.median(collect)), float(np.median(update))
         steps = n * T
         overhead = 1.0 - bare / (c + u)
-        print(f"{n:>5} {steps / c:>16,.0f} {steps / bare:>17,.0f} {u:>12.2f} {steps / (c + u):>14,.0f} "
-              f"{overhead:>8.0%}")
+        print(f"{n:>5} {steps / c:>16,.0f} {steps / bare:>17,.0f} {float(np.median(infer)):>15.2f} {u:>12.2f} "
+              f"{steps / (c + u):>14,.0f} {overhead:>8.0%}")
         env.close()
     print("overhead = share of wall time not spent stepping the env (policy inference, storage, PPO update); "
-          "target < 50 %")
+          "target < 50 %. inference = actor + critic forward passes during collection (1 torch thread).")
     print(f"peak RSS {_peak_rss_mb():.0f} MB")
     return 0
 
