@@ -95,6 +95,20 @@ def package(run_dir: str | Path, dest: str | Path, checkpoint: str | Path | None
     plot_curves(events, dest / "curves.png", f"{cfg.get('kind')} - {dest.name}")
     infos = data.get("infos") or {}
     last = events[-1] if events else {}
+    cur = cfg["env_cfg"]["curriculum"]
+    lo, hi = int(cur.get("min_level", 0)), int(cur["max_level"])
+    lineage = []
+    parent = (cfg.get("args") or {}).get("init_from")
+    if parent:
+        row = f"| initialised from | `{parent}`"
+        try:
+            pdata = torch.load(parent, map_location="cpu", weights_only=True)
+            pinfo = pdata.get("infos") or {}
+            row += (f" ({int(pdata['iter']) + 1} iterations, {pinfo.get('env_steps', 0):,} env steps, "
+                    f"{pinfo.get('wall_s', 0) / 60:.0f} min); the rows above count this run only")
+        except (OSError, RuntimeError, KeyError):
+            pass
+        lineage = [row + " |"]
     lines = [
         f"# {dest.name}", "",
         f"Policy: **{cfg.get('kind')}**, trained with `go2-workbench train` (PPO, rsl-rl-lib) on this project's "
@@ -104,8 +118,8 @@ def package(run_dir: str | Path, dest: str | Path, checkpoint: str | Path | None
         f"| env steps | {infos.get('env_steps', last.get('env_steps', 0)):,} |",
         f"| wall time (training loop) | {infos.get('wall_s', last.get('wall_s', 0)) / 60:.1f} min |",
         f"| envs | {cfg['env_cfg']['num_envs']} |",
-        f"| terrain levels used | 0..{cfg['env_cfg']['curriculum']['max_level']} "
-        f"({', '.join(cfg['env_cfg']['curriculum']['levels'][:cfg['env_cfg']['curriculum']['max_level'] + 1])}) |",
+        f"| terrain levels used | {lo}..{hi} ({', '.join(cur['levels'][lo:hi + 1])}) |",
+        *lineage,
         f"| final mean return | {last.get('reward')} |",
         f"| final mean episode length | {last.get('episode_length')} |",
         f"| final PC blend | {last.get('pc_blend')} |",
