@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 
-import mujoco
 import numpy as np
 import pytest
 import torch

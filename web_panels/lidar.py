@@ -59,7 +59,8 @@ class LidarPanel:
         for box, handles in ((self.show_hits, (self.hits,)), (self.show_rays, (self.rays,)),
                              (self.show_ref, (self.ref,))):
             box.on_update(lambda _, b=box, hs=handles: [setattr(h, "visible", b.value) for h in hs])
-        self.show_fov.on_update(lambda _: [setattr(h, "visible", self.show_fov.value) for h in (self.fov, self.fov_edges)])
+        self.show_fov.on_update(
+            lambda _: [setattr(h, "visible", self.show_fov.value) for h in (self.fov, self.fov_edges)])
         self.show_blind.on_update(lambda _: setattr(self.blind, "visible", self.show_blind.value))
         self.point_size.on_update(lambda _: setattr(self.hits, "point_size", self.point_size.value))
         bridge.add_view(self.update, hz=float(st.get("scene_hz", 50.0)), name="lidar")

@@ -21,7 +21,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run-dir", default=None, help="where to write the run (default runs/<time>_<policy>)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--save-every", type=int, default=10)
-    p.add_argument("--max-level", type=int, default=9, help="highest terrain level: 0 flat, 1-3 tiny, 4-6 medium, 7-9 hard")
+    p.add_argument("--max-level", type=int, default=9,
+                   help="highest terrain level: 0 flat, 1-3 tiny, 4-6 medium, 7-9 hard")
     p.add_argument("--init-max-level", type=int, default=1)
     p.add_argument("--min-level", type=int, default=0, help="lowest terrain level (1 = a staircase on every tile)")
     p.add_argument("--sim-threads", type=int, default=2)
@@ -36,10 +37,11 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 def _run_train(a: argparse.Namespace) -> int:
     from workbench.train.run import TrainArgs, train
 
-    args = TrainArgs(policy=a.policy, envs=a.envs, iterations=a.iterations, resume=a.resume, init_from=a.init_from, run_dir=a.run_dir,
-                     seed=a.seed, save_every=a.save_every, max_level=a.max_level, init_max_level=a.init_max_level, min_level=a.min_level,
-                     sim_threads=a.sim_threads, torch_threads=a.torch_threads, update_threads=a.update_threads, align_loss_coef=a.align_loss_coef,
-                     blend_threshold=a.blend_threshold, quiet=a.quiet)
+    args = TrainArgs(policy=a.policy, envs=a.envs, iterations=a.iterations, resume=a.resume, init_from=a.init_from,
+                     run_dir=a.run_dir, seed=a.seed, save_every=a.save_every, max_level=a.max_level,
+                     init_max_level=a.init_max_level, min_level=a.min_level, sim_threads=a.sim_threads,
+                     torch_threads=a.torch_threads, update_threads=a.update_threads,
+                     align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet)
     path = train(args)
     print(f"checkpoint: {path}")
     return 0

@@ -88,7 +88,8 @@ def finish_scan(
     return LidarScan(origin, dirs, hit, d, pts_base)
 
 
-def mount_in_base(pattern: np.ndarray, site_pos_local: np.ndarray, site_rot_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def mount_in_base(pattern: np.ndarray, site_pos_local: np.ndarray,
+                  site_rot_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(sensor position (3,), ray directions (R, 3)) in the base frame, for ``finish_scan(mount=...)``."""
     return site_pos_local.copy(), pattern @ site_rot_local.T
 

@@ -75,7 +75,8 @@ def policy_env_cfg(policy: LoadedPolicy) -> EnvCfg | None:
     try:
         return env_cfg_from_dict(data)
     except Exception as exc:  # noqa: BLE001
-        raise CheckpointError(f"'env_cfg' in the config beside {policy.path} is not a valid env config: {exc}") from None
+        raise CheckpointError(f"'env_cfg' in the config beside {policy.path} is not a valid env config: "
+                              f"{exc}") from None
 
 
 def observation_settings(cfg: EnvCfg) -> tuple:

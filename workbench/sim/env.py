@@ -240,7 +240,7 @@ class Go2StairsEnv(VecEnv):
         heights = stair_rays.heights_under(self._tile_params, xs, ys)
         ground = heights[:, 0]
         command = self._command(yaw)
-        self._pose = (base_pos, quat, rot, lin_vel_b, yaw, command)  # reused by _observe when no env resets on this step
+        self._pose = (base_pos, quat, rot, lin_vel_b, yaw, command)  # reused by _observe if no env resets this step
         return MdpState(
             base_pos_w=base_pos, base_rot_w=rot, lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, gravity_b=gravity_b,
             joint_pos=qpos[:, 7:].copy(), joint_vel=joint_vel, joint_acc=(joint_vel - self.last_joint_vel) / self.dt,
@@ -248,7 +248,8 @@ class Go2StairsEnv(VecEnv):
             command=command, foot_contact=contact, foot_force_w=foot_force, first_contact=first,
             last_air_time_s=last_air,
             foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:],
-            foot_speed_xy=np.sqrt(np.sum(foot_vel * foot_vel, axis=2)), calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
+            foot_speed_xy=np.sqrt(np.sum(foot_vel * foot_vel, axis=2)),
+            calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
             fall_contact=(sd[:, self.idx.fall_found_adr] > 0).any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt,
         )

@@ -14,7 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from workbench.config import FOOT_NAMES, JOINT_NAMES, THIGH_BODIES, EnvCfg
+from workbench.config import FOOT_NAMES, JOINT_NAMES, EnvCfg
 from workbench.terrain.stairs import StairGeometry, box_layout
 
 TERRAIN_GROUP = 0
