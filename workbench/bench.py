@@ -114,7 +114,9 @@ def bench_sim(quick: bool = False) -> int:
 
 def bench_train(quick: bool = False) -> int:
     """Rollout collection with Baseline E in the loop, PPO update time, end-to-end env-steps/s."""
+    import contextlib
     import copy
+    import io
 
     import torch
 
@@ -130,7 +132,8 @@ def bench_train(quick: bool = False) -> int:
         torch.set_num_threads(TrainArgs().torch_threads)
         ecfg = default_env_cfg(TrainArgs(envs=n, max_level=3))
         env = Go2StairsEnv(ecfg)
-        runner = WorkbenchRunner(env, copy.deepcopy(baseline_e_train_cfg()), log_dir=None, device="cpu")
+        with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks at construction
+            runner = WorkbenchRunner(env, copy.deepcopy(baseline_e_train_cfg()), log_dir=None, device="cpu")
         alg = runner.alg
         run_update = with_torch_threads(alg.update, TrainArgs().update_threads)  # as the trainer runs it
         T = runner.cfg["num_steps_per_env"]
