@@ -69,6 +69,23 @@ def test_smoke_train_writes_checkpoints_resumes_and_reloads(tmp_path, policy):
             obs, _, _, _ = resumed.env.step(a)
 
 
+def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp_path):
+    parent = Trainer(_args(tmp_path, "baseline-e", 1)).train()
+    parent_state = torch.load(parent, weights_only=True)
+    child = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "child"),
+                              save_every=1, sim_threads=1, min_level=1, max_level=3, quiet=True))
+    assert child.runner.current_learning_iteration == 0 and child.env_steps == 0  # a new run's counters
+    for k, v in child.runner.alg.actor.state_dict().items():
+        torch.testing.assert_close(v, parent_state["actor_state_dict"][k])  # the parent's weights
+    assert child.blend.blend == parent_state["infos"]["blend"]["blend"]
+    assert (child.terrain.levels >= 1).all()  # levels restored, then held to the new --min-level
+    cfg = json.loads((tmp_path / "child" / "config.json").read_text())
+    assert cfg["args"]["init_from"] == str(parent) and cfg["env_cfg"]["curriculum"]["min_level"] == 1
+    assert child.train().name == "model_0.pt"
+    with pytest.raises(FileNotFoundError, match="init-from"):
+        Trainer(TrainArgs(envs=4, iterations=1, init_from=str(tmp_path / "missing.pt"), quiet=True))
+
+
 def test_stop_file_stops_after_the_current_iteration_with_a_checkpoint(tmp_path):
     trainer = Trainer(_args(tmp_path, "baseline-a", 50))
     (trainer.run_dir / "STOP").write_text("")
