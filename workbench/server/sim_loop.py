@@ -300,18 +300,19 @@ class SimLoop:
         try:
             policy = untrained_policy(cmd.kind) if cmd.path is None else load_policy(cmd.path)
             wanted = policy_env_cfg(policy)
-            if wanted is not None and observation_settings(wanted) != observation_settings(self.cfg):
-                old_cfg = self.cfg
-                self._build_env(server_env_cfg(wanted))  # its LiDAR / reference / action settings
-                try:
-                    self._install(policy)
-                except Exception:
-                    self._build_env(old_cfg)
-                    raise
+            old_cfg = self.cfg
+            rebuild = wanted is not None and observation_settings(wanted) != observation_settings(old_cfg)
+            if rebuild:
+                self._build_env(server_env_cfg(wanted))  # the checkpoint's LiDAR / reference / action settings
+            try:
+                self._install(policy)
+            except Exception:
+                if rebuild:
+                    self._build_env(old_cfg)  # the running policy keeps the env it was made for
+                raise
+            if rebuild:
                 self.bridge.notify("Env rebuilt", "The checkpoint was trained with other sensor or action "
                                    "settings; the env now uses the checkpoint's.", "blue")
-                return self.policy_info.label
-            self._install(policy)
         except CheckpointError as exc:
             raise CheckpointError(f"{exc} The current policy ({self.policy_info.label}) is still running.") from None
         except Exception as exc:  # noqa: BLE001

@@ -240,7 +240,7 @@ class Go2StairsEnv(VecEnv):
         heights = stair_rays.heights_under(self._tile_params, xs, ys)
         ground = heights[:, 0]
         command = self._command(yaw)
-        self._pose = (base_pos, quat, rot, lin_vel_b, yaw, command)  # reused by _observe if no env resets this step
+        self._pose = (base_pos, rot, lin_vel_b, yaw, command)  # reused by _observe if no env resets this step
         return MdpState(
             base_pos_w=base_pos, base_rot_w=rot, lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, gravity_b=gravity_b,
             joint_pos=qpos[:, 7:].copy(), joint_vel=joint_vel, joint_acc=(joint_vel - self.last_joint_vel) / self.dt,
@@ -366,16 +366,16 @@ class Go2StairsEnv(VecEnv):
 
     # --- observations ----------------------------------------------------------------------------------
     def _observe(self, pose: tuple | None = None) -> TensorDict:
-        """Observation groups from the current physics state. ``pose``: (base_pos, quat, rot, lin_vel_b, yaw,
-        command) if already computed for this state (by ``_snapshot``)."""
+        """Observation groups from the current physics state. ``pose``: (base_pos, rot, lin_vel_b, yaw, command) if
+        already computed for this state (by ``_snapshot``)."""
         cfg = self.cfg
         qpos, qvel = self._qpos, self._qvel
         if pose is None:
             base_pos = qpos[:, 0:3].copy()
-            quat, rot, lin_vel, yaw = base_pose(qpos, qvel)
+            _, rot, lin_vel, yaw = base_pose(qpos, qvel)
             command = self._command(yaw)
         else:
-            base_pos, quat, rot, lin_vel, yaw, command = pose
+            base_pos, rot, lin_vel, yaw, command = pose
         # One float32 buffer for all groups (fresh per step: returned observations are never overwritten later).
         buf = np.empty((self.num_envs, self._obs_width), dtype=np.float32)
         g = {k: buf[:, sl] for k, sl in self._obs_slices.items()}

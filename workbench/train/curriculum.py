@@ -98,8 +98,8 @@ class TerrainCurriculum:
     Up one level when the robot crossed its tile (succeeded by the paper's criteria and moved > 2.5 m);
     down one when it fell or covered less than half the distance its command asked for.
     Levels stay within ``[min_level, max_level]``; envs past ``max_level`` are re-sampled uniformly over that
-    range, so the hardest tiles never stall
-    the curriculum. Each reset draws the task (ascend / descend) uniformly from ``cfg.tasks``.
+    range, so the hardest tiles never stall the curriculum. Each reset draws the task (ascend / descend)
+    uniformly from ``cfg.tasks``.
     """
 
     def __init__(self, cfg: TerrainCurriculumCfg, stairs: StairsCfg, num_envs: int, rng: np.random.Generator):
