@@ -73,7 +73,9 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
     parent = Trainer(_args(tmp_path, "baseline-e", 1)).train()
     parent_state = torch.load(parent, weights_only=True)
     child = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "child"),
-                              save_every=1, sim_threads=1, min_level=1, max_level=3, quiet=True))
+                              save_every=1, sim_threads=1, min_level=1, max_level=3, quiet=True,
+                              reward=("foot_lift=0.25", "stumble = -1")))
+    assert child.env.cfg.reward.foot_lift == 0.25 and child.env.cfg.reward.stumble == -1.0
     assert child.runner.current_learning_iteration == 0 and child.env_steps == 0  # a new run's counters
     for k, v in child.runner.alg.actor.state_dict().items():
         torch.testing.assert_close(v, parent_state["actor_state_dict"][k])  # the parent's weights
@@ -81,9 +83,18 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
     assert (child.terrain.levels >= 1).all()  # levels restored, then held to the new --min-level
     cfg = json.loads((tmp_path / "child" / "config.json").read_text())
     assert cfg["args"]["init_from"] == str(parent) and cfg["env_cfg"]["curriculum"]["min_level"] == 1
+    assert cfg["env_cfg"]["reward"]["foot_lift"] == 0.25  # the override is what the run records
     assert child.train().name == "model_0.pt"
     with pytest.raises(FileNotFoundError, match="init-from"):
         Trainer(TrainArgs(envs=4, iterations=1, init_from=str(tmp_path / "missing.pt"), quiet=True))
+
+
+@pytest.mark.parametrize("item, message", [("foot_lift", "NAME=VALUE"), ("no_such_term=1", "NAME=VALUE"),
+                                           ("foot_lift=high", "not a number"), ("foot_lift=nan", "finite")])
+def test_bad_reward_override_is_refused_before_anything_runs(tmp_path, item, message):
+    with pytest.raises(ValueError, match=message):
+        Trainer(TrainArgs(envs=4, iterations=1, run_dir=str(tmp_path / "r"), sim_threads=1, quiet=True, reward=(item,)))
+    assert not (tmp_path / "r").exists()
 
 
 def test_stop_file_stops_after_the_current_iteration_with_a_checkpoint(tmp_path):

@@ -6,6 +6,7 @@ so each prints the load average it started under.
 
 from __future__ import annotations
 
+import copy
 import os
 import resource
 import time
@@ -112,65 +113,100 @@ def bench_sim(quick: bool = False) -> int:
     return 0
 
 
-def bench_train(quick: bool = False) -> int:
-    """Rollout collection with Baseline E in the loop, PPO update time, end-to-end env-steps/s."""
+def _train_levers() -> list[tuple[str, dict]]:
+    """Runner cfgs that each add one cut of learner work to the shipped fast recipe (cumulatively).
+
+    All keep the sizes the paper fixes (64-d ``z_pc``, 256-d GRU, 12 actions). They are measured, not shipped: none
+    has been shown to learn as well as the shipped recipe, and the last ones change the architecture's activation
+    and per-point width.
+    """
+    from workbench.policy.configs import baseline_e_train_cfg
+
+    cfg = baseline_e_train_cfg()
+    levers = [("shipped: 2 epochs x 2 mini-batches", copy.deepcopy(cfg))]
+    cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=1)
+    levers.append(("+ 1 epoch x 1 mini-batch", copy.deepcopy(cfg)))
+    cfg["critic"]["hidden_dims"], cfg["actor"]["hidden_dims"] = [256, 128, 64], [128]
+    levers.append(("+ critic 256-128-64, fusion 128", copy.deepcopy(cfg)))
+    cfg["actor"]["activation"] = cfg["critic"]["activation"] = "relu"
+    levers.append(("+ ReLU instead of ELU", copy.deepcopy(cfg)))
+    cfg["actor"]["pointnet_hidden_dim"] = 16
+    levers.append(("+ per-point MLP 3-16-64", copy.deepcopy(cfg)))
+    return levers
+
+
+def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
+    """One env of ``n`` envs and one runner: median collection / inference / update seconds per iteration, and the
+    bare env stepping time of the same number of steps."""
     import contextlib
-    import copy
     import io
 
     import torch
 
-    from workbench.policy.configs import baseline_e_train_cfg
-    from workbench.train.run import TrainArgs, WorkbenchRunner, default_env_cfg, with_torch_threads
     from workbench.sim.env import Go2StairsEnv
+    from workbench.train.run import TrainArgs, WorkbenchRunner, default_env_cfg, with_torch_threads
+
+    torch.set_num_threads(TrainArgs().torch_threads)
+    env = Go2StairsEnv(default_env_cfg(TrainArgs(envs=n, max_level=3)))
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks at construction
+        runner = WorkbenchRunner(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
+    alg = runner.alg
+    run_update = with_torch_threads(alg.update, TrainArgs().update_threads)  # as the trainer runs it
+    T = runner.cfg["num_steps_per_env"]
+    obs = env.get_observations()
+    collect, update, infer = [], [], []
+    for it in range(iters + 1):
+        t0 = time.perf_counter()
+        t_act = 0.0
+        with torch.inference_mode():
+            for _ in range(T):
+                ta = time.perf_counter()
+                act = alg.act(obs)
+                t_act += time.perf_counter() - ta
+                obs, rew, done, extras = env.step(act)
+                alg.process_env_step(obs, rew, done, extras)
+            alg.compute_returns(obs)
+        t1 = time.perf_counter()
+        run_update()
+        t2 = time.perf_counter()
+        if it:  # the first iteration warms up allocators
+            collect.append(t1 - t0)
+            update.append(t2 - t1)
+            infer.append(t_act)
+    # Bare env stepping of the same number of steps, for the overhead figure.
+    acts = torch.zeros(n, 12)
+    t0 = time.perf_counter()
+    for _ in range(T):
+        env.step(acts)
+    bare = time.perf_counter() - t0
+    env.close()
+    c, u = float(np.median(collect)), float(np.median(update))
+    return {"steps": n * T, "collect": c, "update": u, "infer": float(np.median(infer)), "bare": bare,
+            "overhead": 1.0 - bare / (c + u)}
+
+
+def bench_train(quick: bool = False) -> int:
+    """Rollout collection with Baseline E in the loop, PPO update time, end-to-end env-steps/s; then (not with
+    ``--quick``) the same at N = 64 for each cut of learner work in :func:`_train_levers`."""
+    from workbench.policy.configs import baseline_e_train_cfg
 
     _header("bench train (Baseline E)")
     iters = 2 if quick else 4
     print(f"{'N':>5} {'collect steps/s':>16} {'bare env steps/s':>17} {'inference s/it':>15} {'update s/it':>12} "
           f"{'total steps/s':>14} {'overhead':>9}")
     for n in (64, 128):
-        torch.set_num_threads(TrainArgs().torch_threads)
-        ecfg = default_env_cfg(TrainArgs(envs=n, max_level=3))
-        env = Go2StairsEnv(ecfg)
-        with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks at construction
-            runner = WorkbenchRunner(env, copy.deepcopy(baseline_e_train_cfg()), log_dir=None, device="cpu")
-        alg = runner.alg
-        run_update = with_torch_threads(alg.update, TrainArgs().update_threads)  # as the trainer runs it
-        T = runner.cfg["num_steps_per_env"]
-        obs = env.get_observations()
-        collect, update, infer = [], [], []
-        for it in range(iters + 1):
-            t0 = time.perf_counter()
-            t_act = 0.0
-            with torch.inference_mode():
-                for _ in range(T):
-                    ta = time.perf_counter()
-                    act = alg.act(obs)
-                    t_act += time.perf_counter() - ta
-                    obs, rew, done, extras = env.step(act)
-                    alg.process_env_step(obs, rew, done, extras)
-                alg.compute_returns(obs)
-            t1 = time.perf_counter()
-            run_update()
-            t2 = time.perf_counter()
-            if it:  # the first iteration warms up allocators
-                collect.append(t1 - t0)
-                update.append(t2 - t1)
-                infer.append(t_act)
-        # Bare env stepping of the same number of steps, for the overhead figure.
-        acts = torch.zeros(n, 12)
-        t0 = time.perf_counter()
-        for _ in range(T):
-            env.step(acts)
-        bare = (time.perf_counter() - t0)
-        c, u = float(np.median(collect)), float(np.median(update))
-        steps = n * T
-        overhead = 1.0 - bare / (c + u)
-        print(f"{n:>5} {steps / c:>16,.0f} {steps / bare:>17,.0f} {float(np.median(infer)):>15.2f} {u:>12.2f} "
-              f"{steps / (c + u):>14,.0f} {overhead:>8.0%}")
-        env.close()
+        m = _measure_train(n, baseline_e_train_cfg(), iters)
+        print(f"{n:>5} {m['steps'] / m['collect']:>16,.0f} {m['steps'] / m['bare']:>17,.0f} {m['infer']:>15.2f} "
+              f"{m['update']:>12.2f} {m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
     print("overhead = share of wall time not spent stepping the env (policy inference, storage, PPO update); "
           "target < 50 %. inference = actor + critic forward passes during collection (1 torch thread).")
+    if not quick:
+        print("levers, N = 64, each row adds one cut to the row above (measured only; the shipped recipe is row 1):")
+        print(f"{'':<38} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} {'overhead':>9}")
+        for name, cfg in _train_levers():
+            m = _measure_train(64, cfg, iters)
+            print(f"{name:<38} {m['infer']:>15.2f} {m['update']:>12.2f} "
+                  f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
     print(f"peak RSS {_peak_rss_mb():.0f} MB")
     return 0
 

@@ -32,6 +32,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--blend-threshold", type=float, default=0.5,
                    help="centered z_pc similarity at which the PC blend advances")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--reward", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a reward weight of a new run (repeatable), e.g. --reward foot_lift=0.5")
 
 
 def _run_train(a: argparse.Namespace) -> int:
@@ -41,7 +43,8 @@ def _run_train(a: argparse.Namespace) -> int:
                      run_dir=a.run_dir, seed=a.seed, save_every=a.save_every, max_level=a.max_level,
                      init_max_level=a.init_max_level, min_level=a.min_level, sim_threads=a.sim_threads,
                      torch_threads=a.torch_threads, update_threads=a.update_threads,
-                     align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet)
+                     align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet,
+                     reward=tuple(a.reward))
     path = train(args)
     print(f"checkpoint: {path}")
     return 0

@@ -182,9 +182,13 @@ class RewardCfg:
     action_rate: float = -0.01
     feet_air_time: float = 0.1
     feet_air_time_threshold_s: float = 0.3
-    foot_clearance: float = -1.0
-    """Per metre of swing-height shortfall (see ``rewards.foot_clearance``); 0 disables it. At -4 (all feet,
-    stance included) a walking policy fine-tuned with it collapsed to standing within 600 iterations."""
+    foot_clearance: float = 0.0
+    """Per metre of swing-height shortfall (see ``rewards.foot_clearance``); 0 (default) disables it. At -1 a
+    fine-tuned policy kept its 1-2 cm swings and stubbed 2 cm risers; at -4 (all feet, stance included) it
+    collapsed to standing within 600 iterations. ``foot_lift`` replaces it."""
+    foot_lift: float = 0.5
+    """Bonus per second per swinging foot at full height (see ``rewards.foot_lift``): pays for lifting a moving
+    foot up to ``foot_clearance_target_m``, so walking with high swings beats both dragging feet and standing."""
     foot_clearance_target_m: float = 0.08
     foot_clearance_speed_gain: float = 2.0
     """tanh gain on the foot's horizontal speed (1/(m/s)): a foot moving at >= 1 m/s counts fully."""

@@ -67,6 +67,18 @@ def foot_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return np.sum(shortfall * np.tanh(cfg.foot_clearance_speed_gain * s.foot_speed_xy) * swing, axis=1)
 
 
+def foot_lift(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Reward swing feet that move forward high: sum over airborne feet of min(clearance / target, 1) * tanh(k * speed).
+
+    The bonus form of ``foot_clearance``: it equals a shortfall penalty of weight ``w / target`` plus ``w`` for each
+    moving swing foot, so unlike the bare penalty it does not make standing still the cheapest gait. Clearance is
+    measured above the terrain under the foot, so a foot over a riser must be above the *next* tread to count fully.
+    """
+    lift = np.clip(s.foot_clearance_m / cfg.foot_clearance_target_m, 0.0, 1.0)
+    swing = ~s.foot_contact
+    return np.sum(lift * np.tanh(cfg.foot_clearance_speed_gain * s.foot_speed_xy) * swing, axis=1)
+
+
 def undesired_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     """Count calf (shin) contacts with the terrain."""
     return np.sum(s.calf_contact, axis=1).astype(np.float64)
@@ -92,6 +104,7 @@ TERMS = {
     "action_rate": action_rate,
     "feet_air_time": feet_air_time,
     "foot_clearance": foot_clearance,
+    "foot_lift": foot_lift,
     "undesired_contacts": undesired_contacts,
     "flat_orientation": flat_orientation,
     "stumble": stumble,

@@ -79,6 +79,26 @@ class TrainArgs:
     """Weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)."""
     quiet: bool = False
     """No progress bar (events are still printed with ``@@PROGRESS``)."""
+    reward: tuple[str, ...] = ()
+    """Reward-weight overrides ``"name=value"`` (``RewardCfg`` fields) for a new or ``--init-from`` run; a resumed
+    run keeps the weights saved in its config.json."""
+
+
+def apply_reward_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None:
+    """Set ``cfg.reward.<name> = float(value)`` for each ``"name=value"``; a clear ``ValueError`` on a bad item."""
+    fields = {f.name for f in dataclasses.fields(cfg.reward)}
+    for item in overrides:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in fields:
+            raise ValueError(f"--reward {item!r}: expected NAME=VALUE with NAME one of {sorted(fields)}")
+        try:
+            number = float(value)
+        except ValueError:
+            raise ValueError(f"--reward {item!r}: {value!r} is not a number") from None
+        if not np.isfinite(number):
+            raise ValueError(f"--reward {item!r}: the value must be finite")
+        setattr(cfg.reward, name, number)
 
 
 def default_env_cfg(args: TrainArgs) -> EnvCfg:
@@ -187,6 +207,11 @@ class Trainer:
             train_cfg = train_cfg_for(args.policy)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
+        if args.reward:
+            if args.resume:
+                raise ValueError("--reward cannot change a resumed run (its weights are in its config.json); "
+                                 "use --init-from to start a new run from its checkpoint")
+            apply_reward_overrides(env_cfg, args.reward)
         train_cfg["save_interval"] = args.save_every
         if not (args.resume or args.init_from) and "align_loss_coef" in train_cfg["algorithm"]:
             train_cfg["algorithm"]["align_loss_coef"] = args.align_loss_coef

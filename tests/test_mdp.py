@@ -1,0 +1,61 @@
+"""Reward terms read only an ``MdpState``: each is checked on hand-built states."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from workbench.config import RewardCfg
+from workbench.mdp import rewards
+from workbench.mdp.state import MdpState
+
+
+def _state(n: int = 1, **over) -> MdpState:
+    z3, z4, z12 = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros((n, 12))
+    base = dict(
+        base_pos_w=z3.copy(), base_rot_w=np.tile(np.eye(3), (n, 1, 1)), lin_vel_b=z3.copy(), ang_vel_b=z3.copy(),
+        gravity_b=np.tile([0.0, 0.0, -1.0], (n, 1)), joint_pos=z12.copy(), joint_vel=z12.copy(), joint_acc=z12.copy(),
+        torques=z12.copy(), action=z12.copy(), last_action=z12.copy(), command=np.tile([0.5, 0.0, 0.0], (n, 1)),
+        foot_contact=np.ones((n, 4), bool), foot_force_w=np.zeros((n, 4, 3)), first_contact=np.zeros((n, 4), bool),
+        last_air_time_s=z4.copy(), foot_clearance_m=z4.copy(), foot_speed_xy=z4.copy(),
+        calf_contact=np.zeros((n, 4), bool), fall_contact=np.zeros(n, bool), base_height_m=np.full(n, 0.3),
+        stumble=np.zeros(n, bool), dt_s=0.02,
+    )
+    base.update(over)
+    return MdpState(**base)
+
+
+def _swing(clearance_m: float, speed_mps: float, n_swing: int = 1) -> MdpState:
+    contact = np.ones((1, 4), bool)
+    contact[0, :n_swing] = False
+    return _state(foot_contact=contact, foot_clearance_m=np.full((1, 4), clearance_m),
+                  foot_speed_xy=np.full((1, 4), speed_mps))
+
+
+def test_foot_lift_pays_for_high_moving_swing_feet_only():
+    cfg = RewardCfg()
+    assert rewards.foot_lift(_state(foot_clearance_m=np.full((1, 4), 0.1), foot_speed_xy=np.ones((1, 4))), cfg) == 0.0
+    assert rewards.foot_lift(_swing(0.08, 0.0), cfg) == 0.0  # lifted but not moving: nothing
+    low, mid, full, above = (rewards.foot_lift(_swing(c, 1.0), cfg)[0] for c in (0.01, 0.04, 0.08, 0.2))
+    assert 0.0 < low < mid < full and full == above  # grows with height, capped at the target
+    np.testing.assert_allclose(full, np.tanh(cfg.foot_clearance_speed_gain * 1.0))
+    np.testing.assert_allclose(mid, full / 2)
+    np.testing.assert_allclose(rewards.foot_lift(_swing(0.08, 1.0, n_swing=2), cfg), 2 * full)
+
+
+def test_standing_earns_less_than_walking_with_high_swings():
+    """The reason for the bonus form: with foot_lift on, a trot at the command beats standing still."""
+    cfg = RewardCfg()
+    stand = _state()
+    walk = _swing(0.08, 1.0, n_swing=2)
+    walk.lin_vel_b[:, 0] = 0.5
+    r_stand, _ = rewards.compute_rewards(stand, cfg, np.zeros(1, bool))
+    r_walk, parts = rewards.compute_rewards(walk, cfg, np.zeros(1, bool))
+    assert r_walk[0] > r_stand[0] and parts["foot_lift"][0] > 0
+
+
+def test_zero_weight_terms_are_left_out_and_termination_is_charged():
+    cfg = RewardCfg(foot_clearance=0.0)
+    total, parts = rewards.compute_rewards(_state(n=2), cfg, np.array([True, False]))
+    assert "foot_clearance" not in parts
+    assert parts["termination"][0] == cfg.termination and parts["termination"][1] == 0.0
+    np.testing.assert_allclose(total, np.sum(np.stack(list(parts.values())), axis=0))
