@@ -16,7 +16,7 @@ def _state(n: int = 1, **over) -> MdpState:
         gravity_b=np.tile([0.0, 0.0, -1.0], (n, 1)), joint_pos=z12.copy(), joint_vel=z12.copy(), joint_acc=z12.copy(),
         torques=z12.copy(), action=z12.copy(), last_action=z12.copy(), command=np.tile([0.5, 0.0, 0.0], (n, 1)),
         foot_contact=np.ones((n, 4), bool), foot_force_w=np.zeros((n, 4, 3)), first_contact=np.zeros((n, 4), bool),
-        last_air_time_s=z4.copy(), foot_clearance_m=z4.copy(), foot_speed_xy=z4.copy(),
+        last_air_time_s=z4.copy(), air_time_s=z4.copy(), foot_clearance_m=z4.copy(), foot_speed_xy=z4.copy(),
         calf_contact=np.zeros((n, 4), bool), fall_contact=np.zeros(n, bool), base_height_m=np.full(n, 0.3),
         stumble=np.zeros(n, bool), dt_s=0.02,
     )
@@ -24,11 +24,11 @@ def _state(n: int = 1, **over) -> MdpState:
     return MdpState(**base)
 
 
-def _swing(clearance_m: float, speed_mps: float, n_swing: int = 1) -> MdpState:
+def _swing(clearance_m: float, speed_mps: float, n_swing: int = 1, air_time_s: float = 0.1) -> MdpState:
     contact = np.ones((1, 4), bool)
     contact[0, :n_swing] = False
     return _state(foot_contact=contact, foot_clearance_m=np.full((1, 4), clearance_m),
-                  foot_speed_xy=np.full((1, 4), speed_mps))
+                  foot_speed_xy=np.full((1, 4), speed_mps), air_time_s=np.where(contact, 0.0, air_time_s))
 
 
 def test_foot_lift_pays_for_high_moving_swing_feet_only():
@@ -40,6 +40,8 @@ def test_foot_lift_pays_for_high_moving_swing_feet_only():
     np.testing.assert_allclose(full, np.tanh(cfg.foot_clearance_speed_gain * 1.0))
     np.testing.assert_allclose(mid, full / 2)
     np.testing.assert_allclose(rewards.foot_lift(_swing(0.08, 1.0, n_swing=2), cfg), 2 * full)
+    held_up = _swing(0.08, 1.0, air_time_s=cfg.foot_lift_max_air_time_s + 0.02)  # a leg carried along in the air
+    assert rewards.foot_lift(held_up, cfg) == 0.0
 
 
 def test_standing_earns_less_than_walking_with_high_swings():

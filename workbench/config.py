@@ -189,9 +189,13 @@ class RewardCfg:
     foot_lift: float = 0.5
     """Bonus per second per swinging foot at full height (see ``rewards.foot_lift``): pays for lifting a moving
     foot up to ``foot_clearance_target_m``, so walking with high swings beats both dragging feet and standing."""
+    foot_lift_max_air_time_s: float = 0.5
+    """``foot_lift`` pays only during the first this-many seconds of a swing: a foot held up (a three-legged gait)
+    stops earning, so the bonus pays for steps, not for a raised leg carried along by the body."""
     foot_clearance_target_m: float = 0.08
-    foot_clearance_speed_gain: float = 2.0
-    """tanh gain on the foot's horizontal speed (1/(m/s)): a foot moving at >= 1 m/s counts fully."""
+    foot_clearance_speed_gain: float = 4.0
+    """tanh gain on the foot's horizontal speed (1/(m/s)): a foot moving at >= 0.5 m/s counts (almost) fully, so
+    the bonus does not pay for walking faster than commanded."""
     undesired_contacts: float = -1.0
     """Calf (shin) contacts with the terrain: allowed, but discouraged."""
     flat_orientation: float = -0.5

@@ -68,14 +68,15 @@ def foot_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
 
 
 def foot_lift(s: MdpState, cfg: RewardCfg) -> np.ndarray:
-    """Reward swing feet that move forward high: sum over airborne feet of min(clearance / target, 1) * tanh(k * speed).
+    """Reward swing feet that move forward high: sum over airborne feet of min(clearance / target, 1) * tanh(k * speed),
+    for the first ``foot_lift_max_air_time_s`` of each swing.
 
     The bonus form of ``foot_clearance``: it equals a shortfall penalty of weight ``w / target`` plus ``w`` for each
     moving swing foot, so unlike the bare penalty it does not make standing still the cheapest gait. Clearance is
     measured above the terrain under the foot, so a foot over a riser must be above the *next* tread to count fully.
     """
     lift = np.clip(s.foot_clearance_m / cfg.foot_clearance_target_m, 0.0, 1.0)
-    swing = ~s.foot_contact
+    swing = ~s.foot_contact & (s.air_time_s <= cfg.foot_lift_max_air_time_s)
     return np.sum(lift * np.tanh(cfg.foot_clearance_speed_gain * s.foot_speed_xy) * swing, axis=1)
 
 

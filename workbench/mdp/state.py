@@ -27,6 +27,7 @@ class MdpState:
     foot_force_w: np.ndarray        # (N, 4, 3) N, net terrain force on each foot
     first_contact: np.ndarray       # (N, 4) bool: touched down this step
     last_air_time_s: np.ndarray     # (N, 4) air time of the swing that just ended
+    air_time_s: np.ndarray          # (N, 4) s, time since each foot left the ground (0 while in contact)
     foot_clearance_m: np.ndarray    # (N, 4) m, bottom of each foot sphere above the terrain under its centre
     foot_speed_xy: np.ndarray       # (N, 4) m/s, horizontal speed of each foot
     calf_contact: np.ndarray        # (N, 4) bool

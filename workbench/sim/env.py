@@ -246,7 +246,7 @@ class Go2StairsEnv(VecEnv):
             joint_pos=qpos[:, 7:].copy(), joint_vel=joint_vel, joint_acc=(joint_vel - self.last_joint_vel) / self.dt,
             torques=self._actuator_force.copy(), action=act, last_action=self.last_action,
             command=command, foot_contact=contact, foot_force_w=foot_force, first_contact=first,
-            last_air_time_s=last_air,
+            last_air_time_s=last_air, air_time_s=self.air_time.copy(),
             foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:],
             foot_speed_xy=np.sqrt(np.sum(foot_vel * foot_vel, axis=2)),
             calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
