@@ -376,3 +376,16 @@ def test_evaluation_button_shows_the_table(workbench, monkeypatch):
     assert "Baseline E (normal)" in panel.table.content
     assert calls == [("baseline-e", "stair-descend", 8, 2, {"mask_pc": True})]
     assert wb.sim.policy is not None and wb.sim.alive
+
+
+def test_default_checkpoint_follows_the_default_file_and_falls_back_to_the_last_baseline_e(tmp_path, capsys):
+    for name, kind in (("a-policy", "baseline-a"), ("e-first", "baseline-e"), ("e-second", "baseline-e")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "config.json").write_text(json.dumps({"kind": kind}))
+        (tmp_path / name / "model_3.pt").write_bytes(b"")
+    assert catalog.default_checkpoint(tmp_path).parent.name == "e-second"  # no DEFAULT file: the last Baseline E
+    (tmp_path / catalog.DEFAULT_FILE).write_text("e-first\n")
+    assert catalog.default_checkpoint(tmp_path).parent.name == "e-first"
+    (tmp_path / catalog.DEFAULT_FILE).write_text("gone")
+    assert catalog.default_checkpoint(tmp_path).parent.name == "e-second"
+    assert "names 'gone'" in capsys.readouterr().out
