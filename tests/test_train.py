@@ -74,8 +74,10 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
     parent_state = torch.load(parent, weights_only=True)
     child = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "child"),
                               save_every=1, sim_threads=1, min_level=1, max_level=3, quiet=True,
-                              reward=("foot_lift=0.25", "stumble = -1")))
+                              overrides=("reward.foot_lift=0.25", "reward.stumble = -1", "command.heading_stiffness=2",
+                                         "sim.decimation=4")))
     assert child.env.cfg.reward.foot_lift == 0.25 and child.env.cfg.reward.stumble == -1.0
+    assert child.env.cfg.command.heading_stiffness == 2.0 and child.env.cfg.sim.decimation == 4
     assert child.runner.current_learning_iteration == 0 and child.env_steps == 0  # a new run's counters
     for k, v in child.runner.alg.actor.state_dict().items():
         torch.testing.assert_close(v, parent_state["actor_state_dict"][k])  # the parent's weights
@@ -89,11 +91,13 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
         Trainer(TrainArgs(envs=4, iterations=1, init_from=str(tmp_path / "missing.pt"), quiet=True))
 
 
-@pytest.mark.parametrize("item, message", [("foot_lift", "NAME=VALUE"), ("no_such_term=1", "NAME=VALUE"),
-                                           ("foot_lift=high", "not a number"), ("foot_lift=nan", "finite")])
-def test_bad_reward_override_is_refused_before_anything_runs(tmp_path, item, message):
+@pytest.mark.parametrize("item, message", [
+    ("reward.foot_lift", "SECTION.FIELD=VALUE"), ("foot_lift=1", "SECTION.FIELD=VALUE"),
+    ("reward.no_such_term=1", "not a numeric field"), ("lidar.caster=1", "not a numeric field"),
+    ("reward.foot_lift=high", "not a number"), ("reward.foot_lift=nan", "finite"), ("sim.decimation=2.5", "integer")])
+def test_bad_override_is_refused_before_anything_runs(tmp_path, item, message):
     with pytest.raises(ValueError, match=message):
-        Trainer(TrainArgs(envs=4, iterations=1, run_dir=str(tmp_path / "r"), sim_threads=1, quiet=True, reward=(item,)))
+        Trainer(TrainArgs(envs=4, iterations=1, run_dir=str(tmp_path / "r"), sim_threads=1, quiet=True, overrides=(item,)))
     assert not (tmp_path / "r").exists()
 
 

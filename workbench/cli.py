@@ -34,6 +34,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--reward", action="append", default=[], metavar="NAME=VALUE",
                    help="override a reward weight of a new run (repeatable), e.g. --reward foot_lift=0.5")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="override a numeric env setting of a new run (repeatable), e.g. --set command.heading_stiffness=1")
 
 
 def _run_train(a: argparse.Namespace) -> int:
@@ -44,7 +46,7 @@ def _run_train(a: argparse.Namespace) -> int:
                      init_max_level=a.init_max_level, min_level=a.min_level, sim_threads=a.sim_threads,
                      torch_threads=a.torch_threads, update_threads=a.update_threads,
                      align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet,
-                     reward=tuple(a.reward))
+                     overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set))
     path = train(args)
     print(f"checkpoint: {path}")
     return 0

@@ -79,26 +79,41 @@ class TrainArgs:
     """Weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)."""
     quiet: bool = False
     """No progress bar (events are still printed with ``@@PROGRESS``)."""
-    reward: tuple[str, ...] = ()
-    """Reward-weight overrides ``"name=value"`` (``RewardCfg`` fields) for a new or ``--init-from`` run; a resumed
-    run keeps the weights saved in its config.json."""
+    overrides: tuple[str, ...] = ()
+    """Env-config overrides ``"section.field=value"`` for numeric fields (``reward.foot_lift=0.25``,
+    ``command.heading_stiffness=1``) of a new or ``--init-from`` run; a resumed run keeps its config.json."""
 
 
-def apply_reward_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None:
-    """Set ``cfg.reward.<name> = float(value)`` for each ``"name=value"``; a clear ``ValueError`` on a bad item."""
-    fields = {f.name for f in dataclasses.fields(cfg.reward)}
+def apply_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None:
+    """Set ``cfg.<section>.<field> = value`` for each ``"section.field=value"`` (numeric fields only).
+
+    Raises a ``ValueError`` that names the item and what is accepted, before anything is changed.
+    """
+    changes = []
     for item in overrides:
-        name, sep, value = item.partition("=")
-        name = name.strip()
-        if not sep or name not in fields:
-            raise ValueError(f"--reward {item!r}: expected NAME=VALUE with NAME one of {sorted(fields)}")
+        key, sep, value = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        sub = getattr(cfg, section, None) if dot else None
+        if not sep or not dataclasses.is_dataclass(sub):
+            sections = sorted(f.name for f in dataclasses.fields(cfg) if dataclasses.is_dataclass(getattr(cfg, f.name)))
+            raise ValueError(f"override {item!r}: expected SECTION.FIELD=VALUE with SECTION one of {sections}")
+        numeric = sorted(f.name for f in dataclasses.fields(sub)
+                         if isinstance(getattr(sub, f.name), (int, float)) and not isinstance(getattr(sub, f.name), bool))
+        if name not in numeric:
+            raise ValueError(f"override {item!r}: {section}.{name} is not a numeric field; {section} has {numeric}")
         try:
             number = float(value)
         except ValueError:
-            raise ValueError(f"--reward {item!r}: {value!r} is not a number") from None
+            raise ValueError(f"override {item!r}: {value.strip()!r} is not a number") from None
         if not np.isfinite(number):
-            raise ValueError(f"--reward {item!r}: the value must be finite")
-        setattr(cfg.reward, name, number)
+            raise ValueError(f"override {item!r}: the value must be finite")
+        if isinstance(getattr(sub, name), int):
+            if number != int(number):
+                raise ValueError(f"override {item!r}: {section}.{name} takes an integer")
+            number = int(number)
+        changes.append((sub, name, number))
+    for sub, name, number in changes:
+        setattr(sub, name, number)
 
 
 def default_env_cfg(args: TrainArgs) -> EnvCfg:
@@ -207,11 +222,11 @@ class Trainer:
             train_cfg = train_cfg_for(args.policy)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
-        if args.reward:
+        if args.overrides:
             if args.resume:
-                raise ValueError("--reward cannot change a resumed run (its weights are in its config.json); "
+                raise ValueError("--reward/--set cannot change a resumed run (its settings are in its config.json); "
                                  "use --init-from to start a new run from its checkpoint")
-            apply_reward_overrides(env_cfg, args.reward)
+            apply_overrides(env_cfg, args.overrides)
         train_cfg["save_interval"] = args.save_every
         if not (args.resume or args.init_from) and "align_loss_coef" in train_cfg["algorithm"]:
             train_cfg["algorithm"]["align_loss_coef"] = args.align_loss_coef
