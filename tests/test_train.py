@@ -74,9 +74,9 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
     parent_state = torch.load(parent, weights_only=True)
     child = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "child"),
                               save_every=1, sim_threads=1, min_level=1, max_level=3, quiet=True,
-                              overrides=("reward.foot_lift=0.25", "reward.stumble = -1", "command.heading_stiffness=2",
+                              overrides=("reward.foot_lift=0.3", "reward.stumble = -1", "command.heading_stiffness=2",
                                          "sim.decimation=4")))
-    assert child.env.cfg.reward.foot_lift == 0.25 and child.env.cfg.reward.stumble == -1.0
+    assert child.env.cfg.reward.foot_lift == 0.3 and child.env.cfg.reward.stumble == -1.0
     assert child.env.cfg.command.heading_stiffness == 2.0 and child.env.cfg.sim.decimation == 4
     assert child.runner.current_learning_iteration == 0 and child.env_steps == 0  # a new run's counters
     for k, v in child.runner.alg.actor.state_dict().items():
@@ -85,7 +85,7 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
     assert (child.terrain.levels >= 1).all()  # levels restored, then held to the new --min-level
     cfg = json.loads((tmp_path / "child" / "config.json").read_text())
     assert cfg["args"]["init_from"] == str(parent) and cfg["env_cfg"]["curriculum"]["min_level"] == 1
-    assert cfg["env_cfg"]["reward"]["foot_lift"] == 0.25  # the override is what the run records
+    assert cfg["env_cfg"]["reward"]["foot_lift"] == 0.3  # the override is what the run records
     assert child.train().name == "model_0.pt"
     with pytest.raises(FileNotFoundError, match="init-from"):
         Trainer(TrainArgs(envs=4, iterations=1, init_from=str(tmp_path / "missing.pt"), quiet=True))

@@ -160,8 +160,9 @@ class CommandCfg:
     """The command curriculum widens [vx_min, vx_max] towards [0, vx_limit]."""
     fixed_vx_mps: float | None = None
     """If set, every episode uses this forward command (evaluation uses 0.5 m/s)."""
-    heading_stiffness: float = 0.5
-    """Yaw-rate command = stiffness * heading error (rad/s per rad), clipped to +-1 rad/s."""
+    heading_stiffness: float = 1.0
+    """Yaw-rate command = stiffness * heading error (rad/s per rad), clipped to +-1 rad/s. Isaac Lab uses 0.5, with
+    which a policy with a slight turning bias drifted 20 degrees off the stairs' axis in 8 s."""
 
 
 @dataclass
@@ -174,7 +175,9 @@ class RewardCfg:
 
     track_lin_vel_xy: float = 1.5
     track_ang_vel_z: float = 0.75
-    tracking_std: float = 0.5
+    tracking_std: float = 0.35
+    """Width of the tracking kernels (m/s for xy, rad/s for yaw). Isaac Lab uses 0.5; at 0.5 a policy ran 0.2 m/s
+    over its command and ignored yaw-rate commands of 0.2 rad/s at a cost of under 15 % of the tracking reward."""
     lin_vel_z: float = -0.5
     ang_vel_xy: float = -0.05
     joint_torques: float = -2e-4
@@ -186,9 +189,11 @@ class RewardCfg:
     """Per metre of swing-height shortfall (see ``rewards.foot_clearance``); 0 (default) disables it. At -1 a
     fine-tuned policy kept its 1-2 cm swings and stubbed 2 cm risers; at -4 (all feet, stance included) it
     collapsed to standing within 600 iterations. ``foot_lift`` replaces it."""
-    foot_lift: float = 0.5
+    foot_lift: float = 0.25
     """Bonus per second per swinging foot at full height (see ``rewards.foot_lift``): pays for lifting a moving
-    foot up to ``foot_clearance_target_m``, so walking with high swings beats both dragging feet and standing."""
+    foot up to ``foot_clearance_target_m``, so walking with high swings beats both dragging feet and standing. At
+    0.5 (about two thirds of the tracking reward for a trot) a fine-tuned policy pranced and ran 0.9 m/s at a
+    0.5 m/s command; the shipped default was trained at 0.25."""
     foot_lift_max_air_time_s: float = 0.5
     """``foot_lift`` pays only during the first this-many seconds of a swing: a foot held up (a three-legged gait)
     stops earning, so the bonus pays for steps, not for a raised leg carried along by the body."""
