@@ -58,7 +58,7 @@ class TrainArgs:
     """Start a *new* run from this checkpoint (a ``model_<it>.pt`` with its run's config.json beside it): same
     network and algorithm settings, actor/critic/optimiser weights and curricula taken over, iteration counter,
     env-step and wall-time counters from 0 (the parent is recorded in config.json). The env config is the
-    parent's, with any reward terms added since then at their current defaults."""
+    parent's, with any reward terms added since then at their current defaults, and ``overrides`` applied."""
     run_dir: str | None = None
     seed: int = 0
     save_every: int = 10
