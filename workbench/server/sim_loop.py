@@ -51,7 +51,8 @@ from workbench.sim.env import Go2StairsEnv
 from workbench.terrain.stairs import height_at, StairGeometry, TerrainError, make_stairs, next_step_features
 
 SPEED_RANGE = (0.05, 8.0)
-DEFAULT_STEP_HEIGHT_M = 0.10
+DEFAULT_STEP_HEIGHT_M = 0.05
+"""Step height of the tile the workbench opens on: a tiny staircase, which the shipped default policy climbs."""
 
 
 def server_env_cfg(base: EnvCfg | None = None) -> EnvCfg:
