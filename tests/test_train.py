@@ -87,6 +87,9 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
     assert cfg["args"]["init_from"] == str(parent) and cfg["env_cfg"]["curriculum"]["min_level"] == 1
     assert cfg["env_cfg"]["reward"]["foot_lift"] == 0.3  # the override is what the run records
     assert child.train().name == "model_0.pt"
+    with pytest.raises(ValueError, match="resumed run"):  # a resumed run keeps the settings it was started with
+        Trainer(TrainArgs(envs=4, iterations=2, resume=str(parent.parent), overrides=("reward.foot_lift=1",),
+                          sim_threads=1, quiet=True))
     with pytest.raises(FileNotFoundError, match="init-from"):
         Trainer(TrainArgs(envs=4, iterations=1, init_from=str(tmp_path / "missing.pt"), quiet=True))
 
