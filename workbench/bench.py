@@ -120,9 +120,9 @@ def _train_levers() -> list[tuple[str, dict]]:
     has been shown to learn as well as the shipped recipe, and the last ones change the architecture's activation
     and per-point width.
     """
-    from workbench.policy.configs import baseline_e_train_cfg
+    from workbench.train.run import train_cfg_for
 
-    cfg = baseline_e_train_cfg()
+    cfg = train_cfg_for("baseline-e")
     levers = [("shipped: 2 epochs x 2 mini-batches", copy.deepcopy(cfg))]
     cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=1)
     levers.append(("+ 1 epoch x 1 mini-batch", copy.deepcopy(cfg)))
@@ -186,16 +186,17 @@ def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
 
 
 def bench_train(quick: bool = False) -> int:
-    """Rollout collection with Baseline E in the loop, PPO update time, end-to-end env-steps/s; then (not with
-    ``--quick``) the same at N = 64 for each cut of learner work in :func:`_train_levers`."""
-    from workbench.policy.configs import baseline_e_train_cfg
+    """Rollout collection with Baseline E in the loop, PPO update time, end-to-end env-steps/s, with the runner cfg a
+    new ``train`` run uses; then (not with ``--quick``) the same at N = 64 for each cut of learner work in
+    :func:`_train_levers`."""
+    from workbench.train.run import train_cfg_for
 
     _header("bench train (Baseline E)")
     iters = 2 if quick else 4
     print(f"{'N':>5} {'collect steps/s':>16} {'bare env steps/s':>17} {'inference s/it':>15} {'update s/it':>12} "
           f"{'total steps/s':>14} {'overhead':>9}")
     for n in (64, 128):
-        m = _measure_train(n, baseline_e_train_cfg(), iters)
+        m = _measure_train(n, train_cfg_for("baseline-e"), iters)
         print(f"{n:>5} {m['steps'] / m['collect']:>16,.0f} {m['steps'] / m['bare']:>17,.0f} {m['infer']:>15.2f} "
               f"{m['update']:>12.2f} {m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
     print("overhead = share of wall time not spent stepping the env (policy inference, storage, PPO update); "

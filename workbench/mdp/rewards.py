@@ -55,6 +55,11 @@ def feet_air_time(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return r * (np.linalg.norm(s.command[:, :2], axis=1) > 0.1)
 
 
+def _moving_swing(s: MdpState, cfg: RewardCfg, swing: np.ndarray) -> np.ndarray:
+    """(N, 4) weight of each foot for the swing-height terms: tanh(k * horizontal speed) where ``swing``, else 0."""
+    return np.tanh(cfg.foot_clearance_speed_gain * s.foot_speed_xy) * swing
+
+
 def foot_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     """Penalise swing feet that move forward low: sum over airborne feet of (target - clearance)+ * tanh(k * speed).
 
@@ -63,8 +68,7 @@ def foot_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     on the ground cost nothing (stance, standing), nor do feet that do not move horizontally.
     """
     shortfall = np.clip(cfg.foot_clearance_target_m - s.foot_clearance_m, 0.0, None)
-    swing = ~s.foot_contact
-    return np.sum(shortfall * np.tanh(cfg.foot_clearance_speed_gain * s.foot_speed_xy) * swing, axis=1)
+    return np.sum(shortfall * _moving_swing(s, cfg, ~s.foot_contact), axis=1)
 
 
 def foot_lift(s: MdpState, cfg: RewardCfg) -> np.ndarray:
@@ -77,7 +81,7 @@ def foot_lift(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     """
     lift = np.clip(s.foot_clearance_m / cfg.foot_clearance_target_m, 0.0, 1.0)
     swing = ~s.foot_contact & (s.air_time_s <= cfg.foot_lift_max_air_time_s)
-    return np.sum(lift * np.tanh(cfg.foot_clearance_speed_gain * s.foot_speed_xy) * swing, axis=1)
+    return np.sum(lift * _moving_swing(s, cfg, swing), axis=1)
 
 
 def undesired_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:

@@ -124,12 +124,19 @@ def default_env_cfg(args: TrainArgs) -> EnvCfg:
     return cfg
 
 
-def train_cfg_for(policy: str) -> dict:
+def train_cfg_for(policy: str, args: TrainArgs | None = None) -> dict:
+    """The runner cfg a new run of ``policy`` trains with: the baseline's cfg, with ``args.align_loss_coef`` (and a
+    512-sample similarity probe) where the algorithm has the alignment loss. ``bench train`` measures this cfg."""
     if policy == "baseline-e":
-        return baseline_e_train_cfg()
-    if policy == "baseline-a":
-        return baseline_a_train_cfg()
-    raise ValueError(f"--policy must be one of {list(POLICIES)}, got {policy!r}")
+        cfg = baseline_e_train_cfg()
+    elif policy == "baseline-a":
+        cfg = baseline_a_train_cfg()
+    else:
+        raise ValueError(f"--policy must be one of {list(POLICIES)}, got {policy!r}")
+    if "align_loss_coef" in cfg["algorithm"]:
+        cfg["algorithm"]["align_loss_coef"] = (args or TrainArgs()).align_loss_coef
+        cfg["algorithm"]["similarity_max_samples"] = 512
+    return cfg
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -219,7 +226,7 @@ class Trainer:
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
         else:
             env_cfg = default_env_cfg(args)
-            train_cfg = train_cfg_for(args.policy)
+            train_cfg = train_cfg_for(args.policy, args)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
         if args.overrides:
@@ -228,9 +235,6 @@ class Trainer:
                                  "use --init-from to start a new run from its checkpoint")
             apply_overrides(env_cfg, args.overrides)
         train_cfg["save_interval"] = args.save_every
-        if not (args.resume or args.init_from) and "align_loss_coef" in train_cfg["algorithm"]:
-            train_cfg["algorithm"]["align_loss_coef"] = args.align_loss_coef
-            train_cfg["algorithm"]["similarity_max_samples"] = 512
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.env_cfg, self.train_cfg = env_cfg, train_cfg
 
