@@ -210,3 +210,12 @@ def test_package_writes_a_small_loadable_checkpoint_with_curves(tmp_path):
     assert "iterations" in (tmp_path / "ship" / "README.md").read_text()
     assert "optimizer_state_dict" not in torch.load(out, weights_only=True)
     assert load_policy(out).kind == "baseline-e"
+
+    # A packaged checkpoint (no optimiser state) is a valid --init-from parent: weights kept, Adam starts afresh.
+    child = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(out), run_dir=str(tmp_path / "child"),
+                              save_every=1, sim_threads=1, quiet=True))
+    shipped = torch.load(out, weights_only=True)
+    for k, v in child.runner.alg.actor.state_dict().items():
+        torch.testing.assert_close(v, shipped["actor_state_dict"][k])
+    assert child.runner.alg.optimizer.state_dict()["state"] == {}
+    assert child.train().name == "model_0.pt"

@@ -265,7 +265,13 @@ class Trainer:
             self._load_state(infos)
             self.runner.current_learning_iteration += 1
         elif args.init_from:
-            infos = self.runner.load(str(args.init_from), load_cfg={"actor": True, "critic": True, "optimizer": True,
+            # A packaged checkpoint (checkpoints/...) keeps no optimiser state: start Adam afresh then.
+            has_optimizer = "optimizer_state_dict" in torch.load(args.init_from, map_location="cpu",
+                                                                 weights_only=True)
+            if not has_optimizer:
+                print(f"--init-from: {args.init_from} has no optimiser state; the optimiser starts afresh")
+            infos = self.runner.load(str(args.init_from), load_cfg={"actor": True, "critic": True,
+                                                                    "optimizer": has_optimizer,
                                                                     "iteration": False}) or {}
             self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
         self._stop = False
