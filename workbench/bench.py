@@ -126,6 +126,9 @@ def _train_levers() -> list[tuple[str, dict]]:
     levers = [("shipped: 2 epochs x 2 mini-batches", copy.deepcopy(cfg))]
     cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=1)
     levers.append(("+ 1 epoch x 1 mini-batch", copy.deepcopy(cfg)))
+    # rsl-rl's own switch: the update's forward pass under bf16 autocast (AMX / AVX-512 BF16 CPUs gain from it).
+    cfg["algorithm"]["use_mixed_precision"] = True
+    levers.append(("+ bf16 autocast in the update", copy.deepcopy(cfg)))
     cfg["critic"]["hidden_dims"], cfg["actor"]["hidden_dims"] = [256, 128, 64], [128]
     levers.append(("+ critic 256-128-64, fusion 128", copy.deepcopy(cfg)))
     cfg["actor"]["activation"] = cfg["critic"]["activation"] = "relu"
@@ -175,10 +178,13 @@ def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
             infer.append(t_act)
     # Bare env stepping of the same number of steps, for the overhead figure.
     acts = torch.zeros(n, 12)
-    t0 = time.perf_counter()
-    for _ in range(T):
-        env.step(acts)
-    bare = time.perf_counter() - t0
+    bares = []
+    for _ in range(3):  # median of three rollouts' worth of bare steps
+        t0 = time.perf_counter()
+        for _ in range(T):
+            env.step(acts)
+        bares.append(time.perf_counter() - t0)
+    bare = float(np.median(bares))
     env.close()
     c, u = float(np.median(collect)), float(np.median(update))
     return {"steps": n * T, "collect": c, "update": u, "infer": float(np.median(infer)), "bare": bare,
@@ -203,10 +209,11 @@ def bench_train(quick: bool = False) -> int:
           "target < 50 %. inference = actor + critic forward passes during collection (1 torch thread).")
     if not quick:
         print("levers, N = 64, each row adds one cut to the row above (measured only; the shipped recipe is row 1):")
-        print(f"{'':<38} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} {'overhead':>9}")
+        print(f"{'':<38} {'bare env s/it':>14} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} "
+              f"{'overhead':>9}")
         for name, cfg in _train_levers():
             m = _measure_train(64, cfg, iters)
-            print(f"{name:<38} {m['infer']:>15.2f} {m['update']:>12.2f} "
+            print(f"{name:<38} {m['bare']:>14.3f} {m['infer']:>15.3f} {m['update']:>12.3f} "
                   f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
     print(f"peak RSS {_peak_rss_mb():.0f} MB")
     return 0
