@@ -94,6 +94,25 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
         Trainer(TrainArgs(envs=4, iterations=1, init_from=str(tmp_path / "missing.pt"), quiet=True))
 
 
+def test_fast_recipe_trains_a_loadable_policy_with_the_paper_sizes(tmp_path):
+    path = Trainer(_args(tmp_path, "baseline-e", 1, recipe="fast")).train()
+    cfg = json.loads((tmp_path / "baseline-e" / "config.json").read_text())["train_cfg"]
+    alg = cfg["algorithm"]
+    assert (alg["num_learning_epochs"], alg["num_mini_batches"], alg["use_mixed_precision"]) == (1, 2, True)
+    assert cfg["critic"]["hidden_dims"] == [256, 128, 64] and cfg["actor"]["hidden_dims"] == [128]
+    assert (cfg["actor"]["point_feature_dim"], cfg["actor"]["rnn_hidden_dim"]) == (64, 256)  # the paper's sizes
+    events = [json.loads(line) for line in (tmp_path / "baseline-e" / "events.jsonl").read_text().splitlines()]
+    assert all(math.isfinite(v) for e in events if "losses" in e for v in e["losses"].values())
+    policy = load_policy(path)
+    assert policy.actor.mlp[0].out_features == 128
+    with pytest.raises(ValueError, match="baseline-e"):
+        Trainer(_args(tmp_path, "baseline-a", 1, recipe="fast"))
+    with pytest.raises(ValueError, match="new run only"):
+        Trainer(TrainArgs(envs=4, iterations=2, resume=str(tmp_path / "baseline-e"), recipe="fast", quiet=True))
+    with pytest.raises(ValueError, match="--recipe"):
+        Trainer(_args(tmp_path, "baseline-e", 1, recipe="turbo"))
+
+
 @pytest.mark.parametrize("item, message", [
     ("reward.foot_lift", "SECTION.FIELD=VALUE"), ("foot_lift=1", "SECTION.FIELD=VALUE"),
     ("reward.no_such_term=1", "not a numeric field"), ("lidar.caster=1", "not a numeric field"),
@@ -197,8 +216,17 @@ def test_train_process_streams_events_and_reports_a_crash(tmp_path):
     time.sleep(0.5)
     errs = [e for e in bad.poll_events() if "error" in e]
     assert errs and "config.json" in errs[0]["error"]
+    # The UI's recipe choice reaches the child's run config.
+    fast = TrainProcess.start(TrainRequest(policy="baseline-e", envs=2, iterations=1, run_dir=str(tmp_path / "f"),
+                                           save_every=1, max_level=1, recipe="fast"))
+    fast.proc.wait(timeout=240)
+    assert json.loads((tmp_path / "f" / "config.json").read_text())["train_cfg"]["recipe"] == "fast"
     with pytest.raises(ValueError, match="envs"):
         TrainProcess.start(TrainRequest(envs=3))
+    with pytest.raises(ValueError, match="recipe"):
+        TrainProcess.start(TrainRequest(recipe="turbo"))
+    with pytest.raises(ValueError, match="baseline-e"):
+        TrainProcess.start(TrainRequest(policy="baseline-a", recipe="fast"))
     assert parse_progress_line("noise") is None
 
 

@@ -25,6 +25,9 @@ class TrainingPanel:
                                        hint="Baseline E: PointNet + GRU (the paper). Baseline A: proprio MLP.")
         self.envs = gui.add_number("Envs", initial_value=16, min=2, max=1024, step=2)
         self.iterations = gui.add_number("Iterations", initial_value=100, min=1, max=100000, step=1)
+        self.recipe = gui.add_dropdown("Update recipe", options=["default", "fast"], initial_value="default",
+                                       hint="fast (Baseline E): 1 epoch x 2 mini-batches, bf16, smaller critic and "
+                                            "fusion MLP; about 2x the env steps/s on 2 cores.")
         self.level = gui.add_slider("Max terrain level", min=0, max=9, step=1, initial_value=3,
                                     hint="0 flat, 1-3 tiny, 4-6 medium, 7-9 hard.")
         self.launch = gui.add_button("Launch training", icon=viser.Icon.PLAYER_PLAY)
@@ -45,7 +48,8 @@ class TrainingPanel:
         @self.launch.on_click
         def _(event: viser.GuiEvent) -> None:
             bridge.submit(StartTraining(self.policy.value, int(self.envs.value), int(self.iterations.value),
-                                        int(self.level.value), client_id=event.client_id))
+                                        int(self.level.value), recipe=self.recipe.value,
+                                        client_id=event.client_id))
 
         self.stop.on_click(lambda e: bridge.submit(StopTraining(client_id=e.client_id)))
         bridge.add_view(self.update, hz=2.0, name="training")

@@ -114,23 +114,25 @@ def bench_sim(quick: bool = False) -> int:
 
 
 def _train_levers() -> list[tuple[str, dict]]:
-    """Runner cfgs that each add one cut of learner work to the shipped fast recipe (cumulatively).
+    """Runner cfgs that each add one cut of learner work to the default recipe (cumulatively).
 
-    All keep the sizes the paper fixes (64-d ``z_pc``, 256-d GRU, 12 actions). They are measured, not shipped: none
-    has been shown to learn as well as the shipped recipe, and the last ones change the architecture's activation
-    and per-point width.
+    All keep the sizes the paper fixes (64-d ``z_pc``, 256-d GRU, 12 actions). The third cut completes
+    ``train --recipe fast``; the last two (ReLU, a 16-wide per-point layer) are measured only: they change the
+    architecture's activation and per-point width.
     """
+    from workbench.policy.configs import apply_fast_recipe
     from workbench.train.run import train_cfg_for
 
     cfg = train_cfg_for("baseline-e")
-    levers = [("shipped: 2 epochs x 2 mini-batches", copy.deepcopy(cfg))]
-    cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=1)
-    levers.append(("+ 1 epoch x 1 mini-batch", copy.deepcopy(cfg)))
+    levers = [("default recipe: 2 epochs x 2 mini-batches", copy.deepcopy(cfg))]
+    # Not 1 x 1: the adaptive-KL schedule then only sees KL ~ 0 and drives the learning rate up (apply_fast_recipe).
+    cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=2)
+    levers.append(("+ 1 epoch x 2 mini-batches", copy.deepcopy(cfg)))
     # rsl-rl's own switch: the update's forward pass under bf16 autocast (AMX / AVX-512 BF16 CPUs gain from it).
     cfg["algorithm"]["use_mixed_precision"] = True
     levers.append(("+ bf16 autocast in the update", copy.deepcopy(cfg)))
-    cfg["critic"]["hidden_dims"], cfg["actor"]["hidden_dims"] = [256, 128, 64], [128]
-    levers.append(("+ critic 256-128-64, fusion 128", copy.deepcopy(cfg)))
+    apply_fast_recipe(cfg)  # adds the smaller critic and fusion MLP to the two cuts above
+    levers.append(("+ critic 256-128-64, fusion 128 (= --recipe fast)", copy.deepcopy(cfg)))
     cfg["actor"]["activation"] = cfg["critic"]["activation"] = "relu"
     levers.append(("+ ReLU instead of ELU", copy.deepcopy(cfg)))
     cfg["actor"]["pointnet_hidden_dim"] = 16
@@ -208,12 +210,13 @@ def bench_train(quick: bool = False) -> int:
     print("overhead = share of wall time not spent stepping the env (policy inference, storage, PPO update); "
           "target < 50 %. inference = actor + critic forward passes during collection (1 torch thread).")
     if not quick:
-        print("levers, N = 64, each row adds one cut to the row above (measured only; the shipped recipe is row 1):")
-        print(f"{'':<38} {'bare env s/it':>14} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} "
+        print("levers, N = 64, each row adds one cut to the row above "
+              "(row 1: the default recipe; row 4: --recipe fast):")
+        print(f"{'':<50} {'bare env s/it':>14} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} "
               f"{'overhead':>9}")
         for name, cfg in _train_levers():
             m = _measure_train(64, cfg, iters)
-            print(f"{name:<38} {m['bare']:>14.3f} {m['infer']:>15.3f} {m['update']:>12.3f} "
+            print(f"{name:<50} {m['bare']:>14.3f} {m['infer']:>15.3f} {m['update']:>12.3f} "
                   f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
     print(f"peak RSS {_peak_rss_mb():.0f} MB")
     return 0

@@ -29,6 +29,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--torch-threads", type=int, default=1, help="torch threads while collecting rollouts")
     p.add_argument("--update-threads", type=int, default=2, help="torch threads during the PPO update")
     p.add_argument("--align-loss-coef", type=float, default=0.5)
+    p.add_argument("--recipe", default="default", choices=["default", "fast"],
+                   help="update recipe of a new Baseline E run: fast = 1 epoch x 2 mini-batches, bf16 autocast, "
+                        "critic 256-128-64, fusion MLP 128 (about 2x the env-steps/s on 2 cores; see README)")
     p.add_argument("--blend-threshold", type=float, default=0.5,
                    help="centered z_pc similarity at which the PC blend advances")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -46,7 +49,7 @@ def _run_train(a: argparse.Namespace) -> int:
                      init_max_level=a.init_max_level, min_level=a.min_level, sim_threads=a.sim_threads,
                      torch_threads=a.torch_threads, update_threads=a.update_threads,
                      align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet,
-                     overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set))
+                     recipe=a.recipe, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set))
     path = train(args)
     print(f"checkpoint: {path}")
     return 0

@@ -135,3 +135,34 @@ def baseline_a_train_cfg() -> dict:
         },
         "critic": _critic_cfg(),
     }
+
+
+RECIPES = ("default", "fast")
+"""Update recipes of ``train --recipe``: ``default`` is :func:`baseline_e_train_cfg` as it is; ``fast`` applies
+:func:`apply_fast_recipe` (Baseline E only)."""
+
+
+def apply_fast_recipe(cfg: dict) -> dict:
+    """Cut the learner's work of a Baseline E runner cfg (in place; returned for chaining).
+
+    The cuts ``bench train`` measured to speed the loop up on 2 cores, all keeping the sizes the paper fixes (64-d
+    ``z_pc``, GRU 256, 12 actions): one epoch of two mini-batches per iteration (each sample goes through one forward
+    and backward pass instead of two), bf16 autocast in the update (rsl-rl's ``use_mixed_precision``; the AMX /
+    AVX-512 BF16 units do the matrix products), a 256-128-64 critic and a 128-wide fusion MLP (the paper fixes neither).
+
+    Why a fixed learning rate (3e-4, the range the adaptive schedule settles in with the default recipe): rsl-rl's
+    adaptive schedule measures the KL divergence of each mini-batch *before* its gradient step. With one epoch, the
+    first mini-batch of every iteration sees the policy that collected the data (KL ~ 0) and raises the rate by 1.5x.
+    With one mini-batch that is all it sees: the rate reached 1e-2 by iteration 6, and the policy fell within 15
+    control steps of every episode from iteration 12 on. With two mini-batches the rate still drifted up, to 5e-3 at
+    iteration 82, where episodes went from 525 to 14 steps and never recovered.
+    """
+    if cfg.get("kind") != "baseline-e":
+        raise ValueError(f"the fast recipe is for baseline-e (Baseline A's MLP update is already cheap), got "
+                         f"{cfg.get('kind')!r}")
+    cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=2, use_mixed_precision=True,
+                            schedule="fixed", learning_rate=3.0e-4)
+    cfg["critic"]["hidden_dims"] = [256, 128, 64]
+    cfg["actor"]["hidden_dims"] = [128]
+    cfg["recipe"] = "fast"
+    return cfg

@@ -102,6 +102,8 @@ class StartTraining(Command):
     max_level: int = 3
     resume: str | None = None
     """A run folder or checkpoint to continue from."""
+    recipe: str = "default"
+    """Update recipe of a new run: ``default`` or ``fast`` (``train --recipe``)."""
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,8 @@ class TrainRequest:
     save_every: int = 10
     resume: str | None = None
     sim_threads: int = 1
+    recipe: str = "default"
+    """``default`` or ``fast`` (Baseline E, new runs only; see ``train --recipe``)."""
 
 
 def parse_progress_line(line: str) -> dict | None:
@@ -68,6 +70,10 @@ class TrainProcess:
             raise ValueError(f"envs must be an even number in [2, 1024], got {request.envs}")
         if not (1 <= request.iterations <= 100000):
             raise ValueError(f"iterations must be in [1, 100000], got {request.iterations}")
+        if request.recipe not in ("default", "fast"):
+            raise ValueError(f"recipe must be 'default' or 'fast', got {request.recipe!r}")
+        if request.recipe == "fast" and request.policy != "baseline-e":
+            raise ValueError("the fast recipe is for baseline-e only")
         run_dir = Path(request.run_dir or Path(runs_root) / f"{time.strftime('%Y%m%d-%H%M%S')}_{request.policy}")
         cmd = [sys.executable, "-m", "workbench.cli", "train", "--policy", request.policy, "--envs", str(request.envs),
                "--iterations", str(request.iterations), "--run-dir", str(run_dir), "--max-level",
@@ -75,6 +81,8 @@ class TrainProcess:
                str(request.sim_threads), "--quiet"]
         if request.resume:
             cmd += ["--resume", request.resume]
+        elif request.recipe != "default":
+            cmd += ["--recipe", request.recipe]
         env = dict(os.environ, PYTHONUNBUFFERED="1", GIT_PYTHON_REFRESH="quiet")
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                                 start_new_session=True)

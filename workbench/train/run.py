@@ -34,7 +34,12 @@ import torch  # noqa: E402
 from rsl_rl.runners import OnPolicyRunner  # noqa: E402
 
 from workbench.config import EnvCfg, TerrainCurriculumCfg, env_cfg_from_dict  # noqa: E402
-from workbench.policy.configs import baseline_a_train_cfg, baseline_e_train_cfg  # noqa: E402
+from workbench.policy.configs import (  # noqa: E402
+    RECIPES,
+    apply_fast_recipe,
+    baseline_a_train_cfg,
+    baseline_e_train_cfg,
+)
 from workbench.sim.env import OBS_DIMS, Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 
@@ -77,6 +82,8 @@ class TrainArgs:
     """Centered feature similarity (see ``PPOWithAux.pc_similarities``) at which the PC blend advances."""
     align_loss_coef: float = 0.5
     """Weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)."""
+    recipe: str = "default"
+    """Update recipe of a new run: ``default`` or ``fast`` (Baseline E; see ``policy.configs.apply_fast_recipe``)."""
     quiet: bool = False
     """No progress bar (events are still printed with ``@@PROGRESS``)."""
     overrides: tuple[str, ...] = ()
@@ -133,9 +140,14 @@ def train_cfg_for(policy: str, args: TrainArgs | None = None) -> dict:
         cfg = baseline_a_train_cfg()
     else:
         raise ValueError(f"--policy must be one of {list(POLICIES)}, got {policy!r}")
+    args = args or TrainArgs()
     if "align_loss_coef" in cfg["algorithm"]:
-        cfg["algorithm"]["align_loss_coef"] = (args or TrainArgs()).align_loss_coef
+        cfg["algorithm"]["align_loss_coef"] = args.align_loss_coef
         cfg["algorithm"]["similarity_max_samples"] = 512
+    if args.recipe not in RECIPES:
+        raise ValueError(f"--recipe must be one of {list(RECIPES)}, got {args.recipe!r}")
+    if args.recipe == "fast":
+        apply_fast_recipe(cfg)
     return cfg
 
 
@@ -190,6 +202,9 @@ class Trainer:
             raise ValueError(f"--policy must be one of {list(POLICIES)}, got {args.policy!r}")
         if args.envs < 2 or args.envs % 2:
             raise ValueError(f"--envs must be an even number >= 2 (recurrent mini-batches split envs), got {args.envs}")
+        if args.recipe != "default" and (args.resume or args.init_from):
+            raise ValueError(f"--recipe {args.recipe} applies to a new run only: a resumed or --init-from run keeps "
+                             "the network and update settings in its parent's config.json")
         self.args = args
         torch.set_num_threads(args.torch_threads)
         resume_ckpt = None
