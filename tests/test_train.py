@@ -225,8 +225,10 @@ def test_train_process_streams_events_and_reports_a_crash(tmp_path):
         TrainProcess.start(TrainRequest(envs=3))
     with pytest.raises(ValueError, match="recipe"):
         TrainProcess.start(TrainRequest(recipe="turbo"))
-    with pytest.raises(ValueError, match="baseline-e"):
+    with pytest.raises(ValueError, match="new baseline-e run only"):
         TrainProcess.start(TrainRequest(policy="baseline-a", recipe="fast"))
+    with pytest.raises(ValueError, match="new baseline-e run only"):
+        TrainProcess.start(TrainRequest(resume=str(tmp_path / "f"), recipe="fast"))
     assert parse_progress_line("noise") is None
 
 

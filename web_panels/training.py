@@ -8,6 +8,7 @@ import numpy as np
 import viser
 
 from web_panels import _plots
+from workbench.policy.configs import RECIPES
 from workbench.server.bridge import Bridge, Snapshot, StartTraining, StopTraining
 
 LOSSES = ("value", "surrogate", "aux_vel", "pc_align")
@@ -25,7 +26,7 @@ class TrainingPanel:
                                        hint="Baseline E: PointNet + GRU (the paper). Baseline A: proprio MLP.")
         self.envs = gui.add_number("Envs", initial_value=16, min=2, max=1024, step=2)
         self.iterations = gui.add_number("Iterations", initial_value=100, min=1, max=100000, step=1)
-        self.recipe = gui.add_dropdown("Update recipe", options=["default", "fast"], initial_value="default",
+        self.recipe = gui.add_dropdown("Update recipe", options=list(RECIPES), initial_value="default",
                                        hint="fast (Baseline E): 1 epoch x 2 mini-batches, bf16, smaller critic and "
                                             "fusion MLP; about 2x the env steps/s on 2 cores.")
         self.level = gui.add_slider("Max terrain level", min=0, max=9, step=1, initial_value=3,
