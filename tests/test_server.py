@@ -338,7 +338,7 @@ def test_training_panel_reports_a_crash_then_runs_and_its_checkpoints_appear(wor
     assert "crashed" in panel.status.content and "no_such_run" in panel.status.content
     assert wb.sim.alive
 
-    run_dir = Path(wb.bridge.submit(StartTraining("baseline-e", 2, 2, 1)).result(timeout=10))
+    run_dir = Path(wb.bridge.submit(StartTraining("baseline-e", 2, 2, 1, recipe="fast")).result(timeout=10))
     deadline = time.time() + 120
     while not wb.bridge.snapshot().training.done_checkpoint and time.time() < deadline:
         time.sleep(0.25)
@@ -350,7 +350,8 @@ def test_training_panel_reports_a_crash_then_runs_and_its_checkpoints_appear(wor
     while want not in wb.panels["checkpoints"].dropdown.options and time.time() < deadline:
         time.sleep(0.2)
     assert want in wb.panels["checkpoints"].dropdown.options
-    assert json.loads((run_dir / "config.json").read_text())["kind"] == "baseline-e"
+    saved = json.loads((run_dir / "config.json").read_text())
+    assert saved["kind"] == "baseline-e" and saved["train_cfg"]["recipe"] == "fast"  # the panel's recipe choice
 
 
 def test_evaluation_button_shows_the_table(workbench, monkeypatch):
