@@ -105,9 +105,9 @@ def test_fast_recipe_trains_a_loadable_policy_with_the_paper_sizes(tmp_path):
     assert all(math.isfinite(v) for e in events if "losses" in e for v in e["losses"].values())
     policy = load_policy(path)
     assert policy.actor.mlp[0].out_features == 128
-    with pytest.raises(ValueError, match="baseline-e"):
+    with pytest.raises(ValueError, match="new baseline-e run only"):
         Trainer(_args(tmp_path, "baseline-a", 1, recipe="fast"))
-    with pytest.raises(ValueError, match="new run only"):
+    with pytest.raises(ValueError, match="new baseline-e run only"):
         Trainer(TrainArgs(envs=4, iterations=2, resume=str(tmp_path / "baseline-e"), recipe="fast", quiet=True))
     with pytest.raises(ValueError, match="--recipe"):
         Trainer(_args(tmp_path, "baseline-e", 1, recipe="turbo"))

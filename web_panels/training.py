@@ -28,7 +28,7 @@ class TrainingPanel:
         self.iterations = gui.add_number("Iterations", initial_value=100, min=1, max=100000, step=1)
         self.recipe = gui.add_dropdown("Update recipe", options=list(RECIPES), initial_value="default",
                                        hint="fast (Baseline E): 1 epoch x 2 mini-batches, bf16, smaller critic and "
-                                            "fusion MLP; about 2x the env steps/s on 2 cores.")
+                                            "fusion MLP; about 1.8x the env steps/s on 2 cores.")
         self.level = gui.add_slider("Max terrain level", min=0, max=9, step=1, initial_value=3,
                                     hint="0 flat, 1-3 tiny, 4-6 medium, 7-9 hard.")
         self.launch = gui.add_button("Launch training", icon=viser.Icon.PLAYER_PLAY)

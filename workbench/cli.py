@@ -11,6 +11,8 @@ import sys
 
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
+    from workbench.policy.configs import RECIPES
+
     p = sub.add_parser("train", help="train Baseline E (PointNet+GRU) or Baseline A (proprio MLP) with PPO")
     p.add_argument("--policy", default="baseline-e", choices=["baseline-e", "baseline-a"])
     p.add_argument("--envs", type=int, default=64)
@@ -29,9 +31,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--torch-threads", type=int, default=1, help="torch threads while collecting rollouts")
     p.add_argument("--update-threads", type=int, default=2, help="torch threads during the PPO update")
     p.add_argument("--align-loss-coef", type=float, default=0.5)
-    p.add_argument("--recipe", default="default", choices=["default", "fast"],
+    p.add_argument("--recipe", default="default", choices=RECIPES,
                    help="update recipe of a new Baseline E run: fast = 1 epoch x 2 mini-batches, bf16 autocast, "
-                        "critic 256-128-64, fusion MLP 128 (about 2x the env-steps/s on 2 cores; see README)")
+                        "critic 256-128-64, fusion MLP 128 (about 1.8x the env-steps/s on 2 cores; see README)")
     p.add_argument("--blend-threshold", type=float, default=0.5,
                    help="centered z_pc similarity at which the PC blend advances")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -142,6 +142,16 @@ RECIPES = ("default", "fast")
 :func:`apply_fast_recipe` (Baseline E only)."""
 
 
+def check_recipe(recipe: str, policy: str, new_run: bool = True) -> None:
+    """Raise a ``ValueError`` unless ``recipe`` can train ``policy`` (``new_run``: not a resumed / fine-tuned run,
+    whose network and update settings come from its parent's config.json)."""
+    if recipe not in RECIPES:
+        raise ValueError(f"--recipe must be one of {list(RECIPES)}, got {recipe!r}")
+    if recipe != "default" and (policy != "baseline-e" or not new_run):
+        raise ValueError(f"--recipe {recipe} is for a new baseline-e run only (Baseline A's MLP update is already "
+                         "cheap; a resumed or --init-from run keeps the settings in its parent's config.json)")
+
+
 def apply_fast_recipe(cfg: dict) -> dict:
     """Cut the learner's work of a Baseline E runner cfg (in place; returned for chaining).
 
@@ -157,9 +167,7 @@ def apply_fast_recipe(cfg: dict) -> dict:
     control steps of every episode from iteration 12 on. With two mini-batches the rate still drifted up, to 5e-3 at
     iteration 82, where episodes went from 525 to 14 steps and never recovered.
     """
-    if cfg.get("kind") != "baseline-e":
-        raise ValueError(f"the fast recipe is for baseline-e (Baseline A's MLP update is already cheap), got "
-                         f"{cfg.get('kind')!r}")
+    check_recipe("fast", cfg.get("kind", ""))
     cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=2, use_mixed_precision=True,
                             schedule="fixed", learning_rate=3.0e-4)
     cfg["critic"]["hidden_dims"] = [256, 128, 64]

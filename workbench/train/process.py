@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from workbench.policy.configs import RECIPES
+from workbench.policy.configs import check_recipe
 from workbench.train.run import PROGRESS_PREFIX, list_checkpoints
 
 
@@ -71,10 +71,7 @@ class TrainProcess:
             raise ValueError(f"envs must be an even number in [2, 1024], got {request.envs}")
         if not (1 <= request.iterations <= 100000):
             raise ValueError(f"iterations must be in [1, 100000], got {request.iterations}")
-        if request.recipe not in RECIPES:
-            raise ValueError(f"recipe must be one of {list(RECIPES)}, got {request.recipe!r}")
-        if request.recipe != "default" and (request.policy != "baseline-e" or request.resume):
-            raise ValueError(f"the {request.recipe} recipe is for a new baseline-e run only")
+        check_recipe(request.recipe, request.policy, new_run=not request.resume)
         run_dir = Path(request.run_dir or Path(runs_root) / f"{time.strftime('%Y%m%d-%H%M%S')}_{request.policy}")
         cmd = [sys.executable, "-m", "workbench.cli", "train", "--policy", request.policy, "--envs", str(request.envs),
                "--iterations", str(request.iterations), "--run-dir", str(run_dir), "--max-level",

@@ -35,10 +35,10 @@ from rsl_rl.runners import OnPolicyRunner  # noqa: E402
 
 from workbench.config import EnvCfg, TerrainCurriculumCfg, env_cfg_from_dict  # noqa: E402
 from workbench.policy.configs import (  # noqa: E402
-    RECIPES,
     apply_fast_recipe,
     baseline_a_train_cfg,
     baseline_e_train_cfg,
+    check_recipe,
 )
 from workbench.sim.env import OBS_DIMS, Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
@@ -144,8 +144,7 @@ def train_cfg_for(policy: str, args: TrainArgs | None = None) -> dict:
     if "align_loss_coef" in cfg["algorithm"]:
         cfg["algorithm"]["align_loss_coef"] = args.align_loss_coef
         cfg["algorithm"]["similarity_max_samples"] = 512
-    if args.recipe not in RECIPES:
-        raise ValueError(f"--recipe must be one of {list(RECIPES)}, got {args.recipe!r}")
+    check_recipe(args.recipe, policy)
     if args.recipe == "fast":
         apply_fast_recipe(cfg)
     return cfg
@@ -202,9 +201,7 @@ class Trainer:
             raise ValueError(f"--policy must be one of {list(POLICIES)}, got {args.policy!r}")
         if args.envs < 2 or args.envs % 2:
             raise ValueError(f"--envs must be an even number >= 2 (recurrent mini-batches split envs), got {args.envs}")
-        if args.recipe != "default" and (args.resume or args.init_from):
-            raise ValueError(f"--recipe {args.recipe} applies to a new run only: a resumed or --init-from run keeps "
-                             "the network and update settings in its parent's config.json")
+        check_recipe(args.recipe, args.policy, new_run=not (args.resume or args.init_from))
         self.args = args
         torch.set_num_threads(args.torch_threads)
         resume_ckpt = None
