@@ -1,4 +1,4 @@
-"""``go2-workbench``: serve | train | eval | bench {sim,train,serve,eval} | screenshot.
+"""``go2-workbench``: serve | train | distill | eval | bench {sim,train,serve,eval} | screenshot.
 
 Imports are deferred to each subcommand so that ``--help`` is instant and a missing optional piece
 (e.g. no OpenGL for ``screenshot``) only affects the command that needs it.
@@ -11,10 +11,25 @@ import sys
 
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
+    from workbench.policy.configs import TRAIN_CFGS
+
+    p = sub.add_parser("train", help="train Baseline E (PointNet+GRU), Baseline A (proprio MLP) or the privileged "
+                                     "teacher (MLP on proprio + velocity + reference cloud + contacts) with PPO")
+    p.add_argument("--policy", default="baseline-e", choices=list(TRAIN_CFGS))
+    _add_run_options(p)
+
+
+def _add_distill(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("distill", help="distill a teacher checkpoint into Baseline E (rsl-rl Distillation, DAgger)")
+    p.add_argument("--teacher", required=True, help="a 'train --policy teacher' checkpoint (model_<it>.pt)")
+    p.add_argument("--student", default="baseline-e", choices=["baseline-e"])
+    _add_run_options(p)
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """The options ``train`` and ``distill`` share."""
     from workbench.policy.configs import RECIPES
 
-    p = sub.add_parser("train", help="train Baseline E (PointNet+GRU) or Baseline A (proprio MLP) with PPO")
-    p.add_argument("--policy", default="baseline-e", choices=["baseline-e", "baseline-a"])
     p.add_argument("--envs", type=int, default=64)
     p.add_argument("--iterations", type=int, default=1000, help="total iterations of the run (resume continues to it)")
     p.add_argument("--resume", default=None, help="run folder (or checkpoint) to continue")
@@ -46,7 +61,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 def _run_train(a: argparse.Namespace) -> int:
     from workbench.train.run import TrainArgs, train
 
-    args = TrainArgs(policy=a.policy, envs=a.envs, iterations=a.iterations, resume=a.resume, init_from=a.init_from,
+    distill = a.cmd == "distill"
+    args = TrainArgs(policy=a.student if distill else a.policy, teacher=a.teacher if distill else None, envs=a.envs, iterations=a.iterations, resume=a.resume, init_from=a.init_from,
                      run_dir=a.run_dir, seed=a.seed, save_every=a.save_every, max_level=a.max_level,
                      init_max_level=a.init_max_level, min_level=a.min_level, sim_threads=a.sim_threads,
                      torch_threads=a.torch_threads, update_threads=a.update_threads,
@@ -133,10 +149,10 @@ def _run_serve(a: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="go2-workbench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
-    for add in (_add_serve, _add_train, _add_eval, _add_bench, _add_screenshot):
+    for add in (_add_serve, _add_train, _add_distill, _add_eval, _add_bench, _add_screenshot):
         add(sub)
     a = parser.parse_args(argv)
-    run = {"serve": _run_serve, "train": _run_train, "eval": _run_eval, "bench": _run_bench,
+    run = {"serve": _run_serve, "train": _run_train, "distill": _run_train, "eval": _run_eval, "bench": _run_bench,
            "screenshot": _run_screenshot}[a.cmd]
     try:
         return int(run(a) or 0)

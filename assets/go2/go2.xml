@@ -4,7 +4,8 @@
 
   Physics (bodies, masses, CoMs, principal inertias, joints, motor limits, the 23 collision
   primitives) follows the facts exactly. Deliberate deviations, all for simulation speed:
-    * timestep 0.005 s, implicitfast, pyramidal cone, impratio 1 (cheap contact solve);
+    * timestep 0.005 s, implicitfast, pyramidal cone (cheap contact solve) with impratio 100 as in the description: at impratio 1
+      the soft feet slip (see the stance-slip line of `go2-workbench bench sim`);
     * foot spheres use condim 3 instead of the description's condim 6 (no torsional/rolling
       friction; about 2x cheaper contact solve, no visible effect on walking);
     * collision filtering: robot geoms are contype 2 / conaffinity 1, so robot parts never collide
@@ -18,7 +19,7 @@
 <mujoco model="go2">
   <compiler angle="radian" autolimits="true"/>
 
-  <option timestep="0.005" integrator="implicitfast" cone="pyramidal" impratio="1"/>
+  <option timestep="0.005" integrator="implicitfast" cone="pyramidal" impratio="100"/>
 
   <statistic center="0 0 0.3" extent="1"/>
 

@@ -195,6 +195,8 @@ def setting_name(kind: str, mask_step: int | None) -> str:
     """The paper's row names: 'Baseline E (normal)', 'Baseline E (blind PC)', 'Baseline A'."""
     if kind == "baseline-a":
         return "Baseline A" if mask_step is None else f"Baseline A (PC masked from step {mask_step}: no effect)"
+    if kind == "teacher":
+        return "Teacher (privileged)" if mask_step is None else f"Teacher (PC masked from step {mask_step}: no effect)"
     if mask_step is None:
         return "Baseline E (normal)"
     return "Baseline E (blind PC)" if mask_step == 0 else f"Baseline E (PC masked from step {mask_step})"
@@ -424,6 +426,9 @@ def run_protocol(
     kind = getattr(policy, "kind", "unknown")
     if kind == "baseline-a" and mask_step is not None:
         notes.append("Baseline A does not read the point cloud: masking has no effect")
+    if kind == "teacher" and mask_step is not None:
+        notes.append("the teacher reads the reference cloud in its privileged group: masking the policy cloud has no "
+                     "effect")
 
     name = settings.setting_name or setting_name(kind, mask_step)
     sampler = QuotaSampler(schedule, n, base.stairs, settings.zone_margin_m)

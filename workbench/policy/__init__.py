@@ -11,12 +11,13 @@ from workbench.policy.configs import baseline_a_train_cfg, baseline_e_train_cfg
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, untrained_policy, write_config
 from workbench.policy.models import PointNetGRUActor
 from workbench.policy.pointnet import PointNetEncoder
-from workbench.policy.ppo_aux import PPOWithAux
+from workbench.policy.ppo_aux import DistillationWithAux, PPOWithAux
 
 __all__ = [
     "CheckpointError",
     "LoadedPolicy",
     "PPOWithAux",
+    "DistillationWithAux",
     "PointNetEncoder",
     "PointNetGRUActor",
     "baseline_a_train_cfg",

@@ -8,8 +8,11 @@ bookkeeping and for :func:`workbench.policy.loading.load_policy`.
 
 from __future__ import annotations
 
+import copy
+
 ACTOR_E = "workbench.policy.models:PointNetGRUActor"
 ALGORITHM = "workbench.policy.ppo_aux:PPOWithAux"
+DISTILL_ALGORITHM = "workbench.policy.ppo_aux:DistillationWithAux"
 
 
 def _critic_cfg() -> dict:
@@ -136,6 +139,77 @@ def baseline_a_train_cfg() -> dict:
         "critic": _critic_cfg(),
     }
 
+
+def teacher_train_cfg() -> dict:
+    """Runner cfg for the privileged teacher: an MLP actor on the ``critic`` group, trained by PPO.
+
+    The teacher sees what no real robot has: proprioception, the true base velocity, the *reference* cloud (the
+    complete terrain around and ahead of the robot, never blind) and the foot contacts (340 values). It is an MLP, so
+    its PPO update is several times cheaper per sample than the PointNet + GRU's; Baseline E then learns from it by
+    distillation (``workbench.train.distill``). This is not the paper's recipe; it is a clearly named extra route.
+    """
+    cfg = baseline_a_train_cfg()
+    cfg.update(kind="teacher", experiment_name="go2_stairs_teacher",
+               obs_groups={"actor": ["critic"], "critic": ["critic"]},
+               # 2 epochs x 2 mini-batches (as Baseline E): on 2 cores the 5 x 4 update took 1.4 s of a 2.5 s
+               # iteration at 128 envs, 2 x 2 takes about a quarter of that, so the teacher sees ~1.8x the samples.
+               algorithm=_ppo(num_learning_epochs=2, num_mini_batches=2))
+    return cfg
+
+
+def distill_train_cfg(teacher_cfg: dict) -> dict:
+    """Runner cfg (for rsl-rl's ``DistillationRunner``) that distills a teacher into Baseline E.
+
+    ``teacher_cfg`` is the teacher run's runner cfg (its ``config.json`` ``train_cfg``): its actor becomes the frozen
+    teacher, reading the same groups it was trained on. The student is Baseline E exactly as :func:`baseline_e_train_cfg`
+    builds it (PointNet 64-d, GRU 256, fusion MLP, aux velocity decoder), reading ``proprio`` and ``policy_pc`` (the
+    PC-blended cloud), and trained on MSE to the teacher's action means in the states the student itself visits
+    (DAgger), plus the aux velocity loss and the LiDAR->reference feature alignment.
+    """
+    student = copy.deepcopy(baseline_e_train_cfg()["actor"])
+    # The student acts with a small fixed exploration noise (behaviour cloning does not train the std): 0.1 x the
+    # 0.25 rad action scale widens the visited states around the student's own gait without making it stumble.
+    student["distribution_cfg"] = _gaussian(0.1)
+    teacher = copy.deepcopy(teacher_cfg["actor"])
+    return {
+        "kind": "baseline-e",
+        "recipe": "distilled",
+        "experiment_name": "go2_stairs_baseline_e_distilled",
+        "num_steps_per_env": 24,
+        "save_interval": 25,
+        "check_for_nan": True,
+        "obs_groups": {"student": ["proprio", "policy_pc"], "teacher": list(teacher_cfg["obs_groups"]["actor"])},
+        "algorithm": {
+            "class_name": DISTILL_ALGORITHM,
+            # 2 passes x 2 env mini-batches over each rollout: 4 Adam steps per iteration, at about the cost of Baseline
+            # E's 2 x 2 PPO update; BPTT over the whole 24-step rollout (see DistillationWithAux).
+            "num_learning_epochs": 2,
+            "num_mini_batches": 2,
+            "learning_rate": 1.0e-3,
+            "max_grad_norm": 1.0,
+            "loss_type": "mse",
+            "aux_loss_coef": 1.0,
+            "align_loss_coef": 0.5,
+            "aux_target_group": "vel_target",
+            "lidar_group": "pointcloud",
+            "reference_group": "reference",
+            "similarity_max_samples": 512,
+        },
+        "student": student,
+        "teacher": teacher,
+    }
+
+
+def policy_model_cfg(train_cfg: dict) -> tuple[dict, list[str]]:
+    """The deployable policy's model cfg and its observation groups: the ``actor`` of a PPO runner cfg, or the
+    ``student`` of a distillation runner cfg."""
+    if "actor" in train_cfg:
+        return train_cfg["actor"], list(train_cfg["obs_groups"]["actor"])
+    return train_cfg["student"], list(train_cfg["obs_groups"]["student"])
+
+
+TRAIN_CFGS = {"baseline-e": baseline_e_train_cfg, "baseline-a": baseline_a_train_cfg, "teacher": teacher_train_cfg}
+"""Policy kind -> the function building its runner cfg (one place for the kinds ``train --policy`` accepts)."""
 
 RECIPES = ("default", "fast")
 """Update recipes of ``train --recipe``: ``default`` is :func:`baseline_e_train_cfg` as it is; ``fast`` applies

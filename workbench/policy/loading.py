@@ -7,6 +7,7 @@ is reported as :class:`CheckpointError` naming the file and, where relevant, the
 
 from __future__ import annotations
 
+import copy
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,9 +85,9 @@ class LoadedPolicy:
 def _kind_of(config: dict, train_cfg: dict) -> str:
     """Policy kind from the config (explicit key first, else from the actor class)."""
     kind = config.get("kind") or train_cfg.get("kind")
-    if kind in ("baseline-e", "baseline-a"):
+    if kind in ("baseline-e", "baseline-a", "teacher"):
         return kind
-    class_name = str(train_cfg.get("actor", {}).get("class_name", ""))
+    class_name = str((train_cfg.get("actor") or train_cfg.get("student") or {}).get("class_name", ""))
     return "baseline-e" if "PointNetGRU" in class_name else "baseline-a"
 
 
@@ -100,10 +101,12 @@ def dummy_obs(obs_dims: dict[str, int], batch_size: int = 1, device: str | torch
 
 
 def build_actor(train_cfg: dict, obs_dims: dict[str, int], num_actions: int = NUM_ACTIONS) -> nn.Module:
-    """Construct the (untrained) actor described by a runner cfg."""
-    actor_class, actor_kwargs = resolve_class(train_cfg["actor"])
-    obs_groups = dict(train_cfg["obs_groups"])
-    return actor_class(dummy_obs(obs_dims), obs_groups, "actor", num_actions, **actor_kwargs)
+    """Construct the (untrained) actor described by a runner cfg (a PPO cfg's actor or a distillation cfg's student)."""
+    from workbench.policy.configs import policy_model_cfg
+
+    model_cfg, groups = policy_model_cfg(train_cfg)
+    actor_class, actor_kwargs = resolve_class(copy.deepcopy(model_cfg))
+    return actor_class(dummy_obs(obs_dims), {"actor": groups}, "actor", num_actions, **actor_kwargs)
 
 
 def _read_config(config_path: Path, checkpoint: Path) -> dict:
@@ -122,9 +125,13 @@ def _read_config(config_path: Path, checkpoint: Path) -> dict:
         if key not in config:
             raise CheckpointError(f"'{config_path}' has no key '{key}' (keys: {sorted(config)}).")
     train_cfg = config["train_cfg"]
-    for key in ("actor", "obs_groups"):
+    model_key = "student" if isinstance(train_cfg, dict) and "student" in train_cfg and "actor" not in train_cfg \
+        else "actor"
+    for key in (model_key, "obs_groups"):
         if not isinstance(train_cfg, dict) or key not in train_cfg:
             raise CheckpointError(f"'{config_path}': 'train_cfg' has no key '{key}'.")
+    if model_key not in train_cfg["obs_groups"]:
+        raise CheckpointError(f"'{config_path}': 'train_cfg.obs_groups' has no key '{model_key}'.")
     return config
 
 
@@ -171,10 +178,13 @@ def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> LoadedPolic
         saved = torch.load(checkpoint, map_location=device, weights_only=True)
     except Exception as exc:  # UnpicklingError, BadZipFile, EOFError, RuntimeError ... all mean 'unreadable'
         raise CheckpointError(f"'{checkpoint}' is not a readable torch checkpoint: {exc}") from exc
-    if not isinstance(saved, dict) or "actor_state_dict" not in saved:
+    # A PPO checkpoint keeps the policy as 'actor_state_dict', a distillation checkpoint as 'student_state_dict'.
+    state_key = next((k for k in ("actor_state_dict", "student_state_dict") if isinstance(saved, dict) and k in saved),
+                     None)
+    if state_key is None:
         keys = sorted(saved) if isinstance(saved, dict) else type(saved).__name__
         raise CheckpointError(f"'{checkpoint}' has no key 'actor_state_dict' (found: {keys}).")
-    state = saved["actor_state_dict"]
+    state = saved[state_key]
     if not isinstance(state, dict):
         raise CheckpointError(f"'actor_state_dict' in '{checkpoint}' is a {type(state).__name__}, not a state dict.")
     _check_state_dict(actor, state, checkpoint)

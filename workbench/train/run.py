@@ -31,20 +31,20 @@ os.environ.setdefault("GIT_PYTHON_REFRESH", "quiet")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from rsl_rl.runners import OnPolicyRunner  # noqa: E402
+from rsl_rl.runners import DistillationRunner, OnPolicyRunner  # noqa: E402
 
 from workbench.config import EnvCfg, TerrainCurriculumCfg, env_cfg_from_dict  # noqa: E402
 from workbench.policy.configs import (  # noqa: E402
     apply_fast_recipe,
-    baseline_a_train_cfg,
-    baseline_e_train_cfg,
+    TRAIN_CFGS,
     check_recipe,
+    distill_train_cfg,
 )
 from workbench.sim.env import OBS_DIMS, Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 
 PROGRESS_PREFIX = "@@PROGRESS "
-POLICIES = ("baseline-e", "baseline-a")
+POLICIES = tuple(TRAIN_CFGS)
 
 
 class StopTraining(Exception):
@@ -59,6 +59,9 @@ class TrainArgs:
     """Total iterations of the run (a resumed run continues up to this count)."""
     resume: str | None = None
     """A run folder (or a checkpoint in one) to continue."""
+    teacher: str | None = None
+    """Distill this teacher checkpoint (a ``--policy teacher`` run's ``model_<it>.pt``) into a new Baseline E run with
+    rsl-rl's ``Distillation`` (DAgger) instead of training it by PPO; see ``policy.configs.distill_train_cfg``."""
     init_from: str | None = None
     """Start a *new* run from this checkpoint (a ``model_<it>.pt`` with its run's config.json beside it): same
     network and algorithm settings, actor/critic/optimiser weights and curricula taken over, iteration counter,
@@ -134,10 +137,8 @@ def default_env_cfg(args: TrainArgs) -> EnvCfg:
 def train_cfg_for(policy: str, args: TrainArgs | None = None) -> dict:
     """The runner cfg a new run of ``policy`` trains with: the baseline's cfg, with ``args.align_loss_coef`` (and a
     512-sample similarity probe) where the algorithm has the alignment loss. ``bench train`` measures this cfg."""
-    if policy == "baseline-e":
-        cfg = baseline_e_train_cfg()
-    elif policy == "baseline-a":
-        cfg = baseline_a_train_cfg()
+    if policy in TRAIN_CFGS:
+        cfg = TRAIN_CFGS[policy]()
     else:
         raise ValueError(f"--policy must be one of {list(POLICIES)}, got {policy!r}")
     args = args or TrainArgs()
@@ -180,8 +181,8 @@ def with_torch_threads(fn, threads: int):
     return run
 
 
-class WorkbenchRunner(OnPolicyRunner):
-    """``OnPolicyRunner`` whose checkpoints are atomic and carry the curricula (via ``infos``)."""
+class _AtomicSave:
+    """Runner mix-in: checkpoints are written atomically and carry the curricula (via ``infos``)."""
 
     state_provider = None
 
@@ -193,6 +194,29 @@ class WorkbenchRunner(OnPolicyRunner):
         os.replace(tmp, path)
 
 
+class WorkbenchRunner(_AtomicSave, OnPolicyRunner):
+    """``OnPolicyRunner`` whose checkpoints are atomic and carry the curricula."""
+
+
+class WorkbenchDistillRunner(_AtomicSave, DistillationRunner):
+    """``DistillationRunner`` whose checkpoints are atomic and carry the curricula."""
+
+
+def load_teacher_cfg(teacher: str | Path) -> dict:
+    """The runner cfg of a teacher checkpoint's run (its ``config.json``), checked to be a teacher's."""
+    path = Path(teacher)
+    if not path.is_file():
+        raise FileNotFoundError(f"--teacher: no checkpoint file {path}")
+    config_path = path.parent / "config.json"
+    if not config_path.is_file():
+        raise FileNotFoundError(f"--teacher: no config.json beside {path}")
+    saved = json.loads(config_path.read_text())
+    if saved.get("kind") != "teacher":
+        raise ValueError(f"--teacher: {path} is a {saved.get('kind')!r} checkpoint; distill from a "
+                         "'--policy teacher' run")
+    return saved["train_cfg"]
+
+
 class Trainer:
     """Owns env, runner and curricula of one run; ``train()`` runs it to ``args.iterations``."""
 
@@ -202,6 +226,8 @@ class Trainer:
         if args.envs < 2 or args.envs % 2:
             raise ValueError(f"--envs must be an even number >= 2 (recurrent mini-batches split envs), got {args.envs}")
         check_recipe(args.recipe, args.policy, new_run=not (args.resume or args.init_from))
+        if args.teacher and (args.resume or args.init_from):
+            raise ValueError("--teacher starts a new distillation run; a resumed run keeps its teacher")
         self.args = args
         torch.set_num_threads(args.torch_threads)
         resume_ckpt = None
@@ -233,12 +259,20 @@ class Trainer:
             env_cfg.curriculum.max_level = args.max_level
             env_cfg.curriculum.min_level = args.min_level
             train_cfg = saved["train_cfg"]
+            if "student" in train_cfg:
+                raise ValueError(f"--init-from {init_ckpt}: a distillation run cannot be fine-tuned this way yet; "
+                                 "--resume it to distill further")
             args.policy = saved.get("kind", args.policy)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
         else:
             env_cfg = default_env_cfg(args)
-            train_cfg = train_cfg_for(args.policy, args)
+            if args.teacher:
+                if args.policy != "baseline-e" or args.recipe != "default":
+                    raise ValueError("--teacher distills into Baseline E (policy baseline-e, recipe default)")
+                train_cfg = distill_train_cfg(load_teacher_cfg(args.teacher))
+            else:
+                train_cfg = train_cfg_for(args.policy, args)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
         if args.overrides:
@@ -256,8 +290,10 @@ class Trainer:
         self.command = CommandCurriculum(env_cfg.command.vx_min_mps, env_cfg.command.vx_max_mps,
                                          env_cfg.command.vx_limit_mps)
         self.blend = PcBlendCurriculum(blend=env_cfg.pc_blend, threshold=args.blend_threshold)
-        if args.policy == "baseline-a":
-            self.blend.blend = 1.0  # the MLP sees no cloud; keep the env's cloud = LiDAR for logging only
+        if args.policy != "baseline-e":
+            # Baseline A sees no cloud, the teacher reads the reference cloud in its privileged group: the blend
+            # only decides what the (unused) policy_pc shows; keep it at the LiDAR for logging.
+            self.blend.blend = 1.0
         self.env.tile_sampler = self.terrain.sample
         self.env.episode_end_hooks.append(self._on_episode_end)
         self.env.pc_blend = self.blend.blend
@@ -267,13 +303,18 @@ class Trainer:
             "kind": args.policy, "env_cfg": dataclasses.asdict(env_cfg), "train_cfg": train_cfg,
             "obs_dims": OBS_DIMS, "num_actions": 12, "args": dataclasses.asdict(args),
         }, indent=2))
-        self.runner = WorkbenchRunner(self.env, copy.deepcopy(train_cfg), log_dir=str(self.run_dir), device="cpu")
+        self.distilling = "student" in train_cfg
+        runner_class = WorkbenchDistillRunner if self.distilling else WorkbenchRunner
+        self.runner = runner_class(self.env, copy.deepcopy(train_cfg), log_dir=str(self.run_dir), device="cpu")
         self.runner.state_provider = self.state
         self.runner.alg.update = with_torch_threads(self.runner.alg.update, args.update_threads)
         self.env_steps = 0
         self.wall_s = 0.0
+        if args.teacher:
+            self.runner.load(str(args.teacher), load_cfg={"teacher": True, "iteration": False})
         if resume_ckpt is not None:
-            infos = self.runner.load(str(resume_ckpt)) or {}
+            full = {"student": True, "teacher": True, "optimizer": True, "iteration": True} if self.distilling else None
+            infos = self.runner.load(str(resume_ckpt), load_cfg=full) or {}
             self._load_state(infos)
             self.runner.current_learning_iteration += 1
         elif args.init_from:

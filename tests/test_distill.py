@@ -1,0 +1,114 @@
+"""The privileged teacher and its distillation into Baseline E (``train --policy teacher``, ``distill``)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from workbench.cli import main as cli_main
+from workbench.policy.loading import load_policy
+from workbench.train.run import TrainArgs, Trainer, list_checkpoints
+
+torch.set_num_threads(1)
+
+
+def _teacher(tmp_path, iterations=1):
+    args = TrainArgs(policy="teacher", envs=4, iterations=iterations, run_dir=str(tmp_path / "teacher"), save_every=1,
+                     sim_threads=1, quiet=True)
+    return Trainer(args).train()
+
+
+def test_teacher_reads_the_privileged_group_and_loads_as_a_teacher(tmp_path):
+    path = _teacher(tmp_path)
+    cfg = json.loads((path.parent / "config.json").read_text())
+    assert cfg["kind"] == "teacher" and cfg["train_cfg"]["obs_groups"]["actor"] == ["critic"]
+    policy = load_policy(path)
+    assert policy.kind == "teacher" and not policy.is_recurrent
+    # The teacher's input is the 340-wide privileged group: changing the reference cloud changes its action, while
+    # the policy cloud (what Baseline E reads) does not.
+    obs = Trainer(TrainArgs(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "probe"), sim_threads=1,
+                            quiet=True)).env.get_observations().clone()
+    a0 = policy.act(obs)
+    obs["policy_pc"][:] = 0.0
+    torch.testing.assert_close(policy.act(obs), a0)
+    obs["critic"][:, 48:48 + 288] += 0.5
+    assert not torch.allclose(policy.act(obs), a0)
+
+
+def test_distill_trains_baseline_e_from_a_teacher_resumes_and_loads(tmp_path):
+    teacher = _teacher(tmp_path)
+    run = tmp_path / "student"
+    trainer = Trainer(TrainArgs(teacher=str(teacher), envs=4, iterations=2, run_dir=str(run), save_every=1,
+                                sim_threads=1, quiet=True))
+    alg = trainer.runner.alg
+    # The frozen teacher is the teacher checkpoint's actor.
+    saved = torch.load(teacher, weights_only=True)["actor_state_dict"]
+    for k, v in alg.teacher.state_dict().items():
+        torch.testing.assert_close(v, saved[k])
+    before = {k: v.clone() for k, v in alg.student.state_dict().items()}
+    last = trainer.train()
+    assert last.name == "model_1.pt"
+    events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines() if "losses" in line]
+    losses = events[-1]["losses"]
+    assert {"behavior", "aux_vel", "pc_align", "pc_similarity_centered"} <= set(losses)
+    assert events[-1]["pc_similarity"] is not None  # the PC blend is driven by the measured similarity
+    changed = [k for k, v in alg.student.state_dict().items() if not torch.equal(v, before[k])]
+    assert any(k.startswith("pointnet") for k in changed) and any(k.startswith("rnn") for k in changed)
+    for k, v in alg.teacher.state_dict().items():
+        torch.testing.assert_close(v, saved[k])  # the teacher never moves
+
+    # The student is Baseline E as the paper sizes it, loadable by the UI/eval loader.
+    policy = load_policy(last)
+    assert policy.kind == "baseline-e" and policy.is_recurrent
+    assert policy.actor.rnn.rnn.hidden_size == 256 and policy.actor.point_feature_dim == 64
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["train_cfg"]["recipe"] == "distilled" and cfg["args"]["teacher"] == str(teacher)
+
+    # Resume continues student, teacher and optimiser from the run's own checkpoint.
+    resumed = Trainer(TrainArgs(envs=4, iterations=3, resume=str(run), save_every=1, sim_threads=1, quiet=True))
+    assert resumed.distilling and resumed.runner.current_learning_iteration == 2
+    assert resumed.train().name == "model_2.pt"
+    assert [p.name for p in list_checkpoints(run)] == ["model_0.pt", "model_1.pt", "model_2.pt"]
+
+
+def test_batched_update_replays_the_rollout_exactly(tmp_path):
+    """The time-batched student forward (whole trajectories from the rollout's start state, resets inside) gives the
+    action means the student produced step by step while acting."""
+    teacher = _teacher(tmp_path)
+    trainer = Trainer(TrainArgs(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"),
+                                sim_threads=1, quiet=True))
+    alg, env = trainer.runner.alg, trainer.env
+    alg.student.eval()
+    obs = env.get_observations()
+    means = []
+    with torch.inference_mode():
+        for _ in range(3):  # the rollout starts from a non-zero hidden state
+            obs = env.step(alg.student(obs))[0]
+        for t in range(24):
+            h_prev = alg.student.get_hidden_state().clone()
+            actions = alg.act(obs)
+            alg.student.reset(hidden_state=h_prev)
+            means.append(alg.student(obs).clone())  # the deterministic mean of the same step (same new state)
+            obs, rew, dones, extras = env.step(actions)
+            if t == 5:
+                dones[1] = True  # a reset inside the rollout (the env keeps going; the hidden state is zeroed)
+            alg.process_env_step(obs, rew, dones, extras)
+    means = torch.stack(means)
+    st = alg.storage
+    with torch.no_grad():
+        replay = alg._sequence_forward(st.observations, st.dones, slice(0, 4))
+    assert st.dones[:, 1].any()
+    torch.testing.assert_close(replay, means, atol=1e-5, rtol=1e-5)
+
+
+def test_distill_refuses_a_checkpoint_that_is_not_a_teacher(tmp_path, capsys):
+    e = Trainer(TrainArgs(policy="baseline-a", envs=4, iterations=1, run_dir=str(tmp_path / "a"), save_every=1,
+                          sim_threads=1, quiet=True)).train()
+    assert cli_main(["distill", "--teacher", str(e), "--envs", "4", "--iterations", "1",
+                     "--run-dir", str(tmp_path / "x"), "--quiet"]) == 2
+    assert "distill from a '--policy teacher' run" in capsys.readouterr().err
+    assert cli_main(["distill", "--teacher", str(tmp_path / "none.pt"), "--quiet"]) == 2
+    with pytest.raises(ValueError, match="resumed run keeps its teacher"):
+        Trainer(TrainArgs(teacher=str(e), resume=str(tmp_path / "a"), envs=4, quiet=True))
