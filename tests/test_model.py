@@ -332,3 +332,44 @@ def test_scripted_trot_in_place_neither_sinks_slides_nor_falls():
     assert min_dist > -0.015, f"foot penetration {min_dist * 1000:.1f} mm"
     assert drift < 0.3, drift
     assert min_up > 0.8, min_up
+
+
+def test_stance_slip_is_small_with_the_shipped_contacts_and_large_at_impratio_1():
+    """The shipped contact settings hold a loaded foot (issue: impratio 1 let the soft feet creep in stance)."""
+    from workbench.config import EnvCfg
+    from workbench.sim.slip import stance_slip
+
+    shipped = EnvCfg()
+    shipped.sim.num_threads = 1
+    old = EnvCfg()
+    old.sim.num_threads = 1
+    old.sim.contact_impratio = 1.0
+    for task, height in (("flat", 0.0), ("stair-ascend", 0.10)):
+        ours = stance_slip(shipped, task, height, seconds=2.5, num_envs=8)
+        before = stance_slip(old, task, height, seconds=2.5, num_envs=8)
+        assert ours.speeds_mps.size > 500 and before.speeds_mps.size > 500  # the trot loads the feet
+        assert ours.median_mps < 0.6 * before.median_mps, (task, ours.median_mps, before.median_mps)
+        assert ours.median_mps < 0.10
+
+
+def test_contact_overrides_reach_the_compiled_model_and_bad_values_are_refused():
+    import mujoco
+
+    from workbench.config import EnvCfg
+    from workbench.sim.model import compile_model
+    from workbench.terrain.stairs import make_stairs
+
+    cfg = EnvCfg()
+    geom = make_stairs(cfg.stairs, "stair-ascend", 0.1, np.random.default_rng(0))
+    model, idx = compile_model(cfg, geom)
+    assert model.opt.impratio == 100 and model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    assert (model.geom_condim[idx.foot_geom_ids] == 3).all()
+    cfg.sim.contact_cone, cfg.sim.contact_impratio, cfg.sim.foot_condim = "elliptic", 10.0, 6
+    model, idx = compile_model(cfg, geom)
+    assert model.opt.impratio == 10 and model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert (model.geom_condim[idx.foot_geom_ids] == 6).all()
+    for field, bad in (("contact_cone", "round"), ("contact_impratio", 0.5), ("foot_condim", 5)):
+        cfg = EnvCfg()
+        setattr(cfg.sim, field, bad)
+        with pytest.raises(ValueError, match=field):
+            compile_model(cfg, geom)

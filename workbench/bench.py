@@ -109,8 +109,54 @@ def bench_sim(quick: bool = False) -> int:
         two = [r for r in rows if r[0] == n and r[1] == 2][0]
         print(f"N={n}: env cost / raw physics = {one[2] / one[3]:.2f}x (1 thread), {two[2] / two[3]:.2f}x (2 threads) "
               f"[target <= 1.3x]; 1->2 thread scaling {two[3] / one[3]:.2f}x [target >= 1.8x]")
+    _bench_contacts(quick)
     print(f"peak RSS {_peak_rss_mb():.0f} MB")
     return 0
+
+
+CONTACT_VARIANTS: tuple[tuple[str, dict], ...] = (
+    ("shipped MJCF: pyramidal, impratio 100, foot condim 3", {}),
+    ("before: pyramidal, impratio 1, foot condim 3", {"contact_impratio": 1.0}),
+    ("pyramidal, impratio 100, foot condim 6", {"foot_condim": 6}),
+    ("description: elliptic, impratio 100, foot condim 6", {"contact_cone": "elliptic", "foot_condim": 6}),
+)
+"""Contact settings ``bench sim`` compares (``SimCfg`` overrides of the shipped MJCF)."""
+
+
+def _bench_contacts(quick: bool) -> None:
+    """Stance slip (median / p90 horizontal speed of loaded feet under a scripted trot) and env speed per setting."""
+    import torch
+
+    from workbench.config import EnvCfg
+    from workbench.sim.env import Go2StairsEnv
+    from workbench.sim.slip import stance_slip
+
+    seconds = 2.5 if quick else 5.0
+    print(f"stance slip under a scripted 2 Hz trot (16 envs, {seconds:.1f} s), env speed at N=64, 2 threads, "
+          "on 10 cm stairs:")
+    print(f"{'contact setting':<54} {'flat med/p90 cm/s':>18} {'stairs 10 cm med/p90':>21} {'env ctrl-steps/s':>17}")
+    rng = np.random.default_rng(0)
+    for name, overrides in CONTACT_VARIANTS:
+        cfg = EnvCfg()
+        cfg.sim.num_threads = 1
+        for key, value in overrides.items():
+            setattr(cfg.sim, key, value)
+        flat = stance_slip(cfg, "flat", 0.0, seconds=seconds)
+        stairs = stance_slip(cfg, "stair-ascend", 0.10, seconds=seconds)
+        ecfg = EnvCfg(num_envs=64, task="stair-ascend", difficulty="medium")
+        for key, value in overrides.items():
+            setattr(ecfg.sim, key, value)
+        env = Go2StairsEnv(ecfg)
+        reps = 10 if quick else 30
+        acts = torch.from_numpy(rng.uniform(-1, 1, (reps, 64, 12)).astype(np.float32))
+        env.step(acts[0])
+        t = time.perf_counter()
+        for k in range(reps):
+            env.step(acts[k])
+        speed = 64 * reps / (time.perf_counter() - t)
+        env.close()
+        print(f"{name:<54} {100 * flat.median_mps:>8.1f} / {100 * flat.p90_mps:<8.1f} "
+              f"{100 * stairs.median_mps:>10.1f} / {100 * stairs.p90_mps:<8.1f} {speed:>17,.0f}")
 
 
 def _train_levers() -> list[tuple[str, dict]]:

@@ -85,6 +85,14 @@ class SimCfg:
     """Threads of the ``mujoco.batch.Batch`` pool (simulation and ray casting run in C on them)."""
     episode_length_s: float = 20.0
     xml_path: str = str(GO2_XML)
+    contact_cone: str | None = None
+    """Friction cone override, "pyramidal" or "elliptic"; ``None`` keeps the MJCF's (pyramidal). For comparing contact
+    settings (``go2-workbench bench sim`` measures stance slip and speed of each); training uses the MJCF's."""
+    contact_impratio: float | None = None
+    """Frictional-to-normal impedance ratio override; ``None`` keeps the MJCF's (100, as the Go2 description: at 1 the
+    soft feet slip in stance)."""
+    foot_condim: int | None = None
+    """Foot contact dimensionality override (3 sliding, 4 + torsional, 6 + rolling); ``None`` keeps the MJCF's (3)."""
 
 
 @dataclass

@@ -118,6 +118,27 @@ def _add_sensors(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
                         reftype=body_t, refname="world", intprm=[found, 3, 1])
 
 
+CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+
+
+def _apply_contact_overrides(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
+    """``SimCfg.contact_cone`` / ``contact_impratio`` / ``foot_condim``, where set, replace the MJCF's values."""
+    sim = cfg.sim
+    if sim.contact_cone is not None:
+        if sim.contact_cone not in CONES:
+            raise ValueError(f"sim.contact_cone must be one of {list(CONES)}, got {sim.contact_cone!r}")
+        spec.option.cone = CONES[sim.contact_cone]
+    if sim.contact_impratio is not None:
+        if not sim.contact_impratio >= 1.0:
+            raise ValueError(f"sim.contact_impratio must be >= 1, got {sim.contact_impratio}")
+        spec.option.impratio = float(sim.contact_impratio)
+    if sim.foot_condim is not None:
+        if sim.foot_condim not in (1, 3, 4, 6):
+            raise ValueError(f"sim.foot_condim must be 1, 3, 4 or 6, got {sim.foot_condim}")
+        for foot in FOOT_NAMES:
+            spec.geom(foot).condim = int(sim.foot_condim)
+
+
 def build_spec(cfg: EnvCfg, geom: StairGeometry) -> mujoco.MjSpec:
     """The full scene as an editable spec: robot + floor + stairs + sensors."""
     spec = load_robot_spec(cfg.sim.xml_path)
@@ -126,6 +147,7 @@ def build_spec(cfg: EnvCfg, geom: StairGeometry) -> mujoco.MjSpec:
     # (taller stairs, other treads) would fall outside it and their contacts be missed. Without the midphase,
     # the broadphase's per-geom bounds (which write_stairs keeps current) decide; it costs ~6 % of a step.
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
+    _apply_contact_overrides(spec, cfg)
     _add_world(spec, cfg, geom)
     _add_sensors(spec, cfg)
     return spec
