@@ -249,3 +249,30 @@ def test_package_writes_a_small_loadable_checkpoint_with_curves(tmp_path):
         torch.testing.assert_close(v, shipped["actor_state_dict"][k])
     assert child.runner.alg.optimizer.state_dict()["state"] == {}
     assert child.train().name == "model_0.pt"
+
+
+def test_reward_table_reports_terms_per_second_and_flags_levels_where_standing_pays(tmp_path, capsys):
+    from workbench.cli import main as cli_main
+    from workbench.config import EnvCfg
+    from workbench.train.reward_table import format_table, reward_table, standing_pays_more
+
+    cfg = EnvCfg()
+    cfg.sim.num_threads = 1
+    rows = reward_table(cfg, levels=[0], seconds=2.0, num_envs=2)
+    standing, walking = rows
+    assert (standing.behaviour, walking.behaviour) == ("standing", "walking")
+    # A standing robot tracks no forward speed: about exp(-0.5^2 / std^2) of the weight (it settles from the spawn
+    # height in the first half second, which moves it a little).
+    expected = cfg.reward.track_lin_vel_xy * math.exp(-0.25 / cfg.reward.tracking_std**2)
+    assert standing.per_term_per_s["track_lin_vel_xy"] == pytest.approx(expected, rel=0.3)
+    assert standing.per_term_per_s.get("foot_lift", 0.0) < 1e-3 < walking.per_term_per_s["foot_lift"]
+    text = format_table(rows, "scripted trot")
+    assert "| 0 | flat | standing |" in text and "level 0:" in text
+    # Make standing the better deal: the table must say so.
+    cfg.reward.track_lin_vel_xy, cfg.reward.foot_lift = 0.0, 0.0
+    assert standing_pays_more(reward_table(cfg, levels=[0], seconds=1.0, num_envs=2)) == [0]
+    out = tmp_path / "table.md"
+    assert cli_main(["rewards", "--levels", "0", "--seconds", "0.5", "--envs", "2", "--out", str(out)]) == 0
+    assert out.read_text().startswith("Reward per second")
+    assert cli_main(["rewards", "--levels", "12"]) == 2
+    assert "--levels must lie in" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""``go2-workbench``: serve | train | distill | eval | bench {sim,train,serve,eval} | screenshot.
+"""``go2-workbench``: serve | train | distill | eval | rewards | bench {sim,train,serve,eval} | screenshot.
 
 Imports are deferred to each subcommand so that ``--help`` is instant and a missing optional piece
 (e.g. no OpenGL for ``screenshot``) only affects the command that needs it.
@@ -52,6 +52,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--blend-threshold", type=float, default=0.5,
                    help="centered z_pc similarity at which the PC blend advances")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--reward-table", action="store_true",
+                   help="first write reward_table.md (reward per second, standing vs walking, per level) in the run")
     p.add_argument("--reward", action="append", default=[], metavar="NAME=VALUE",
                    help="override a reward weight of a new run (repeatable), e.g. --reward foot_lift=0.5")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
@@ -67,9 +69,52 @@ def _run_train(a: argparse.Namespace) -> int:
                      init_max_level=a.init_max_level, min_level=a.min_level, sim_threads=a.sim_threads,
                      torch_threads=a.torch_threads, update_threads=a.update_threads,
                      align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet,
-                     recipe=a.recipe, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set))
+                     recipe=a.recipe, reward_table=a.reward_table, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set))
     path = train(args)
     print(f"checkpoint: {path}")
+    return 0
+
+
+def _add_rewards(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("rewards", help="reward per second of each term, standing vs walking, on each terrain level")
+    p.add_argument("--checkpoint", default=None, help="the walker (default: a scripted open-loop trot)")
+    p.add_argument("--levels", default=None, help="comma-separated levels (default: all)")
+    p.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per level and behaviour")
+    p.add_argument("--envs", type=int, default=8)
+    p.add_argument("--out", default=None, help="also write the markdown table here")
+
+
+def _run_rewards(a: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from workbench.config import EnvCfg
+    from workbench.train.reward_table import format_table, reward_table, standing_pays_more
+
+    cfg = EnvCfg()
+    policy = None
+    if a.checkpoint:
+        from workbench.eval.protocol import policy_env_cfg
+        from workbench.policy.loading import load_policy
+
+        policy = load_policy(a.checkpoint)
+        cfg = policy_env_cfg(policy)
+    cfg.sim.num_threads = 1
+    try:
+        levels = [int(x) for x in a.levels.split(",")] if a.levels else None
+    except ValueError:
+        raise ValueError(f"--levels must be comma-separated integers, got {a.levels!r}") from None
+    if levels is not None and not all(0 <= lv < len(cfg.curriculum.levels) for lv in levels):
+        raise ValueError(f"--levels must lie in 0..{len(cfg.curriculum.levels) - 1}, got {levels}")
+    if not (a.seconds > 0 and a.envs >= 1):
+        raise ValueError("--seconds must be > 0 and --envs >= 1")
+    rows = reward_table(cfg, policy, levels, a.seconds, a.envs)
+    text = format_table(rows, a.checkpoint or "scripted trot")
+    print(text)
+    if a.out:
+        Path(a.out).write_text(text)
+    bad = standing_pays_more(rows)
+    if bad:
+        print(f"warning: standing pays at least as much as walking on levels {bad}", file=sys.stderr)
     return 0
 
 
@@ -149,10 +194,10 @@ def _run_serve(a: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="go2-workbench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
-    for add in (_add_serve, _add_train, _add_distill, _add_eval, _add_bench, _add_screenshot):
+    for add in (_add_serve, _add_train, _add_distill, _add_eval, _add_rewards, _add_bench, _add_screenshot):
         add(sub)
     a = parser.parse_args(argv)
-    run = {"serve": _run_serve, "train": _run_train, "distill": _run_train, "eval": _run_eval, "bench": _run_bench,
+    run = {"serve": _run_serve, "train": _run_train, "distill": _run_train, "eval": _run_eval, "rewards": _run_rewards, "bench": _run_bench,
            "screenshot": _run_screenshot}[a.cmd]
     try:
         return int(run(a) or 0)

@@ -182,7 +182,10 @@ class RewardCfg:
     """
 
     track_lin_vel_xy: float = 1.5
-    track_ang_vel_z: float = 0.75
+    track_ang_vel_z: float = 0.5
+    """Isaac Lab uses 0.75. The heading-hold yaw command is near 0, so a robot that stands earns almost all of it:
+    measured (``go2-workbench rewards``), standing paid 0.88/s of which 0.73/s was yaw tracking, against 0.85-1.1/s
+    for a teacher walking medium and hard stairs, i.e. standing at a riser paid as well as climbing."""
     tracking_std: float = 0.35
     """Width of the tracking kernels (m/s for xy, rad/s for yaw). Isaac Lab uses 0.5; at 0.5 a policy ran 0.2 m/s
     over its command and ignored yaw-rate commands of 0.2 rad/s at a cost of under 15 % of the tracking reward."""
@@ -212,7 +215,10 @@ class RewardCfg:
     undesired_contacts: float = -1.0
     """Calf (shin) contacts with the terrain: allowed, but discouraged."""
     flat_orientation: float = -0.5
-    termination: float = -2.0
+    termination: float = 0.0
+    """Paid once per fall. 0, as the published Go2 stair recipes (they penalise shin contacts instead): a fall already
+    ends the episode's income, and at -2 the falls of a robot still learning hard stairs (0.47 per episode, -0.35/s)
+    made standing pay more than climbing there."""
     stumble: float = -0.5
 
 

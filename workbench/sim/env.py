@@ -139,6 +139,8 @@ class Go2StairsEnv(VecEnv):
         self.last_state: MdpState | None = None
         self.last_outcomes: term.EpisodeOutcome | None = None
         self.reward_sums: dict[str, np.ndarray] = {}
+        self.last_reward_parts: dict[str, np.ndarray] = {}
+        """Each weighted reward term (N,) of the last step, termination penalty included."""
         self.episode_end_hooks: list[Callable[[np.ndarray, term.EpisodeOutcome], None]] = []
         """Called with (env ids, outcome) for finished envs before they reset (curricula, evaluation)."""
         self._reset_envs(np.arange(n))
@@ -172,6 +174,7 @@ class Go2StairsEnv(VecEnv):
         edge = term.reached_tile_edge(local_xy, self._tile_arrays["L"], self._tile_arrays["W"]) & ~fell
         time_out = (self.episode_length_buf.numpy() >= self.max_episode_length) & ~fell & ~edge
         reward, parts = rew.compute_rewards(state, cfg.reward, fell)
+        self.last_reward_parts = parts
         reward = np.nan_to_num(reward, copy=False)
         any_unstable = unstable.any()
         if any_unstable:

@@ -87,6 +87,10 @@ class TrainArgs:
     """Weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)."""
     recipe: str = "default"
     """Update recipe of a new run: ``default`` or ``fast`` (Baseline E; see ``policy.configs.apply_fast_recipe``)."""
+    reward_table: bool = False
+    """Before the first iteration of a new run, measure the reward per second of each term, standing vs walking (the
+    parent policy of an ``--init-from`` run, else a scripted trot), on every terrain level; write
+    ``reward_table.md`` in the run folder (``workbench.train.reward_table``)."""
     quiet: bool = False
     """No progress bar (events are still printed with ``@@PROGRESS``)."""
     overrides: tuple[str, ...] = ()
@@ -442,5 +446,26 @@ class Trainer:
         print(PROGRESS_PREFIX + line, flush=True)
 
 
+def write_reward_table(trainer: Trainer) -> Path:
+    """``reward_table.md`` of a new run (see ``TrainArgs.reward_table``); warns where standing pays more."""
+    from workbench.policy.loading import load_policy
+    from workbench.train.reward_table import format_table, reward_table, standing_pays_more
+
+    args = trainer.args
+    walker = load_policy(args.init_from) if args.init_from else None
+    cfg = env_cfg_from_dict(dataclasses.asdict(trainer.env_cfg))
+    cfg.sim.num_threads = 1
+    rows = reward_table(cfg, walker, seconds=4.0)
+    path = trainer.run_dir / "reward_table.md"
+    atomic_write_text(path, format_table(rows, args.init_from or "scripted trot"))
+    bad = standing_pays_more(rows)
+    if bad:
+        print(f"warning: standing pays at least as much as walking on levels {bad} (see {path})", file=sys.stderr)
+    return path
+
+
 def train(args: TrainArgs) -> Path:
-    return Trainer(args).train()
+    trainer = Trainer(args)
+    if args.reward_table and not args.resume:
+        write_reward_table(trainer)
+    return trainer.train()
