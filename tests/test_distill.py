@@ -112,3 +112,19 @@ def test_distill_refuses_a_checkpoint_that_is_not_a_teacher(tmp_path, capsys):
     assert cli_main(["distill", "--teacher", str(tmp_path / "none.pt"), "--quiet"]) == 2
     with pytest.raises(ValueError, match="resumed run keeps its teacher"):
         Trainer(TrainArgs(teacher=str(e), resume=str(tmp_path / "a"), envs=4, quiet=True))
+
+
+def test_train_process_distills_from_a_teacher_in_a_child(tmp_path):
+    """The Training panel's path: a TrainRequest with a teacher runs ``distill`` in a child process."""
+    from workbench.train.process import TrainProcess, TrainRequest
+
+    teacher = _teacher(tmp_path)
+    proc = TrainProcess.start(TrainRequest(envs=2, iterations=1, run_dir=str(tmp_path / "d"), save_every=1,
+                                           max_level=1, teacher=str(teacher)))
+    assert proc.proc.wait(timeout=240) == 0, "".join(proc._stderr_tail)
+    cfg = json.loads((tmp_path / "d" / "config.json").read_text())
+    assert cfg["train_cfg"]["recipe"] == "distilled" and cfg["args"]["teacher"] == str(teacher)
+    with pytest.raises(ValueError, match="teacher checkpoint not found"):
+        TrainProcess.start(TrainRequest(teacher=str(tmp_path / "none.pt")))
+    with pytest.raises(ValueError, match="new baseline-e run"):
+        TrainProcess.start(TrainRequest(policy="baseline-a", teacher=str(teacher)))

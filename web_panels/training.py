@@ -22,8 +22,13 @@ def _col(history: tuple[dict, ...], key: str, sub: str | None = None) -> np.ndar
 class TrainingPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         gui = server.gui
-        self.policy = gui.add_dropdown("Policy", options=["baseline-e", "baseline-a"], initial_value="baseline-e",
-                                       hint="Baseline E: PointNet + GRU (the paper). Baseline A: proprio MLP.")
+        self.policy = gui.add_dropdown("Policy", options=["baseline-e", "baseline-a", "teacher"],
+                                       initial_value="baseline-e",
+                                       hint="Baseline E: PointNet + GRU (the paper). Baseline A: proprio MLP. Teacher: "
+                                            "privileged MLP (true velocity, complete terrain, contacts) to distill.")
+        self.teacher = gui.add_text("Distill from teacher", initial_value="",
+                                    hint="Path of a teacher checkpoint (runs/.../model_<it>.pt): trains Baseline E by "
+                                         "distillation from it instead of PPO. Empty: PPO.")
         self.envs = gui.add_number("Envs", initial_value=16, min=2, max=1024, step=2)
         self.iterations = gui.add_number("Iterations", initial_value=100, min=1, max=100000, step=1)
         self.recipe = gui.add_dropdown("Update recipe", options=list(RECIPES), initial_value="default",
@@ -50,7 +55,7 @@ class TrainingPanel:
         def _(event: viser.GuiEvent) -> None:
             bridge.submit(StartTraining(self.policy.value, int(self.envs.value), int(self.iterations.value),
                                         int(self.level.value), recipe=self.recipe.value,
-                                        client_id=event.client_id))
+                                        teacher=self.teacher.value.strip() or None, client_id=event.client_id))
 
         self.stop.on_click(lambda e: bridge.submit(StopTraining(client_id=e.client_id)))
         bridge.add_view(self.update, hz=2.0, name="training")

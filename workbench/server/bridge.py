@@ -104,6 +104,8 @@ class StartTraining(Command):
     """A run folder or checkpoint to continue from."""
     recipe: str = "default"
     """Update recipe of a new run: ``default`` or ``fast`` (``train --recipe``)."""
+    teacher: str | None = None
+    """A teacher checkpoint: distill it into a new Baseline E run (``go2-workbench distill``) instead of PPO."""
 
 
 @dataclass(frozen=True)

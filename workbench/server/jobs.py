@@ -25,7 +25,7 @@ class TrainingJob:
         self._history: list[dict] = []
 
     def start(self, policy: str, envs: int, iterations: int, max_level: int, resume: str | None = None,
-              recipe: str = "default") -> None:
+              recipe: str = "default", teacher: str | None = None) -> None:
         """Spawn ``go2-workbench train`` (raises ValueError for bad parameters or while a run is active)."""
         from workbench.train.process import TrainProcess, TrainRequest
 
@@ -34,7 +34,7 @@ class TrainingJob:
         if not (0 <= int(max_level) <= 9):
             raise ValueError(f"max_level must be in [0, 9], got {max_level}")
         req = TrainRequest(policy=policy, envs=int(envs), iterations=int(iterations), max_level=int(max_level),
-                           resume=resume, sim_threads=1, recipe=recipe)
+                           resume=resume, sim_threads=1, recipe=recipe, teacher=teacher or None)
         self.runs_root.mkdir(parents=True, exist_ok=True)
         self.proc = TrainProcess.start(req, runs_root=self.runs_root)
         self._history = []

@@ -271,7 +271,8 @@ class SimLoop:
             self.env.set_mask_pc(self.env.mask_pc)  # re-observe: the command is part of the proprio input
             return float(cmd.vx_mps)
         if isinstance(cmd, StartTraining):
-            self.training.start(cmd.policy, cmd.envs, cmd.iterations, cmd.max_level, cmd.resume, cmd.recipe)
+            self.training.start(cmd.policy, cmd.envs, cmd.iterations, cmd.max_level, cmd.resume, cmd.recipe,
+                                cmd.teacher)
             return self.training.status.run_dir
         if isinstance(cmd, StopTraining):
             self.training.stop()

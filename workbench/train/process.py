@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from workbench.policy.configs import check_recipe
+from workbench.policy.configs import TRAIN_CFGS, check_recipe
 from workbench.train.run import PROGRESS_PREFIX, list_checkpoints
 
 
@@ -37,6 +37,8 @@ class TrainRequest:
     sim_threads: int = 1
     recipe: str = "default"
     """``default`` or ``fast`` (Baseline E, new runs only; see ``train --recipe``)."""
+    teacher: str | None = None
+    """A teacher checkpoint: the child runs ``distill --teacher`` (a new Baseline E run) instead of ``train``."""
 
 
 def parse_progress_line(line: str) -> dict | None:
@@ -65,15 +67,21 @@ class TrainProcess:
     @classmethod
     def start(cls, request: TrainRequest, runs_root: str | Path = "runs") -> "TrainProcess":
         """Validate the request and spawn the child (raises ValueError on bad parameters)."""
-        if request.policy not in ("baseline-e", "baseline-a"):
-            raise ValueError(f"policy must be 'baseline-e' or 'baseline-a', got {request.policy!r}")
+        if request.policy not in TRAIN_CFGS:
+            raise ValueError(f"policy must be one of {list(TRAIN_CFGS)}, got {request.policy!r}")
+        if request.teacher is not None:
+            if request.policy != "baseline-e" or request.resume:
+                raise ValueError("distilling a teacher makes a new baseline-e run (no resume, policy baseline-e)")
+            if not Path(request.teacher).is_file():
+                raise ValueError(f"teacher checkpoint not found: {request.teacher}")
         if not (2 <= request.envs <= 1024) or request.envs % 2:
             raise ValueError(f"envs must be an even number in [2, 1024], got {request.envs}")
         if not (1 <= request.iterations <= 100000):
             raise ValueError(f"iterations must be in [1, 100000], got {request.iterations}")
         check_recipe(request.recipe, request.policy, new_run=not request.resume)
         run_dir = Path(request.run_dir or Path(runs_root) / f"{time.strftime('%Y%m%d-%H%M%S')}_{request.policy}")
-        cmd = [sys.executable, "-m", "workbench.cli", "train", "--policy", request.policy, "--envs", str(request.envs),
+        verb = ["distill", "--teacher", str(request.teacher)] if request.teacher else ["train", "--policy", request.policy]
+        cmd = [sys.executable, "-m", "workbench.cli", *verb, "--envs", str(request.envs),
                "--iterations", str(request.iterations), "--run-dir", str(run_dir), "--max-level",
                str(request.max_level), "--save-every", str(request.save_every), "--sim-threads",
                str(request.sim_threads), "--quiet"]
@@ -81,7 +89,10 @@ class TrainProcess:
             cmd += ["--resume", request.resume]
         if request.recipe != "default":
             cmd += ["--recipe", request.recipe]
+        # OMP_WAIT_POLICY=PASSIVE: the child shares the cores with the workbench's simulation thread, and spinning
+        # OpenMP workers made its update several times slower under load (see README, bench train).
         env = dict(os.environ, PYTHONUNBUFFERED="1", GIT_PYTHON_REFRESH="quiet")
+        env.setdefault("OMP_WAIT_POLICY", "PASSIVE")
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                                 start_new_session=True)
         return cls(request, proc, run_dir)
