@@ -128,3 +128,14 @@ def test_train_process_distills_from_a_teacher_in_a_child(tmp_path):
         TrainProcess.start(TrainRequest(teacher=str(tmp_path / "none.pt")))
     with pytest.raises(ValueError, match="new baseline-e run"):
         TrainProcess.start(TrainRequest(policy="baseline-a", teacher=str(teacher)))
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the message of a machine without CUDA")
+def test_cuda_device_without_cuda_is_a_clear_error(tmp_path, capsys):
+    with pytest.raises(ValueError, match="no CUDA device"):
+        Trainer(TrainArgs(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "t"), device="cuda",
+                          sim_threads=1, quiet=True))
+    teacher = _teacher(tmp_path)
+    assert cli_main(["eval", "--checkpoint", str(teacher), "--episodes", "2", "--envs", "2", "--device", "cuda",
+                     "--quiet"]) == 2
+    assert "no CUDA device" in capsys.readouterr().err

@@ -195,12 +195,16 @@ def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
     import torch
 
     from workbench.sim.env import Go2StairsEnv
-    from workbench.train.run import TrainArgs, WorkbenchRunner, default_env_cfg, with_torch_threads
+    from workbench.train.run import (TrainArgs, WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg,
+                                     with_torch_threads)
 
     torch.set_num_threads(TrainArgs().torch_threads)
     env = Go2StairsEnv(default_env_cfg(TrainArgs(envs=n, max_level=3)))
+    # A distillation cfg (student + teacher) runs rsl-rl's DistillationRunner; its teacher keeps its initial weights
+    # here (the cost of a forward pass does not depend on them).
+    runner_class = WorkbenchDistillRunner if "student" in train_cfg else WorkbenchRunner
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks at construction
-        runner = WorkbenchRunner(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
+        runner = runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
     alg = runner.alg
     run_update = with_torch_threads(alg.update, TrainArgs().update_threads)  # as the trainer runs it
     T = runner.cfg["num_steps_per_env"]
@@ -255,6 +259,8 @@ def bench_train(quick: bool = False) -> int:
               f"{m['update']:>12.2f} {m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
     print("overhead = share of wall time not spent stepping the env (policy inference, storage, PPO update); "
           "target < 50 %. inference = actor + critic forward passes during collection (1 torch thread).")
+    _bench_routes(iters)
+    _bench_loaded(iters)
     if not quick:
         print("levers, N = 64, each row adds one cut to the row above "
               "(row 1: the default recipe; row 4: --recipe fast):")
@@ -266,6 +272,42 @@ def bench_train(quick: bool = False) -> int:
                   f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
     print(f"peak RSS {_peak_rss_mb():.0f} MB")
     return 0
+
+
+def _bench_routes(iters: int) -> None:
+    """The teacher-student route at N = 128: the privileged MLP teacher's PPO iteration and the distillation of
+    Baseline E (student and teacher forward passes while collecting, one time-batched BPTT update)."""
+    from workbench.policy.configs import distill_train_cfg, teacher_train_cfg
+
+    print("teacher-student route, N = 128:")
+    print(f"{'':<50} {'bare env s/it':>14} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} "
+          f"{'overhead':>9}")
+    teacher = teacher_train_cfg()
+    for name, cfg in (("teacher: privileged MLP, PPO 2 x 2", teacher),
+                      ("distill: Baseline E from the teacher, 2 x 2", distill_train_cfg(teacher))):
+        m = _measure_train(128, cfg, iters)
+        print(f"{name:<50} {m['bare']:>14.3f} {m['infer']:>15.3f} {m['update']:>12.3f} "
+              f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
+
+
+def _bench_loaded(iters: int) -> None:
+    """Baseline E's iteration at N = 64 with one busy process beside it (what a run launched from the Training
+    panel meets: the workbench's simulation thread), under this process's ``OMP_WAIT_POLICY``."""
+    import subprocess
+    import sys
+
+    from workbench.train.run import train_cfg_for
+
+    policy = os.environ.get("OMP_WAIT_POLICY", "(unset: libgomp spins)")
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        m = _measure_train(64, train_cfg_for("baseline-e"), iters)
+    finally:
+        busy.kill()
+        busy.wait()
+    print(f"loaded, N = 64, one busy process beside it, OMP_WAIT_POLICY={policy}: collect {m['collect']:.2f} s/it, "
+          f"update {m['update']:.2f} s/it, {m['steps'] / (m['collect'] + m['update']):,.0f} steps/s")
 
 
 def bench_eval(quick: bool = False) -> int:

@@ -7,6 +7,7 @@ Imports are deferred to each subcommand so that ``--help`` is instant and a miss
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -52,6 +53,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--blend-threshold", type=float, default=0.5,
                    help="centered z_pc similarity at which the PC blend advances")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--device", default="cpu", help="torch device of the learner: cpu or cuda (simulation stays on CPU)")
     p.add_argument("--reward-table", action="store_true",
                    help="first write reward_table.md (reward per second, standing vs walking, per level) in the run")
     p.add_argument("--reward", action="append", default=[], metavar="NAME=VALUE",
@@ -69,7 +71,7 @@ def _run_train(a: argparse.Namespace) -> int:
                      init_max_level=a.init_max_level, min_level=a.min_level, sim_threads=a.sim_threads,
                      torch_threads=a.torch_threads, update_threads=a.update_threads,
                      align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet,
-                     recipe=a.recipe, reward_table=a.reward_table, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set))
+                     recipe=a.recipe, reward_table=a.reward_table, device=a.device, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set))
     path = train(args)
     print(f"checkpoint: {path}")
     return 0
@@ -169,6 +171,7 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="output folder (default: eval/ beside the checkpoint)")
     p.add_argument("--probe-episodes", type=int, default=96, help="episodes per probe rollout (visible, masked)")
     p.add_argument("--sim-threads", type=int, default=1, help="MuJoCo batch threads")
+    p.add_argument("--device", default="cpu", help="torch device of the policy: cpu or cuda")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -192,6 +195,10 @@ def _run_serve(a: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Idle OpenMP workers sleep instead of spinning (set before torch loads, which the subcommands do lazily): on 2
+    # cores shared with MuJoCo's threads or another process, a PPO update at N = 64 took 2.9 s spinning against
+    # 0.95 s passive, beside one busy process (issue 10's measurement; bench train has a loaded row).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = argparse.ArgumentParser(prog="go2-workbench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
     for add in (_add_serve, _add_train, _add_distill, _add_eval, _add_rewards, _add_bench, _add_screenshot):

@@ -73,12 +73,16 @@ def run(a: argparse.Namespace) -> int:
         return 2
 
 
-def _load(path: str | Path):
+def _load(path: str | Path, device: str = "cpu"):
+    import torch
+
     from workbench.eval.protocol import resolve_checkpoint
     from workbench.policy.loading import load_policy
 
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {device}: no CUDA device is available on this machine")
     ckpt = resolve_checkpoint(path)
-    return ckpt, load_policy(ckpt)
+    return ckpt, load_policy(ckpt, device=device)
 
 
 def _run(a: argparse.Namespace) -> int:
@@ -95,7 +99,8 @@ def _run(a: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
     if a.mask_from_step is not None and a.mask_from_step < 0:
         raise ValueError(f"--mask-from-step must be >= 0, got {a.mask_from_step}")
-    ckpt, policy = _load(a.checkpoint)
+    device = getattr(a, "device", "cpu")
+    ckpt, policy = _load(a.checkpoint, device)
     sim_threads = int(_opt(a, "sim_threads", 1))
     progress = not bool(getattr(a, "quiet", False))
     out = Path(a.out) if a.out else ckpt.parent / "eval"
@@ -116,14 +121,14 @@ def _run(a: argparse.Namespace) -> int:
     baseline_a: tuple[Path, Any] | None = None
     a_note = ""
     if a.baseline_a:
-        pa, pol_a = _load(a.baseline_a)
+        pa, pol_a = _load(a.baseline_a, device)
         if pol_a.kind != "baseline-a":
             raise ValueError(f"--baseline-a '{pa}' is a {pol_a.kind} checkpoint, not Baseline A")
         baseline_a = (pa, pol_a)
     elif a.table:
         found = find_baseline_a(ckpt)
         if found is not None:
-            baseline_a = (found, _load(found)[1])
+            baseline_a = (found, _load(found, device)[1])
             a_note = f"Baseline A checkpoint found at {found}"
             _say(f"note: {a_note} (pass --baseline-a to choose another)")
     did = False

@@ -62,12 +62,13 @@ class LoadedPolicy:
     def reset_envs(self, dones: torch.Tensor) -> None:
         """Zero the hidden state of the envs whose episode just ended (``dones``: ``[N]`` bool/int)."""
         with torch.inference_mode():
-            self.actor.reset(dones)
+            self.actor.reset(dones.to(next(self.actor.parameters()).device))
 
     def act(self, obs: TensorDict) -> torch.Tensor:
-        """Deterministic actions (distribution mean) for a ``[N]`` observation TensorDict."""
+        """Deterministic actions (distribution mean) for a ``[N]`` observation TensorDict (moved to the actor's
+        device; on a GPU the actions come back on it, and the env copies them to the CPU)."""
         with torch.inference_mode():
-            return self.actor(obs)
+            return self.actor(obs.to(next(self.actor.parameters()).device))
 
     def hidden_state(self) -> torch.Tensor | None:
         """GRU hidden state ``[L, N, H]`` after the last step (``None`` for Baseline A)."""

@@ -87,6 +87,9 @@ class TrainArgs:
     """Weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)."""
     recipe: str = "default"
     """Update recipe of a new run: ``default`` or ``fast`` (Baseline E; see ``policy.configs.apply_fast_recipe``)."""
+    device: str = "cpu"
+    """Torch device of the learner (``cuda`` on a GPU machine); the simulation always runs on the CPU threads and
+    rsl-rl's runner moves observations and actions between them."""
     reward_table: bool = False
     """Before the first iteration of a new run, measure the reward per second of each term, standing vs walking (the
     parent policy of an ``--init-from`` run, else a scripted trot), on every terrain level; write
@@ -309,16 +312,19 @@ class Trainer:
         }, indent=2))
         self.distilling = "student" in train_cfg
         runner_class = WorkbenchDistillRunner if self.distilling else WorkbenchRunner
-        self.runner = runner_class(self.env, copy.deepcopy(train_cfg), log_dir=str(self.run_dir), device="cpu")
+        if args.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"--device {args.device}: no CUDA device is available on this machine")
+        self.runner = runner_class(self.env, copy.deepcopy(train_cfg), log_dir=str(self.run_dir), device=args.device)
         self.runner.state_provider = self.state
         self.runner.alg.update = with_torch_threads(self.runner.alg.update, args.update_threads)
         self.env_steps = 0
         self.wall_s = 0.0
         if args.teacher:
-            self.runner.load(str(args.teacher), load_cfg={"teacher": True, "iteration": False})
+            self.runner.load(str(args.teacher), load_cfg={"teacher": True, "iteration": False},
+                             map_location=args.device)
         if resume_ckpt is not None:
             full = {"student": True, "teacher": True, "optimizer": True, "iteration": True} if self.distilling else None
-            infos = self.runner.load(str(resume_ckpt), load_cfg=full) or {}
+            infos = self.runner.load(str(resume_ckpt), load_cfg=full, map_location=args.device) or {}
             self._load_state(infos)
             self.runner.current_learning_iteration += 1
         elif args.init_from:
@@ -329,7 +335,8 @@ class Trainer:
                 print(f"--init-from: {args.init_from} has no optimiser state; the optimiser starts afresh")
             infos = self.runner.load(str(args.init_from), load_cfg={"actor": True, "critic": True,
                                                                     "optimizer": has_optimizer,
-                                                                    "iteration": False}) or {}
+                                                                    "iteration": False},
+                                     map_location=args.device) or {}
             self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
         self._stop = False
         self._events = open(self.run_dir / "events.jsonl", "a")
