@@ -39,12 +39,18 @@ def test_teacher_reads_the_privileged_group_and_loads_as_a_teacher(tmp_path):
 
 def test_distill_trains_baseline_e_from_a_teacher_resumes_and_loads(tmp_path):
     teacher = _teacher(tmp_path)
+    data = torch.load(teacher, weights_only=True)
+    data["infos"]["terrain"]["levels"] = [5, 6, 2, 3]  # where this teacher's curriculum "got to"
+    torch.save(data, teacher)
     run = tmp_path / "student"
     trainer = Trainer(TrainArgs(teacher=str(teacher), envs=4, iterations=2, run_dir=str(run), save_every=1,
                                 sim_threads=1, quiet=True))
     alg = trainer.runner.alg
-    # The frozen teacher is the teacher checkpoint's actor.
-    saved = torch.load(teacher, weights_only=True)["actor_state_dict"]
+    # The frozen teacher is the teacher checkpoint's actor; the student starts on the teacher's terrain levels.
+    teacher_ckpt = torch.load(teacher, weights_only=True)
+    saved = teacher_ckpt["actor_state_dict"]
+    assert trainer.terrain.levels.tolist() == teacher_ckpt["infos"]["terrain"]["levels"]
+    assert trainer.blend.blend == 0.0
     for k, v in alg.teacher.state_dict().items():
         torch.testing.assert_close(v, saved[k])
     before = {k: v.clone() for k, v in alg.student.state_dict().items()}

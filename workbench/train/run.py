@@ -320,8 +320,9 @@ class Trainer:
         self.env_steps = 0
         self.wall_s = 0.0
         if args.teacher:
-            self.runner.load(str(args.teacher), load_cfg={"teacher": True, "iteration": False},
-                             map_location=args.device)
+            infos = self.runner.load(str(args.teacher), load_cfg={"teacher": True, "iteration": False},
+                                     map_location=args.device) or {}
+            self._inherit_teacher_curricula(infos)
         if resume_ckpt is not None:
             full = {"student": True, "teacher": True, "optimizer": True, "iteration": True} if self.distilling else None
             infos = self.runner.load(str(resume_ckpt), load_cfg=full, map_location=args.device) or {}
@@ -361,6 +362,20 @@ class Trainer:
         self.env_steps = int(infos.get("env_steps", 0))
         self.wall_s = float(infos.get("wall_s", 0.0))
         self._apply_curricula()
+
+    def _inherit_teacher_curricula(self, infos: dict) -> None:
+        """A distillation run starts on the terrain levels and command range the teacher reached (the states whose
+        labels are worth most); a student that cannot cope there is demoted by the usual rule. The PC blend starts
+        from ``init_blend``: the teacher never read the LiDAR."""
+        if "terrain" in infos:
+            levels = np.asarray(infos["terrain"]["levels"], dtype=int)
+            if len(levels) != self.env.num_envs:  # another env count: draw from the teacher's level distribution
+                levels = np.random.default_rng(self.env_cfg.seed).choice(levels, self.env.num_envs)
+            self.terrain.load_state_dict({"levels": levels.tolist()})
+        if "command" in infos:
+            self.command.load_state_dict(infos["command"])
+        self._apply_curricula()
+        self.env.reset()
 
     def _apply_curricula(self) -> None:
         self.env.pc_blend = self.blend.blend
