@@ -373,3 +373,26 @@ def test_contact_overrides_reach_the_compiled_model_and_bad_values_are_refused()
         setattr(cfg.sim, field, bad)
         with pytest.raises(ValueError, match=field):
             compile_model(cfg, geom)
+
+
+def test_stair_tiles_get_commands_of_at_least_the_stair_minimum():
+    from workbench.config import EnvCfg
+    from workbench.sim.env import Go2StairsEnv
+    from workbench.terrain.stairs import make_stairs
+
+    cfg = EnvCfg(num_envs=8)
+    cfg.sim.num_threads = 1
+    cfg.command.vx_min_mps, cfg.command.vx_max_mps = 0.0, 0.8
+    rng = np.random.default_rng(0)
+
+    def tiles(env, ids):
+        return [(make_stairs(cfg.stairs, "flat" if i % 2 else "stair-ascend", 0.1, rng), "x") for i in ids]
+
+    env = Go2StairsEnv(cfg, tile_sampler=tiles)
+    stairs = env.task != "flat"
+    assert stairs.any() and (~stairs).any()
+    assert (env.cmd_vx[stairs] >= 0.5).all() and (env.cmd_vx[stairs] <= 0.8).all()
+    assert env.cmd_vx[~stairs].min() < 0.5  # flat tiles keep the whole range (8 draws in [0, 0.8])
+    cfg.command.fixed_vx_mps = 0.3  # evaluation's fixed command is never raised
+    env = Go2StairsEnv(cfg, tile_sampler=tiles)
+    assert (env.cmd_vx == 0.3).all()

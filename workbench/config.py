@@ -168,6 +168,10 @@ class CommandCfg:
     """The command curriculum widens [vx_min, vx_max] towards [0, vx_limit]."""
     fixed_vx_mps: float | None = None
     """If set, every episode uses this forward command (evaluation uses 0.5 m/s)."""
+    stair_vx_min_mps: float = 0.5
+    """Sampled commands on stair tiles are at least this (the paper evaluates at 0.5 m/s): the curriculum's slow
+    commands are for flat tiles, where standing still and walking slowly are skills too. A staircase walked at
+    0.1 m/s cannot be crossed in an episode, so it would neither teach climbing nor promote the level."""
     heading_stiffness: float = 1.0
     """Yaw-rate command = stiffness * heading error (rad/s per rad), clipped to +-1 rad/s. Isaac Lab uses 0.5, with
     which a policy with a slight turning bias drifted 20 degrees off the stairs' axis in 8 s."""

@@ -341,8 +341,12 @@ class Go2StairsEnv(VecEnv):
         self.batch.forward(ids)
         self.heading[ids] = spawn[:, 2]
         c = cfg.command
-        self.cmd_vx[ids] = c.fixed_vx_mps if c.fixed_vx_mps is not None else self.rng.uniform(c.vx_min_mps,
-                                                                                              c.vx_max_mps, m)
+        if c.fixed_vx_mps is not None:
+            self.cmd_vx[ids] = c.fixed_vx_mps
+        else:
+            vx = self.rng.uniform(c.vx_min_mps, c.vx_max_mps, m)
+            on_stairs = self.task[ids] != "flat"
+            self.cmd_vx[ids] = np.where(on_stairs, np.maximum(vx, min(c.stair_vx_min_mps, c.vx_max_mps)), vx)
         self.use_lidar[ids] = self.rng.random(m) < self.pc_blend
         self.episode_length_buf[torch.as_tensor(ids)] = 0
         self.ep.length[ids] = 0
