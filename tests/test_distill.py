@@ -145,3 +145,21 @@ def test_cuda_device_without_cuda_is_a_clear_error(tmp_path, capsys):
     assert cli_main(["eval", "--checkpoint", str(teacher), "--episodes", "2", "--envs", "2", "--device", "cuda",
                      "--quiet"]) == 2
     assert "no CUDA device" in capsys.readouterr().err
+
+
+def test_package_ships_a_distilled_student_with_its_whole_lineage(tmp_path):
+    from workbench.train.package import package
+
+    parent = _teacher(tmp_path)
+    teacher = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "t2"),
+                                save_every=1, sim_threads=1, quiet=True)).train()
+    student = Trainer(TrainArgs(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"), save_every=1,
+                                sim_threads=1, quiet=True)).train()
+    out = package(student.parent, tmp_path / "ship")
+    data = torch.load(out, weights_only=True)
+    assert "student_state_dict" in data and "teacher_state_dict" not in data and "optimizer_state_dict" not in data
+    assert load_policy(out).kind == "baseline-e"
+    text = (tmp_path / "ship" / "README.md").read_text()
+    assert "distilled with `go2-workbench distill`" in text
+    assert text.count("| teacher (and its ancestors) |") == 2  # the teacher run and the run it was initialised from
+    assert f"| whole lineage | {3 * 4 * 24:,} env steps" in text

@@ -105,11 +105,12 @@ def test_model_compiles_with_expected_dimensions(model):
     assert model.body(model.jnt_bodyid[0]).name == "base"
 
 
-def test_options_are_the_cheap_contact_settings(model):
+def test_options_are_the_chosen_contact_settings(model):
+    """Pyramidal cone (cheap) with the description's impratio 100 (at 1 the feet slip: see the stance-slip test)."""
     assert model.opt.timestep == pytest.approx(0.005)
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     assert model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
-    assert model.opt.impratio == pytest.approx(1.0)
+    assert model.opt.impratio == pytest.approx(100.0)
 
 
 def test_body_tree_matches_facts(model):

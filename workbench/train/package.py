@@ -1,7 +1,8 @@
 """Package a training run's checkpoint for shipping in ``checkpoints/``: small weights + config + curves + README.
 
-The shipped file keeps ``actor_state_dict`` / ``critic_state_dict`` / ``iter`` / ``infos`` and drops the
-optimiser state (it is most of the size); ``load_policy`` needs only the actor and ``config.json``.
+The shipped file keeps ``actor_state_dict`` / ``critic_state_dict`` (a PPO run) or ``student_state_dict`` (a
+distillation run; its teacher ships on its own) / ``iter`` / ``infos`` and drops the optimiser state (it is most of
+the size); ``load_policy`` needs only the policy's weights and ``config.json``.
 """
 
 from __future__ import annotations
@@ -57,9 +58,9 @@ def plot_curves(events: list[dict], out: Path, title: str) -> None:
         ("mean episode return", [("reward", None)]),
         ("mean episode length (steps)", [("episode_length", None)]),
         ("success (15-it mean) / PC blend", [("success", None), ("pc_blend", None)]),
-        ("terrain level (0 flat .. 3 tiny)", [("terrain_level", None)]),
+        ("terrain level (0 flat, 1-3 tiny, 4-6 medium, 7-9 hard)", [("terrain_level", None)]),
         ("PC feature similarity (centered)", [("pc_similarity", None)]),
-        ("losses", [("value", "losses"), ("aux_vel", "losses"), ("pc_align", "losses")]),
+        ("losses", [("value", "losses"), ("behavior", "losses"), ("aux_vel", "losses"), ("pc_align", "losses")]),
     ]
     for ax, (name, keys) in zip(axes.ravel(), panels):
         for key, sub in keys:
@@ -77,13 +78,33 @@ def plot_curves(events: list[dict], out: Path, title: str) -> None:
     plt.close(fig)
 
 
+def ancestry(parent: str | None) -> list[tuple[str, int, int, float]]:
+    """(checkpoint, iteration, env steps, wall s) of ``parent`` and each of its ``--init-from`` ancestors, nearest
+    first, read from their checkpoints; stops where a file is gone."""
+    out = []
+    while parent:
+        try:
+            pdata = torch.load(parent, map_location="cpu", weights_only=True)
+        except (OSError, RuntimeError):
+            break
+        pinfo = pdata.get("infos") or {}
+        out.append((str(parent), int(pdata["iter"]), int(pinfo.get("env_steps", 0)), float(pinfo.get("wall_s", 0.0))))
+        try:
+            pcfg = json.loads((Path(parent).parent / "config.json").read_text())
+        except (OSError, ValueError):
+            break
+        parent = (pcfg.get("args") or {}).get("init_from")
+    return out
+
+
 def package(run_dir: str | Path, dest: str | Path, checkpoint: str | Path | None = None, notes: str = "") -> Path:
     """Write ``dest/`` = model_<it>.pt (no optimiser) + config.json + curves.png + README.md; returns the model path."""
     run_dir, dest = Path(run_dir), Path(dest)
     ckpt = Path(checkpoint) if checkpoint else list_checkpoints(run_dir)[-1]
     data = torch.load(ckpt, map_location="cpu", weights_only=True)
     it = int(data["iter"])
-    small = {k: data[k] for k in ("actor_state_dict", "critic_state_dict", "iter", "infos") if k in data}
+    small = {k: data[k] for k in ("actor_state_dict", "critic_state_dict", "student_state_dict", "iter", "infos")
+             if k in data}
     dest.mkdir(parents=True, exist_ok=True)
     for old in dest.glob("model_*.pt"):
         old.unlink()
@@ -98,21 +119,22 @@ def package(run_dir: str | Path, dest: str | Path, checkpoint: str | Path | None
     cur = cfg["env_cfg"]["curriculum"]
     lo, hi = int(cur.get("min_level", 0)), int(cur["max_level"])
     lineage = []
-    parent = (cfg.get("args") or {}).get("init_from")
-    if parent:
-        row = f"| initialised from | `{parent}`"
-        try:
-            pdata = torch.load(parent, map_location="cpu", weights_only=True)
-            pinfo = pdata.get("infos") or {}
-            row += (f" ({int(pdata['iter']) + 1} iterations, {pinfo.get('env_steps', 0):,} env steps, "
-                    f"{pinfo.get('wall_s', 0) / 60:.0f} min); the rows above count this run only")
-        except (OSError, RuntimeError, KeyError):
-            pass
-        lineage = [row + " |"]
+    total_steps, total_s = infos.get("env_steps", last.get("env_steps", 0)), infos.get("wall_s", last.get("wall_s", 0))
+    args = cfg.get("args") or {}
+    for role, start in (("initialised from", args.get("init_from")), ("teacher (and its ancestors)", args.get("teacher"))):
+        for parent, pit, psteps, pwall in ancestry(start):
+            lineage.append(f"| {role} | `{parent}` ({pit + 1} iterations, {psteps:,} env steps, "
+                           f"{pwall / 60:.0f} min) |")
+            total_steps, total_s = total_steps + psteps, total_s + pwall
+    if lineage:
+        lineage.append(f"| whole lineage | {total_steps:,} env steps, {total_s / 3600:.2f} h of training loop (the "
+                       "rows above count this run only) |")
+    teacher = args.get("teacher")
+    how = (f"distilled with `go2-workbench distill` (rsl-rl-lib Distillation, DAgger) from the teacher `{teacher}`"
+           if teacher else "trained with `go2-workbench train` (PPO, rsl-rl-lib)")
     lines = [
         f"# {dest.name}", "",
-        f"Policy: **{cfg.get('kind')}**, trained with `go2-workbench train` (PPO, rsl-rl-lib) on this project's "
-        "MuJoCo env.", "",
+        f"Policy: **{cfg.get('kind')}**, {how} on this project's MuJoCo env.", "",
         "| | |", "|---|---|",
         f"| iterations | {it + 1} |",
         f"| env steps | {infos.get('env_steps', last.get('env_steps', 0)):,} |",
@@ -125,7 +147,7 @@ def package(run_dir: str | Path, dest: str | Path, checkpoint: str | Path | None
         f"| final PC blend | {last.get('pc_blend')} |",
         f"| final terrain level (mean) | {last.get('terrain_level')} |",
         "", "![training curves](curves.png)", "", notes,
-        "", "Files: `model_<it>.pt` (actor + critic weights, no optimiser state), `config.json` (the resolved env and "
+        "", "Files: `model_<it>.pt` (the policy's weights, no optimiser state), `config.json` (the resolved env and "
         "runner config that `workbench.policy.loading.load_policy` rebuilds the actor from).",
     ]
     (dest / "README.md").write_text("\n".join(lines) + "\n")

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from workbench.config import EnvCfg, TerrainCurriculumCfg
+from workbench.config import EnvCfg
 from workbench.sim.slip import trot_action
 from workbench.train.curriculum import level_height
 from workbench.terrain.stairs import make_stairs
@@ -53,7 +53,7 @@ def measure_level(cfg: EnvCfg, level: int, behaviour: str, policy=None, seconds:
     """Run ``behaviour`` ("standing" or "walking") for ``seconds`` on tiles of ``level``; return its row."""
     from workbench.sim.env import Go2StairsEnv
 
-    cfg = dataclasses.replace(cfg, num_envs=num_envs, curriculum=TerrainCurriculumCfg(enabled=False),
+    cfg = dataclasses.replace(cfg, num_envs=num_envs, curriculum=dataclasses.replace(cfg.curriculum, enabled=False),
                               pc_blend=1.0)
     cfg.command = dataclasses.replace(cfg.command, fixed_vx_mps=0.5)
     rng = np.random.default_rng(level)
@@ -84,6 +84,7 @@ def measure_level(cfg: EnvCfg, level: int, behaviour: str, policy=None, seconds:
         env.close()
     total_s = steps * env.dt * num_envs
     group = cfg.curriculum.levels[level]
+    # Falls per episode, counting the episodes still running at the end as episodes.
     return RewardRow(level, group, behaviour, {k: v / total_s for k, v in sums.items()},
                      falls / max(episodes + num_envs, 1))
 
