@@ -397,3 +397,15 @@ def test_stair_tiles_get_commands_of_at_least_the_stair_minimum():
     cfg.command.fixed_vx_mps = 0.3  # evaluation's fixed command is never raised
     env = Go2StairsEnv(cfg, tile_sampler=tiles)
     assert (env.cmd_vx == 0.3).all()
+
+
+def test_a_config_from_another_checkout_uses_this_checkouts_robot_description():
+    import dataclasses
+
+    from workbench.config import GO2_XML, EnvCfg, env_cfg_from_dict
+
+    data = dataclasses.asdict(EnvCfg())
+    data["sim"]["xml_path"] = "/elsewhere/clone/assets/go2/go2.xml"
+    assert env_cfg_from_dict(data).sim.xml_path == str(GO2_XML)
+    data["sim"]["xml_path"] = "/elsewhere/my_robot.xml"  # a different description is kept (and reported if missing)
+    assert env_cfg_from_dict(data).sim.xml_path == "/elsewhere/my_robot.xml"

@@ -313,5 +313,14 @@ def _from_dict(cls: type, data: dict[str, Any]) -> Any:
 
 
 def env_cfg_from_dict(data: dict[str, Any]) -> EnvCfg:
-    """Rebuild an ``EnvCfg`` from ``dataclasses.asdict`` output (as saved in a run's config.json)."""
-    return _from_dict(EnvCfg, data)
+    """Rebuild an ``EnvCfg`` from ``dataclasses.asdict`` output (as saved in a run's config.json).
+
+    A run records the absolute path of its MJCF. When that file is gone but the path is the shipped description of
+    another checkout (``.../assets/go2/go2.xml``, e.g. a checkpoint trained in a clone elsewhere), this checkout's
+    copy is used.
+    """
+    cfg = _from_dict(EnvCfg, data)
+    saved = Path(cfg.sim.xml_path)
+    if not saved.is_file() and saved.parts[-3:] == GO2_XML.parts[-3:]:
+        cfg.sim.xml_path = str(GO2_XML)
+    return cfg
