@@ -163,3 +163,23 @@ def test_package_ships_a_distilled_student_with_its_whole_lineage(tmp_path):
     assert "distilled with `go2-workbench distill`" in text
     assert text.count("| teacher (and its ancestors) |") == 2  # the teacher run and the run it was initialised from
     assert f"| whole lineage | {3 * 4 * 24:,} env steps" in text
+
+
+def test_distill_init_from_continues_a_student_with_a_new_blend(tmp_path):
+    teacher = _teacher(tmp_path)
+    first = Trainer(TrainArgs(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s1"), save_every=1,
+                              sim_threads=1, quiet=True, init_blend=0.0)).train()
+    assert torch.load(first, weights_only=True)["infos"]["blend"]["blend"] == 0.0
+    child = Trainer(TrainArgs(teacher=str(teacher), init_from=str(first), init_blend=1.0, envs=4, iterations=1,
+                              run_dir=str(tmp_path / "s2"), save_every=1, sim_threads=1, quiet=True))
+    saved = torch.load(first, weights_only=True)
+    for k, v in child.runner.alg.student.state_dict().items():
+        torch.testing.assert_close(v, saved["student_state_dict"][k])  # the parent's student
+    assert child.blend.blend == 1.0 and child.env.pc_blend == 1.0 and child.env_steps == 0
+    assert child.env.use_lidar.all()  # every episode now feeds the LiDAR cloud
+    assert child.train().name == "model_0.pt"
+    with pytest.raises(ValueError, match="not a distillation checkpoint"):
+        Trainer(TrainArgs(teacher=str(teacher), init_from=str(teacher), envs=4, run_dir=str(tmp_path / "s3"),
+                          sim_threads=1, quiet=True))
+    with pytest.raises(ValueError, match="init-blend"):
+        Trainer(TrainArgs(teacher=str(teacher), init_blend=1.5, envs=4, quiet=True))

@@ -17,6 +17,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train Baseline E (PointNet+GRU), Baseline A (proprio MLP) or the privileged "
                                      "teacher (MLP on proprio + velocity + reference cloud + contacts) with PPO")
     p.add_argument("--policy", default="baseline-e", choices=list(TRAIN_CFGS))
+    p.add_argument("--init-blend", type=float, default=0.0,
+                   help="PC blend of a new Baseline E run (0: reference clouds only until the encoder's LiDAR "
+                        "features match, the paper's curriculum)")
     _add_run_options(p)
 
 
@@ -24,6 +27,9 @@ def _add_distill(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("distill", help="distill a teacher checkpoint into Baseline E (rsl-rl Distillation, DAgger)")
     p.add_argument("--teacher", required=True, help="a 'train --policy teacher' checkpoint (model_<it>.pt)")
     p.add_argument("--student", default="baseline-e", choices=["baseline-e"])
+    p.add_argument("--init-blend", type=float, default=1.0,
+                   help="PC blend the student starts with (1 = always the LiDAR cloud it will be deployed with: the "
+                        "teacher's labels carry what the reference cloud would; 0 = the paper's PPO start)")
     _add_run_options(p)
 
 
@@ -71,6 +77,7 @@ def _run_train(a: argparse.Namespace) -> int:
                      init_max_level=a.init_max_level, min_level=a.min_level, sim_threads=a.sim_threads,
                      torch_threads=a.torch_threads, update_threads=a.update_threads,
                      align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet,
+                     init_blend=a.init_blend,
                      recipe=a.recipe, reward_table=a.reward_table, device=a.device, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set))
     path = train(args)
     print(f"checkpoint: {path}")

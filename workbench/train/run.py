@@ -233,7 +233,9 @@ class Trainer:
         if args.envs < 2 or args.envs % 2:
             raise ValueError(f"--envs must be an even number >= 2 (recurrent mini-batches split envs), got {args.envs}")
         check_recipe(args.recipe, args.policy, new_run=not (args.resume or args.init_from))
-        if args.teacher and (args.resume or args.init_from):
+        if not 0.0 <= args.init_blend <= 1.0:
+            raise ValueError(f"--init-blend must be in [0, 1], got {args.init_blend}")
+        if args.teacher and args.resume:
             raise ValueError("--teacher starts a new distillation run; a resumed run keeps its teacher")
         self.args = args
         torch.set_num_threads(args.torch_threads)
@@ -254,7 +256,7 @@ class Trainer:
                     raise FileNotFoundError(f"no checkpoint model_<it>.pt in {resume_dir} to resume from")
                 resume_ckpt = ckpts[-1]
             args.policy = saved.get("kind", args.policy)
-        elif args.init_from:
+        elif args.init_from and not args.teacher:
             init_ckpt = Path(args.init_from)
             if not init_ckpt.is_file():
                 raise FileNotFoundError(f"--init-from: no checkpoint file {init_ckpt}")
@@ -322,13 +324,16 @@ class Trainer:
         if args.teacher:
             infos = self.runner.load(str(args.teacher), load_cfg={"teacher": True, "iteration": False},
                                      map_location=args.device) or {}
-            self._inherit_teacher_curricula(infos)
+            if args.init_from:
+                self._continue_student(args.init_from)
+            else:
+                self._inherit_teacher_curricula(infos)
         if resume_ckpt is not None:
             full = {"student": True, "teacher": True, "optimizer": True, "iteration": True} if self.distilling else None
             infos = self.runner.load(str(resume_ckpt), load_cfg=full, map_location=args.device) or {}
             self._load_state(infos)
             self.runner.current_learning_iteration += 1
-        elif args.init_from:
+        elif args.init_from and not args.teacher:
             # A packaged checkpoint (checkpoints/...) keeps no optimiser state: start Adam afresh then.
             has_optimizer = "optimizer_state_dict" in torch.load(args.init_from, map_location="cpu",
                                                                  weights_only=True)
@@ -362,6 +367,21 @@ class Trainer:
         self.env_steps = int(infos.get("env_steps", 0))
         self.wall_s = float(infos.get("wall_s", 0.0))
         self._apply_curricula()
+
+    def _continue_student(self, checkpoint: str) -> None:
+        """``distill --init-from``: the student (and its optimiser) and curricula of an earlier distillation run's
+        checkpoint, the new run's teacher and PC blend (``init_blend``); counters from 0 (the parent is recorded)."""
+        data = torch.load(checkpoint, map_location="cpu", weights_only=True)
+        if "student_state_dict" not in data:
+            raise ValueError(f"--init-from {checkpoint}: not a distillation checkpoint (no student_state_dict); "
+                             "a distillation continues a student")
+        infos = self.runner.load(str(checkpoint), load_cfg={"student": True, "optimizer": "optimizer_state_dict" in data,
+                                                            "iteration": False},
+                                 map_location=self.args.device) or {}
+        self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
+        self.blend.blend = float(self.args.init_blend)
+        self._apply_curricula()
+        self.env.reset()
 
     def _inherit_teacher_curricula(self, infos: dict) -> None:
         """A distillation run starts on the terrain levels and command range the teacher reached (the states whose
