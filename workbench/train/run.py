@@ -269,8 +269,8 @@ class Trainer:
             env_cfg.curriculum.min_level = args.min_level
             train_cfg = saved["train_cfg"]
             if "student" in train_cfg:
-                raise ValueError(f"--init-from {init_ckpt}: a distillation run cannot be fine-tuned this way yet; "
-                                 "--resume it to distill further")
+                raise ValueError(f"--init-from {init_ckpt}: a distilled student continues with `distill --teacher CKPT "
+                                 "--init-from` (PPO fine-tuning of a student is not supported yet)")
             args.policy = saved.get("kind", args.policy)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
