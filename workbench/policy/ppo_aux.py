@@ -50,6 +50,18 @@ def attach_loss(carrier: torch.Tensor, extra: torch.Tensor, counter: list | None
     return _AttachLoss.apply(carrier, extra, counter if counter is not None else [0])
 
 
+EXTRA_LOSS_DEFAULTS: dict = {
+    "aux_loss_coef": 1.0, "align_loss_coef": 0.0, "aux_target_group": "vel_target", "lidar_group": "pointcloud",
+    "reference_group": "reference", "similarity_max_samples": 4096,
+}
+"""The settings of :class:`ExtraLossMixin` an algorithm cfg may carry, with their defaults."""
+
+
+def split_extra_loss_kwargs(kwargs: dict) -> dict:
+    """Remove the :data:`EXTRA_LOSS_DEFAULTS` keys from an algorithm's ``kwargs``; return them, defaults filled in."""
+    return {key: kwargs.pop(key, default) for key, default in EXTRA_LOSS_DEFAULTS.items()}
+
+
 class ExtraLossMixin:
     """The auxiliary velocity loss, the optional PC feature alignment and the PC-similarity probe, for any rsl-rl
     algorithm whose ``update()`` runs the policy's forward on stored observations and back-propagates through its
@@ -205,35 +217,22 @@ class PPOWithAux(ExtraLossMixin, PPO):
     """rsl-rl PPO plus the auxiliary velocity loss, optional feature alignment and the PC-similarity probe
     (:class:`ExtraLossMixin`)."""
 
-    def __init__(
-        self,
-        actor,
-        critic,
-        storage,
-        aux_loss_coef: float = 1.0,
-        align_loss_coef: float = 0.0,
-        aux_target_group: str = "vel_target",
-        lidar_group: str = "pointcloud",
-        reference_group: str = "reference",
-        similarity_max_samples: int = 4096,
-        **kwargs,
-    ) -> None:
+    def __init__(self, actor, critic, storage, **kwargs) -> None:
         """Create the algorithm.
 
         Args:
             actor, critic, storage: As for :class:`rsl_rl.algorithms.PPO`.
-            aux_loss_coef: Weight of ``MSE(actor.aux_prediction, obs[aux_target_group])``.
-            align_loss_coef: Weight of ``MSE(z_pc(lidar), z_pc(reference).detach())`` (0 disables it).
-            aux_target_group: Env group holding the true base linear velocity.
-            lidar_group: Env group holding the raw LiDAR cloud.
-            reference_group: Env group holding the reference (complete-terrain) cloud.
-            similarity_max_samples: Cap on rollout samples used for the similarity probe (evenly strided).
-            **kwargs: Forwarded to :class:`rsl_rl.algorithms.PPO` (everything ``construct_algorithm`` passes).
+            **kwargs: The extra-loss settings (:data:`EXTRA_LOSS_DEFAULTS`: ``aux_loss_coef``, weight of
+                ``MSE(actor.aux_prediction, obs[aux_target_group])``; ``align_loss_coef``, weight of
+                ``MSE(z_pc(lidar), z_pc(reference).detach())``, 0 disables it; ``aux_target_group``, the env group
+                holding the true base linear velocity; ``lidar_group`` / ``reference_group``, the raw LiDAR and the
+                reference cloud; ``similarity_max_samples``, the cap on rollout samples of the similarity probe);
+                everything else goes to :class:`rsl_rl.algorithms.PPO` (what ``construct_algorithm`` passes).
         """
+        extra = split_extra_loss_kwargs(kwargs)
         super().__init__(actor, critic, storage, **kwargs)
         self._extra_model = self._raw_actor
-        self._init_extra_losses(aux_loss_coef, align_loss_coef, aux_target_group, lidar_group, reference_group,
-                                similarity_max_samples)
+        self._init_extra_losses(**extra)
 
     def update(self) -> dict[str, float]:
         """Run the upstream PPO update with the extra losses attached; return its loss dict plus ours."""
@@ -253,29 +252,17 @@ class DistillationWithAux(ExtraLossMixin, Distillation):
     ``num_mini_batches`` splits the envs, as in recurrent PPO; ``gradient_length`` is not used.
     """
 
-    def __init__(
-        self,
-        student,
-        teacher,
-        storage,
-        num_mini_batches: int = 2,
-        aux_loss_coef: float = 1.0,
-        align_loss_coef: float = 0.0,
-        aux_target_group: str = "vel_target",
-        lidar_group: str = "pointcloud",
-        reference_group: str = "reference",
-        similarity_max_samples: int = 4096,
-        **kwargs,
-    ) -> None:
-        """Create the algorithm; arguments as for :class:`PPOWithAux`, ``**kwargs`` go to ``Distillation``."""
+    def __init__(self, student, teacher, storage, num_mini_batches: int = 2, **kwargs) -> None:
+        """Create the algorithm; the extra-loss settings as for :class:`PPOWithAux`, the rest goes to
+        ``Distillation``. ``num_mini_batches`` splits the envs of each pass."""
+        extra = split_extra_loss_kwargs(kwargs)
         kwargs.setdefault("gradient_length", storage.num_transitions_per_env)
         super().__init__(student, teacher, storage, **kwargs)
         self.num_mini_batches = int(num_mini_batches)
         if not 1 <= self.num_mini_batches <= storage.num_envs:
             raise ValueError(f"num_mini_batches must be in [1, num_envs={storage.num_envs}], got {num_mini_batches}")
         self._extra_model = self._raw_student
-        self._init_extra_losses(aux_loss_coef, align_loss_coef, aux_target_group, lidar_group, reference_group,
-                                similarity_max_samples)
+        self._init_extra_losses(**extra)
         self._rollout_h0: torch.Tensor | None = None
 
     def act(self, obs: TensorDict) -> torch.Tensor:
