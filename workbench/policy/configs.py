@@ -200,12 +200,15 @@ def distill_train_cfg(teacher_cfg: dict) -> dict:
     }
 
 
+def policy_model_key(train_cfg: dict) -> str:
+    """Which model of a runner cfg is the deployable policy: ``actor`` (PPO) or ``student`` (distillation)."""
+    return "student" if "student" in train_cfg and "actor" not in train_cfg else "actor"
+
+
 def policy_model_cfg(train_cfg: dict) -> tuple[dict, list[str]]:
-    """The deployable policy's model cfg and its observation groups: the ``actor`` of a PPO runner cfg, or the
-    ``student`` of a distillation runner cfg."""
-    if "actor" in train_cfg:
-        return train_cfg["actor"], list(train_cfg["obs_groups"]["actor"])
-    return train_cfg["student"], list(train_cfg["obs_groups"]["student"])
+    """The deployable policy's model cfg and its observation groups (see :func:`policy_model_key`)."""
+    key = policy_model_key(train_cfg)
+    return train_cfg[key], list(train_cfg["obs_groups"][key])
 
 
 TRAIN_CFGS = {"baseline-e": baseline_e_train_cfg, "baseline-a": baseline_a_train_cfg, "teacher": teacher_train_cfg}

@@ -19,6 +19,7 @@ from tensordict import TensorDict
 from rsl_rl.utils import resolve_class
 
 from workbench.config import OBS_DIMS
+from workbench.policy.configs import policy_model_cfg, policy_model_key
 
 CONFIG_NAME = "config.json"
 NUM_ACTIONS = 12
@@ -88,7 +89,7 @@ def _kind_of(config: dict, train_cfg: dict) -> str:
     kind = config.get("kind") or train_cfg.get("kind")
     if kind in ("baseline-e", "baseline-a", "teacher"):
         return kind
-    class_name = str((train_cfg.get("actor") or train_cfg.get("student") or {}).get("class_name", ""))
+    class_name = str(train_cfg.get(policy_model_key(train_cfg), {}).get("class_name", ""))
     return "baseline-e" if "PointNetGRU" in class_name else "baseline-a"
 
 
@@ -103,8 +104,6 @@ def dummy_obs(obs_dims: dict[str, int], batch_size: int = 1, device: str | torch
 
 def build_actor(train_cfg: dict, obs_dims: dict[str, int], num_actions: int = NUM_ACTIONS) -> nn.Module:
     """Construct the (untrained) actor described by a runner cfg (a PPO cfg's actor or a distillation cfg's student)."""
-    from workbench.policy.configs import policy_model_cfg
-
     model_cfg, groups = policy_model_cfg(train_cfg)
     actor_class, actor_kwargs = resolve_class(copy.deepcopy(model_cfg))
     return actor_class(dummy_obs(obs_dims), {"actor": groups}, "actor", num_actions, **actor_kwargs)
@@ -126,8 +125,7 @@ def _read_config(config_path: Path, checkpoint: Path) -> dict:
         if key not in config:
             raise CheckpointError(f"'{config_path}' has no key '{key}' (keys: {sorted(config)}).")
     train_cfg = config["train_cfg"]
-    model_key = "student" if isinstance(train_cfg, dict) and "student" in train_cfg and "actor" not in train_cfg \
-        else "actor"
+    model_key = policy_model_key(train_cfg) if isinstance(train_cfg, dict) else "actor"
     for key in (model_key, "obs_groups"):
         if not isinstance(train_cfg, dict) or key not in train_cfg:
             raise CheckpointError(f"'{config_path}': 'train_cfg' has no key '{key}'.")
