@@ -75,7 +75,9 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
     child = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "child"),
                               save_every=1, sim_threads=1, min_level=1, max_level=3, quiet=True,
                               overrides=("reward.foot_lift=0.3", "reward.stumble = -1", "command.heading_stiffness=2",
-                                         "sim.decimation=4")))
+                                         "sim.decimation=4"),
+                              algo_overrides=("entropy_coef=0.003", "num_learning_epochs=1")))
+    assert child.runner.alg.entropy_coef == 0.003 and child.runner.alg.num_learning_epochs == 1
     assert child.env.cfg.reward.foot_lift == 0.3 and child.env.cfg.reward.stumble == -1.0
     assert child.env.cfg.command.heading_stiffness == 2.0 and child.env.cfg.sim.decimation == 4
     assert child.runner.current_learning_iteration == 0 and child.env_steps == 0  # a new run's counters
@@ -86,6 +88,7 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
     cfg = json.loads((tmp_path / "child" / "config.json").read_text())
     assert cfg["args"]["init_from"] == str(parent) and cfg["env_cfg"]["curriculum"]["min_level"] == 1
     assert cfg["env_cfg"]["reward"]["foot_lift"] == 0.3  # the override is what the run records
+    assert cfg["train_cfg"]["algorithm"]["entropy_coef"] == 0.003
     assert child.train().name == "model_0.pt"
     with pytest.raises(ValueError, match="resumed run"):  # a resumed run keeps the settings it was started with
         Trainer(TrainArgs(envs=4, iterations=2, resume=str(parent.parent), overrides=("reward.foot_lift=1",),
@@ -120,6 +123,16 @@ def test_fast_recipe_trains_a_loadable_policy_with_the_paper_sizes(tmp_path):
 def test_bad_override_is_refused_before_anything_runs(tmp_path, item, message):
     with pytest.raises(ValueError, match=message):
         Trainer(TrainArgs(envs=4, iterations=1, run_dir=str(tmp_path / "r"), sim_threads=1, quiet=True, overrides=(item,)))
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("item, message", [
+    ("entropy_coef", "NAME=VALUE"), ("no_such_setting=1", "NAME=VALUE"), ("class_name=1", "NAME=VALUE"),
+    ("entropy_coef=low", "not a number"), ("learning_rate=-1", ">= 0"), ("num_mini_batches=1.5", "integer")])
+def test_bad_algo_override_is_refused_before_anything_runs(tmp_path, item, message):
+    with pytest.raises(ValueError, match=message):
+        Trainer(TrainArgs(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "r"), sim_threads=1,
+                          quiet=True, algo_overrides=(item,)))
     assert not (tmp_path / "r").exists()
 
 

@@ -66,6 +66,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="override a reward weight of a new run (repeatable), e.g. --reward foot_lift=0.5")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override a numeric env setting of a new run (repeatable), e.g. --set command.heading_stiffness=1")
+    p.add_argument("--algo", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a numeric setting of the learning algorithm of a new run (repeatable), "
+                        "e.g. --algo entropy_coef=0.005")
 
 
 def _run_train(a: argparse.Namespace) -> int:
@@ -78,7 +81,8 @@ def _run_train(a: argparse.Namespace) -> int:
                      torch_threads=a.torch_threads, update_threads=a.update_threads,
                      align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet,
                      init_blend=a.init_blend,
-                     recipe=a.recipe, reward_table=a.reward_table, device=a.device, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set))
+                     recipe=a.recipe, reward_table=a.reward_table, device=a.device, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set),
+                     algo_overrides=tuple(a.algo))
     path = train(args)
     print(f"checkpoint: {path}")
     return 0

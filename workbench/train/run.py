@@ -99,6 +99,9 @@ class TrainArgs:
     overrides: tuple[str, ...] = ()
     """Env-config overrides ``"section.field=value"`` for numeric fields (``reward.foot_lift=0.25``,
     ``command.heading_stiffness=1``) of a new or ``--init-from`` run; a resumed run keeps its config.json."""
+    algo_overrides: tuple[str, ...] = ()
+    """Learning-algorithm overrides ``"name=value"`` for numeric fields of the runner cfg's ``algorithm``
+    (``entropy_coef=0.005``, ``learning_rate=5e-4``) of a new or ``--init-from`` run."""
 
 
 def apply_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None:
@@ -131,6 +134,31 @@ def apply_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None
         changes.append((sub, name, number))
     for sub, name, number in changes:
         setattr(sub, name, number)
+
+
+def apply_algo_overrides(algorithm: dict, overrides: tuple[str, ...] | list[str]) -> None:
+    """Set ``algorithm[name] = value`` for each ``"name=value"`` (existing numeric settings only).
+
+    Raises a ``ValueError`` that names the item and what is accepted, before anything is changed.
+    """
+    numeric = sorted(k for k, v in algorithm.items() if isinstance(v, (int, float)) and not isinstance(v, bool))
+    changes = {}
+    for item in overrides:
+        name, sep, value = (part.strip() for part in item.partition("="))
+        if not sep or name not in numeric:
+            raise ValueError(f"--algo {item!r}: expected NAME=VALUE with NAME one of {numeric}")
+        try:
+            number = float(value)
+        except ValueError:
+            raise ValueError(f"--algo {item!r}: {value!r} is not a number") from None
+        if not np.isfinite(number) or number < 0:
+            raise ValueError(f"--algo {item!r}: the value must be finite and >= 0")
+        if isinstance(algorithm[name], int):
+            if number != int(number):
+                raise ValueError(f"--algo {item!r}: {name} takes an integer")
+            number = int(number)
+        changes[name] = number
+    algorithm.update(changes)
 
 
 def default_env_cfg(args: TrainArgs) -> EnvCfg:
@@ -289,6 +317,11 @@ class Trainer:
                 raise ValueError("--reward/--set cannot change a resumed run (its settings are in its config.json); "
                                  "use --init-from to start a new run from its checkpoint")
             apply_overrides(env_cfg, args.overrides)
+        if args.algo_overrides:
+            if args.resume:
+                raise ValueError("--algo cannot change a resumed run (its settings are in its config.json); "
+                                 "use --init-from to start a new run from its checkpoint")
+            apply_algo_overrides(train_cfg["algorithm"], args.algo_overrides)
         train_cfg["save_interval"] = args.save_every
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.env_cfg, self.train_cfg = env_cfg, train_cfg
