@@ -1,4 +1,4 @@
-"""``go2-workbench``: serve | train | distill | eval | rewards | bench {sim,train,serve,eval} | screenshot.
+"""``go2-workbench``: serve | train | distill | eval | rewards | bench {sim,train,serve,eval} | screenshot | record.
 
 Imports are deferred to each subcommand so that ``--help`` is instant and a missing optional piece
 (e.g. no OpenGL for ``screenshot``) only affects the command that needs it.
@@ -66,6 +66,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="override a reward weight of a new run (repeatable), e.g. --reward foot_lift=0.5")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override a numeric env setting of a new run (repeatable), e.g. --set command.heading_stiffness=1")
+    p.add_argument("--symmetry", action="store_true",
+                   help="left-right symmetry augmentation (mirrored mini-batches) for an MLP policy (teacher, baseline-a)")
     p.add_argument("--algo", action="append", default=[], metavar="NAME=VALUE",
                    help="override a numeric setting of the learning algorithm of a new run (repeatable), "
                         "e.g. --algo entropy_coef=0.005")
@@ -82,7 +84,7 @@ def _run_train(a: argparse.Namespace) -> int:
                      align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet,
                      init_blend=a.init_blend,
                      recipe=a.recipe, reward_table=a.reward_table, device=a.device, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set),
-                     algo_overrides=tuple(a.algo))
+                     algo_overrides=tuple(a.algo), symmetry=a.symmetry)
     path = train(args)
     print(f"checkpoint: {path}")
     return 0
@@ -151,6 +153,37 @@ def _run_screenshot(a: argparse.Namespace) -> int:
     return 0
 
 
+def _add_record(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("record", help="record one episode on one stair tile as an MP4 (OSMesa) and a replayable .npz")
+    p.add_argument("--checkpoint", default=None, help="policy (default: the shipped checkpoint)")
+    p.add_argument("--task", default="stair-ascend", choices=["stair-ascend", "stair-descend", "flat"])
+    p.add_argument("--step-height", type=float, default=0.08, help="m")
+    p.add_argument("--seconds", type=float, default=6.0, help="episode time to record (s)")
+    p.add_argument("--out", default="episode.mp4", help="the MP4 (the .npz goes beside it unless --npz)")
+    p.add_argument("--npz", default=None, help="where to write the recording's arrays")
+    p.add_argument("--mask-from-step", type=int, default=None,
+                   help="zero the point cloud from this control step on (with --ghost masked: the ghost's)")
+    p.add_argument("--ghost", default=None, metavar="CKPT2|masked",
+                   help="a second robot on the same tile and spawn: another checkpoint, or this one with the cloud "
+                        "masked")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fps", type=int, default=25, choices=[25, 50], help="video frames per second of episode time")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _run_record(a: argparse.Namespace) -> int:
+    from workbench.record import RecordSettings, record
+
+    s = RecordSettings(checkpoint=a.checkpoint, task=a.task, step_height_m=a.step_height, seconds=a.seconds,
+                       seed=a.seed, mask_from_step=a.mask_from_step, ghost=a.ghost, fps=a.fps)
+    res = record(s, a.out, a.npz, progress=not a.quiet)
+    rec = res.recording
+    outcomes = ", ".join(f"{r['label']}: {r['outcome']['label']}" for r in rec.meta["robots"])
+    print(f"wrote {res.mp4} ({res.frames} frames, {a.fps} fps, {rec.n_steps * rec.meta['dt_s']:.2f} s) and {res.npz}; "
+          f"{outcomes}")
+    return 0
+
+
 def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="speed benchmarks (not tests)")
     p.add_argument("what", choices=["sim", "train", "serve", "eval"])
@@ -212,11 +245,12 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = argparse.ArgumentParser(prog="go2-workbench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
-    for add in (_add_serve, _add_train, _add_distill, _add_eval, _add_rewards, _add_bench, _add_screenshot):
+    for add in (_add_serve, _add_train, _add_distill, _add_eval, _add_rewards, _add_bench, _add_screenshot,
+                _add_record):
         add(sub)
     a = parser.parse_args(argv)
     run = {"serve": _run_serve, "train": _run_train, "distill": _run_train, "eval": _run_eval, "rewards": _run_rewards, "bench": _run_bench,
-           "screenshot": _run_screenshot}[a.cmd]
+           "screenshot": _run_screenshot, "record": _run_record}[a.cmd]
     try:
         return int(run(a) or 0)
     except KeyboardInterrupt:

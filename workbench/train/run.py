@@ -39,7 +39,9 @@ from workbench.policy.configs import (  # noqa: E402
     TRAIN_CFGS,
     check_recipe,
     distill_train_cfg,
+    policy_model_key,
 )
+from workbench.mdp.symmetry import SYMMETRY_FUNC  # noqa: E402
 from workbench.sim.env import OBS_DIMS, Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 
@@ -99,6 +101,9 @@ class TrainArgs:
     overrides: tuple[str, ...] = ()
     """Env-config overrides ``"section.field=value"`` for numeric fields (``reward.foot_lift=0.25``,
     ``command.heading_stiffness=1``) of a new or ``--init-from`` run; a resumed run keeps its config.json."""
+    symmetry: bool = False
+    """Left-right symmetry augmentation (rsl-rl's ``symmetry_cfg``, mirrored copies of every mini-batch; see
+    ``workbench.mdp.symmetry``) for a new or ``--init-from`` run of an MLP policy (teacher, Baseline A)."""
     algo_overrides: tuple[str, ...] = ()
     """Learning-algorithm overrides ``"name=value"`` for numeric fields of the runner cfg's ``algorithm``
     (``entropy_coef=0.005``, ``learning_rate=5e-4``) of a new or ``--init-from`` run."""
@@ -159,6 +164,18 @@ def apply_algo_overrides(algorithm: dict, overrides: tuple[str, ...] | list[str]
             number = int(number)
         changes[name] = number
     algorithm.update(changes)
+
+
+def enable_symmetry(train_cfg: dict, resumed: bool = False) -> None:
+    """Turn on rsl-rl's symmetry augmentation (mirrored mini-batches) in a PPO runner cfg with an MLP actor."""
+    if resumed:
+        raise ValueError("--symmetry cannot change a resumed run; use --init-from to start a new run from its checkpoint")
+    model = train_cfg.get(policy_model_key(train_cfg), {})
+    if "student" in train_cfg or model.get("class_name") != "MLPModel":
+        raise ValueError("--symmetry needs a PPO run of an MLP policy (teacher, baseline-a): rsl-rl refuses it for "
+                         "recurrent models")
+    train_cfg["algorithm"]["symmetry_cfg"] = {"use_data_augmentation": True, "use_mirror_loss": False,
+                                              "mirror_loss_coeff": 0.0, "data_augmentation_func": SYMMETRY_FUNC}
 
 
 def default_env_cfg(args: TrainArgs) -> EnvCfg:
@@ -322,6 +339,8 @@ class Trainer:
                 raise ValueError("--algo cannot change a resumed run (its settings are in its config.json); "
                                  "use --init-from to start a new run from its checkpoint")
             apply_algo_overrides(train_cfg["algorithm"], args.algo_overrides)
+        if args.symmetry:
+            enable_symmetry(train_cfg, resumed=bool(args.resume))
         train_cfg["save_interval"] = args.save_every
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.env_cfg, self.train_cfg = env_cfg, train_cfg
