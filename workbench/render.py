@@ -17,6 +17,7 @@ import mujoco  # noqa: E402
 HIT_RGBA = np.array([0.1, 0.9, 0.3, 1.0], dtype=np.float32)
 MISS_RGBA = np.array([0.95, 0.2, 0.2, 1.0], dtype=np.float32)
 REF_RGBA = np.array([0.2, 0.5, 1.0, 0.9], dtype=np.float32)
+GHOST_RGBA = np.array([0.35, 0.6, 1.0, 0.4], dtype=np.float32)
 
 
 @dataclass
@@ -25,6 +26,8 @@ class CameraCfg:
     azimuth_deg: float = 60.0
     """Relative to the robot's heading: 90 deg = looking from its right side, +x of the robot to the right."""
     elevation_deg: float = -22.0
+    lookahead_m: float = 0.8
+    """The camera looks at this point ahead of the base (along its heading)."""
     width: int = 960
     height: int = 720
 
@@ -47,6 +50,14 @@ def _add_segment(scene: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, width: fl
     scene.ngeom += 1
 
 
+def _add_ghost(scene: mujoco.MjvScene, model: mujoco.MjModel, data: mujoco.MjData, rgba: np.ndarray) -> None:
+    """Append the moving geoms (the robot, not the static terrain) of ``data`` to ``scene``, recoloured ``rgba``."""
+    first = scene.ngeom
+    mujoco.mjv_addGeoms(model, data, mujoco.MjvOption(), mujoco.MjvPerturb(), mujoco.mjtCatBit.mjCAT_DYNAMIC, scene)
+    for k in range(first, scene.ngeom):
+        scene.geoms[k].rgba[:] = rgba
+
+
 class FrameRenderer:
     """Renders one env's model/data with optional LiDAR hits, rays and the reference cloud."""
 
@@ -63,12 +74,12 @@ class FrameRenderer:
 
     def render(self, model: mujoco.MjModel, data: mujoco.MjData, hits_world: np.ndarray | None = None,
                hit_mask: np.ndarray | None = None, origin: np.ndarray | None = None, show_rays: bool = False,
-               reference_world: np.ndarray | None = None) -> np.ndarray:
-        """RGB image (H, W, 3) uint8 looking at the robot's base."""
+               reference_world: np.ndarray | None = None, ghost: mujoco.MjData | None = None) -> np.ndarray:
+        """RGB image (H, W, 3) uint8 looking at the robot's base; ``ghost``: a second robot state, drawn translucent."""
         q = data.qpos[3:7]
         yaw = np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
         ahead = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        self.cam.lookat[:] = data.qpos[0:3] + 0.8 * ahead + np.array([0.0, 0.0, -0.05])
+        self.cam.lookat[:] = data.qpos[0:3] + self.camera_cfg.lookahead_m * ahead + np.array([0.0, 0.0, -0.05])
         self.cam.azimuth = np.rad2deg(yaw) + self.camera_cfg.azimuth_deg
         self.renderer.update_scene(data, self.cam)
         scene = self.renderer.scene
@@ -81,6 +92,8 @@ class FrameRenderer:
         if reference_world is not None:
             for p in reference_world:
                 _add_sphere(scene, p, 0.012, REF_RGBA)
+        if ghost is not None:
+            _add_ghost(scene, model, ghost, GHOST_RGBA)
         return self.renderer.render()
 
     def close(self) -> None:
