@@ -430,6 +430,27 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
     assert "--checkpoint" in capsys.readouterr().err
 
 
+def test_cli_never_writes_into_the_shipped_folder_unasked(tmp_path, monkeypatch, capsys):
+    from workbench import paths
+    from workbench.eval import cli as eval_cli
+
+    monkeypatch.setattr(paths, "SHIPPED_DIR", tmp_path / "checkpoints")
+    ck = make_checkpoint(tmp_path / "checkpoints" / "shipped-policy")
+    shipped_files = sorted(ck.parent.rglob("*"))
+    monkeypatch.chdir(tmp_path)
+    assert eval_cli.run(_args(checkpoint=str(ck))) == 0
+    assert sorted(ck.parent.rglob("*")) == shipped_files  # the shipped folder is untouched
+    assert any((tmp_path / "runs" / "eval" / "shipped-policy").glob("*.md"))
+    capsys.readouterr()
+    from workbench.cli import main
+
+    assert main(["eval", "--checkpoint", str(ck), "--episodes", "4", "--envs", "2", "--quiet",
+                 "--out", str(ck.parent / "eval")]) == 2
+    assert "--overwrite" in capsys.readouterr().err and sorted(ck.parent.rglob("*")) == shipped_files
+    assert eval_cli.run(_args(checkpoint=str(ck), out=str(ck.parent / "eval"), overwrite=True)) == 0
+    assert any((ck.parent / "eval").glob("*.md"))
+
+
 def test_cli_single_and_table(tmp_path, capsys):
     from workbench.eval import cli as eval_cli
 

@@ -468,13 +468,32 @@ def test_load_policy_without_config_json(tmp_path):
     assert str(ckpt) in str(err.value)
 
 
-def test_load_policy_corrupt_file(tmp_path):
+class _NotATensor:
+    pass
+
+
+@pytest.mark.parametrize("content, reason", [
+    ("random", "not a torch checkpoint"), ("empty", "empty"), ("truncated", "truncated"),
+    ("object", "Python objects"), ("text", "not a torch checkpoint")])
+def test_load_policy_corrupt_file_says_in_one_line_what_is_wrong(tmp_path, content, reason):
     ckpt = tmp_path / "model_0.pt"
-    ckpt.write_bytes(os.urandom(4096))
+    if content == "random":
+        ckpt.write_bytes(os.urandom(4096))
+    elif content == "empty":
+        ckpt.write_bytes(b"")
+    elif content == "text":
+        ckpt.write_text("not a checkpoint")
+    else:
+        torch.save({"actor_state_dict": {"w": torch.zeros(64)}, "x": _NotATensor()}, ckpt)
+        if content == "truncated":
+            torch.save({"actor_state_dict": {"w": torch.zeros(4096)}}, ckpt)
+            ckpt.write_bytes(ckpt.read_bytes()[:8000])
     write_config(tmp_path, baseline_e_train_cfg(), OBS_DIMS)
     with pytest.raises(CheckpointError, match="not a readable torch checkpoint") as err:
         load_policy(ckpt)
-    assert str(ckpt) in str(err.value)
+    message = str(err.value)
+    assert str(ckpt) in message and reason in message
+    assert "\n" not in message and "weights_only" not in message and len(message) < 200 + len(str(ckpt))
 
 
 def test_load_policy_shape_mismatch_names_key_and_shapes(tmp_path):

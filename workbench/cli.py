@@ -212,7 +212,10 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline-a", default=None, help="Baseline A checkpoint for --table")
     p.add_argument("--sweep", action="store_true", help="step-height sweep (0.02..0.25 m) instead of the groups")
     p.add_argument("--probes", action="store_true", help="fit hidden-state probes and save them beside the checkpoint")
-    p.add_argument("--out", default=None, help="output folder (default: eval/ beside the checkpoint)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default: eval/ beside a run's checkpoint, runs/eval/<name>/ for a shipped one)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="allow writing into the shipped checkpoints/ folder (its tables, probes and PCA)")
     p.add_argument("--probe-episodes", type=int, default=96, help="episodes per probe rollout (visible, masked)")
     p.add_argument("--sim-threads", type=int, default=1, help="MuJoCo batch threads")
     p.add_argument("--device", default="cpu", help="torch device of the policy: cpu or cuda")

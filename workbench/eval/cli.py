@@ -1,7 +1,8 @@
 """``go2-workbench eval``: the protocol for one setting, ``--table`` (the paper's three settings on both tasks),
 ``--sweep`` (step-height sweep) and ``--probes`` (hidden-state probes). Files go to ``--out`` (default: ``eval/``
-beside the checkpoint); probe weights and the PCA basis go beside the checkpoint (``probes.npz``,
-``hidden_pca.npz``) for the UI. Errors in the input (missing/corrupt checkpoint, bad numbers) are reported in one
+beside a run's checkpoint, ``runs/eval/<name>/`` for a shipped one); probe weights and the PCA basis go beside a run's
+checkpoint (``probes.npz``, ``hidden_pca.npz``) for the UI. Nothing is written into the shipped ``checkpoints/``
+folder unless ``--overwrite`` asks for it. Errors in the input (missing/corrupt checkpoint, bad numbers) are reported in one
 line and exit with status 2.
 """
 
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from workbench.eval import tables
+from workbench.paths import default_eval_dir, is_shipped
 
 DEFAULT_PROBE_EPISODES = 96
 DEFAULT_PROBE_MASK_STEP = 100
@@ -103,7 +105,10 @@ def _run(a: argparse.Namespace) -> int:
     ckpt, policy = _load(a.checkpoint, device)
     sim_threads = int(_opt(a, "sim_threads", 1))
     progress = not bool(getattr(a, "quiet", False))
-    out = Path(a.out) if a.out else ckpt.parent / "eval"
+    out = Path(a.out) if a.out else default_eval_dir(ckpt)
+    overwrite = bool(getattr(a, "overwrite", False))
+    if is_shipped(out) and not overwrite:
+        raise ValueError(f"--out {out} is in the shipped checkpoints folder: pass --overwrite to replace its results")
     tasks = ("stair-ascend", "stair-descend") if a.table else (a.task,)
     quota, note = split_quota(a.episodes, len(tables.GROUPS))
     episodes = quota * len(tables.GROUPS)
@@ -208,7 +213,8 @@ def _run(a: argparse.Namespace) -> int:
         n_ep = int(_opt(a, "probe_episodes", DEFAULT_PROBE_EPISODES))
         rep = run_probes(policy, a.task, episodes=n_ep, envs=a.envs, seed=a.seed, mask_from_step=t_mask,
                          sim_threads=sim_threads, progress=progress)
-        saved = save_probe_files(rep, ckpt.parent, ckpt)
+        # The UI reads probes.npz / hidden_pca.npz beside the checkpoint; a shipped one keeps its own unless asked.
+        saved = save_probe_files(rep, ckpt.parent if overwrite or not is_shipped(ckpt) else out, ckpt)
         paths = write_probe_report(rep, out, f"probes_{ckpt.stem}_{a.task}_seed{a.seed}")
         print(rep.to_markdown())
         _say(f"wrote {saved['probes']}, {saved['pca']}, {paths['md']}, {paths['png']}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import json
+import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -158,6 +159,21 @@ def _check_state_dict(actor: nn.Module, state: dict, checkpoint: Path) -> None:
         )
 
 
+def unreadable_reason(exc: BaseException, size_bytes: int) -> str:
+    """One line on why ``torch.load(..., weights_only=True)`` refused a file (never PyTorch's own advice, which
+    suggests loading untrusted files unsafely)."""
+    text = str(exc)
+    if size_bytes == 0:
+        return "the file is empty"
+    if "zip archive" in text or "central directory" in text or isinstance(exc, OSError):
+        return "it is truncated or damaged (not a complete torch zip archive)"
+    if isinstance(exc, pickle.UnpicklingError) and "Unsupported global" in text:
+        return "it holds Python objects other than tensors and plain containers, which are never loaded"
+    if isinstance(exc, (pickle.UnpicklingError, EOFError, KeyError, ValueError)):
+        return "its contents are not a torch checkpoint"
+    return f"torch could not read it ({type(exc).__name__})"
+
+
 def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> LoadedPolicy:
     """Rebuild the actor from ``config.json`` and load ``actor_state_dict`` from an rsl-rl checkpoint."""
     checkpoint = Path(checkpoint_path)
@@ -176,7 +192,8 @@ def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> LoadedPolic
     try:
         saved = torch.load(checkpoint, map_location=device, weights_only=True)
     except Exception as exc:  # UnpicklingError, BadZipFile, EOFError, RuntimeError ... all mean 'unreadable'
-        raise CheckpointError(f"'{checkpoint}' is not a readable torch checkpoint: {exc}") from exc
+        reason = unreadable_reason(exc, checkpoint.stat().st_size)
+        raise CheckpointError(f"'{checkpoint}' is not a readable torch checkpoint: {reason}.") from None
     # A PPO checkpoint keeps the policy as 'actor_state_dict', a distillation checkpoint as 'student_state_dict'.
     state_key = next((k for k in ("actor_state_dict", "student_state_dict") if isinstance(saved, dict) and k in saved),
                      None)

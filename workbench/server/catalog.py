@@ -6,10 +6,8 @@ import json
 import os
 from pathlib import Path
 
+from workbench.paths import PROJECT_ROOT, SHIPPED_DIR
 from workbench.train.process import find_checkpoints
-
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
-SHIPPED_DIR = PROJECT_ROOT / "checkpoints"
 
 
 def default_roots() -> tuple[Path, ...]:

@@ -1,0 +1,24 @@
+"""Where the project keeps things: the shipped checkpoints (read-only results) and the working runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+SHIPPED_DIR = PROJECT_ROOT / "checkpoints"
+"""Shipped policies with their tables, probes and PCA; a command writes here only when asked (``--overwrite``)."""
+RUNS_DIR = Path("runs")
+"""Training runs and new evaluation results (relative to the working directory, as ``train``'s run folders)."""
+
+
+def is_shipped(path: str | Path) -> bool:
+    """Whether ``path`` lies in the shipped ``checkpoints/`` folder."""
+    p = Path(path).resolve()
+    return p == SHIPPED_DIR.resolve() or SHIPPED_DIR.resolve() in p.parents
+
+
+def default_eval_dir(checkpoint: str | Path) -> Path:
+    """Where ``eval`` writes without ``--out``: ``eval/`` beside a run's checkpoint, ``runs/eval/<name>/`` for a
+    shipped one (so a quick run never replaces the shipped 500-episode tables)."""
+    ckpt = Path(checkpoint)
+    return RUNS_DIR / "eval" / ckpt.parent.name if is_shipped(ckpt) else ckpt.parent / "eval"
