@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -9,6 +10,16 @@ SHIPPED_DIR = PROJECT_ROOT / "checkpoints"
 """Shipped policies with their tables, probes and PCA; a command writes here only when asked (``--overwrite``)."""
 RUNS_DIR = Path("runs")
 """Training runs and new evaluation results (relative to the working directory, as ``train``'s run folders)."""
+
+
+CHECKPOINT_NAME = re.compile(r"model_(\d+)\.pt")
+"""rsl-rl's checkpoint file name, ``model_<iteration>.pt``."""
+
+
+def list_checkpoints(run_dir: str | Path) -> list[Path]:
+    """Checkpoints of a run folder, oldest first (by iteration)."""
+    items = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := CHECKPOINT_NAME.fullmatch(p.name))]
+    return [p for _, p in sorted(items)]
 
 
 def is_shipped(path: str | Path) -> bool:

@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")
-
-# torch (through tensordict -> torch._dynamo) loads triton's native library, which segfaults if it is
-# loaded after OSMesa's LLVM-based llvmpipe. Load it first.
-import tensordict  # noqa: E402,F401
+# MUJOCO_GL (OSMesa by default) and the tensordict-before-OSMesa import order are set by ``workbench/__init__.py``,
+# which runs before this module.
 import mujoco  # noqa: E402
 
 HIT_RGBA = np.array([0.1, 0.9, 0.3, 1.0], dtype=np.float32)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -39,6 +38,7 @@ import torch
 
 from workbench.config import DIFFICULTY_GROUPS, EnvCfg, StairsCfg, env_cfg_from_dict
 from workbench.eval import tables
+from workbench.paths import list_checkpoints
 from workbench.terrain.stairs import StairGeometry, make_stairs
 
 PAPER_COMMAND_VX_MPS = 0.5
@@ -350,10 +350,10 @@ def resolve_checkpoint(path: str | Path) -> Path:
     """A checkpoint file, or a run folder (-> its ``model_<it>.pt`` with the highest iteration)."""
     p = Path(path)
     if p.is_dir():
-        found = [(int(m.group(1)), f) for f in p.glob("model_*.pt") if (m := re.fullmatch(r"model_(\d+)\.pt", f.name))]
+        found = list_checkpoints(p)
         if not found:
             raise ValueError(f"run folder '{p}' holds no model_<iteration>.pt checkpoint")
-        return max(found)[1]
+        return found[-1]
     return p
 
 

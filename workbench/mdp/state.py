@@ -33,5 +33,5 @@ class MdpState:
     calf_contact: np.ndarray        # (N, 4) bool
     fall_contact: np.ndarray        # (N,) bool: trunk/head/thigh touches terrain
     base_height_m: np.ndarray       # (N,) base z above the terrain under it
-    stumble: np.ndarray             # (N,) bool: any foot stumbles (see outcomes.stumbles)
+    stumble: np.ndarray             # (N,) bool: any foot stumbles (see terminations.stumbles)
     dt_s: float                     # policy step

@@ -53,16 +53,16 @@ def _ppo(num_learning_epochs: int, num_mini_batches: int) -> dict:
     }
 
 
-def baseline_e_train_cfg(fast: bool = True) -> dict:
+def baseline_e_train_cfg(cpu_tuned: bool = True) -> dict:
     """Runner cfg for Baseline E: PointNet(policy_pc) + GRU(256) actor, aux velocity loss, MLP critic.
 
     Args:
-        fast: ``True`` (default) gives the settings tuned for a 2-core CPU, where the PPO update of the recurrent
-            actor dominates the iteration time (see ``training-budget.md``); ``False`` gives rsl-rl's stock update
+        cpu_tuned: ``True`` (default) gives the settings tuned for a 2-core CPU, where the PPO update of the
+            recurrent actor dominates the iteration time (README, "Speed"); ``False`` gives rsl-rl's stock update
             (5 epochs x 4 mini-batches) and a 64-wide per-point MLP, for a GPU machine. The network shape the paper
             fixes (64-d z_pc, 256-d GRU, 12 actions) is the same in both.
     """
-    algorithm = _ppo(num_learning_epochs=2, num_mini_batches=2) if fast else _ppo(5, 4)
+    algorithm = _ppo(num_learning_epochs=2, num_mini_batches=2) if cpu_tuned else _ppo(5, 4)
     # 2 epochs x 2 mini-batches: ~5x fewer gradient passes than 5 x 4, the largest lever on 2 cores. Recurrent
     # mini-batches split the *envs* (num_envs // num_mini_batches each), so num_envs must be >= 2 and ideally even.
     algorithm.update(
@@ -93,8 +93,8 @@ def baseline_e_train_cfg(fast: bool = True) -> dict:
             "cloud_group": "policy_pc",
             "num_points": 96,
             # Per-point MLP 3 -> 32 -> 64: the paper fixes only the 64-d output; width 32 gave ~1.5x the update
-            # throughput of 64 on 1 thread (training-budget.md). 64 on a GPU machine.
-            "pointnet_hidden_dim": 32 if fast else 64,
+            # throughput of 64 on 1 thread (README, "Speed"). 64 on a GPU machine.
+            "pointnet_hidden_dim": 32 if cpu_tuned else 64,
             "point_feature_dim": 64,
             "rnn_type": "gru",
             "rnn_hidden_dim": 256,

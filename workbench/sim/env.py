@@ -23,7 +23,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from workbench.config import DEFAULT_JOINT_POS, DIFFICULTY_GROUPS, OBS_DIMS, EnvCfg  # noqa: F401 (OBS_DIMS re-exported)
+from workbench.config import DEFAULT_JOINT_POS, OBS_DIMS, EnvCfg  # noqa: F401 (OBS_DIMS re-exported)
 from workbench.mdp import rewards as rew
 from workbench.mdp import terminations as term
 from workbench.mdp.state import MdpState
@@ -458,7 +458,3 @@ class Go2StairsEnv(VecEnv):
     def close(self) -> None:
         self.batch = None  # frees the thread pool and data
 
-
-def group_step_range(group: str) -> tuple[float, float]:
-    """Step-height range (m) of a difficulty group."""
-    return DIFFICULTY_GROUPS[group]

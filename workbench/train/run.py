@@ -20,14 +20,11 @@ import dataclasses
 import io
 import json
 import os
-import re
 import signal
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-
-os.environ.setdefault("GIT_PYTHON_REFRESH", "quiet")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -42,6 +39,7 @@ from workbench.policy.configs import (  # noqa: E402
     policy_model_key,
 )
 from workbench.mdp.symmetry import SYMMETRY_FUNC  # noqa: E402
+from workbench.paths import list_checkpoints  # noqa: E402,F401 (re-exported for the trainer's callers)
 from workbench.sim.env import OBS_DIMS, Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 
@@ -207,16 +205,6 @@ def atomic_write_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
-
-
-def list_checkpoints(run_dir: str | Path) -> list[Path]:
-    """Checkpoints of a run, oldest first (by iteration)."""
-    items = []
-    for p in Path(run_dir).glob("model_*.pt"):
-        m = re.fullmatch(r"model_(\d+)\.pt", p.name)
-        if m:
-            items.append((int(m.group(1)), p))
-    return [p for _, p in sorted(items)]
 
 
 def with_torch_threads(fn, threads: int):
