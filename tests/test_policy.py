@@ -36,7 +36,7 @@ from workbench.policy.ppo_aux import attach_loss
 
 torch.set_num_threads(1)
 
-from workbench.config import OBS_DIMS  # noqa: E402
+from workbench.mdp.observations import DEFAULT_OBS_DIMS as OBS_DIMS  # noqa: E402
 NUM_POINTS = 96
 
 

@@ -10,7 +10,8 @@ import torch
 
 from workbench.config import DIFFICULTY_GROUPS, EnvCfg, LidarCfg, StairsCfg
 from workbench.sensors import lidar
-from workbench.sim.env import OBS_DIMS, Go2StairsEnv
+from workbench.mdp.observations import DEFAULT_OBS_DIMS as OBS_DIMS
+from workbench.sim.env import Go2StairsEnv
 from workbench.sim.model import AssetError, compile_model
 from workbench.terrain.stairs import TerrainError, height_at, make_stairs, next_step_features
 from workbench.utils.rotations import quat_to_mat, rot_y
@@ -368,3 +369,22 @@ def test_screenshot_shows_robot_steps_and_lidar_markers(tmp_path):
     assert stairs.mean() > 0.05, stairs.mean()
     assert shell.sum() > 500, shell.sum()
     assert markers.sum() > 300, markers.sum()
+
+
+def test_observation_widths_follow_the_config_and_the_run_records_them():
+    from workbench.mdp.observations import layout_for
+
+    cfg = EnvCfg(num_envs=2)
+    cfg.sim.num_threads = 1
+    cfg.lidar.num_azimuth, cfg.reference.num_x = 10, 10  # 80 rays, 80 reference points
+    env = Go2StairsEnv(cfg)
+    obs = env.get_observations()
+    assert env.obs_dims == layout_for(cfg).dims
+    assert {k: obs[k].shape[1] for k in obs.keys()} == env.obs_dims
+    assert env.obs_dims["pointcloud"] == env.obs_dims["reference"] == 240 and env.obs_dims["critic"] == 45 + 3 + 240 + 4
+    crit = env.obs_layout.critic
+    np.testing.assert_array_equal(obs["critic"][:, crit["proprio"]], obs["proprio"])
+    np.testing.assert_array_equal(obs["critic"][:, crit["reference"]], obs["reference"])
+    cfg.reference.num_y = 9
+    with pytest.raises(ValueError, match="same size"):
+        layout_for(cfg)

@@ -5,7 +5,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from workbench.config import OBS_DIMS, EnvCfg
+from workbench.config import EnvCfg
+from workbench.mdp.observations import DEFAULT_OBS_DIMS as OBS_DIMS
 from workbench.mdp import symmetry as sym
 from workbench.sim.env import Go2StairsEnv
 from workbench.terrain.stairs import make_stairs
@@ -19,7 +20,7 @@ def _random_obs(n: int) -> TensorDict:
 def test_mirroring_twice_is_the_identity_and_rsl_rl_gets_both_copies():
     cfg = EnvCfg()
     obs, actions = _random_obs(5), torch.randn(5, 12)
-    back = sym.mirror_observations(sym.mirror_observations(obs, cfg.lidar, cfg.reference), cfg.lidar, cfg.reference)
+    back = sym.mirror_observations(sym.mirror_observations(obs, cfg), cfg)
     for key in obs.keys():
         torch.testing.assert_close(back[key], obs[key])
     torch.testing.assert_close(sym.mirror_actions(sym.mirror_actions(actions)), actions)
@@ -41,7 +42,7 @@ def test_a_wrong_group_width_is_reported():
     cfg = EnvCfg()
     obs = TensorDict({"proprio": torch.zeros(2, 44)}, batch_size=[2])
     with pytest.raises(ValueError, match="layout"):
-        sym.mirror_observations(obs, cfg.lidar, cfg.reference)
+        sym.mirror_observations(obs, cfg)
 
 
 def _mirror_state(env: Go2StairsEnv, src: int, dst: int) -> None:
@@ -71,7 +72,7 @@ def test_the_mirror_of_a_state_observes_and_moves_as_the_mirrored_observation_pr
     rng = np.random.default_rng(1)
     for step in range(12):
         obs = env.get_observations()
-        mirrored = sym.mirror_observations(obs[0:1], cfg.lidar, cfg.reference)
+        mirrored = sym.mirror_observations(obs[0:1], cfg)
         for key in ("proprio", "pointcloud", "reference", "critic", "vel_target"):
             tol = 1e-4 if step == 0 else 2e-2  # solver round-off grows slowly over the steps
             torch.testing.assert_close(obs[1:2][key], mirrored[key], atol=tol, rtol=0, msg=f"{key}, step {step}")

@@ -34,11 +34,6 @@ DEFAULT_JOINT_POS: tuple[float, ...] = (
 
 TASKS: tuple[str, ...] = ("stair-ascend", "stair-descend", "flat")
 
-OBS_DIMS: dict[str, int] = {
-    "proprio": 45, "pointcloud": 288, "reference": 288, "policy_pc": 288, "critic": 340, "vel_target": 3,
-}
-"""Widths of the env's observation groups (see ``workbench.sim.env``); the policy loader sizes actors from it."""
-
 # The paper's difficulty groups: step-height ranges in metres (§III-A).
 DIFFICULTY_GROUPS: dict[str, tuple[float, float]] = {
     "flat": (0.0, 0.0),

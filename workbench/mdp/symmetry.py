@@ -14,9 +14,8 @@ Mirroring (y -> -y in the base frame):
 - clouds: the LiDAR pattern's azimuths and the reference grid's y columns are symmetric, so each point maps to the
   point of the mirrored ray / grid cell.
 
-:func:`mirror_obs_actions` is the ``data_augmentation_func`` rsl-rl calls; the group layouts it relies on are those
-``workbench.sim.env.Go2StairsEnv._observe`` writes (``critic`` = proprio, base linear velocity, reference cloud, foot
-contacts), checked against the group widths on every call.
+:func:`mirror_obs_actions` is the ``data_augmentation_func`` rsl-rl calls; each group's mirror is composed term by
+term from the layout in ``workbench.mdp.observations``, so it follows the env's columns by construction.
 """
 
 from __future__ import annotations
@@ -25,7 +24,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from workbench.config import LidarCfg, ReferenceCfg
+from workbench.config import EnvCfg, LidarCfg, ReferenceCfg
+from workbench.mdp.observations import ObsLayout, layout_for
 
 SYMMETRY_FUNC = "workbench.mdp.symmetry:mirror_obs_actions"
 """What a runner cfg's ``algorithm.symmetry_cfg.data_augmentation_func`` names."""
@@ -37,14 +37,12 @@ JOINT_SWAP = (3 * LEG_SWAP[:, None] + np.arange(3)).ravel()
 JOINT_SIGN = np.tile([-1.0, 1.0, 1.0], 4)
 """(12,) sign of each mirrored joint value: hip abduction flips, thigh and calf keep theirs."""
 
-PROPRIO_SIGN = np.concatenate([[-1.0, 1.0, -1.0],    # base angular velocity (axial vector)
-                               [1.0, -1.0, 1.0],     # projected gravity
-                               [1.0, -1.0, -1.0],    # command vx, vy, yaw rate
-                               JOINT_SIGN, JOINT_SIGN, JOINT_SIGN])  # joint offsets, velocities, last action
-PROPRIO_SWAP = np.concatenate([np.arange(9), 9 + JOINT_SWAP, 21 + JOINT_SWAP, 33 + JOINT_SWAP])
-PROPRIO_DIM = len(PROPRIO_SWAP)
 VECTOR_SIGN = np.array([1.0, -1.0, 1.0])
 """Sign of a mirrored polar vector (x, y, z)."""
+AXIAL_SIGN = np.array([-1.0, 1.0, -1.0])
+"""Sign of a mirrored axial vector (angular velocity)."""
+COMMAND_SIGN = np.array([1.0, -1.0, -1.0])
+"""Sign of the mirrored command (vx, vy, yaw rate)."""
 
 
 def lidar_point_swap(cfg: LidarCfg) -> np.ndarray:
@@ -71,31 +69,60 @@ def cloud_swap_sign(point_swap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return swap, np.tile(VECTOR_SIGN, len(point_swap))
 
 
-def group_mirrors(lidar: LidarCfg, reference: ReferenceCfg) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """(column swap, sign) of the observation groups the env writes, for its LiDAR and reference configs
-    (``policy_pc`` shows either cloud per env: see :func:`mirror_observations`)."""
-    lidar_swap, lidar_sign = cloud_swap_sign(lidar_point_swap(lidar))
-    ref_swap, ref_sign = cloud_swap_sign(reference_point_swap(reference))
-    n_ref = len(ref_swap)
-    critic_swap = np.concatenate([PROPRIO_SWAP, PROPRIO_DIM + np.arange(3), PROPRIO_DIM + 3 + ref_swap,
-                                  PROPRIO_DIM + 3 + n_ref + LEG_SWAP])
-    critic_sign = np.concatenate([PROPRIO_SIGN, VECTOR_SIGN, ref_sign, np.ones(4)])
+def term_mirror(name: str, lidar: LidarCfg, reference: ReferenceCfg) -> tuple[np.ndarray, np.ndarray]:
+    """(column swap, sign) of one observation term (``workbench.mdp.observations`` names), in its own columns."""
+    if name in ("base_ang_vel",):
+        return np.arange(3), AXIAL_SIGN
+    if name in ("projected_gravity", "base_lin_vel"):
+        return np.arange(3), VECTOR_SIGN
+    if name == "command":
+        return np.arange(3), COMMAND_SIGN
+    if name in ("joint_pos", "joint_vel", "last_action"):
+        return JOINT_SWAP, JOINT_SIGN
+    if name == "foot_contact":
+        return LEG_SWAP, np.ones(len(LEG_SWAP))
+    if name == "reference":
+        return cloud_swap_sign(reference_point_swap(reference))
+    if name == "pointcloud":
+        return cloud_swap_sign(lidar_point_swap(lidar))
+    raise KeyError(f"no mirror for observation term {name!r}")
+
+
+def _compose(terms: dict[str, slice], mirror_of) -> tuple[np.ndarray, np.ndarray]:
+    """(swap, sign) of a group made of ``terms`` (name -> its columns in the group)."""
+    width = max(cols.stop for cols in terms.values())
+    swap, sign = np.arange(width), np.ones(width)
+    for name, cols in terms.items():
+        s, g = mirror_of(name)
+        if len(s) != cols.stop - cols.start:
+            raise ValueError(f"term {name!r} has {cols.stop - cols.start} columns, its mirror {len(s)}")
+        swap[cols], sign[cols] = cols.start + s, g
+    return swap, sign
+
+
+def group_mirrors(layout: ObsLayout, lidar: LidarCfg, reference: ReferenceCfg) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """(column swap, sign) of the observation groups of ``layout``, built from its terms (``policy_pc`` shows either
+    cloud per env: see :func:`mirror_observations`)."""
+    def term(name: str) -> tuple[np.ndarray, np.ndarray]:
+        return term_mirror(name, lidar, reference)
+
+    proprio = _compose(layout.proprio, term)
     return {
-        "proprio": (PROPRIO_SWAP, PROPRIO_SIGN),
-        "pointcloud": (lidar_swap, lidar_sign),
-        "reference": (ref_swap, ref_sign),
-        "critic": (critic_swap, critic_sign),
-        "vel_target": (np.arange(3), VECTOR_SIGN),
+        "proprio": proprio,
+        "pointcloud": term("pointcloud"),
+        "reference": term("reference"),
+        "critic": _compose(layout.critic, lambda name: proprio if name == "proprio" else term(name)),
+        "vel_target": term("base_lin_vel"),
     }
 
 
-def mirror_observations(obs: TensorDict, lidar: LidarCfg, reference: ReferenceCfg) -> TensorDict:
+def mirror_observations(obs: TensorDict, cfg: EnvCfg) -> TensorDict:
     """The mirror image of a batch of observation groups (same keys and shapes).
 
     ``policy_pc`` (the PC-blended cloud) cannot be mirrored without knowing which source each row shows; it is
     mirrored as the LiDAR cloud where it equals ``pointcloud`` and as the reference cloud elsewhere.
     """
-    mirrors = group_mirrors(lidar, reference)
+    mirrors = group_mirrors(layout_for(cfg), cfg.lidar, cfg.reference)
     out = {}
     for key, value in obs.items():
         if key == "policy_pc":
@@ -105,7 +132,7 @@ def mirror_observations(obs: TensorDict, lidar: LidarCfg, reference: ReferenceCf
         swap, sign = mirrors[key]
         if value.shape[-1] != len(swap):
             raise ValueError(f"observation group {key!r} has {value.shape[-1]} columns, the mirror expects "
-                             f"{len(swap)}: the layout in workbench.sim.env changed")
+                             f"{len(swap)}: the observations do not follow the layout of this config")
         out[key] = _mirror_columns(value, swap, sign)
     if "policy_pc" in obs.keys():
         pc = obs["policy_pc"]
@@ -123,7 +150,6 @@ def mirror_actions(actions: torch.Tensor) -> torch.Tensor:
 
 def mirror_obs_actions(env, obs: TensorDict | None = None, actions: torch.Tensor | None = None):
     """rsl-rl ``data_augmentation_func``: each input stacked with its mirror image along the batch (None stays None)."""
-    lidar, reference = env.cfg.lidar, env.cfg.reference
-    obs_aug = None if obs is None else torch.cat([obs, mirror_observations(obs, lidar, reference)], dim=0)
+    obs_aug = None if obs is None else torch.cat([obs, mirror_observations(obs, env.cfg)], dim=0)
     act_aug = None if actions is None else torch.cat([actions, mirror_actions(actions)], dim=0)
     return obs_aug, act_aug

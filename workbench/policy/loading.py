@@ -19,13 +19,11 @@ from tensordict import TensorDict
 
 from rsl_rl.utils import resolve_class
 
-from workbench.config import OBS_DIMS
+from workbench.mdp.observations import DEFAULT_OBS_DIMS
 from workbench.policy.configs import policy_model_cfg, policy_model_key
 
 CONFIG_NAME = "config.json"
 NUM_ACTIONS = 12
-#: Observation widths of the env contract (used when a caller gives none).
-DEFAULT_OBS_DIMS = OBS_DIMS
 
 
 class CheckpointError(RuntimeError):

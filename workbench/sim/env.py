@@ -23,7 +23,8 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from workbench.config import DEFAULT_JOINT_POS, OBS_DIMS, EnvCfg  # noqa: F401 (OBS_DIMS re-exported)
+from workbench.config import DEFAULT_JOINT_POS, EnvCfg
+from workbench.mdp import observations
 from workbench.mdp import rewards as rew
 from workbench.mdp import terminations as term
 from workbench.mdp.state import MdpState
@@ -67,7 +68,8 @@ class EpisodeBuffers:
 
 
 class Go2StairsEnv(VecEnv):
-    """Vectorised Go2 stair env. Observation groups and sizes: ``OBS_DIMS``; 12 actions in Unitree order."""
+    """Vectorised Go2 stair env. Observation groups: ``obs_layout`` / ``obs_dims`` (``workbench.mdp.observations``);
+    12 actions in Unitree order."""
 
     def __init__(self, cfg: EnvCfg | None = None, device: str = "cpu", tile_sampler: TileSampler | None = None):
         self.cfg = cfg = dataclasses.replace(cfg) if cfg is not None else EnvCfg()
@@ -106,15 +108,10 @@ class Go2StairsEnv(VecEnv):
         self._foot_vel_cols = cols(self.idx.foot_vel_adr, 2)  # horizontal velocity only
         self._lidar_mount = lidar_mod.mount_in_base(self.lidar_pattern, self._lidar_pos_local, self._lidar_rot_local)
         self.reference_grid = lidar_mod.reference_grid(cfg.reference)
-        # Column layout of the one float32 observation buffer (groups in OBS_DIMS order; widths follow the cfg).
-        # critic = [proprio (45), base lin vel (3), reference cloud, foot contacts (4)].
-        n_ref = 3 * len(self.reference_grid)
-        widths = {"proprio": 45, "pointcloud": 3 * cfg.lidar.num_rays, "reference": n_ref,
-                  "policy_pc": 3 * cfg.lidar.num_rays, "critic": 45 + 3 + n_ref + 4, "vel_target": 3}
-        assert list(widths) == list(OBS_DIMS)
-        offsets = np.cumsum([0] + list(widths.values()))
-        self._obs_slices = {k: slice(int(a), int(b)) for k, a, b in zip(widths, offsets[:-1], offsets[1:])}
-        self._obs_width = int(offsets[-1])
+        self.obs_layout = observations.layout_for(cfg)
+        """Columns of the one float32 observation buffer (``workbench.mdp.observations``)."""
+        self.obs_dims = self.obs_layout.dims
+        """Width of each observation group, from this env's config."""
         self.default_joint_pos = np.array(DEFAULT_JOINT_POS)
         self.home_key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "home")
 
@@ -384,8 +381,9 @@ class Go2StairsEnv(VecEnv):
         else:
             base_pos, rot, lin_vel, yaw, command = pose
         # One float32 buffer for all groups (fresh per step: returned observations are never overwritten later).
-        buf = np.empty((self.num_envs, self._obs_width), dtype=np.float32)
-        g = {k: buf[:, sl] for k, sl in self._obs_slices.items()}
+        layout = self.obs_layout
+        buf = np.empty((self.num_envs, layout.width), dtype=np.float32)
+        g = {k: buf[:, sl] for k, sl in layout.groups.items()}
         origin, srot = lidar_mod.sensor_pose(base_pos, rot, self._lidar_pos_local, self._lidar_rot_local)
         scan = lidar_mod.cast(self.batch, cfg.lidar, self.lidar_pattern, origin, srot, base_pos, rot,
                               tiles=self._tile_params, mount=self._lidar_mount, cloud_out=g["pointcloud"])
@@ -407,24 +405,20 @@ class Go2StairsEnv(VecEnv):
             jpos += u(jpos.shape, o.joint_pos_noise)
             jvel += u(jvel.shape, o.joint_vel_noise)
             g["pointcloud"] += u(g["pointcloud"].shape, o.pointcloud_noise_m)
-        prop = g["proprio"]
-        prop[:, 0:3], prop[:, 3:6], prop[:, 6:9] = ang_vel, gravity, command
-        prop[:, 9:21], prop[:, 21:33], prop[:, 33:45] = jpos, jvel, self.last_action
+        observations.write_proprio(g["proprio"], layout, base_ang_vel=ang_vel, projected_gravity=gravity,
+                                   command=command, joint_pos=jpos, joint_vel=jvel, last_action=self.last_action)
         if self.mask_pc:
             g["policy_pc"][:] = 0.0
         else:
             np.copyto(g["policy_pc"], np.where(self.use_lidar[:, None], g["pointcloud"], g["reference"]))
-        crit = g["critic"]
-        crit[:, 0:45] = prop
-        crit[:, 45:48] = lin_vel
-        r = g["reference"].shape[1]
-        crit[:, 48:48 + r] = g["reference"]
-        crit[:, 48 + r:] = self._sensordata[:, self.idx.foot_found_adr] > 0
+        observations.write_critic(g["critic"], layout, proprio=g["proprio"], base_lin_vel=lin_vel,
+                                  reference=g["reference"],
+                                  foot_contact=self._sensordata[:, self.idx.foot_found_adr] > 0)
         g["vel_target"][:] = lin_vel
         if not np.isfinite(buf).all():  # a diverged env (reset on this step) must not poison the batch
             np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         t = torch.from_numpy(buf)
-        return TensorDict({k: t[:, sl] for k, sl in self._obs_slices.items()}, batch_size=[self.num_envs],
+        return TensorDict({k: t[:, sl] for k, sl in layout.groups.items()}, batch_size=[self.num_envs],
                           device=self.device)
 
     # --- helpers for the UI, eval and tests --------------------------------------------------------------

@@ -40,7 +40,7 @@ from workbench.policy.configs import (  # noqa: E402
 )
 from workbench.mdp.symmetry import SYMMETRY_FUNC  # noqa: E402
 from workbench.paths import list_checkpoints  # noqa: E402,F401 (re-exported for the trainer's callers)
-from workbench.sim.env import OBS_DIMS, Go2StairsEnv  # noqa: E402
+from workbench.sim.env import Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 
 PROGRESS_PREFIX = "@@PROGRESS "
@@ -350,7 +350,7 @@ class Trainer:
 
         atomic_write_text(self.run_dir / "config.json", json.dumps({
             "kind": args.policy, "env_cfg": dataclasses.asdict(env_cfg), "train_cfg": train_cfg,
-            "obs_dims": OBS_DIMS, "num_actions": 12, "args": dataclasses.asdict(args),
+            "obs_dims": self.env.obs_dims, "num_actions": 12, "args": dataclasses.asdict(args),
         }, indent=2))
         self.distilling = "student" in train_cfg
         runner_class = WorkbenchDistillRunner if self.distilling else WorkbenchRunner
