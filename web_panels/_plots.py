@@ -52,6 +52,26 @@ def finite(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def finite_rows(x: np.ndarray, *ys: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(x, y1, ...) restricted to the rows where every y is finite: a series starts at its first real value and
+    skips rows without one, instead of showing a held or invented value there."""
+    x = np.asarray(x, np.float64)
+    ys = tuple(np.asarray(y, np.float64) for y in ys)
+    ok = np.ones(len(x), bool)
+    for y in ys:
+        ok &= np.isfinite(y)
+    return (x[ok],) + tuple(y[ok] for y in ys)
+
+
+def normalised(y: np.ndarray) -> tuple[np.ndarray, float]:
+    """``y`` divided by its largest finite ``|y|`` (so it spans at most [-1, 1]) and that scale (1.0 if all zero or
+    none finite). Lets series of very different sizes share one plot, each filling its height."""
+    y = np.asarray(y, np.float64)
+    fin = np.abs(y[np.isfinite(y)])
+    scale = float(fin.max()) if fin.size and fin.max() > 0 else 1.0
+    return y / scale, scale
+
+
 def trail_image(xy: np.ndarray, masked: np.ndarray, events: np.ndarray, size: tuple[int, int] = (320, 240),
                 title: str = "") -> np.ndarray:
     """RGB image of a 2-D trail: grey line, points blue (cloud fed) / orange (masked), rings where the mask

@@ -29,9 +29,45 @@ def metrics_markdown(snap: Snapshot) -> str:
         verdict = "**success**" if oc["success"] else "**failure**"
         rows.append(("Last episode", (f"{verdict} ({end}), {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
                                       f"{oc['stumble_steps']} stumbles")))
+    rows.append(("This setting", _totals_cell(snap.totals)))
     rate = "paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s"
-    rows.append(("Totals", f"{snap.successes}/{snap.episodes_done} successful; {rate}, {snap.sim_step_ms:.1f} ms/step"))
+    rows.append(("Sim", f"{rate}, {snap.sim_step_ms:.1f} ms/step"))
     return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
+
+
+def _totals_cell(t) -> str:
+    """``k/n successful, f fell`` of one setting's totals (``SettingTotals``), plus the episodes not counted."""
+    if t is None:
+        return "no episode finished yet"
+    text = f"{t.successes}/{t.episodes} successful, {t.falls} fell" if t.episodes else "no episode finished yet"
+    if t.spanning:
+        text += f" ({t.spanning} not counted: the setting changed during them)"
+    return text
+
+
+def history_markdown(snap: Snapshot) -> str:
+    """The last few earlier settings with their totals (newest first); empty while there are none."""
+    if not snap.totals_history:
+        return ""
+    lines = ["| earlier setting | successful |", "|---|---|"]
+    for t in snap.totals_history:
+        s = t.setting
+        lines.append(f"| `{s.policy}`, {s.describe()} | {t.successes}/{t.episodes}"
+                     + (f", {t.falls} fell" if t.falls else "") + " |")
+    return "\n".join(lines)
+
+
+MASK_HINT = "Zero the cloud at the policy input from the next step on (blind PC)."
+
+
+def mask_control(policy) -> tuple[bool, str]:
+    """(disabled, hint) of the mask checkbox for the running policy (``PolicyInfo``): off for a policy whose input
+    has no LiDAR cloud, where masking would change nothing."""
+    if policy.reads_cloud:
+        return False, MASK_HINT
+    why = ("its cloud is the complete reference one, inside the privileged group" if policy.kind == "teacher"
+           else "it sees proprioception only")
+    return True, f"Not available: {policy.kind} does not read the LiDAR cloud ({why})."
 
 
 RUN_OPTIONS = ("Pause", "Step", "Reset")
@@ -45,13 +81,13 @@ class EpisodePanel:
         gui = server.gui
         self.buttons = gui.add_button_group("Simulation", options=RUN_OPTIONS,
                                             hint="Pause / play, one 20 ms control step, new episode.")
-        self.mask = gui.add_checkbox("Mask point cloud", initial_value=False,
-                                     hint="Zero the cloud at the policy input from the next step on (blind PC).")
+        self.mask = gui.add_checkbox("Mask point cloud", initial_value=False, hint=MASK_HINT)
         hi = st["speed_range"][1]
         self.speed = gui.add_slider("Speed (× real time)", min=0.1, max=min(4.0, hi), step=0.1, initial_value=1.0)
         self.command = gui.add_slider("Command vx (m/s)", min=0.0, max=float(st["vx_limit_mps"]), step=0.05,
                                       initial_value=0.5, hint="Forward speed command (the paper evaluates at 0.5).")
         self.metrics = gui.add_markdown("")
+        self.history = gui.add_markdown("")
         self._paused = False
         self._pending = None
 
@@ -83,6 +119,12 @@ class EpisodePanel:
         text = metrics_markdown(snap)
         if text != self.metrics.content:
             self.metrics.content = text
+        text = history_markdown(snap)
+        if text != self.history.content:
+            self.history.content = text
+        disabled, hint = mask_control(snap.policy)
+        if disabled != self.mask.disabled or hint != self.mask.hint:
+            self.mask.disabled, self.mask.hint = disabled, hint
 
 
 def build(server: viser.ViserServer, bridge: Bridge) -> EpisodePanel:

@@ -20,6 +20,13 @@ def _mask_events(snap: Snapshot) -> np.ndarray:
     return ev
 
 
+def episode_time(snap: Snapshot, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(keep, t): the trail entries of the running episode and their episode time (s, first step = dt), so the
+    plots' time axis is the episode's clock, not the server's uptime."""
+    keep = snap.trail_steps > snap.episode_start_step
+    return keep, (snap.trail_steps[keep] - snap.episode_start_step).astype(np.float64) * dt
+
+
 class HiddenStatePanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         gui = server.gui
@@ -28,10 +35,10 @@ class HiddenStatePanel:
                                    label="GRU state, 2 principal axes (trail of recent steps)", format="png")
         empty = (np.zeros(2),) * 6
         self.vel = gui.add_uplot(empty, _plots.series(("vx estimate", "vx true", "vz estimate", "vz true"),
-                                                      "time (s)", mask=True, dashed=(1, 3)),
+                                                      "episode time (s)", mask=True, dashed=(1, 3)),
                                  title="Aux decoder: base velocity (m/s)", scales=_plots.scales(True),
                                  axes=_plots.axes(True), aspect=1.6)
-        self.probe = gui.add_uplot((np.zeros(2),) * 4, _plots.series(("predicted", "true"), "time (s)", mask=True,
+        self.probe = gui.add_uplot((np.zeros(2),) * 4, _plots.series(("predicted", "true"), "episode time (s)", mask=True,
                                                                      dashed=(1,)),
                                    title="Probe: next-step height (m)", scales=_plots.scales(True),
                                    axes=_plots.axes(True), aspect=1.6, visible=False)
@@ -58,16 +65,16 @@ class HiddenStatePanel:
         self.info.content = f"PCA: {src}. Blue: cloud fed, orange: masked{mark}."
         ev = _mask_events(snap)
         self.image.image = _plots.trail_image(snap.trail_xy, snap.trail_masked, ev, title=f"{p.label}"[-48:])
-        t = snap.trail_steps.astype(np.float64) * self.dt
+        keep, t = episode_time(snap, self.dt)
         if len(t) < 2:
             return
-        m = snap.trail_masked.astype(np.float64)
-        ve, vt = snap.vel_est, snap.vel_true
+        m = snap.trail_masked[keep].astype(np.float64)
+        ve, vt = snap.vel_est[keep], snap.vel_true[keep]
         self.vel.data = (t, _plots.finite(ve[:, 0]), _plots.finite(vt[:, 0]), _plots.finite(ve[:, 2]),
                          _plots.finite(vt[:, 2]), m)
         if p.probes and np.isfinite(snap.probe_pred).any():
             self.probe.visible = True
-            self.probe.data = (t, _plots.finite(snap.probe_pred), _plots.finite(snap.probe_true), m)
+            self.probe.data = (t, _plots.finite(snap.probe_pred[keep]), _plots.finite(snap.probe_true[keep]), m)
             self.probe_note.content = ""
         else:
             self.probe.visible = False

@@ -3,6 +3,10 @@ per-frame body poses. Options: following camera, grid, shadows, and a MuJoCo off
 
 Following camera: the whole world frame is shifted so the robot stays at the origin the browser camera orbits;
 one message per frame for every connected tab, and the user's own camera moves are never overridden.
+
+Camera presets (follow / side / front) place the browser camera relative to the robot and the way the task walks
+(+x ascending, -x descending), and keep the robot left of the control panel; picking one, or a task change while
+one is picked, moves every tab's camera.
 """
 
 from __future__ import annotations
@@ -18,6 +22,16 @@ from workbench.terrain.stairs import height_at
 WORLD = "/world"
 ROBOT = "/world/go2"
 STANDING_HEIGHT_M = 0.30
+CAMERA_FOV_RAD = float(np.deg2rad(50.0))
+CAMERA_PRESETS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "follow": ((-2.6, 1.2, 1.6), (1.2, -1.0, 0.1)),
+    "side": ((0.4, 5.8, 2.0), (0.7, 0.0, 0.4)),
+    "front": ((3.8, -1.5, 2.4), (0.0, 0.5, 0.1)),
+}
+"""(camera position, look-at point) in the robot's walking frame (m; x the way the task walks, y to its left,
+z up from the ground under it). follow: behind the left shoulder, aimed past the robot at the stairs; side: from
+its left, the robot walking to the screen's left, the flight ahead of it in view; front: ahead and to its right,
+looking back at the robot and the steps in front of it. In all three the robot sits left of the control panel."""
 
 
 def _stair_props(snap_tile, max_steps: int):
@@ -28,6 +42,16 @@ def _stair_props(snap_tile, max_steps: int):
         return quats, np.array([[0.0, 0.0, -5.0]], np.float32), np.full((1, 3), 0.01, np.float32), \
             np.array([[128, 128, 128]], np.uint8), False
     return quats, inst.positions, inst.scales, inst.colors, True
+
+
+def camera_preset(name: str, yaw_rad: float, origin=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """(position, look_at) in scene coordinates of preset ``name`` for a robot walking along ``yaw_rad`` (the task's
+    spawn heading) whose ground point is ``origin`` (the scene origin while the camera follows the robot)."""
+    pos, look = (np.asarray(v, np.float64) for v in CAMERA_PRESETS[name])
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    o = np.asarray(origin, np.float64)
+    return rot @ pos + o, rot @ look + o
 
 
 class ScenePanel:
@@ -64,9 +88,11 @@ class ScenePanel:
                                      visible=False)
         # Behind the robot's left shoulder (the following camera keeps the robot at the origin), aimed past it at
         # the stairs: the robot, its LiDAR fan and the whole flight stay clear of the control panel on the right.
-        server.initial_camera.position = (-2.6, 1.2, 1.6)
-        server.initial_camera.look_at = (1.2, -1.0, 0.1)
-        server.initial_camera.fov = np.deg2rad(50.0)
+        pos, look = camera_preset("follow", snap.tile.spawn_pose()[2])
+        server.initial_camera.position = tuple(pos)
+        server.initial_camera.look_at = tuple(look)
+        server.initial_camera.fov = CAMERA_FOV_RAD
+        self._task = snap.tile.task
         self._tile_version = snap.tile_version
         self._frame = -1
         self._z = 0.0
@@ -75,6 +101,10 @@ class ScenePanel:
         gui = server.gui
         self.follow = gui.add_checkbox("Follow robot", initial_value=True,
                                        hint="Keep the robot at the centre the camera orbits (moves the world).")
+        self.camera = gui.add_button_group("Camera", options=list(CAMERA_PRESETS),
+                                           hint="Frame robot and stairs: behind it, from its side, or from ahead "
+                                                "(turned with the task: ascending or descending).")
+        self._preset: str | None = None
         self.show_grid = gui.add_checkbox("Ground grid", initial_value=True)
         self.shadows = gui.add_checkbox("Shadows", initial_value=shadows, hint="Turn off for slow (software) browsers.")
         self.show_grid.on_update(lambda _: setattr(self.grid, "visible", self.show_grid.value))
@@ -83,12 +113,39 @@ class ScenePanel:
                                          hint="Render the live state with MuJoCo (OSMesa) next to the browser view.")
         self.render_img = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="MuJoCo render", visible=False)
 
+        @self.camera.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self._preset = self.camera.value
+            self.apply_camera(bridge.snapshot())
+
         @self.render_btn.on_click
         def _(event: viser.GuiEvent) -> None:
             self._render_future = bridge.submit(RenderFrame(480, 360, client_id=event.client_id))
 
         bridge.add_view(self.update, hz=float(st.get("scene_hz", 50.0)), name="scene")
         bridge.add_view(self.update_slow, hz=4.0, name="scene-slow")
+
+    def camera_pose(self, snap: Snapshot, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Where preset ``name`` puts the camera for this snapshot (scene coordinates)."""
+        origin = (0.0, 0.0, 0.0)
+        if not self.follow.value:
+            x, y = float(snap.base_pos[0]), float(snap.base_pos[1])
+            origin = (x, y, float(height_at(snap.tile, np.array(x), np.array(y))))
+        return camera_preset(name, snap.tile.spawn_pose()[2], origin)
+
+    def apply_camera(self, snap: Snapshot | None) -> None:
+        """Move every tab's camera (and a new tab's first one) to the picked preset."""
+        if snap is None or self._preset is None:
+            return
+        pos, look = self.camera_pose(snap, self._preset)
+        self.server.initial_camera.position, self.server.initial_camera.look_at = tuple(pos), tuple(look)
+        for client in self.server.get_clients().values():
+            try:
+                with client.atomic():
+                    client.camera.look_at = look
+                    client.camera.position = pos
+            except Exception:  # noqa: BLE001, S110 (the tab may have just closed)
+                pass
 
     def update(self, snap: Snapshot) -> None:
         """Per frame: world offset (following camera) and body poses; stairs when the tile changed."""
@@ -112,6 +169,9 @@ class ScenePanel:
             self.stairs.batched_colors = c
             self.stairs.visible = vis
             self.outline.points = tile_outline(snap.tile)
+            if snap.tile.task != self._task:  # the robot now walks the other way: turn the picked preset with it
+                self._task = snap.tile.task
+                self.apply_camera(snap)
 
     def update_slow(self, snap: Snapshot) -> None:
         """Status label over the robot and the offscreen render when it arrives."""

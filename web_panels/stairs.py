@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import viser
 
+from web_panels._inputs import BoxRefresher
 from workbench.config import DIFFICULTY_GROUPS, TASKS
-from workbench.server.bridge import Bridge, SetStairs, Snapshot
+from workbench.server.bridge import Bridge, SetStairs, Snapshot, StairLimits
 
 PRESETS: dict[str, float] = {"flat": 0.0, "tiny": 0.04, "medium": 0.10, "hard": 0.175}
 """Difficulty preset -> step height (m): the middle of the paper's group ranges (§III-A)."""
@@ -16,6 +17,12 @@ CUSTOM = "custom"
 
 def preset_hint() -> str:
     return ", ".join(f"{g} {lo:.2f}-{hi:.2f} m" for g, (lo, hi) in DIFFICULTY_GROUPS.items() if hi > 0)
+
+
+def slider_maxima(limits: StairLimits, tread_m: float, num_steps: int) -> tuple[float, int]:
+    """(tread max m, number-of-steps max) to offer given the other slider's value: every pair the two sliders then
+    allow fits the tile (``terrain.stairs.max_num_steps``, sent by the simulation side as ``StairLimits``)."""
+    return limits.max_tread_for(max(int(num_steps), 1)), max(limits.max_steps_for(tread_m), 1)
 
 
 class StairsPanel:
@@ -33,15 +40,27 @@ class StairsPanel:
                                        hint=f"Sets the step height to the middle of a group: {preset_hint()}.")
         self.height = gui.add_slider("Step height (m)", min=0.0, max=float(cfg.max_step_height_m), step=0.005,
                                      initial_value=round(tile.step_height_m, 3))
-        self.tread = gui.add_slider("Tread depth (m)", min=0.15, max=1.0, step=0.01, initial_value=tile.tread_m)
-        self.steps = gui.add_slider("Number of steps", min=1, max=int(cfg.max_steps), step=1,
-                                    initial_value=int(tile.num_steps))
+        lim: StairLimits = st["stair_limits"]
+        self._limits = lim
+        tread_max, steps_max = slider_maxima(lim, tile.tread_m, tile.num_steps)
+        self.tread = gui.add_slider("Tread depth (m)", min=lim.tread_min_m, max=tread_max, step=lim.tread_step_m,
+                                    initial_value=tile.tread_m,
+                                    hint="Longest tread that still fits the tile with this number of steps.")
+        self.steps = gui.add_slider("Number of steps", min=1, max=steps_max, step=1, initial_value=int(tile.num_steps),
+                                    hint=f"At most what fits the {cfg.tile_length_m:.0f} m tile with this tread "
+                                         f"(and {int(cfg.max_steps)} in all).")
         self.reset = gui.add_checkbox("Reset robot on change", initial_value=False,
                                       hint="Off: the robot keeps walking while the stairs change under it.")
         self.info = gui.add_markdown("")
         self._syncing = False
         self._revert = False
         self._tile_version = snap.tile_version
+        # idle_s=None: the periodic refresh (which does bring a blank box back, see web_panels/_inputs.py) is off
+        # until it is known not to disturb the checkpoint dropdown (a browser run with it on lost that dropdown).
+        self.boxes = [BoxRefresher(h, idle_s=None, assign=lambda v, h=h: self._set_quietly(h, v))
+                      for h in (self.height, self.tread, self.steps)]
+        for box in self.boxes:
+            box.handle.on_update(lambda _, b=box: b.touched())
 
         def send(event: viser.GuiEvent, group: str | None = None) -> None:
             if self._syncing:
@@ -69,8 +88,13 @@ class StairsPanel:
                 self._set_quietly(self.preset, CUSTOM)
             send(event)
 
-        for handle in (self.task, self.tread, self.steps):
-            handle.on_update(send)
+        @self.tread.on_update
+        @self.steps.on_update
+        def _(event: viser.GuiEvent) -> None:
+            self._limit()
+            send(event)
+
+        self.task.on_update(send)
         bridge.add_view(self.update, hz=4.0, name="stairs")
 
     def _preset_matches(self) -> bool:
@@ -84,14 +108,29 @@ class StairsPanel:
         finally:
             self._syncing = False
 
+    def _limit(self) -> None:
+        """Offer only (tread, steps) pairs that fit: each slider's maximum follows the other's value."""
+        tread_max, steps_max = slider_maxima(self._limits, float(self.tread.value), int(self.steps.value))
+        if self.tread.max != tread_max:
+            self.tread.max = tread_max
+        if self.steps.max != steps_max:
+            self.steps.max = steps_max
+
     def update(self, snap: Snapshot) -> None:
         t = snap.tile
+        lim = self.bridge.static.get("stair_limits", self._limits)
+        if lim != self._limits:  # a checkpoint brought other stairs settings
+            self._limits = lim
+            self._limit()
+        for box in self.boxes:
+            box.tick()
         if self._revert:  # the last edit was refused: show the live tile again
             self._revert = False
             self._set_quietly(self.task, t.task)
             self._set_quietly(self.height, round(t.step_height_m, 3))
             self._set_quietly(self.tread, t.tread_m)
             self._set_quietly(self.steps, int(t.num_steps))
+            self._limit()
         if snap.tile_version != self._tile_version or not self.info.content:
             self._tile_version = snap.tile_version
             if t.task == "flat" or t.step_height_m <= 0:

@@ -15,8 +15,35 @@ LOSSES = ("value", "surrogate", "aux_vel", "pc_align")
 
 
 def _col(history: tuple[dict, ...], key: str, sub: str | None = None) -> np.ndarray:
+    """One logged value per iteration, NaN where the iteration has none (e.g. no episode finished yet)."""
     vals = [(e.get(sub) or {}).get(key) if sub else e.get(key) for e in history]
-    return _plots.finite(np.array([np.nan if v is None else float(v) for v in vals], np.float64))
+    return np.array([np.nan if v is None else float(v) for v in vals], np.float64)
+
+
+def _two_points(*cols: np.ndarray) -> tuple[np.ndarray, ...]:
+    """uPlot draws a line from two points on: repeat a single row a hair later on x."""
+    if len(cols[0]) != 1:
+        return cols
+    return (np.array([cols[0][0], cols[0][0] + 1e-3]),) + tuple(np.repeat(c, 2) for c in cols[1:])
+
+
+def plot_data(history: tuple[dict, ...]) -> dict[str, tuple[np.ndarray, ...]]:
+    """What each training plot shows, x = training iteration. Reward and length start at the first iteration with
+    a finished episode (nothing is back-filled); each loss is divided by its largest |value| so a big one
+    (``pc_align`` runs to thousands) does not flatten the others; ``loss_scales`` are those divisors (NaN: a loss
+    the run does not log)."""
+    it = np.array([float(e["iteration"]) for e in history], np.float64)
+    out = {"reward": _plots.finite_rows(it, _col(history, "reward")),
+           "length": _plots.finite_rows(it, _col(history, "episode_length"))}
+    losses, scales = [], []
+    for k in LOSSES:
+        y, s = _plots.normalised(_col(history, k, "losses"))
+        losses.append(_plots.finite(y))  # uPlot needs one x for all: hold gaps (a loss is logged every iteration)
+        scales.append(s if np.isfinite(y).any() else float("nan"))  # NaN: this algorithm does not log it
+    out["losses"] = (it, *losses)
+    out["loss_scales"] = tuple(scales)
+    out["curricula"] = (it, _plots.finite(_col(history, "pc_blend")), _plots.finite(_col(history, "terrain_level")) / 9.0)
+    return out
 
 
 class TrainingPanel:
@@ -45,8 +72,10 @@ class TrainingPanel:
                                       scales=_plots.scales(), aspect=2.0)
         self.p_len = gui.add_uplot(x * 2, _plots.series(("mean length (steps)",), "iteration"),
                                    title="Episode length", scales=_plots.scales(), aspect=2.0)
-        self.p_loss = gui.add_uplot(x * (1 + len(LOSSES)), _plots.series(LOSSES, "iteration"), title="Losses",
-                                    scales=_plots.scales(), aspect=2.0)
+        self.p_loss = gui.add_uplot(x * (1 + len(LOSSES)), _plots.series(LOSSES, "iteration"),
+                                    title="Losses, each ÷ its largest |value| (below)", scales=_plots.scales(),
+                                    aspect=2.0)
+        self.loss_note = gui.add_markdown("")
         self.p_curr = gui.add_uplot(x * 3, _plots.series(("PC blend", "terrain level / 9"), "iteration"),
                                     title="Curricula", scales=_plots.scales(), aspect=2.0)
         self._version = -1
@@ -89,15 +118,14 @@ class TrainingPanel:
         if t.error:
             lines.append(f"**Error:**\n\n```\n{t.error}\n```")
         self.status.content = "  \n".join(lines) if lines else self.status.content
-        h = t.history
-        if len(h) >= 1:
-            it = np.array([float(e["iteration"]) for e in h])
-            if len(it) == 1:  # uPlot needs two points to draw a line
-                h, it = h * 2, np.array([it[0], it[0] + 1e-3])
-            self.p_reward.data = (it, _col(h, "reward"))
-            self.p_len.data = (it, _col(h, "episode_length"))
-            self.p_loss.data = (it,) + tuple(_col(h, k, "losses") for k in LOSSES)
-            self.p_curr.data = (it, _col(h, "pc_blend"), _col(h, "terrain_level") / 9.0)
+        if t.history:
+            d = plot_data(t.history)
+            for plot, key in ((self.p_reward, "reward"), (self.p_len, "length"), (self.p_loss, "losses"),
+                              (self.p_curr, "curricula")):
+                if len(d[key][0]):
+                    plot.data = _two_points(*d[key])
+            self.loss_note.content = "Loss scales (largest |value|): " + ", ".join(
+                f"{k} {s:.3g}" if np.isfinite(s) else f"{k} not logged" for k, s in zip(LOSSES, d["loss_scales"]))
 
 
 def build(server: viser.ViserServer, bridge: Bridge) -> TrainingPanel:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from workbench.server.tally import SettingTotals
 from workbench.terrain.stairs import StairGeometry
 
 # --- commands (GUI -> simulation thread) -------------------------------------------------------------------
@@ -164,6 +165,36 @@ class PolicyInfo:
     """'file' (hidden_pca.npz beside the checkpoint), 'online' (fitted on recent states) or 'none'."""
     probes: tuple[str, ...]
     """Probe targets read from probes.npz beside the checkpoint (empty if none)."""
+    reads_cloud: bool = True
+    """Whether the policy's input includes the LiDAR cloud (``policy_pc``): Baseline E yes; Baseline A (proprioception
+    only) and the teacher (its cloud is the reference one, inside the privileged group) no, so masking changes nothing."""
+
+
+@dataclass(frozen=True)
+class StairLimits:
+    """Which (tread, number of steps) pairs a tile holds, on the stairs panel's tread grid. Metres."""
+
+    tread_min_m: float
+    tread_step_m: float
+    max_steps: tuple[int, ...]
+    """Most steps a tile holds for each tread ``tread_min_m + k * tread_step_m`` (``terrain.stairs.max_num_steps``)."""
+
+    @property
+    def tread_max_m(self) -> float:
+        return self.tread_min_m + (len(self.max_steps) - 1) * self.tread_step_m
+
+    def _index(self, tread_m: float) -> int:
+        k = int(round((float(tread_m) - self.tread_min_m) / self.tread_step_m))
+        return min(max(k, 0), len(self.max_steps) - 1)
+
+    def max_steps_for(self, tread_m: float) -> int:
+        """Most steps with this tread (the nearest grid tread)."""
+        return int(self.max_steps[self._index(tread_m)])
+
+    def max_tread_for(self, num_steps: int) -> float:
+        """Largest grid tread (m) that still holds ``num_steps`` steps (the smallest tread if none does)."""
+        ok = [k for k, n in enumerate(self.max_steps) if n >= int(num_steps)]
+        return round(self.tread_min_m + (max(ok) if ok else 0) * self.tread_step_m, 6)
 
 
 @dataclass(frozen=True)
@@ -233,6 +264,12 @@ class Snapshot:
     """Measured control steps per wall second over the last second."""
     sim_step_ms: float
     """Mean wall time of one control step (policy + physics + sensors), ms."""
+    totals: SettingTotals | None = None
+    """Finished episodes under the current setting (policy, task, stairs, mask, command); reset when it changes."""
+    totals_history: tuple[SettingTotals, ...] = ()
+    """The last few earlier settings' totals, newest first."""
+    episode_start_step: int = 0
+    """Global step index (as in ``trail_steps``) just before the running episode's first step."""
 
 
 @dataclass(frozen=True)

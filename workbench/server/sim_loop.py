@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from workbench.config import EnvCfg, env_cfg_from_dict
+from workbench.policy.configs import policy_model_cfg
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, untrained_policy
 from workbench.server import analysis
 from workbench.server.bridge import (
@@ -40,6 +41,7 @@ from workbench.server.bridge import (
     SetSpeed,
     SetStairs,
     Snapshot,
+    StairLimits,
     StartTraining,
     Step,
     StopTraining,
@@ -47,12 +49,39 @@ from workbench.server.bridge import (
 from workbench.server.catalog import label_of
 from workbench.server.jobs import EvalJob, TrainingJob
 from workbench.server.scene_convert import body_meshes
+from workbench.server.tally import EpisodeTally, Setting
 from workbench.sim.env import Go2StairsEnv
-from workbench.terrain.stairs import height_at, StairGeometry, TerrainError, make_stairs, next_step_features
+from workbench.terrain.stairs import (
+    height_at,
+    max_num_steps,
+    StairGeometry,
+    TerrainError,
+    make_stairs,
+    next_step_features,
+)
 
 SPEED_RANGE = (0.05, 8.0)
 DEFAULT_STEP_HEIGHT_M = 0.05
 """Step height of the tile the workbench opens on: a tiny staircase, which the shipped default policy climbs."""
+TREAD_GRID_M = (0.15, 1.0, 0.01)
+"""(min, max, step) of the treads the stairs panel offers (``terrain.stairs.validate`` accepts 0.15-1.0 m)."""
+
+
+def stair_limits(cfg, grid_m: tuple[float, float, float] = TREAD_GRID_M) -> StairLimits:
+    """``max_num_steps`` of the stairs config ``cfg`` on each tread of the panel's grid."""
+    lo, hi, step = grid_m
+    treads = lo + step * np.arange(int(round((hi - lo) / step)) + 1)
+    return StairLimits(tread_min_m=lo, tread_step_m=step,
+                       max_steps=tuple(max_num_steps(cfg, round(float(t), 6)) for t in treads))
+
+
+def reads_point_cloud(policy: LoadedPolicy) -> bool:
+    """Whether the policy's own input has the LiDAR cloud group (``policy_pc``), which the mask zeroes."""
+    train_cfg = policy.cfg.get("train_cfg") if isinstance(policy.cfg, dict) else None
+    try:
+        return "policy_pc" in policy_model_cfg(train_cfg)[1]
+    except (KeyError, TypeError):  # no runner cfg recorded: go by the kind
+        return policy.kind == "baseline-e"
 
 
 def server_env_cfg(base: EnvCfg | None = None) -> EnvCfg:
@@ -158,6 +187,7 @@ class SimLoop:
         self.policy_info: PolicyInfo
         self._policy_version = 0
         self._install(policy if policy is not None else untrained_policy("baseline-e"))
+        self.tally = EpisodeTally(self._setting())
         self._publish()
 
     def _build_env(self, cfg: EnvCfg) -> None:
@@ -175,7 +205,7 @@ class SimLoop:
         site = self.env.idx.lidar_site_id
         self.bridge.static.update(
             body_names=self.body_names, body_meshes=meshes, lidar_cfg=cfg.lidar, stairs_cfg=cfg.stairs,
-            max_steps=cfg.stairs.max_steps, dt=self.dt,
+            max_steps=cfg.stairs.max_steps, dt=self.dt, stair_limits=stair_limits(cfg.stairs),
             sensor_pos_local=model.site_pos[site].copy(), sensor_quat_local=model.site_quat[site].copy(),
             sensor_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.site_bodyid[site])),
             vx_limit_mps=cfg.command.vx_limit_mps, speed_range=SPEED_RANGE,
@@ -216,7 +246,7 @@ class SimLoop:
             label=label, kind=policy.kind, path=str(policy.path) if policy.path else None, untrained=untrained,
             recurrent=policy.is_recurrent, version=self._policy_version,
             pca_source="none" if self.projector is None else self.projector.source,
-            probes=probes.targets if probes else (),
+            probes=probes.targets if probes else (), reads_cloud=reads_point_cloud(policy),
         )
         self._clear_trails(dim)
 
@@ -326,6 +356,16 @@ class SimLoop:
         self.env.reset()
         self.policy.reset(1)
         self._clear_trails()
+        self.tally.observe(self._setting())
+        self.tally.episode_started()
+
+    def _setting(self) -> Setting:
+        """What the running episode's outcome depends on (the episode totals are kept per setting)."""
+        info, g = self.policy_info, self.geom
+        return Setting(policy=info.label, policy_id=info.path or f"untrained #{info.version}", task=g.task,
+                       step_height_m=round(float(g.step_height_m), 6), tread_m=round(float(g.tread_m), 6),
+                       num_steps=int(g.num_steps), masked=bool(self.env.mask_pc),
+                       command_vx_mps=round(float(self.env.cmd_vx[0]), 6))
 
     # --- stepping ------------------------------------------------------------------------------------------
     def step_once(self) -> None:
@@ -337,6 +377,7 @@ class SimLoop:
         masked = env.mask_pc
         vel_true = obs["vel_target"][0].numpy().astype(np.float64)
         x_before = float(self._xpos[0, self.base_id, 0])
+        self.tally.observe(self._setting())
         _, _, dones, extras = env.step(actions)
         self.step_count += 1
         self._record(masked, vel_true, x_before)
@@ -347,6 +388,9 @@ class SimLoop:
                 self.last_outcome = _outcome_dict(oc)
                 self.episodes_done += 1
                 self.successes += int(bool(self.last_outcome["success"]))
+                self.tally.episode_ended(bool(self.last_outcome["success"]), bool(self.last_outcome["fell"]))
+            else:
+                self.tally.episode_started()
         ms = (time.perf_counter() - t0) * 1e3
         self._step_ms = 0.9 * self._step_ms + 0.1 * ms if self._step_ms else ms
         self._rate_n += 1
@@ -401,6 +445,7 @@ class SimLoop:
         trail_xy = self.projector.project(hidden) if self.projector is not None else np.zeros((0, 2))
         if self.projector is not None and self.policy_info.pca_source != self.projector.source:
             self.policy_info = dataclasses.replace(self.policy_info, pca_source=self.projector.source)
+        self.tally.observe(self._setting())
         snap = Snapshot(
             frame=self.frame, sim_time_s=self.step_count * self.dt, paused=self.paused, speed=self.speed,
             command_vx_mps=float(env.cmd_vx[0]), body_names=self.body_names,
@@ -417,7 +462,8 @@ class SimLoop:
             probe_pred=self.t_probe_pred.ordered(), probe_true=self.t_probe_true.ordered(),
             mask_events=tuple(self.mask_events), training=self.training.status,
             evaluation=self.evaluation.current(), sim_steps_per_s=self.rate if not self.paused else 0.0,
-            sim_step_ms=self._step_ms,
+            sim_step_ms=self._step_ms, totals=self.tally.current(), totals_history=self.tally.history(),
+            episode_start_step=self.step_count - int(env.ep.length[0]),
         )
         self.bridge.publish(snap)
 

@@ -80,14 +80,22 @@ def validate(cfg: StairsCfg, task: str, step_height_m: float, tread_m: float, nu
         raise TerrainError(f"tread_m must be in [0.15, 1.0] m, got {tread_m}")
     if int(num_steps) != num_steps or not (1 <= num_steps <= cfg.max_steps):
         raise TerrainError(f"num_steps must be an integer in [1, {cfg.max_steps}], got {num_steps}")
-    end = cfg.stairs_start_x_m + num_steps * tread_m
-    room = cfg.tile_length_m / 2 - end
-    if room < cfg.spawn_gap_m + 0.5:
-        max_n = int((cfg.tile_length_m / 2 - cfg.spawn_gap_m - 0.5 - cfg.stairs_start_x_m) / tread_m)
+    max_n = max_num_steps(cfg, tread_m)
+    if num_steps > max_n:
         raise TerrainError(
             f"num_steps x tread_m = {num_steps} x {tread_m} m does not fit the {cfg.tile_length_m} m tile: "
-            f"with tread {tread_m} m, num_steps must be in [1, {max(max_n, 0)}]"
+            f"with tread {tread_m} m, num_steps must be in [1, {max_n}]"
         )
+
+
+def max_num_steps(cfg: StairsCfg, tread_m: float) -> int:
+    """The most steps of depth ``tread_m`` (m) a tile holds: the flight, plus ``spawn_gap_m`` + 0.5 m of flat ground
+    after its top (the descend spawn and room to stop), must end inside the tile, and at most ``cfg.max_steps``
+    geom slots exist. 0 when not even one step fits. ``validate`` uses it; the stairs panel limits its sliders by it."""
+    room_m = cfg.tile_length_m / 2 - cfg.spawn_gap_m - 0.5 - cfg.stairs_start_x_m
+    if not np.isfinite(tread_m) or tread_m <= 0:
+        return 0
+    return int(max(0, min(cfg.max_steps, np.floor(room_m / tread_m + 1e-9))))
 
 
 def make_stairs(

@@ -1,0 +1,258 @@
+"""What the panels send and show, without a browser (issue 12, "fix what misleads"): the mask checkbox for policies
+without a cloud input, episode totals per setting, training and hidden-state plots, the stairs inputs, the camera
+presets. Panels are built on a real viser server (no client) over a hand-driven simulation loop; their ``update``
+is called directly with snapshots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+import viser
+
+from web_panels import _plots, episode, hidden_state, scene, stairs, training
+from workbench.config import StairsCfg
+from workbench.policy.configs import teacher_train_cfg
+from workbench.policy.loading import untrained_policy
+from workbench.server import sim_loop
+from workbench.server.bridge import Bridge, LoadCheckpoint, Reset, SetMask, SetStairs, TrainingStatus
+from workbench.server.sim_loop import SimLoop
+from workbench.terrain import stairs as terrain
+
+torch.set_num_threads(1)
+
+
+def run(sim: SimLoop, cmd, ticks: int = 3):
+    fut = sim.bridge.submit(cmd)
+    for _ in range(ticks):
+        sim.tick()
+        if fut.done():
+            break
+    return fut.result(timeout=1)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    loop = SimLoop(Bridge(), untrained_policy("baseline-e"), realtime=False)
+    loop.tick()
+    yield loop
+    loop.stop()
+
+
+@pytest.fixture(scope="module")
+def server():
+    srv = viser.ViserServer(port=0, verbose=False)
+    yield srv
+    srv.stop()
+
+
+# --- 1. the mask checkbox ---------------------------------------------------------------------------------------
+def test_mask_checkbox_is_disabled_while_the_policy_reads_no_cloud(sim, server):
+    panel = episode.build(server, sim.bridge)
+    teacher = SimpleNamespace(kind="teacher", cfg={"train_cfg": teacher_train_cfg()})  # no untrained teacher exists
+    assert sim_loop.reads_point_cloud(teacher) is False
+    for kind, reads in (("baseline-a", False), ("teacher", False), ("baseline-e", True)):
+        if kind == "teacher":
+            snap = sim.bridge.snapshot()
+            snap = dataclasses.replace(snap, policy=dataclasses.replace(snap.policy, kind="teacher", reads_cloud=False))
+        else:
+            run(sim, LoadCheckpoint(None, kind=kind))
+            snap = sim.bridge.snapshot()
+            assert snap.policy.kind == kind and snap.policy.reads_cloud is reads
+        panel.update(snap)
+        assert panel.mask.disabled is (not reads), kind
+        assert ("does not read the LiDAR cloud" in panel.mask.hint) is (not reads), panel.mask.hint
+    assert "privileged" in episode.mask_control(dataclasses.replace(snap.policy, kind="teacher", reads_cloud=False))[1]
+
+
+# --- 2. totals per setting --------------------------------------------------------------------------------------
+def _new(module: str):
+    """A module this fix adds (imported here so that, before it, each test fails on its own)."""
+    return importlib.import_module(module)
+
+
+def _setting(**kw):
+    tally_mod = _new("workbench.server.tally")
+    base = dict(policy="p", policy_id="p.pt", task="stair-ascend", step_height_m=0.05, tread_m=0.3, num_steps=8,
+                masked=False, command_vx_mps=0.5)
+    return tally_mod.Setting(**{**base, **kw})
+
+
+def test_episode_tally_counts_per_setting_resets_on_change_and_keeps_five_earlier_ones():
+    tally_mod = _new("workbench.server.tally")
+    a = _setting()
+    t = tally_mod.EpisodeTally(a)
+    for ok, fell in ((True, False), (False, True), (True, False)):
+        t.episode_ended(ok, fell)
+    assert (t.current().episodes, t.current().successes, t.current().falls) == (3, 2, 1)
+    assert not t.observe(a), "the same setting is no change"
+    b = _setting(step_height_m=0.15)
+    assert t.observe(b)
+    assert t.current() == tally_mod.SettingTotals(b) and t.history()[0].setting == a
+    t.episode_ended(True, False)  # began under a: not counted for b
+    assert t.current().episodes == 0 and t.current().spanning == 1
+    t.episode_ended(False, False)
+    assert (t.current().episodes, t.current().successes) == (1, 0)
+    for k in range(8):  # masking, the task and the checkpoint are part of the setting too
+        t.observe(_setting(masked=bool(k % 2), task=("stair-descend", "stair-ascend")[k % 2], policy_id=f"{k}.pt"))
+        t.episode_started()
+        t.episode_ended(True, False)
+    assert len(t.history()) == tally_mod.HISTORY_LEN
+
+
+def test_sim_snapshot_resets_the_totals_when_the_stairs_change_and_the_panel_prints_them(sim, server):
+    run(sim, LoadCheckpoint(None, kind="baseline-e"))
+    run(sim, Reset())  # an episode begun under the previous policy would not count
+    for _ in range(1500):
+        sim.tick()
+        if sim.bridge.snapshot().totals.episodes >= 1:
+            break
+    snap = sim.bridge.snapshot()
+    n, k = snap.totals.episodes, snap.totals.successes
+    assert n >= 1
+    assert f"{k}/{n} successful" in episode.metrics_markdown(snap)
+    run(sim, SetStairs("stair-ascend", 0.12, 0.3, 8))
+    snap = sim.bridge.snapshot()
+    assert snap.totals.episodes == 0 and snap.totals.setting.step_height_m == pytest.approx(0.12)
+    assert snap.totals_history[0].episodes == n and snap.totals_history[0].setting.step_height_m == pytest.approx(0.05)
+    assert "no episode finished yet" in episode.metrics_markdown(snap)
+    table = episode.history_markdown(snap)
+    assert "5.0 cm × 8" in table and f"{k}/{n}" in table
+    run(sim, SetMask(True))
+    assert sim.bridge.snapshot().totals.setting.masked
+    run(sim, SetMask(False))
+
+
+# --- 3. training and hidden-state plots -------------------------------------------------------------------------
+def _history(n: int = 12) -> tuple[dict, ...]:
+    out = []
+    for i in range(n):
+        out.append({"iteration": i, "reward": None if i < 6 else -1.0 + 0.1 * i,
+                    "episode_length": None if i < 6 else 50.0 + i, "pc_blend": 0.0, "terrain_level": 1.0,
+                    "losses": {"value": 0.1 + 0.01 * i, "surrogate": -0.01 * i, "aux_vel": 0.05,
+                               "pc_align": 1000.0 + 200.0 * i}})
+    return tuple(out)
+
+
+def test_training_plots_do_not_back_fill_and_each_loss_fills_its_plot(sim, server):
+    panel = training.build(server, sim.bridge)
+    snap = dataclasses.replace(sim.bridge.snapshot(),
+                               training=TrainingStatus(running=True, run_dir="runs/x", iteration=11,
+                                                       total_iterations=20, history=_history(), version=99))
+    panel.update(snap)
+    x, y = panel.p_reward.data
+    assert x[0] == 6 and np.isfinite(y).all() and y[0] == pytest.approx(-0.4), "starts at the first finished episode"
+    assert panel.p_len.data[0][0] == 6
+    losses = panel.p_loss.data[1:]
+    for name, series in zip(training.LOSSES, losses):
+        assert np.nanmax(np.abs(series)) == pytest.approx(1.0), name
+        assert np.ptp(series) > 0.2 or name == "aux_vel", f"{name} is flattened"
+    assert "pc_align 3.2e+03" in panel.loss_note.content
+
+
+def test_plot_helpers_keep_gaps_and_normalise():
+    x, y = _plots.finite_rows(np.arange(5.0), np.array([np.nan, np.nan, 1.0, np.nan, 2.0]))
+    assert x.tolist() == [2.0, 4.0] and y.tolist() == [1.0, 2.0]
+    y, s = _plots.normalised(np.array([1000.0, -3300.0, 2000.0]))
+    assert s == 3300.0 and np.abs(y).max() == 1.0
+
+
+def test_hidden_state_plots_use_the_episode_clock(sim):
+    snap = sim.bridge.snapshot()
+    n = 40
+    steps = np.arange(1000, 1000 + n)
+    snap = dataclasses.replace(snap, trail_steps=steps, trail_masked=np.zeros(n, bool), episode_start_step=1019)
+    keep, t = hidden_state.episode_time(snap, 0.02)
+    assert keep.sum() == 20 and t[0] == pytest.approx(0.02) and t[-1] == pytest.approx(0.4)
+
+
+# --- 4. inputs --------------------------------------------------------------------------------------------------
+def test_max_num_steps_is_the_rule_validate_applies():
+    cfg = StairsCfg()
+    assert terrain.max_num_steps(cfg, 0.30) == 9 and terrain.max_num_steps(cfg, 0.15) == cfg.max_steps
+    for tread in np.round(np.arange(0.15, 1.0001, 0.01), 2):
+        n = terrain.max_num_steps(cfg, float(tread))
+        terrain.validate(cfg, "stair-ascend", 0.1, float(tread), n)
+        if n < cfg.max_steps:
+            with pytest.raises(terrain.TerrainError, match=f"num_steps must be in \\[1, {n}\\]"):
+                terrain.validate(cfg, "stair-ascend", 0.1, float(tread), n + 1)
+
+
+def test_stairs_sliders_offer_only_combinations_that_fit(sim, server):
+    panel = stairs.build(server, sim.bridge)
+    cfg = sim.cfg.stairs
+    assert panel.steps.max == 9 and panel.tread.max == pytest.approx(0.36)  # the live tile: 8 x 0.30 m
+    panel.tread.value = 0.5  # as if the user moved it: the step-count slider shrinks
+    assert panel.steps.max == 5
+    panel.tread.value = 0.3
+    panel.steps.value = 9
+    assert panel.tread.max == pytest.approx(0.32)
+    for n in range(1, cfg.max_steps + 1):  # every pair the sliders can then show is accepted
+        lim = sim.bridge.static["stair_limits"]
+        t_max = stairs.slider_maxima(lim, 0.15, n)[0]
+        terrain.validate(cfg, "stair-ascend", 0.1, t_max, n)
+        assert stairs.slider_maxima(lim, t_max, 1)[1] >= n
+
+
+class _Handle:
+    value = 0.05
+
+
+def test_number_box_gets_its_value_back_after_invalid_text():
+    h, now = _Handle(), [0.0]
+    box = _new("web_panels._inputs").BoxRefresher(h, idle_s=2.0, clock=lambda: now[0])
+    assert box.due() is None, "not while the user may be typing"
+    now[0] = 2.5
+    first = box.due()
+    now[0] = 5.0
+    second = box.due()
+    assert {first, second} == {0.05, float(np.nextafter(0.05, 1.0))}, "a changed value: the box re-reads it"
+    assert f"{second:.3f}" == "0.050"
+    h.value = math.nan  # a client that sends NaN for text: put the last good value back at once
+    assert box.due() == 0.05
+
+
+def test_stairs_panel_puts_a_non_finite_step_height_back(sim, server):
+    panel = stairs.build(server, sim.bridge)
+    good = panel.height.value
+    panel.height._impl.value = math.nan  # what a client sending NaN for "abc" would leave
+    panel.update(sim.bridge.snapshot())
+    assert panel.height.value == good
+
+
+# --- 5. camera presets ------------------------------------------------------------------------------------------
+def _project(cam, look, p, fov=np.deg2rad(50.0), aspect=1100 / 720):
+    """(x, y) in [0, 1] image coordinates (x right, y down) and depth of point ``p`` for a pinhole camera."""
+    cam, look, p = (np.asarray(v, np.float64) for v in (cam, look, p))
+    f = (look - cam) / np.linalg.norm(look - cam)
+    r = np.cross(f, (0.0, 0.0, 1.0))
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = p - cam
+    z = d @ f
+    t = np.tan(fov / 2)
+    return 0.5 + 0.5 * (d @ r) / z / (t * aspect), 0.5 - 0.5 * (d @ u) / z / t, z
+
+
+@pytest.mark.parametrize("task", ["stair-ascend", "stair-descend"])
+@pytest.mark.parametrize("preset", ["follow", "side", "front"])
+def test_camera_presets_frame_robot_and_stairs_left_of_the_panel(task, preset):
+    geom = terrain.make_stairs(StairsCfg(), task, 0.30, np.random.default_rng(0))
+    x0, z0, yaw = geom.spawn_pose()
+    heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    cam, look = scene.camera_preset(preset, yaw)  # following: the robot's ground point is the origin
+    robot = np.array([0.0, 0.0, 0.3])
+    first_edge = heading * geom.spawn_gap_m + np.array([0, 0, 0.3 if task == "stair-ascend" else 0.0])
+    for name, p in (("robot", robot), ("first step", first_edge)):
+        x, y, z = _project(cam, look, p)
+        assert z > 0 and 0.0 < x < 1.0 and 0.0 < y < 1.0, f"{name} out of frame: {x:.2f}, {y:.2f}"
+    x, _, _ = _project(cam, look, robot)
+    assert x < 0.62, f"the robot sits under the control panel (x = {x:.2f})"
+    along = float((cam - robot) @ heading)
+    assert along > 0 if preset == "front" else along < 1.0, "front looks from ahead, the others not from ahead"
