@@ -52,6 +52,9 @@ def test_smoke_train_writes_checkpoints_resumes_and_reloads(tmp_path, policy):
     assert last.name == "model_3.pt"
     events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
     assert [e["iteration"] for e in events if "losses" in e] == [0, 1, 2, 3]
+    recorded = json.loads((run / "config.json").read_text())["args"]  # the run's own start, then each resume
+    assert recorded["resume"] is None and recorded["iterations"] == 2
+    assert [r["resume"] for r in recorded["resumed"]] == [str(run)] and recorded["resumed"][0]["iterations"] == 4
 
     # Loading for inference reproduces the trained actor's outputs.
     loaded = load_policy(last)

@@ -139,6 +139,15 @@ def apply_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None
         setattr(sub, name, number)
 
 
+def recorded_args(args: TrainArgs, started_as: dict | None = None) -> dict:
+    """What a run's ``config.json`` keeps as ``args``: a new run's own; a resumed run's original arguments (its
+    ``init_from`` / ``teacher`` lineage and overrides) with every resume appended under ``resumed``."""
+    mine = dataclasses.asdict(args)
+    if started_as is None:
+        return mine
+    return {**started_as, "resumed": [*started_as.get("resumed", []), mine]}
+
+
 def apply_algo_overrides(algorithm: dict, overrides: tuple[str, ...] | list[str]) -> None:
     """Set ``algorithm[name] = value`` for each ``"name=value"`` (existing numeric settings only).
 
@@ -350,7 +359,8 @@ class Trainer:
 
         atomic_write_text(self.run_dir / "config.json", json.dumps({
             "kind": args.policy, "env_cfg": dataclasses.asdict(env_cfg), "train_cfg": train_cfg,
-            "obs_dims": self.env.obs_dims, "num_actions": 12, "args": dataclasses.asdict(args),
+            "obs_dims": self.env.obs_dims, "num_actions": 12,
+            "args": recorded_args(args, saved.get("args") if args.resume else None),
         }, indent=2))
         self.distilling = "student" in train_cfg
         runner_class = WorkbenchDistillRunner if self.distilling else WorkbenchRunner
