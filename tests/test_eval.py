@@ -373,6 +373,10 @@ def test_probe_analysis_and_files_on_synthetic_recordings(tmp_path):
                 "dist_to_edge_m": dist, "on_stairs": on}
 
     vis, msk = fake(20, 30, 0), fake(10, 30, 100)
+    kept = PR.analyse(vis, msk, mask_from_step=10, seed=0, task="stair-ascend").scores
+    # the memory test: after masking, a refitted probe reads the kept knowledge, the untrained control's cannot
+    assert kept["next_step_height_m"]["masked_refit"] > 0.9
+    assert kept["next_step_height_m"]["control_masked_refit"] < 0.2
     msk["H"][msk["step"] >= 10] = 0.0  # knowledge lost after masking at step 10
     rep = PR.analyse(vis, msk, mask_from_step=10, seed=0, task="stair-ascend")
     s = rep.scores
@@ -380,7 +384,8 @@ def test_probe_analysis_and_files_on_synthetic_recordings(tmp_path):
     assert s["next_step_height_m"]["control"] < 0.2
     assert s["on_stairs"]["visible"] > 0.9
     assert s["dist_to_edge_m"]["masked_before"] > 0.9 and s["dist_to_edge_m"]["masked_after"] < 0.1
-    assert "Persistence" in rep.to_markdown()
+    assert s["next_step_height_m"]["masked_refit"] < 0.2
+    assert "Persistence" in rep.to_markdown() and "Untrained control, masked (refit)" in rep.to_markdown()
     saved = PR.save_probe_files(rep, tmp_path, None)
     pz = np.load(saved["probes"])
     assert pz["next_step_height_m_w"].shape == (256,) and "on_stairs_b" in pz.files

@@ -132,15 +132,17 @@ class ProbeReport:
         lines = [f"**Hidden-state probes on {self.task}** (held-out episodes; seed {self.seed}; cloud masked from "
                  f"step {self.mask_from_step} = {self.mask_from_step * 0.02:.1f} s in the masked run)", "",
                  "| Target | Metric | Cloud visible | Untrained control | Masked (visible-fit probe) | "
-                 "Masked (refit) |", "|---|---|---|---|---|---|"]
+                 "Masked (refit) | Untrained control, masked (refit) |", "|---|---|---|---|---|---|---|"]
         for t in REGRESSION_TARGETS:
             lines.append(f"| {t} | R² | {f(s[t]['visible'])} | {f(s[t]['control'])} | "
-                         f"{f(s[t]['masked_after'])} | {f(s[t]['masked_refit'])} |")
+                         f"{f(s[t]['masked_after'])} | {f(s[t]['masked_refit'])} | "
+                         f"{f(s[t].get('control_masked_refit'))} |")
         c = s[CLASS_TARGET]
         lines.append(f"| {CLASS_TARGET} | accuracy (balanced) | {f(c['visible'])} ({f(c['visible_balanced'])}) | "
                      f"{f(c['control'])} ({f(c['control_balanced'])}) | {f(c['masked_after'])} "
-                     f"({f(c['masked_after_balanced'])}) | {f(c['masked_refit'])} |")
-        lines.append(f"| {CLASS_TARGET} | majority-class accuracy | {f(c['majority'])} | | | |")
+                     f"({f(c['masked_after_balanced'])}) | {f(c['masked_refit'])} | "
+                     f"{f(c.get('control_masked_refit'))} |")
+        lines.append(f"| {CLASS_TARGET} | majority-class accuracy | {f(c['majority'])} | | | | |")
         lines += ["", "**Persistence after masking** (R² of the visible-fit probe vs time since masking; the visible "
                   "run at the same episode steps for reference)", "",
                   "| Since masking (s) | " + " | ".join(f"{t} masked | {t} visible" for t in REGRESSION_TARGETS)
@@ -192,6 +194,8 @@ def analyse(vis: dict[str, np.ndarray], masked: dict[str, np.ndarray], mask_from
     mtr, mte = P.split_by_episode(masked["episode"], 0.3, seed)
     has_ctrl = "H_control" in vis
     HC = vis["H_control"].astype(np.float64) if has_ctrl else None
+    HMC = masked["H_control"].astype(np.float64) if "H_control" in masked else None
+    can_refit = (after & mtr).sum() > 1 and (after & mte).sum() > 1
     scores: dict[str, Any] = {}
     persistence: dict[str, list[dict]] = {}
     weights: dict[str, np.ndarray] = {}
@@ -201,11 +205,14 @@ def analyse(vis: dict[str, np.ndarray], masked: dict[str, np.ndarray], mask_from
         w, b, alpha, r2_vis = _fit_regression(H, y, ep, tr, te, seed)
         r2_ctrl = _fit_regression(HC, y, ep, tr, te, seed)[3] if has_ctrl else math.nan
         predM = P.predict(HM, w, b)
-        refit_r2 = math.nan
-        if (after & mtr).sum() > 1 and (after & mte).sum() > 1:
+        refit_r2 = ctrl_refit_r2 = math.nan
+        if can_refit:
             refit_r2 = _fit_regression(HM, yM, masked["episode"], after & mtr, after & mte, seed)[3]
+            if HMC is not None:
+                ctrl_refit_r2 = _fit_regression(HMC, yM, masked["episode"], after & mtr, after & mte, seed)[3]
         scores[t] = {"visible": r2_vis, "control": r2_ctrl, "masked_before": P.r2(yM[~after], predM[~after]),
-                     "masked_after": P.r2(yM[after], predM[after]), "masked_refit": refit_r2, "alpha": alpha}
+                     "masked_after": P.r2(yM[after], predM[after]), "masked_refit": refit_r2,
+                     "control_masked_refit": ctrl_refit_r2, "alpha": alpha}
         persistence[t] = P.r2_by_bin(yM, predM, since, SINCE_MASK_EDGES)
         persistence[t + "_visible"] = P.r2_by_bin(y[te], P.predict(H[te], w, b), vis["step"][te] - mask_from_step,
                                                   SINCE_MASK_EDGES)
@@ -217,14 +224,16 @@ def analyse(vis: dict[str, np.ndarray], masked: dict[str, np.ndarray], mask_from
     w, b, acc, bacc = _fit_class(H, y, tr, te)
     c_acc, c_bacc = _fit_class(HC, y, tr, te)[2:] if has_ctrl else (math.nan, math.nan)
     predM = P.predict(HM, w, b) > 0
-    refit = math.nan
+    refit = ctrl_refit = math.nan
     if (after & mtr).any() and (after & mte).any():
         refit = _fit_class(HM, yM, after & mtr, after & mte)[2]
+        if HMC is not None:
+            ctrl_refit = _fit_class(HMC, yM, after & mtr, after & mte)[2]
     scores[CLASS_TARGET] = {"visible": acc, "visible_balanced": bacc, "control": c_acc, "control_balanced": c_bacc,
                             "majority": P.majority_accuracy(y[tr], y[te]),
                             "masked_after": P.accuracy(yM[after], predM[after]),
                             "masked_after_balanced": P.balanced_accuracy(yM[after], predM[after]),
-                            "masked_refit": refit}
+                            "masked_refit": refit, "control_masked_refit": ctrl_refit}
     weights[f"{CLASS_TARGET}_w"], weights[f"{CLASS_TARGET}_b"] = w.astype(np.float32), np.float32(b)
     weights[f"{CLASS_TARGET}_l2"] = 1.0
     pca = P.fit_pca(H, pca_k)
@@ -285,15 +294,19 @@ def plot_persistence(report: ProbeReport, path: str | Path) -> Path:
 
 def run_probes(policy: Any, task: str, episodes: int = 96, envs: int = 16, seed: int = 0, mask_from_step: int = 100,
                stride: int = 2, sim_threads: int = 1, progress: bool = False) -> ProbeReport:
-    """Two rollouts (cloud visible with the untrained control in lockstep; masked from ``mask_from_step`` with
-    another seed, so its tiles are new) and :func:`analyse`."""
+    """Two rollouts (cloud visible; masked from ``mask_from_step`` with another seed, so its tiles are new), each
+    with the untrained control in lockstep, and :func:`analyse`.
+
+    The masked run's control is the test of memory: after masking, a probe refitted on the trained policy's hidden
+    state can only beat the same probe on an untrained network of the same shape (fed the same masked observations)
+    by what the policy carried over from the cloud it saw before."""
     if getattr(policy, "kind", None) != "baseline-e":
         raise ValueError("hidden-state probes need a recurrent Baseline E policy (Baseline A has no hidden state)")
     vis = HiddenRecorder(stride, shadow=control_policy(policy, seed))
     common = dict(task=task, episodes=episodes, envs=envs, sim_threads=sim_threads, progress=progress,
                   blind_stats=False)
     run_protocol(policy, EvalSettings(seed=seed, setting_name="probes (cloud visible)", **common), observers=[vis])
-    msk = HiddenRecorder(stride)
+    msk = HiddenRecorder(stride, shadow=control_policy(policy, seed))
     run_protocol(policy, EvalSettings(seed=seed + 1, mask_from_step=mask_from_step,
                                       setting_name=f"probes (masked from step {mask_from_step})", **common),
                  observers=[msk])
