@@ -388,3 +388,92 @@ def test_observation_widths_follow_the_config_and_the_run_records_them():
     cfg.reference.num_y = 9
     with pytest.raises(ValueError, match="same size"):
         layout_for(cfg)
+
+
+# --- the driver API -----------------------------------------------------------------------------------
+
+
+def test_driver_api_sets_the_command_and_reports_the_running_episode():
+    env = small_env(2, difficulty="tiny")
+    env.set_forward_command(0.7)
+    obs = env.get_observations()
+    assert (env.forward_command() == 0.7).all()
+    assert torch.allclose(obs["proprio"][:, 6], torch.tensor(0.7))  # the command enters the proprio input now
+    env.step(torch.zeros(2, 12))
+    env.reset()
+    assert (env.forward_command() == 0.7).all(), "a fixed command survives resets"
+    env.set_command_range(0.2, 0.4)
+    assert env.command_range() == (0.2, 0.4)
+    for _ in range(3):
+        env.step(torch.zeros(2, 12))
+    ep = env.episode_state(1)
+    assert ep.steps == 3 and ep.time_s == pytest.approx(3 * env.dt) and ep.task == "stair-ascend"
+    assert ep.group == "tiny" and ep.tile is env.tiles[1] and ep.command_vx_mps == 0.7
+    ep.spawn_pos_w[:] = 99.0
+    assert env.episode_state(1).spawn_pos_w[0] != 99.0, "the episode state is a copy"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ep.steps = 0
+    pos, quat = env.body_poses(0, np.array([env.idx.base_body_id]))
+    assert np.allclose(pos[0], env.base_position(0)) and np.allclose(np.linalg.norm(quat, axis=1), 1.0)
+    with pytest.raises(ValueError, match="PC blend"):
+        env.set_pc_blend(1.5)
+    env.set_pc_blend(0.0)
+    env.reset()
+    assert torch.equal(env.get_observations()["policy_pc"], env.get_observations()["reference"])
+    env.close()
+    assert env.closed
+
+
+def _env_attribute_misuse(tree) -> list[tuple[int, str]]:
+    """(line, text) of every read of an env's private attribute and every assignment into an env's attributes or
+    config, where an env is a name ending in ``env`` or an ``.env`` / ``._env`` attribute."""
+    import ast
+
+    def is_env(node) -> bool:
+        name = node.id if isinstance(node, ast.Name) else node.attr if isinstance(node, ast.Attribute) else ""
+        return name == "env" or name.endswith("_env")
+
+    def env_attr(node):
+        """The ``<env>.attr`` at the root of an attribute / subscript chain, or None."""
+        while isinstance(node, (ast.Attribute, ast.Subscript)):
+            if isinstance(node, ast.Attribute) and is_env(node.value):
+                return node
+            node = node.value
+        return None
+
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and is_env(node.value) and node.attr.startswith("_"):
+            found.append((node.lineno, f"reads .{node.attr}"))
+        targets = (node.targets if isinstance(node, ast.Assign) else [node.target]
+                   if isinstance(node, (ast.AugAssign, ast.AnnAssign)) else [])
+        for t in targets:
+            for el in (t.elts if isinstance(t, ast.Tuple) else [t]):
+                hit = env_attr(el)
+                if hit is not None:
+                    found.append((el.lineno, f"assigns into .{hit.attr}"))
+    return found
+
+
+def test_the_misuse_check_finds_private_reads_and_assignments():
+    import ast
+
+    src = ("env._qpos[0] = 1\nx = self.env._obs\nself.env.cfg.command.fixed_vx_mps = 1\nenv.cmd_vx[:] = 2\n"
+           "a, self.env.pc_blend = 1, 2\nenv.ep.length += 1\ny = env.cmd_vx[0]\nenv.set_pc_blend(1)\nself.cfg.a = 1\n")
+    lines = sorted({line for line, _ in _env_attribute_misuse(ast.parse(src))})
+    assert lines == [1, 2, 3, 4, 5, 6]
+
+
+def test_nothing_outside_sim_reads_env_internals_or_assigns_env_attributes():
+    """The driver API (``Go2StairsEnv.set_forward_command``, ``episode_state``, ``body_poses``, ...) is the only way
+    in from outside ``workbench/sim/``."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    files = [p for d in ("workbench", "web_panels") for p in sorted((root / d).rglob("*.py"))
+             if "sim" not in p.relative_to(root).parts[1:-1]]
+    assert len(files) > 30
+    bad = [f"{p.relative_to(root)}:{line}: {what}" for p in files
+           for line, what in _env_attribute_misuse(ast.parse(p.read_text()))]
+    assert not bad, "\n".join(bad)

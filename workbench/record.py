@@ -208,8 +208,7 @@ def simulate(policies: list[Any], specs: list[RobotSpec], cfg: Any, geom: Any, n
     env.episode_end_hooks.append(on_end)
     for i in range(1, n):  # the ghost starts exactly where robot 0 does (same spawn noise)
         q0 = env.get_data(0).qpos
-        env.teleport(i, q0[0:3].copy(), float(yaw_of(q0[3:7])))
-        env.ep.spawn_pos[i] = env.ep.spawn_pos[0]
+        env.teleport(i, q0[0:3].copy(), float(yaw_of(q0[3:7])), as_spawn=True)
     env.set_mask_pc(False)  # refreshes the observation after the teleport (eval settings: never masked by the env)
     for p in policies:
         p.reset(1)

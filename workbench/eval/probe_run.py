@@ -69,13 +69,14 @@ class HiddenRecorder(StepObserver):
         if self.shadow is not None:
             self._hc.append(self.shadow.hidden_state()[-1][ids].detach().cpu().numpy().astype(np.float32))
         x = env.last_state.base_pos_w[ids, 0]
-        sign = np.sign(np.cos(env.heading[ids]))
-        feats = [next_step_features(env.tiles[i], x[j:j + 1], sign[j:j + 1]) for j, i in enumerate(ids)]
+        episodes = [env.episode_state(i) for i in ids]
+        sign = np.sign(np.cos([ep.heading_rad for ep in episodes]))
+        feats = [next_step_features(ep.tile, x[j:j + 1], sign[j:j + 1]) for j, ep in enumerate(episodes)]
         for k in (*REGRESSION_TARGETS, CLASS_TARGET):
             self._cols[k].append(np.concatenate([f[k] for f in feats]))
         self._cols["episode"].append(env_slot[ids].copy())
         self._cols["step"].append(ep_step[ids].copy())
-        self._cols["cell"].append(env.tile_group[ids].astype(str))
+        self._cols["cell"].append(np.array([ep.group for ep in episodes]))
 
     def after_step(self, dones: torch.Tensor) -> None:
         if self.shadow is not None:

@@ -199,9 +199,6 @@ class SimLoop:
         meshes = body_meshes(model)
         self.body_names = tuple(meshes)
         self.body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in self.body_names])
-        self.base_id = int(self.env.idx.base_body_id)
-        self._xpos = self.env.batch.bind("xpos")
-        self._xquat = self.env.batch.bind("xquat")
         site = self.env.idx.lidar_site_id
         self.bridge.static.update(
             body_names=self.body_names, body_meshes=meshes, lidar_cfg=cfg.lidar, stairs_cfg=cfg.stairs,
@@ -296,9 +293,7 @@ class SimLoop:
             lim = self.cfg.command.vx_limit_mps
             if not (0.0 <= float(cmd.vx_mps) <= lim):
                 raise ValueError(f"command speed must be in [0, {lim}] m/s, got {cmd.vx_mps}")
-            self.env.cfg.command.fixed_vx_mps = float(cmd.vx_mps)
-            self.env.cmd_vx[:] = float(cmd.vx_mps)
-            self.env.set_mask_pc(self.env.mask_pc)  # re-observe: the command is part of the proprio input
+            self.env.set_forward_command(float(cmd.vx_mps))
             return float(cmd.vx_mps)
         if isinstance(cmd, StartTraining):
             self.training.start(cmd.policy, cmd.envs, cmd.iterations, cmd.max_level, cmd.resume, cmd.recipe,
@@ -325,7 +320,7 @@ class SimLoop:
             self._reset()
         else:
             self.env.set_tiles(np.array([0]), [(geom, cmd.group)])
-            self.env.set_mask_pc(self.env.mask_pc)  # re-cast the LiDAR on the new geometry
+            self.env.refresh_observation()  # re-cast the LiDAR on the new geometry
         return geom
 
     def _load(self, cmd: LoadCheckpoint) -> str:
@@ -365,7 +360,7 @@ class SimLoop:
         return Setting(policy=info.label, policy_id=info.path or f"untrained #{info.version}", task=g.task,
                        step_height_m=round(float(g.step_height_m), 6), tread_m=round(float(g.tread_m), 6),
                        num_steps=int(g.num_steps), masked=bool(self.env.mask_pc),
-                       command_vx_mps=round(float(self.env.cmd_vx[0]), 6))
+                       command_vx_mps=round(float(self.env.forward_command()[0]), 6))
 
     # --- stepping ------------------------------------------------------------------------------------------
     def step_once(self) -> None:
@@ -376,7 +371,7 @@ class SimLoop:
         actions = policy.act(obs)
         masked = env.mask_pc
         vel_true = obs["vel_target"][0].numpy().astype(np.float64)
-        x_before = float(self._xpos[0, self.base_id, 0])
+        x_before = float(env.base_position(0)[0])
         self.tally.observe(self._setting())
         _, _, dones, extras = env.step(actions)
         self.step_count += 1
@@ -411,7 +406,7 @@ class SimLoop:
             hv = h[-1, 0].detach().numpy().astype(np.float64)
             self.t_hidden.push(hv)
             self.projector.observe(hv)
-            sign = np.sign(np.cos(self.env.heading[0])) or 1.0
+            sign = np.sign(np.cos(self.env.episode_state(0).heading_rad)) or 1.0
             truth = next_step_features(self.geom, np.array([x]), np.array([sign]))["next_step_height_m"][0]
             self.t_probe_true.push(truth)
             self.t_probe_pred.push(self.probes.predict(self.probe_target, hv) if self.probe_target else np.nan)
@@ -420,20 +415,20 @@ class SimLoop:
     def _episode(self) -> EpisodeMetrics:
         env = self.env
         oc = self.cfg.outcome
-        pos = self._xpos[0, self.base_id]
-        spawn = env.ep.spawn_pos[0]
-        progress = float(np.linalg.norm(pos[:2] - spawn[:2]))
+        pos = env.base_position(0)
+        ep = env.episode_state(0)
+        progress = float(np.linalg.norm(pos[:2] - ep.spawn_pos_w[:2]))
         # Same definition as the env's outcome: change of the terrain height under the base since spawn.
-        geom = env.tiles[0]
-        dz = float(height_at(geom, np.array([pos[0]]), np.array([pos[1]]))[0] - env.ep.spawn_ground_m[0])
-        task = str(env.task[0])
-        h_target = oc.height_fraction * float(env.tiles[0].total_height_m)
+        geom = ep.tile
+        dz = float(height_at(geom, np.array([pos[0]]), np.array([pos[1]]))[0] - ep.spawn_ground_m)
+        task = ep.task
+        h_target = oc.height_fraction * float(ep.tile.total_height_m)
         height_ok = True if task == "flat" else (dz >= h_target if task == "stair-ascend" else dz <= -h_target)
         progress_ok = progress >= oc.progress_min_m
         return EpisodeMetrics(
-            steps=int(env.ep.length[0]), time_s=float(env.ep.length[0] * self.dt), task=task, progress_m=progress,
+            steps=ep.steps, time_s=float(ep.steps * self.dt), task=task, progress_m=progress,
             progress_ok=progress_ok, delta_z_m=dz, h_target_m=h_target, height_ok=bool(height_ok),
-            stumble_steps=int(env.ep.stumble_steps[0]), fell=False,
+            stumble_steps=ep.stumble_steps, fell=False,
             success_if_ended=bool(progress_ok and height_ok) if task != "flat" else True,
         )
 
@@ -446,11 +441,12 @@ class SimLoop:
         if self.projector is not None and self.policy_info.pca_source != self.projector.source:
             self.policy_info = dataclasses.replace(self.policy_info, pca_source=self.projector.source)
         self.tally.observe(self._setting())
+        body_pos, body_quat = env.body_poses(0, self.body_ids)
         snap = Snapshot(
             frame=self.frame, sim_time_s=self.step_count * self.dt, paused=self.paused, speed=self.speed,
-            command_vx_mps=float(env.cmd_vx[0]), body_names=self.body_names,
-            body_pos=self._xpos[0, self.body_ids].copy(), body_quat=self._xquat[0, self.body_ids].copy(),
-            base_pos=self._xpos[0, self.base_id].copy(), tile=self.geom, tile_group=self.group,
+            command_vx_mps=float(env.forward_command()[0]), body_names=self.body_names,
+            body_pos=body_pos, body_quat=body_quat,
+            base_pos=env.base_position(0), tile=self.geom, tile_group=self.group,
             tile_version=self.tile_version, lidar_origin=scan.origin_world[0].copy(),
             lidar_points=scan.points_world[0].copy(), lidar_hit=scan.hit[0].copy(),
             reference_points=env.last_reference_world[0].copy(), reference_blind=env.blind_mask()[0].copy(),
@@ -463,7 +459,7 @@ class SimLoop:
             mask_events=tuple(self.mask_events), training=self.training.status,
             evaluation=self.evaluation.current(), sim_steps_per_s=self.rate if not self.paused else 0.0,
             sim_step_ms=self._step_ms, totals=self.tally.current(), totals_history=self.tally.history(),
-            episode_start_step=self.step_count - int(env.ep.length[0]),
+            episode_start_step=self.step_count - env.episode_state(0).steps,
         )
         self.bridge.publish(snap)
 
@@ -560,7 +556,7 @@ class SimLoop:
         if self._thread is not None:
             self._thread.join(timeout_s)
         self.training.close()
-        if not self.alive and self.env.batch is not None:
+        if not self.alive and not self.env.closed:
             self.env.close()  # free MuJoCo's thread pool now, not at interpreter teardown
 
     @property

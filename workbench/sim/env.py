@@ -67,6 +67,28 @@ class EpisodeBuffers:
         self.spawn_pos = np.zeros((self.n, 3))
 
 
+@dataclass(frozen=True)
+class EpisodeState:
+    """One env's running episode, as copies (what the UI, eval and recording read; never written back)."""
+
+    task: str
+    """The tile's task: stair-ascend, stair-descend or flat."""
+    group: str
+    """The tile's difficulty group (curriculum level name, eval cell or "custom")."""
+    tile: StairGeometry
+    heading_rad: float
+    """World yaw of the tile's walking direction (the heading hold's target)."""
+    command_vx_mps: float
+    steps: int
+    """Control steps since the episode started."""
+    time_s: float
+    stumble_steps: int
+    spawn_pos_w: np.ndarray
+    """(3,) world position of the base at spawn, m."""
+    spawn_ground_m: float
+    """Terrain height under the spawn point, m."""
+
+
 class Go2StairsEnv(VecEnv):
     """Vectorised Go2 stair env. Observation groups: ``obs_layout`` / ``obs_dims`` (``workbench.mdp.observations``);
     12 actions in Unitree order."""
@@ -149,6 +171,7 @@ class Go2StairsEnv(VecEnv):
         self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self._sensordata = b.bind("sensordata")
         self._actuator_force = b.bind("actuator_force")
+        self._xpos, self._xquat = b.bind("xpos"), b.bind("xquat")
 
     # --- VecEnv ------------------------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
@@ -421,11 +444,70 @@ class Go2StairsEnv(VecEnv):
         return TensorDict({k: t[:, sl] for k, sl in layout.groups.items()}, batch_size=[self.num_envs],
                           device=self.device)
 
-    # --- helpers for the UI, eval and tests --------------------------------------------------------------
+    # --- driver API: what the UI, the trainer, eval and recording may change or read ------------------------
+    def refresh_observation(self) -> TensorDict:
+        """Re-observe the current physics state (after a command, mask, tile or pose change); returns it."""
+        self._obs = self._observe()
+        return self._obs
+
     def set_mask_pc(self, masked: bool) -> None:
         """Zero the policy's cloud from the next observation on (and refresh the current one)."""
         self.mask_pc = bool(masked)
-        self._obs = self._observe()
+        self.refresh_observation()
+
+    def set_forward_command(self, vx_mps: float) -> None:
+        """Command every env forward at ``vx_mps`` (m/s), now and after resets; refreshes the observation (the
+        command is part of the proprioceptive input)."""
+        vx = float(vx_mps)
+        self.cfg.command.fixed_vx_mps = vx
+        self.cmd_vx[:] = vx
+        self.refresh_observation()
+
+    def forward_command(self, ids: np.ndarray | None = None) -> np.ndarray:
+        """(N,) or (len(ids),) commanded forward speed of the running episodes, m/s (a copy)."""
+        return (self.cmd_vx if ids is None else self.cmd_vx[ids]).copy()
+
+    def command_range(self) -> tuple[float, float]:
+        """(min, max) forward speed, m/s, that resetting envs draw their command from (without a fixed command)."""
+        return self.cfg.command.vx_min_mps, self.cfg.command.vx_max_mps
+
+    def set_command_range(self, vx_min_mps: float, vx_max_mps: float) -> None:
+        """The (min, max) forward speed, m/s, that envs draw at their next reset (the command curriculum)."""
+        self.cfg.command.vx_min_mps, self.cfg.command.vx_max_mps = vx_min_mps, vx_max_mps
+
+    def set_pc_blend(self, blend: float) -> None:
+        """Probability that a resetting env's episode feeds the LiDAR cloud (else the reference) to the policy."""
+        if not 0.0 <= float(blend) <= 1.0:
+            raise ValueError(f"PC blend must be in [0, 1], got {blend}")
+        self.pc_blend = float(blend)
+
+    def set_tile_sampler(self, sampler: TileSampler) -> None:
+        """Who decides each resetting env's next tile (a curriculum, an eval schedule, the UI's tile)."""
+        self.tile_sampler = sampler
+
+    def episode_state(self, i: int) -> EpisodeState:
+        """Env ``i``'s running episode (copies)."""
+        steps = int(self.ep.length[i])
+        return EpisodeState(
+            task=str(self.task[i]), group=str(self.tile_group[i]), tile=self.tiles[i],
+            heading_rad=float(self.heading[i]), command_vx_mps=float(self.cmd_vx[i]), steps=steps,
+            time_s=steps * self.dt, stumble_steps=int(self.ep.stumble_steps[i]),
+            spawn_pos_w=self.ep.spawn_pos[i].copy(), spawn_ground_m=float(self.ep.spawn_ground_m[i]),
+        )
+
+    def body_poses(self, i: int, body_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (k, 3) and quaternions (k, 4, wxyz) of env ``i``'s bodies ``body_ids`` (copies)."""
+        return self._xpos[i, body_ids].copy(), self._xquat[i, body_ids].copy()
+
+    def base_position(self, i: int) -> np.ndarray:
+        """(3,) world position of env ``i``'s base body, m (a copy)."""
+        return self._xpos[i, self.idx.base_body_id].copy()
+
+    @property
+    def closed(self) -> bool:
+        return self.batch is None
+
+    # --- helpers for the UI, eval and tests --------------------------------------------------------------
 
     def blind_mask(self) -> np.ndarray:
         """(N, P) bool: reference terrain points (around/ahead of each robot) outside the LiDAR's field of view."""
@@ -441,9 +523,12 @@ class Go2StairsEnv(VecEnv):
         """MjModel of env ``i`` with its own tile."""
         return self.batch.get_model(i)
 
-    def teleport(self, i: int, pos: np.ndarray, yaw: float | None = None) -> None:
-        """Place env ``i``'s base at world ``pos`` (tests and the UI's reset)."""
+    def teleport(self, i: int, pos: np.ndarray, yaw: float | None = None, as_spawn: bool = False) -> None:
+        """Place env ``i``'s base at world ``pos`` (tests and the UI's reset). ``as_spawn``: progress is measured
+        from ``pos`` from now on (a ghost starting where another robot spawned, on the same tile)."""
         self._qpos[i, 0:3] = pos
+        if as_spawn:
+            self.ep.spawn_pos[i] = pos
         if yaw is not None:
             self._qpos[i, 3:7] = yaw_quat(np.array(yaw))
         self._qvel[i] = 0.0

@@ -352,9 +352,9 @@ class Trainer:
             # Baseline A sees no cloud, the teacher reads the reference cloud in its privileged group: the blend
             # only decides what the (unused) policy_pc shows; keep it at the LiDAR for logging.
             self.blend.blend = 1.0
-        self.env.tile_sampler = self.terrain.sample
+        self.env.set_tile_sampler(self.terrain.sample)
         self.env.episode_end_hooks.append(self._on_episode_end)
-        self.env.pc_blend = self.blend.blend
+        self.env.set_pc_blend(self.blend.blend)
         self.env.reset()
 
         atomic_write_text(self.run_dir / "config.json", json.dumps({
@@ -402,7 +402,7 @@ class Trainer:
 
     # --- curricula ------------------------------------------------------------------------------------
     def _on_episode_end(self, ids: np.ndarray, outcome) -> None:
-        commanded = self.env.cmd_vx[ids] * outcome.steps * self.env.dt
+        commanded = self.env.forward_command(ids) * outcome.steps * self.env.dt
         self.terrain.update(ids, outcome, commanded)
 
     def state(self) -> dict:
@@ -448,8 +448,8 @@ class Trainer:
         self.env.reset()
 
     def _apply_curricula(self) -> None:
-        self.env.pc_blend = self.blend.blend
-        self.env.cfg.command.vx_min_mps, self.env.cfg.command.vx_max_mps = self.command.vx_min, self.command.vx_max
+        self.env.set_pc_blend(self.blend.blend)
+        self.env.set_command_range(self.command.vx_min, self.command.vx_max)
 
     # --- per-iteration hook ---------------------------------------------------------------------------
     def _log_hook(self, **kw) -> None:
