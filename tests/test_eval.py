@@ -35,7 +35,7 @@ from workbench.eval.protocol import (
     split_quota,
     sweep_cells,
 )
-from workbench.mdp import terminations as term
+from workbench.mdp import outcomes
 
 torch.set_num_threads(1)
 
@@ -134,7 +134,7 @@ def test_success_criteria_and_summary_counts():
     task = np.array([r[0] for r in rows])
     to, edge, ok = (np.array([r[i] for r in rows]) for i in (1, 2, 3))
     dz, ht, fell = (np.array([r[i] for r in rows]) for i in (4, 5, 6))
-    succ = term.success(task, to, edge, ok, dz, ht, fell)
+    succ = outcomes.success(task, to | edge, fell, ok, outcomes.height_ok(task, dz, ht))
     assert succ.tolist() == [r[7] for r in rows]
     cells = ["flat" if t == "flat" else ("tiny" if i % 2 else "hard") for i, t in enumerate(task)]
     records = [{"cell": c, "success": bool(s), "stumble_steps": 2 * i, "steps": 100, "fell": bool(f),
@@ -207,9 +207,10 @@ def test_rollout_quota_and_criteria_scripted_standing():
     row = res.summary()
     assert sum(c.n for c in row.cells.values()) == row.n_total == 8
     for r in res.records:
-        expected = term.success(np.array([r.tile_task]), np.array([r.time_out]), np.array([r.reached_tile_edge]),
-                                np.array([r.progress_ok]), np.array([r.delta_z_m]), np.array([r.h_target_m]),
-                                np.array([r.fell]))[0]
+        task = np.array([r.tile_task])
+        expected = outcomes.success(task, np.array([r.time_out or r.reached_tile_edge]), np.array([r.fell]),
+                                    np.array([r.progress_ok]),
+                                    outcomes.height_ok(task, np.array([r.delta_z_m]), np.array([r.h_target_m])))[0]
         assert r.success == expected
         assert r.tile_task == ("flat" if r.cell == "flat" else "stair-ascend")
         lo, hi = DIFFICULTY_GROUPS[r.cell]

@@ -256,3 +256,38 @@ def test_camera_presets_frame_robot_and_stairs_left_of_the_panel(task, preset):
     assert x < 0.62, f"the robot sits under the control panel (x = {x:.2f})"
     along = float((cam - robot) @ heading)
     assert along > 0 if preset == "front" else along < 1.0, "front looks from ahead, the others not from ahead"
+
+
+# --- the episode judge's thresholds come from the config ---------------------------------------------------------
+def test_panels_print_the_judges_thresholds_from_the_config(server):
+    from workbench.config import EnvCfg
+
+    cfg = EnvCfg()
+    cfg.outcome.progress_min_m, cfg.outcome.height_fraction = 2.5, 0.6
+    loop = SimLoop(Bridge(), untrained_policy("baseline-e"), env_cfg=cfg, realtime=False)
+    try:
+        run(loop, SetStairs("stair-ascend", 0.1, 0.3, 5))
+        snap = loop.bridge.snapshot()
+        text = episode.metrics_markdown(snap)
+        assert "need 2.5 m" in text and "60 % of the rise" in text and "need +0.30 m" in text, text
+        panel = stairs.build(server, loop.bridge)
+        panel.update(snap)
+        assert "H_target 0.30 m" in panel.info.content, panel.info.content
+        e = snap.episode
+        assert e.h_target_m == pytest.approx(0.6 * 0.5) and (e.progress_min_m, e.height_fraction) == (2.5, 0.6)
+        # The running judge's Δz is the terrain height under the base (the terrain module's closed form) since spawn.
+        ep = loop.env.episode_state(0)
+        base = loop.env.base_position(0)
+        ground = terrain.height_at(ep.tile, base[:1], base[1:2])[0]
+        assert e.delta_z_m == pytest.approx(ground - ep.spawn_ground_m, abs=1e-9)
+    finally:
+        loop.stop()
+
+
+def test_no_panel_repeats_a_judge_threshold_or_range():
+    from pathlib import Path
+
+    for p in sorted((Path(__file__).resolve().parents[1] / "web_panels").glob("*.py")):
+        text = p.read_text()
+        for copy in ("1.5 m", "80 %", "0.8 *", "height_fraction =", "progress_min_m ="):
+            assert copy not in text, f"{p.name} repeats {copy!r}"

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from workbench.config import StairsCfg, TerrainCurriculumCfg
-from workbench.mdp.terminations import EpisodeOutcome
+from workbench.mdp.outcomes import EpisodeOutcome
 from workbench.policy.loading import load_policy
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum, level_height
 from workbench.train.package import package

@@ -17,12 +17,13 @@ def metrics_markdown(snap: Snapshot) -> str:
     """The running episode and the last finished one, as a compact markdown table."""
     e = snap.episode
     rows = [("Episode", f"{e.time_s:.1f} s, `{e.task}`, {e.stumble_steps} stumble steps")]
-    rows.append(("Progress", f"{e.progress_m:.2f} m: {_flag(e.progress_ok)} (need 1.5 m)"))
+    rows.append(("Progress", f"{e.progress_m:.2f} m: {_flag(e.progress_ok)} (need {e.progress_min_m:g} m)"))
     if e.task == "flat":
         rows.append(("Δz", f"{e.delta_z_m:+.2f} m (flat: no height condition)"))
     else:
         need = f"+{e.h_target_m:.2f}" if e.task == "stair-ascend" else f"−{e.h_target_m:.2f}"
-        rows.append(("Δz", f"{e.delta_z_m:+.2f} m: {_flag(e.height_ok)} (need {need} m, 80 % of the rise)"))
+        rows.append(("Δz", f"{e.delta_z_m:+.2f} m: {_flag(e.height_ok)} (need {need} m, "
+                                       f"{100 * e.height_fraction:g} % of the rise)"))
     oc = snap.last_outcome
     if oc is not None:
         end = "fell" if oc["fell"] else ("tile edge" if oc["reached_tile_edge"] else "time-out")

@@ -138,7 +138,8 @@ class StairsPanel:
             else:
                 text = (f"Live tile: **{t.task}**, {t.num_steps} × {100 * t.step_height_m:.1f} cm steps, "
                         f"tread {100 * t.tread_m:.0f} cm, total rise **{t.total_height_m:.2f} m** "
-                        f"(H_target {0.8 * t.total_height_m:.2f} m), group `{snap.tile_group}`")
+                        f"(H_target {snap.episode.height_fraction * t.total_height_m:.2f} m), "
+                        f"group `{snap.tile_group}`")
             self.info.content = text
 
 

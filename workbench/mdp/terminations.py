@@ -1,8 +1,6 @@
-"""Termination terms (N,) bool, and the paper's per-episode outcome (equations (1)-(3))."""
+"""Termination terms (N,) bool and the stumble test; the episode's outcome is judged in ``workbench.mdp.outcomes``."""
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,32 +27,3 @@ def stumbles(foot_force_w: np.ndarray, cfg: OutcomeCfg) -> np.ndarray:
     f2 = foot_force_w * foot_force_w  # compare squared magnitudes: same test, no square roots
     fxy2, fz2 = f2[..., 0] + f2[..., 1], f2[..., 2]
     return np.any((fxy2 > cfg.stumble_force_ratio**2 * fz2) & (fxy2 + fz2 > cfg.stumble_min_force_n**2), axis=-1)
-
-
-@dataclass
-class EpisodeOutcome:
-    """One finished episode, per the paper's §III-B. Arrays are over the envs that finished."""
-
-    task: np.ndarray            # (M,) str: 'stair-ascend' | 'stair-descend' | 'flat'
-    group: np.ndarray           # (M,) str: difficulty group of the tile
-    step_height_m: np.ndarray   # (M,)
-    time_out: np.ndarray        # (M,) bool
-    reached_tile_edge: np.ndarray
-    fell: np.ndarray
-    progress_m: np.ndarray      # horizontal distance from spawn
-    progress_ok: np.ndarray
-    delta_z_m: np.ndarray       # change of the terrain height under the base since spawn
-    h_target_m: np.ndarray      # 80 % of the tile's stair height
-    success: np.ndarray
-    stumble_steps: np.ndarray   # (M,) int
-    steps: np.ndarray           # (M,) int
-    unstable: np.ndarray        # (M,) bool: ended because the simulation diverged
-
-
-def success(task: np.ndarray, time_out: np.ndarray, edge: np.ndarray, progress_ok: np.ndarray,
-            dz: np.ndarray, h_target: np.ndarray, fell_: np.ndarray) -> np.ndarray:
-    """Equations (1)-(3). A flat tile uses (1) whatever the task; falls never succeed."""
-    base = (time_out | edge) & ~fell_
-    asc = base & progress_ok & (dz >= h_target)
-    desc = base & progress_ok & (dz <= -h_target)
-    return np.where(task == "flat", base, np.where(task == "stair-ascend", asc, desc))

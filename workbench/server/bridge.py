@@ -151,6 +151,10 @@ class EpisodeMetrics:
     fell: bool
     success_if_ended: bool
     """(time_out or reached_tile_edge) would be required too; this flags the progress and height parts."""
+    progress_min_m: float
+    """The thresholds the judge used (``OutcomeCfg``): progress_ok needs this distance from spawn, m..."""
+    height_fraction: float
+    """...and H_target is this fraction of the tile's stair height."""
 
 
 @dataclass(frozen=True)

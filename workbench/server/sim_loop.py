@@ -52,7 +52,7 @@ from workbench.server.scene_convert import body_meshes
 from workbench.server.tally import EpisodeTally, Setting
 from workbench.sim.env import Go2StairsEnv
 from workbench.terrain.stairs import (
-    height_at,
+    TREAD_RANGE_M,
     max_num_steps,
     StairGeometry,
     TerrainError,
@@ -63,8 +63,8 @@ from workbench.terrain.stairs import (
 SPEED_RANGE = (0.05, 8.0)
 DEFAULT_STEP_HEIGHT_M = 0.05
 """Step height of the tile the workbench opens on: a tiny staircase, which the shipped default policy climbs."""
-TREAD_GRID_M = (0.15, 1.0, 0.01)
-"""(min, max, step) of the treads the stairs panel offers (``terrain.stairs.validate`` accepts 0.15-1.0 m)."""
+TREAD_GRID_M = (*TREAD_RANGE_M, 0.01)
+"""(min, max, step) of the treads the stairs panel offers: the range ``terrain.stairs.validate`` accepts."""
 
 
 def stair_limits(cfg, grid_m: tuple[float, float, float] = TREAD_GRID_M) -> StairLimits:
@@ -413,23 +413,12 @@ class SimLoop:
 
     # --- snapshot ------------------------------------------------------------------------------------------
     def _episode(self) -> EpisodeMetrics:
-        env = self.env
-        oc = self.cfg.outcome
-        pos = env.base_position(0)
-        ep = env.episode_state(0)
-        progress = float(np.linalg.norm(pos[:2] - ep.spawn_pos_w[:2]))
-        # Same definition as the env's outcome: change of the terrain height under the base since spawn.
-        geom = ep.tile
-        dz = float(height_at(geom, np.array([pos[0]]), np.array([pos[1]]))[0] - ep.spawn_ground_m)
-        task = ep.task
-        h_target = oc.height_fraction * float(ep.tile.total_height_m)
-        height_ok = True if task == "flat" else (dz >= h_target if task == "stair-ascend" else dz <= -h_target)
-        progress_ok = progress >= oc.progress_min_m
+        ep, j, oc = self.env.episode_state(0), self.env.judge_running(0), self.cfg.outcome
         return EpisodeMetrics(
-            steps=ep.steps, time_s=float(ep.steps * self.dt), task=task, progress_m=progress,
-            progress_ok=progress_ok, delta_z_m=dz, h_target_m=h_target, height_ok=bool(height_ok),
-            stumble_steps=ep.stumble_steps, fell=False,
-            success_if_ended=bool(progress_ok and height_ok) if task != "flat" else True,
+            steps=ep.steps, time_s=float(ep.steps * self.dt), task=ep.task, progress_m=float(j.progress_m[0]),
+            progress_ok=bool(j.progress_ok[0]), delta_z_m=float(j.delta_z_m[0]), h_target_m=float(j.h_target_m[0]),
+            height_ok=bool(j.height_ok[0]), stumble_steps=ep.stumble_steps, fell=False,
+            success_if_ended=bool(j.success[0]), progress_min_m=oc.progress_min_m, height_fraction=oc.height_fraction,
         )
 
     def _publish(self) -> None:

@@ -25,6 +25,7 @@ from tensordict import TensorDict
 
 from workbench.config import DEFAULT_JOINT_POS, EnvCfg
 from workbench.mdp import observations
+from workbench.mdp import outcomes
 from workbench.mdp import rewards as rew
 from workbench.mdp import terminations as term
 from workbench.mdp.state import MdpState
@@ -156,11 +157,11 @@ class Go2StairsEnv(VecEnv):
         self.last_scan: lidar_mod.LidarScan | None = None
         self.last_reference_world: np.ndarray | None = None
         self.last_state: MdpState | None = None
-        self.last_outcomes: term.EpisodeOutcome | None = None
+        self.last_outcomes: outcomes.EpisodeOutcome | None = None
         self.reward_sums: dict[str, np.ndarray] = {}
         self.last_reward_parts: dict[str, np.ndarray] = {}
         """Each weighted reward term (N,) of the last step, termination penalty included."""
-        self.episode_end_hooks: list[Callable[[np.ndarray, term.EpisodeOutcome], None]] = []
+        self.episode_end_hooks: list[Callable[[np.ndarray, outcomes.EpisodeOutcome], None]] = []
         """Called with (env ids, outcome) for finished envs before they reset (curricula, evaluation)."""
         self._reset_envs(np.arange(n))
         self._obs = self._observe()
@@ -286,26 +287,21 @@ class Go2StairsEnv(VecEnv):
         return cmd
 
     # --- episodes --------------------------------------------------------------------------------------
-    def _outcomes(self, ids, state, time_out, edge, fell, unstable) -> term.EpisodeOutcome:
-        oc = self.cfg.outcome
+    def _outcomes(self, ids, state, time_out, edge, fell, unstable) -> outcomes.EpisodeOutcome:
         pos = state.base_pos_w[ids]
-        progress = np.linalg.norm(pos[:, :2] - self.ep.spawn_pos[ids, :2], axis=1)
-        # Height progression = change of the terrain height under the base: the base's own settling from the
-        # spawn height and its bobbing while walking are not progress.
-        dz = (pos[:, 2] - state.base_height_m[ids]) - self.ep.spawn_ground_m[ids]
-        h_target = oc.height_fraction * self._tile_arrays["total"][ids]
         task = self.task[ids].astype(str)
-        ok = progress >= oc.progress_min_m
-        succ = term.success(task, time_out[ids], edge[ids], ok, dz, h_target, fell[ids])
-        return term.EpisodeOutcome(
+        j = outcomes.judge(self.cfg.outcome, task, pos[:, :2], self.ep.spawn_pos[ids, :2],
+                           pos[:, 2] - state.base_height_m[ids], self.ep.spawn_ground_m[ids],
+                           self._tile_arrays["total"][ids], time_out[ids] | edge[ids], fell[ids])
+        return outcomes.EpisodeOutcome(
             task=task, group=self.tile_group[ids].astype(str), step_height_m=self._tile_arrays["h"][ids].copy(),
-            time_out=time_out[ids], reached_tile_edge=edge[ids], fell=fell[ids], progress_m=progress,
-            progress_ok=ok, delta_z_m=dz, h_target_m=h_target, success=succ,
+            time_out=time_out[ids], reached_tile_edge=edge[ids], fell=fell[ids], progress_m=j.progress_m,
+            progress_ok=j.progress_ok, delta_z_m=j.delta_z_m, h_target_m=j.h_target_m, success=j.success,
             stumble_steps=self.ep.stumble_steps[ids].copy(), steps=self.ep.length[ids].copy(),
             unstable=unstable[ids],
         )
 
-    def _episode_log(self, ids: np.ndarray, outcome: term.EpisodeOutcome) -> dict:
+    def _episode_log(self, ids: np.ndarray, outcome: outcomes.EpisodeOutcome) -> dict:
         log = {f"Episode_Reward/{k}": float(np.mean(v[ids]) / max(self.cfg.sim.episode_length_s, 1e-9))
                for k, v in self.reward_sums.items()}
         log["Episode/success"] = float(np.mean(outcome.success))
@@ -494,6 +490,16 @@ class Go2StairsEnv(VecEnv):
             time_s=steps * self.dt, stumble_steps=int(self.ep.stumble_steps[i]),
             spawn_pos_w=self.ep.spawn_pos[i].copy(), spawn_ground_m=float(self.ep.spawn_ground_m[i]),
         )
+
+    def judge_running(self, i: int) -> outcomes.Judgement:
+        """Env ``i``'s running episode judged as if it timed out now (``workbench.mdp.outcomes.judge``), with the
+        terrain height under the base from the same closed form as the finished episodes' outcome."""
+        pos = self._xpos[i:i + 1, self.idx.base_body_id]
+        ground = stair_rays.heights_under(self._tile_params[i:i + 1], pos[:, 0:1].copy(), pos[:, 1:2].copy())[:, 0]
+        one = slice(i, i + 1)
+        return outcomes.judge(self.cfg.outcome, self.task[one].astype(str), pos[:, :2], self.ep.spawn_pos[one, :2],
+                              ground, self.ep.spawn_ground_m[one], self._tile_arrays["total"][one],
+                              ended=np.ones(1, dtype=bool), fell=np.zeros(1, dtype=bool))
 
     def body_poses(self, i: int, body_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World positions (k, 3) and quaternions (k, 4, wxyz) of env ``i``'s bodies ``body_ids`` (copies)."""

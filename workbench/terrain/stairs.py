@@ -23,6 +23,8 @@ import numpy as np
 
 from workbench.config import DIFFICULTY_GROUPS, TASKS, StairsCfg
 
+TREAD_RANGE_M = (0.15, 1.0)
+"""(min, max) tread depth, m, that ``validate`` accepts (the stairs panel offers this range)."""
 PARKED_Z_M = -2.0
 """z of unused geom slots (well below the floor plane)."""
 PARKED_HALF_M = 0.01
@@ -76,8 +78,9 @@ def validate(cfg: StairsCfg, task: str, step_height_m: float, tread_m: float, nu
             f"step_height_m must be in [0, {cfg.max_step_height_m}] m (taller steps exceed what the Go2 can face), "
             f"got {step_height_m}"
         )
-    if not np.isfinite(tread_m) or not (0.15 <= tread_m <= 1.0):
-        raise TerrainError(f"tread_m must be in [0.15, 1.0] m, got {tread_m}")
+    lo, hi = TREAD_RANGE_M
+    if not np.isfinite(tread_m) or not (lo <= tread_m <= hi):
+        raise TerrainError(f"tread_m must be in [{lo}, {hi}] m, got {tread_m}")
     if int(num_steps) != num_steps or not (1 <= num_steps <= cfg.max_steps):
         raise TerrainError(f"num_steps must be an integer in [1, {cfg.max_steps}], got {num_steps}")
     max_n = max_num_steps(cfg, tread_m)

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from workbench.config import DIFFICULTY_GROUPS, StairsCfg, TerrainCurriculumCfg
-from workbench.mdp.terminations import EpisodeOutcome
+from workbench.mdp.outcomes import EpisodeOutcome
 from workbench.terrain.stairs import StairGeometry, make_stairs
 
 

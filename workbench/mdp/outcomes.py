@@ -1,0 +1,78 @@
+"""The one episode judge: the paper's success criteria (§III-B, equations (1)-(3)) for a finished episode (the env's
+``EpisodeOutcome``) and for a running one as if it ended now (the workbench's Episode panel).
+
+Inputs are arrays over M episodes; the thresholds come from ``OutcomeCfg`` and nowhere else:
+  progress_ok = horizontal distance from spawn >= ``progress_min_m``
+  Δz          = terrain height under the base now - terrain height under the spawn point (the base's settling
+                and bobbing are not progress)
+  H_target    = ``height_fraction`` x the tile's total stair height
+  height_ok   = Δz >= H_target (ascend), Δz <= -H_target (descend), always (flat)
+  success     = (time_out or reached_tile_edge) and not fell and (flat or (progress_ok and height_ok))
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.config import OutcomeCfg
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """The criteria evaluated on M episodes. Arrays (M,); metres."""
+
+    progress_m: np.ndarray
+    progress_ok: np.ndarray
+    delta_z_m: np.ndarray
+    h_target_m: np.ndarray
+    height_ok: np.ndarray
+    success: np.ndarray
+    """For a running episode judged with ``ended=True``: the verdict if it timed out now."""
+
+
+def judge(cfg: OutcomeCfg, task: np.ndarray, base_xy_m: np.ndarray, spawn_xy_m: np.ndarray, ground_m: np.ndarray,
+          spawn_ground_m: np.ndarray, total_height_m: np.ndarray, ended: np.ndarray, fell: np.ndarray) -> Judgement:
+    """Judge M episodes. ``task`` (M,) str; ``base_xy_m`` / ``spawn_xy_m`` (M, 2) world; ``ground_m`` terrain height
+    under the base now and ``spawn_ground_m`` under the spawn point; ``total_height_m`` the tile's stair height;
+    ``ended`` (M,) bool: time-out or tile edge; ``fell`` (M,) bool."""
+    progress = np.linalg.norm(base_xy_m - spawn_xy_m, axis=1)
+    dz = ground_m - spawn_ground_m
+    h_target = cfg.height_fraction * total_height_m
+    progress_ok = progress >= cfg.progress_min_m
+    ok_z = height_ok(task, dz, h_target)
+    return Judgement(progress_m=progress, progress_ok=progress_ok, delta_z_m=dz, h_target_m=h_target,
+                     height_ok=ok_z, success=success(task, ended, fell, progress_ok, ok_z))
+
+
+def height_ok(task: np.ndarray, delta_z_m: np.ndarray, h_target_m: np.ndarray) -> np.ndarray:
+    """Equations (2)/(3)'s height condition: up by H_target (ascend), down by it (descend); none on flat."""
+    return (task == "flat") | np.where(task == "stair-ascend", delta_z_m >= h_target_m, delta_z_m <= -h_target_m)
+
+
+def success(task: np.ndarray, ended: np.ndarray, fell: np.ndarray, progress_ok: np.ndarray,
+            height_ok_: np.ndarray) -> np.ndarray:
+    """Equations (1)-(3): ended by time-out or tile edge without a fall; a stair tile also needs progress and
+    height. A flat tile uses (1) whatever the task."""
+    return ended & ~fell & ((task == "flat") | (progress_ok & height_ok_))
+
+
+@dataclass
+class EpisodeOutcome:
+    """Finished episodes, per the paper's §III-B. Arrays are over the envs that finished."""
+
+    task: np.ndarray            # (M,) str: 'stair-ascend' | 'stair-descend' | 'flat'
+    group: np.ndarray           # (M,) str: difficulty group of the tile
+    step_height_m: np.ndarray   # (M,)
+    time_out: np.ndarray        # (M,) bool
+    reached_tile_edge: np.ndarray
+    fell: np.ndarray
+    progress_m: np.ndarray      # horizontal distance from spawn
+    progress_ok: np.ndarray
+    delta_z_m: np.ndarray       # change of the terrain height under the base since spawn
+    h_target_m: np.ndarray      # OutcomeCfg.height_fraction x the tile's stair height
+    success: np.ndarray
+    stumble_steps: np.ndarray   # (M,) int
+    steps: np.ndarray           # (M,) int
+    unstable: np.ndarray        # (M,) bool: ended because the simulation diverged
