@@ -9,13 +9,14 @@ import torch
 
 from workbench.cli import main as cli_main
 from workbench.policy.loading import load_policy
-from workbench.train.run import TrainArgs, Trainer, list_checkpoints
+from workbench.train.request import TrainRequest
+from workbench.train.run import Trainer, list_checkpoints
 
 torch.set_num_threads(1)
 
 
 def _teacher(tmp_path, iterations=1):
-    args = TrainArgs(policy="teacher", envs=4, iterations=iterations, run_dir=str(tmp_path / "teacher"), save_every=1,
+    args = TrainRequest(policy="teacher", envs=4, iterations=iterations, run_dir=str(tmp_path / "teacher"), save_every=1,
                      sim_threads=1, quiet=True)
     return Trainer(args).train()
 
@@ -28,7 +29,7 @@ def test_teacher_reads_the_privileged_group_and_loads_as_a_teacher(tmp_path):
     assert policy.kind == "teacher" and not policy.is_recurrent
     # The teacher's input is the 340-wide privileged group: changing the reference cloud changes its action, while
     # the policy cloud (what Baseline E reads) does not.
-    obs = Trainer(TrainArgs(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "probe"), sim_threads=1,
+    obs = Trainer(TrainRequest(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "probe"), sim_threads=1,
                             quiet=True)).env.get_observations().clone()
     a0 = policy.act(obs)
     obs["policy_pc"][:] = 0.0
@@ -43,8 +44,8 @@ def test_distill_trains_baseline_e_from_a_teacher_resumes_and_loads(tmp_path):
     data["infos"]["terrain"]["levels"] = [5, 6, 2, 3]  # where this teacher's curriculum "got to"
     torch.save(data, teacher)
     run = tmp_path / "student"
-    trainer = Trainer(TrainArgs(teacher=str(teacher), envs=4, iterations=2, run_dir=str(run), save_every=1,
-                                sim_threads=1, quiet=True))
+    trainer = Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=2, run_dir=str(run), save_every=1,
+                                   sim_threads=1, quiet=True, init_blend=0.0))  # (a distillation's default is 1)
     alg = trainer.runner.alg
     # The frozen teacher is the teacher checkpoint's actor; the student starts on the teacher's terrain levels.
     teacher_ckpt = torch.load(teacher, weights_only=True)
@@ -73,7 +74,7 @@ def test_distill_trains_baseline_e_from_a_teacher_resumes_and_loads(tmp_path):
     assert cfg["train_cfg"]["recipe"] == "distilled" and cfg["args"]["teacher"] == str(teacher)
 
     # Resume continues student, teacher and optimiser from the run's own checkpoint.
-    resumed = Trainer(TrainArgs(envs=4, iterations=3, resume=str(run), save_every=1, sim_threads=1, quiet=True))
+    resumed = Trainer(TrainRequest(envs=4, iterations=3, resume=str(run), save_every=1, sim_threads=1, quiet=True))
     assert resumed.distilling and resumed.runner.current_learning_iteration == 2
     assert resumed.train().name == "model_2.pt"
     assert [p.name for p in list_checkpoints(run)] == ["model_0.pt", "model_1.pt", "model_2.pt"]
@@ -83,7 +84,7 @@ def test_batched_update_replays_the_rollout_exactly(tmp_path):
     """The time-batched student forward (whole trajectories from the rollout's start state, resets inside) gives the
     action means the student produced step by step while acting."""
     teacher = _teacher(tmp_path)
-    trainer = Trainer(TrainArgs(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"),
+    trainer = Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"),
                                 sim_threads=1, quiet=True))
     alg, env = trainer.runner.alg, trainer.env
     alg.student.eval()
@@ -110,14 +111,14 @@ def test_batched_update_replays_the_rollout_exactly(tmp_path):
 
 
 def test_distill_refuses_a_checkpoint_that_is_not_a_teacher(tmp_path, capsys):
-    e = Trainer(TrainArgs(policy="baseline-a", envs=4, iterations=1, run_dir=str(tmp_path / "a"), save_every=1,
+    e = Trainer(TrainRequest(policy="baseline-a", envs=4, iterations=1, run_dir=str(tmp_path / "a"), save_every=1,
                           sim_threads=1, quiet=True)).train()
     assert cli_main(["distill", "--teacher", str(e), "--envs", "4", "--iterations", "1",
                      "--run-dir", str(tmp_path / "x"), "--quiet"]) == 2
     assert "distill from a '--policy teacher' run" in capsys.readouterr().err
     assert cli_main(["distill", "--teacher", str(tmp_path / "none.pt"), "--quiet"]) == 2
     with pytest.raises(ValueError, match="resumed run keeps its teacher"):
-        Trainer(TrainArgs(teacher=str(e), resume=str(tmp_path / "a"), envs=4, quiet=True))
+        Trainer(TrainRequest(teacher=str(e), resume=str(tmp_path / "a"), envs=4, quiet=True))
 
 
 def test_train_process_distills_from_a_teacher_in_a_child(tmp_path):
@@ -139,7 +140,7 @@ def test_train_process_distills_from_a_teacher_in_a_child(tmp_path):
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the message of a machine without CUDA")
 def test_cuda_device_without_cuda_is_a_clear_error(tmp_path, capsys):
     with pytest.raises(ValueError, match="no CUDA device"):
-        Trainer(TrainArgs(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "t"), device="cuda",
+        Trainer(TrainRequest(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "t"), device="cuda",
                           sim_threads=1, quiet=True))
     teacher = _teacher(tmp_path)
     assert cli_main(["eval", "--checkpoint", str(teacher), "--episodes", "2", "--envs", "2", "--device", "cuda",
@@ -151,9 +152,9 @@ def test_package_ships_a_distilled_student_with_its_whole_lineage(tmp_path):
     from workbench.train.package import package
 
     parent = _teacher(tmp_path)
-    teacher = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "t2"),
+    teacher = Trainer(TrainRequest(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "t2"),
                                 save_every=1, sim_threads=1, quiet=True)).train()
-    student = Trainer(TrainArgs(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"), save_every=1,
+    student = Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"), save_every=1,
                                 sim_threads=1, quiet=True)).train()
     out = package(student.parent, tmp_path / "ship")
     data = torch.load(out, weights_only=True)
@@ -167,10 +168,10 @@ def test_package_ships_a_distilled_student_with_its_whole_lineage(tmp_path):
 
 def test_distill_init_from_continues_a_student_with_a_new_blend(tmp_path):
     teacher = _teacher(tmp_path)
-    first = Trainer(TrainArgs(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s1"), save_every=1,
+    first = Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s1"), save_every=1,
                               sim_threads=1, quiet=True, init_blend=0.0)).train()
     assert torch.load(first, weights_only=True)["infos"]["blend"]["blend"] == 0.0
-    child = Trainer(TrainArgs(teacher=str(teacher), init_from=str(first), init_blend=1.0, envs=4, iterations=1,
+    child = Trainer(TrainRequest(teacher=str(teacher), init_from=str(first), init_blend=1.0, envs=4, iterations=1,
                               run_dir=str(tmp_path / "s2"), save_every=1, sim_threads=1, quiet=True))
     saved = torch.load(first, weights_only=True)
     for k, v in child.runner.alg.student.state_dict().items():
@@ -179,7 +180,7 @@ def test_distill_init_from_continues_a_student_with_a_new_blend(tmp_path):
     assert child.env.use_lidar.all()  # every episode now feeds the LiDAR cloud
     assert child.train().name == "model_0.pt"
     with pytest.raises(ValueError, match="not a distillation checkpoint"):
-        Trainer(TrainArgs(teacher=str(teacher), init_from=str(teacher), envs=4, run_dir=str(tmp_path / "s3"),
+        Trainer(TrainRequest(teacher=str(teacher), init_from=str(teacher), envs=4, run_dir=str(tmp_path / "s3"),
                           sim_threads=1, quiet=True))
     with pytest.raises(ValueError, match="init-blend"):
-        Trainer(TrainArgs(teacher=str(teacher), init_blend=1.5, envs=4, quiet=True))
+        Trainer(TrainRequest(teacher=str(teacher), init_blend=1.5, envs=4, quiet=True))

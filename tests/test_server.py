@@ -33,6 +33,7 @@ from workbench.server.bridge import (
     SetSpeed,
     SetStairs,
     StartTraining,
+    workbench_request,
     Step,
 )
 from workbench.server.sim_loop import SimLoop
@@ -325,7 +326,8 @@ def test_checkpoint_dropdown_lists_shipped_runs_and_untrained(workbench):
 def test_training_panel_reports_a_crash_then_runs_and_its_checkpoints_appear(workbench, tmp_path):
     wb = workbench
     panel = wb.panels["training"]
-    fut = wb.bridge.submit(StartTraining("baseline-e", 2, 1, 1, resume=str(tmp_path / "no_such_run")))
+    fut = wb.bridge.submit(StartTraining(workbench_request(envs=2, iterations=1, max_level=1,
+                                                           resume=str(tmp_path / "no_such_run"))))
     assert fut.result(timeout=10)
     deadline = time.time() + 90
     while not wb.bridge.snapshot().training.error and time.time() < deadline:
@@ -338,7 +340,8 @@ def test_training_panel_reports_a_crash_then_runs_and_its_checkpoints_appear(wor
     assert "crashed" in panel.status.content and "no_such_run" in panel.status.content
     assert wb.sim.alive
 
-    run_dir = Path(wb.bridge.submit(StartTraining("baseline-e", 2, 2, 1, recipe="fast")).result(timeout=10))
+    start = StartTraining(workbench_request(envs=2, iterations=2, max_level=1, recipe="fast"))
+    run_dir = Path(wb.bridge.submit(start).result(timeout=10))
     deadline = time.time() + 120
     while not wb.bridge.snapshot().training.done_checkpoint and time.time() < deadline:
         time.sleep(0.25)

@@ -84,9 +84,10 @@ def test_the_mirror_of_a_state_observes_and_moves_as_the_mirrored_observation_pr
 def test_symmetry_training_run_mirrors_its_mini_batches_and_is_refused_for_recurrent_policies(tmp_path):
     import json
 
-    from workbench.train.run import TrainArgs, Trainer
+    from workbench.train.request import TrainRequest
+    from workbench.train.run import Trainer
 
-    trainer = Trainer(TrainArgs(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "t"), sim_threads=1,
+    trainer = Trainer(TrainRequest(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "t"), sim_threads=1,
                                 save_every=1, quiet=True, symmetry=True))
     assert trainer.runner.alg.symmetry is not None and trainer.runner.alg.symmetry.use_data_augmentation
     trainer.train()
@@ -95,6 +96,6 @@ def test_symmetry_training_run_mirrors_its_mini_batches_and_is_refused_for_recur
     events = [json.loads(line) for line in (tmp_path / "t" / "events.jsonl").read_text().splitlines()]
     assert any("symmetry" in e.get("losses", {}) for e in events)
     with pytest.raises(ValueError, match="MLP"):
-        Trainer(TrainArgs(policy="baseline-e", envs=4, iterations=1, run_dir=str(tmp_path / "e"), quiet=True,
+        Trainer(TrainRequest(policy="baseline-e", envs=4, iterations=1, run_dir=str(tmp_path / "e"), quiet=True,
                           symmetry=True))
     assert not (tmp_path / "e").exists()

@@ -16,13 +16,13 @@ from workbench.policy.loading import load_policy
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum, level_height
 from workbench.train.package import package
 from workbench.train.process import TrainProcess, TrainRequest, find_checkpoints, parse_progress_line
-from workbench.train.run import TrainArgs, Trainer, list_checkpoints
+from workbench.train.run import Trainer, list_checkpoints
 
 torch.set_num_threads(1)
 
 
 def _args(tmp_path, policy, iterations, **kw):
-    return TrainArgs(policy=policy, envs=4, iterations=iterations, run_dir=str(tmp_path / policy), save_every=1,
+    return TrainRequest(policy=policy, envs=4, iterations=iterations, run_dir=str(tmp_path / policy), save_every=1,
                      sim_threads=1, quiet=True, **kw)
 
 
@@ -44,7 +44,7 @@ def test_smoke_train_writes_checkpoints_resumes_and_reloads(tmp_path, policy):
     assert ck["infos"]["env_steps"] == 2 * 4 * 24 and "terrain" in ck["infos"]
 
     # Resume continues the iteration counter and the curricula.
-    resumed = Trainer(TrainArgs(policy=policy, envs=4, iterations=4, resume=str(run), save_every=1, sim_threads=1,
+    resumed = Trainer(TrainRequest(policy=policy, envs=4, iterations=4, resume=str(run), save_every=1, sim_threads=1,
                                 quiet=True))
     assert resumed.runner.current_learning_iteration == 2
     assert resumed.env_steps == 2 * 4 * 24
@@ -75,7 +75,7 @@ def test_smoke_train_writes_checkpoints_resumes_and_reloads(tmp_path, policy):
 def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp_path):
     parent = Trainer(_args(tmp_path, "baseline-e", 1)).train()
     parent_state = torch.load(parent, weights_only=True)
-    child = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "child"),
+    child = Trainer(TrainRequest(envs=4, iterations=1, init_from=str(parent), run_dir=str(tmp_path / "child"),
                               save_every=1, sim_threads=1, min_level=1, max_level=3, quiet=True,
                               overrides=("reward.foot_lift=0.3", "reward.stumble = -1", "command.heading_stiffness=2",
                                          "sim.decimation=4"),
@@ -94,10 +94,10 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
     assert cfg["train_cfg"]["algorithm"]["entropy_coef"] == 0.003
     assert child.train().name == "model_0.pt"
     with pytest.raises(ValueError, match="resumed run"):  # a resumed run keeps the settings it was started with
-        Trainer(TrainArgs(envs=4, iterations=2, resume=str(parent.parent), overrides=("reward.foot_lift=1",),
+        Trainer(TrainRequest(envs=4, iterations=2, resume=str(parent.parent), overrides=("reward.foot_lift=1",),
                           sim_threads=1, quiet=True))
     with pytest.raises(FileNotFoundError, match="init-from"):
-        Trainer(TrainArgs(envs=4, iterations=1, init_from=str(tmp_path / "missing.pt"), quiet=True))
+        Trainer(TrainRequest(envs=4, iterations=1, init_from=str(tmp_path / "missing.pt"), quiet=True))
 
 
 def test_fast_recipe_trains_a_loadable_policy_with_the_paper_sizes(tmp_path):
@@ -114,7 +114,7 @@ def test_fast_recipe_trains_a_loadable_policy_with_the_paper_sizes(tmp_path):
     with pytest.raises(ValueError, match="new baseline-e run only"):
         Trainer(_args(tmp_path, "baseline-a", 1, recipe="fast"))
     with pytest.raises(ValueError, match="new baseline-e run only"):
-        Trainer(TrainArgs(envs=4, iterations=2, resume=str(tmp_path / "baseline-e"), recipe="fast", quiet=True))
+        Trainer(TrainRequest(envs=4, iterations=2, resume=str(tmp_path / "baseline-e"), recipe="fast", quiet=True))
     with pytest.raises(ValueError, match="--recipe"):
         Trainer(_args(tmp_path, "baseline-e", 1, recipe="turbo"))
 
@@ -125,7 +125,7 @@ def test_fast_recipe_trains_a_loadable_policy_with_the_paper_sizes(tmp_path):
     ("reward.foot_lift=high", "not a number"), ("reward.foot_lift=nan", "finite"), ("sim.decimation=2.5", "integer")])
 def test_bad_override_is_refused_before_anything_runs(tmp_path, item, message):
     with pytest.raises(ValueError, match=message):
-        Trainer(TrainArgs(envs=4, iterations=1, run_dir=str(tmp_path / "r"), sim_threads=1, quiet=True, overrides=(item,)))
+        Trainer(TrainRequest(envs=4, iterations=1, run_dir=str(tmp_path / "r"), sim_threads=1, quiet=True, overrides=(item,)))
     assert not (tmp_path / "r").exists()
 
 
@@ -134,7 +134,7 @@ def test_bad_override_is_refused_before_anything_runs(tmp_path, item, message):
     ("entropy_coef=low", "not a number"), ("learning_rate=-1", ">= 0"), ("num_mini_batches=1.5", "integer")])
 def test_bad_algo_override_is_refused_before_anything_runs(tmp_path, item, message):
     with pytest.raises(ValueError, match=message):
-        Trainer(TrainArgs(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "r"), sim_threads=1,
+        Trainer(TrainRequest(policy="teacher", envs=4, iterations=1, run_dir=str(tmp_path / "r"), sim_threads=1,
                           quiet=True, algo_overrides=(item,)))
     assert not (tmp_path / "r").exists()
 
@@ -258,7 +258,7 @@ def test_package_writes_a_small_loadable_checkpoint_with_curves(tmp_path):
     assert load_policy(out).kind == "baseline-e"
 
     # A packaged checkpoint (no optimiser state) is a valid --init-from parent: weights kept, Adam starts afresh.
-    child = Trainer(TrainArgs(envs=4, iterations=1, init_from=str(out), run_dir=str(tmp_path / "child"),
+    child = Trainer(TrainRequest(envs=4, iterations=1, init_from=str(out), run_dir=str(tmp_path / "child"),
                               save_every=1, sim_threads=1, quiet=True))
     shipped = torch.load(out, weights_only=True)
     for k, v in child.runner.alg.actor.state_dict().items():
@@ -292,3 +292,48 @@ def test_reward_table_reports_terms_per_second_and_flags_levels_where_standing_p
     assert out.read_text().startswith("Reward per second")
     assert cli_main(["rewards", "--levels", "12"]) == 2
     assert "--levels must lie in" in capsys.readouterr().err
+
+
+# --- one training request ----------------------------------------------------------------------------------------
+def test_a_request_round_trips_through_its_argv_and_the_cli(tmp_path):
+    """What ``TrainProcess`` spawns is what the CLI parses back: every field of ``TrainRequest``."""
+    import argparse
+
+    from workbench import cli
+    from workbench.train.request import TrainRequest
+
+    def parse(argv):
+        parser = argparse.ArgumentParser()
+        sub = parser.add_subparsers(dest="cmd")
+        cli._add_train(sub)
+        cli._add_distill(sub)
+        return cli.request_from_args(parser.parse_args(argv))
+
+    teacher = tmp_path / "t.pt"
+    teacher.write_bytes(b"")
+    for req in (TrainRequest(policy="baseline-a", envs=8, iterations=7, seed=3, max_level=4, min_level=1,
+                             overrides=("reward.foot_lift=1", "command.heading_stiffness=2"),
+                             algo_overrides=("entropy_coef=0.01",), symmetry=True, quiet=True, init_blend=0.25),
+                TrainRequest(teacher=str(teacher), envs=4, run_dir=str(tmp_path / "d"))):
+        req.validate()
+        assert parse(req.to_argv()) == req
+    assert parse(["distill", "--teacher", str(teacher)]).init_blend == 1.0  # the student starts on the LiDAR
+    assert parse(["train", "--reward", "foot_lift=2", "--set", "sim.decimation=4"]).overrides == (
+        "reward.foot_lift=2", "sim.decimation=4")
+    defaults = parse(["train"])
+    assert defaults == TrainRequest() and defaults.init_blend == 0.0 and defaults.envs == 64
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(envs=3), "--envs must be an even"), (dict(envs=8192), "--envs"), (dict(iterations=0), "--iterations"),
+    (dict(max_level=10), r"--max-level must be in \[0, 9\]"), (dict(min_level=3, max_level=2), "--min-level"),
+    (dict(init_blend=1.5), "--init-blend"), (dict(policy="nope"), "--policy"),
+    (dict(resume="runs/x", symmetry=True), "--symmetry cannot change a resumed run"),
+    (dict(resume="runs/x", overrides=("reward.foot_lift=1",)), "--reward/--set cannot change a resumed run"),
+    (dict(teacher="t.pt", resume="runs/x"), "a resumed run keeps its teacher"),
+])
+def test_a_bad_request_names_the_parameter(changes, message):
+    from workbench.train.request import TrainRequest
+
+    with pytest.raises(ValueError, match=message):
+        TrainRequest(**changes).validate()

@@ -8,8 +8,7 @@ import numpy as np
 import viser
 
 from web_panels import _plots
-from workbench.policy.configs import RECIPES
-from workbench.server.bridge import Bridge, Snapshot, StartTraining, StopTraining
+from workbench.server.bridge import Bridge, Snapshot, StartTraining, StopTraining, TrainRequest, workbench_request
 
 LOSSES = ("value", "surrogate", "aux_vel", "pc_align")
 
@@ -42,26 +41,29 @@ def plot_data(history: tuple[dict, ...]) -> dict[str, tuple[np.ndarray, ...]]:
         scales.append(s if np.isfinite(y).any() else float("nan"))  # NaN: this algorithm does not log it
     out["losses"] = (it, *losses)
     out["loss_scales"] = tuple(scales)
-    out["curricula"] = (it, _plots.finite(_col(history, "pc_blend")), _plots.finite(_col(history, "terrain_level")) / 9.0)
+    out["curricula"] = (it, _plots.finite(_col(history, "pc_blend")), _plots.finite(_col(history, "terrain_level")) / TrainRequest.LEVELS[1])
     return out
 
 
 class TrainingPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         gui = server.gui
-        self.policy = gui.add_dropdown("Policy", options=["baseline-e", "baseline-a", "teacher"],
-                                       initial_value="baseline-e",
+        start = workbench_request()
+        self.policy = gui.add_dropdown("Policy", options=list(TrainRequest.POLICIES), initial_value=start.policy,
                                        hint="Baseline E: PointNet + GRU (the paper). Baseline A: proprio MLP. Teacher: "
                                             "privileged MLP (true velocity, complete terrain, contacts) to distill.")
         self.teacher = gui.add_text("Distill from teacher", initial_value="",
                                     hint="Path of a teacher checkpoint (runs/.../model_<it>.pt): trains Baseline E by "
                                          "distillation from it instead of PPO. Empty: PPO.")
-        self.envs = gui.add_number("Envs", initial_value=16, min=2, max=1024, step=2)
-        self.iterations = gui.add_number("Iterations", initial_value=100, min=1, max=100000, step=1)
-        self.recipe = gui.add_dropdown("Update recipe", options=list(RECIPES), initial_value="default",
+        self.envs = gui.add_number("Envs", initial_value=start.envs, min=TrainRequest.ENVS[0],
+                                   max=TrainRequest.ENVS[1], step=2)
+        self.iterations = gui.add_number("Iterations", initial_value=start.iterations, min=TrainRequest.ITERATIONS[0],
+                                         max=TrainRequest.ITERATIONS[1], step=1)
+        self.recipe = gui.add_dropdown("Update recipe", options=list(TrainRequest.RECIPES), initial_value=start.recipe,
                                        hint="fast (Baseline E): 1 epoch x 2 mini-batches, bf16, smaller critic and "
                                             "fusion MLP; about 1.8x the env steps/s on 2 cores.")
-        self.level = gui.add_slider("Max terrain level", min=0, max=9, step=1, initial_value=3,
+        self.level = gui.add_slider("Max terrain level", min=TrainRequest.LEVELS[0], max=TrainRequest.LEVELS[1], step=1,
+                                    initial_value=start.max_level,
                                     hint="0 flat, 1-3 tiny, 4-6 medium, 7-9 hard.")
         self.launch = gui.add_button("Launch training", icon=viser.Icon.PLAYER_PLAY)
         self.stop = gui.add_button("Stop training", icon=viser.Icon.PLAYER_STOP, color="red", disabled=True)
@@ -82,12 +84,16 @@ class TrainingPanel:
 
         @self.launch.on_click
         def _(event: viser.GuiEvent) -> None:
-            bridge.submit(StartTraining(self.policy.value, int(self.envs.value), int(self.iterations.value),
-                                        int(self.level.value), recipe=self.recipe.value,
-                                        teacher=self.teacher.value.strip() or None, client_id=event.client_id))
+            bridge.submit(StartTraining(self.request(), client_id=event.client_id))
 
         self.stop.on_click(lambda e: bridge.submit(StopTraining(client_id=e.client_id)))
         bridge.add_view(self.update, hz=2.0, name="training")
+
+    def request(self) -> TrainRequest:
+        """The run the panel's inputs describe (validated by the simulation side)."""
+        return workbench_request(policy=self.policy.value, envs=int(self.envs.value),
+                                 iterations=int(self.iterations.value), max_level=int(self.level.value),
+                                 recipe=self.recipe.value, teacher=self.teacher.value.strip() or None)
 
     def update(self, snap: Snapshot) -> None:
         t = snap.training

@@ -195,18 +195,18 @@ def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
     import torch
 
     from workbench.sim.env import Go2StairsEnv
-    from workbench.train.run import (TrainArgs, WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg,
-                                     with_torch_threads)
+    from workbench.train.request import TrainRequest
+    from workbench.train.run import WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg, with_torch_threads
 
-    torch.set_num_threads(TrainArgs().torch_threads)
-    env = Go2StairsEnv(default_env_cfg(TrainArgs(envs=n, max_level=3)))
+    torch.set_num_threads(TrainRequest().torch_threads)
+    env = Go2StairsEnv(default_env_cfg(TrainRequest(envs=n, max_level=3)))
     # A distillation cfg (student + teacher) runs rsl-rl's DistillationRunner; its teacher keeps its initial weights
     # here (the cost of a forward pass does not depend on them).
     runner_class = WorkbenchDistillRunner if "student" in train_cfg else WorkbenchRunner
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks at construction
         runner = runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
     alg = runner.alg
-    run_update = with_torch_threads(alg.update, TrainArgs().update_threads)  # as the trainer runs it
+    run_update = with_torch_threads(alg.update, TrainRequest().update_threads)  # as the trainer runs it
     T = runner.cfg["num_steps_per_env"]
     obs = env.get_observations()
     collect, update, infer = [], [], []

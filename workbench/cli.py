@@ -12,80 +12,63 @@ import sys
 
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
-    from workbench.policy.configs import TRAIN_CFGS
-
     p = sub.add_parser("train", help="train Baseline E (PointNet+GRU), Baseline A (proprio MLP) or the privileged "
                                      "teacher (MLP on proprio + velocity + reference cloud + contacts) with PPO")
-    p.add_argument("--policy", default="baseline-e", choices=list(TRAIN_CFGS))
-    p.add_argument("--init-blend", type=float, default=0.0,
-                   help="PC blend of a new Baseline E run (0: reference clouds only until the encoder's LiDAR "
-                        "features match, the paper's curriculum)")
-    _add_run_options(p)
+    _add_request_options(p, "train")
 
 
 def _add_distill(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("distill", help="distill a teacher checkpoint into Baseline E (rsl-rl Distillation, DAgger)")
-    p.add_argument("--teacher", required=True, help="a 'train --policy teacher' checkpoint (model_<it>.pt)")
-    p.add_argument("--student", default="baseline-e", choices=["baseline-e"])
-    p.add_argument("--init-blend", type=float, default=1.0,
-                   help="PC blend the student starts with (1 = always the LiDAR cloud it will be deployed with: the "
-                        "teacher's labels carry what the reference cloud would; 0 = the paper's PPO start)")
-    _add_run_options(p)
+    _add_request_options(p, "distill")
 
 
-def _add_run_options(p: argparse.ArgumentParser) -> None:
-    """The options ``train`` and ``distill`` share."""
-    from workbench.policy.configs import RECIPES
+def _add_request_options(p: argparse.ArgumentParser, verb: str) -> None:
+    """One option per ``TrainRequest`` field (its default and help), plus ``--reward NAME=VALUE`` (sugar for
+    ``--set reward.NAME=VALUE``). ``distill`` names the policy ``--student`` and requires ``--teacher``."""
+    import dataclasses
+    import typing
 
-    p.add_argument("--envs", type=int, default=64)
-    p.add_argument("--iterations", type=int, default=1000, help="total iterations of the run (resume continues to it)")
-    p.add_argument("--resume", default=None, help="run folder (or checkpoint) to continue")
-    p.add_argument("--init-from", default=None,
-                   help="start a new run from this checkpoint's weights, optimiser and curricula (fine-tuning)")
-    p.add_argument("--run-dir", default=None, help="where to write the run (default runs/<time>_<policy>)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--save-every", type=int, default=10)
-    p.add_argument("--max-level", type=int, default=9,
-                   help="highest terrain level: 0 flat, 1-3 tiny, 4-6 medium, 7-9 hard")
-    p.add_argument("--init-max-level", type=int, default=1)
-    p.add_argument("--min-level", type=int, default=0, help="lowest terrain level (1 = a staircase on every tile)")
-    p.add_argument("--sim-threads", type=int, default=2)
-    p.add_argument("--torch-threads", type=int, default=1, help="torch threads while collecting rollouts")
-    p.add_argument("--update-threads", type=int, default=2, help="torch threads during the PPO update")
-    p.add_argument("--align-loss-coef", type=float, default=0.5)
-    p.add_argument("--recipe", default="default", choices=RECIPES,
-                   help="update recipe of a new Baseline E run: fast = 1 epoch x 2 mini-batches, bf16 autocast, "
-                        "critic 256-128-64, fusion MLP 128 (about 1.8x the env-steps/s on 2 cores; see README)")
-    p.add_argument("--blend-threshold", type=float, default=0.5,
-                   help="centered z_pc similarity at which the PC blend advances")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--device", default="cpu", help="torch device of the learner: cpu or cuda (simulation stays on CPU)")
-    p.add_argument("--reward-table", action="store_true",
-                   help="first write reward_table.md (reward per second, standing vs walking, per level) in the run")
+    from workbench.train.request import TrainRequest, cli_flag
+
+    hints = typing.get_type_hints(TrainRequest)
+    for f in dataclasses.fields(TrainRequest):
+        flag, help_ = cli_flag(f, verb), f.metadata["help"]
+        if f.name == "teacher":
+            if verb == "distill":
+                p.add_argument(flag, dest=f.name, required=True, help=help_)
+            continue
+        if f.name == "policy":
+            choices = ["baseline-e"] if verb == "distill" else list(TrainRequest.POLICIES)
+            p.add_argument(flag, dest=f.name, default=f.default, choices=choices, help=help_)
+        elif isinstance(f.default, bool):
+            p.add_argument(flag, dest=f.name, action="store_true", help=help_)
+        elif isinstance(f.default, tuple):
+            p.add_argument(flag, dest=f.name, action="append", default=[], metavar=f.metadata.get("metavar"),
+                           help=help_)
+        else:
+            kind = next(t for t in typing.get_args(hints[f.name]) or (hints[f.name],) if t is not type(None))
+            p.add_argument(flag, dest=f.name, type=kind, default=f.default, choices=f.metadata.get("choices"),
+                           help=help_)
     p.add_argument("--reward", action="append", default=[], metavar="NAME=VALUE",
                    help="override a reward weight of a new run (repeatable), e.g. --reward foot_lift=0.5")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                   help="override a numeric env setting of a new run (repeatable), e.g. --set command.heading_stiffness=1")
-    p.add_argument("--symmetry", action="store_true",
-                   help="left-right symmetry augmentation (mirrored mini-batches) for an MLP policy (teacher, baseline-a)")
-    p.add_argument("--algo", action="append", default=[], metavar="NAME=VALUE",
-                   help="override a numeric setting of the learning algorithm of a new run (repeatable), "
-                        "e.g. --algo entropy_coef=0.005")
+
+
+def request_from_args(a: argparse.Namespace):
+    """The ``TrainRequest`` a parsed ``train`` / ``distill`` command line describes."""
+    import dataclasses
+
+    from workbench.train.request import TrainRequest
+
+    given = {f.name: getattr(a, f.name) for f in dataclasses.fields(TrainRequest) if hasattr(a, f.name)}
+    given["overrides"] = tuple(f"reward.{r}" for r in a.reward) + tuple(a.overrides)
+    given["algo_overrides"] = tuple(a.algo_overrides)
+    return TrainRequest(**given)
 
 
 def _run_train(a: argparse.Namespace) -> int:
-    from workbench.train.run import TrainArgs, train
+    from workbench.train.run import train
 
-    distill = a.cmd == "distill"
-    args = TrainArgs(policy=a.student if distill else a.policy, teacher=a.teacher if distill else None, envs=a.envs, iterations=a.iterations, resume=a.resume, init_from=a.init_from,
-                     run_dir=a.run_dir, seed=a.seed, save_every=a.save_every, max_level=a.max_level,
-                     init_max_level=a.init_max_level, min_level=a.min_level, sim_threads=a.sim_threads,
-                     torch_threads=a.torch_threads, update_threads=a.update_threads,
-                     align_loss_coef=a.align_loss_coef, blend_threshold=a.blend_threshold, quiet=a.quiet,
-                     init_blend=a.init_blend,
-                     recipe=a.recipe, reward_table=a.reward_table, device=a.device, overrides=tuple(f"reward.{r}" for r in a.reward) + tuple(a.set),
-                     algo_overrides=tuple(a.algo), symmetry=a.symmetry)
-    path = train(args)
+    path = train(request_from_args(a))
     print(f"checkpoint: {path}")
     return 0
 

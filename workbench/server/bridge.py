@@ -26,6 +26,7 @@ import numpy as np
 
 from workbench.server.tally import SettingTotals
 from workbench.terrain.stairs import StairGeometry
+from workbench.train.request import TrainRequest, workbench_request
 
 # --- commands (GUI -> simulation thread) -------------------------------------------------------------------
 
@@ -97,16 +98,9 @@ class SetCommand(Command):
 
 @dataclass(frozen=True)
 class StartTraining(Command):
-    policy: str = "baseline-e"
-    envs: int = 16
-    iterations: int = 100
-    max_level: int = 3
-    resume: str | None = None
-    """A run folder or checkpoint to continue from."""
-    recipe: str = "default"
-    """Update recipe of a new run: ``default`` or ``fast`` (``train --recipe``)."""
-    teacher: str | None = None
-    """A teacher checkpoint: distill it into a new Baseline E run (``go2-workbench distill``) instead of PPO."""
+    """Start a training run in a child process (with ``request.teacher``: a distillation)."""
+
+    request: TrainRequest = field(default_factory=workbench_request)
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import traceback
 from collections.abc import Callable
@@ -10,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from workbench.server.bridge import EvalStatus, TrainingStatus
+from workbench.train.request import TrainRequest
 
 MAX_HISTORY = 5000
 
@@ -24,22 +26,19 @@ class TrainingJob:
         self.status = TrainingStatus()
         self._history: list[dict] = []
 
-    def start(self, policy: str, envs: int, iterations: int, max_level: int, resume: str | None = None,
-              recipe: str = "default", teacher: str | None = None) -> None:
-        """Spawn ``go2-workbench train`` (raises ValueError for bad parameters or while a run is active)."""
-        from workbench.train.process import TrainProcess, TrainRequest
+    def start(self, request: TrainRequest) -> None:
+        """Spawn ``go2-workbench train`` / ``distill`` for ``request`` (raises ValueError for bad parameters or while a
+        run is active)."""
+        from workbench.train.process import TrainProcess
 
         if self.proc is not None and self.proc.running:
             raise ValueError(f"a training run is already active ({self.proc.run_dir}); stop it first")
-        if not (0 <= int(max_level) <= 9):
-            raise ValueError(f"max_level must be in [0, 9], got {max_level}")
-        req = TrainRequest(policy=policy, envs=int(envs), iterations=int(iterations), max_level=int(max_level),
-                           resume=resume, sim_threads=1, recipe=recipe, teacher=teacher or None)
         self.runs_root.mkdir(parents=True, exist_ok=True)
-        self.proc = TrainProcess.start(req, runs_root=self.runs_root)
+        self.proc = TrainProcess.start(request, runs_root=self.runs_root)
         self._history = []
-        self.status = TrainingStatus(running=True, run_dir=str(self.proc.run_dir), request=dict(vars(req)),
-                                     total_iterations=int(iterations), version=self.status.version + 1)
+        self.status = TrainingStatus(running=True, run_dir=str(self.proc.run_dir),
+                                     request=dataclasses.asdict(self.proc.request),
+                                     total_iterations=int(request.iterations), version=self.status.version + 1)
 
     def stop(self) -> None:
         """Ask the run to checkpoint and exit; waits in a helper thread so the caller never blocks."""

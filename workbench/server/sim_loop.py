@@ -296,8 +296,7 @@ class SimLoop:
             self.env.set_forward_command(float(cmd.vx_mps))
             return float(cmd.vx_mps)
         if isinstance(cmd, StartTraining):
-            self.training.start(cmd.policy, cmd.envs, cmd.iterations, cmd.max_level, cmd.resume, cmd.recipe,
-                                cmd.teacher)
+            self.training.start(cmd.request)
             return self.training.status.run_dir
         if isinstance(cmd, StopTraining):
             self.training.stop()

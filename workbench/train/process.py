@@ -1,7 +1,7 @@
 """Programmatic training API for the web UI: launch a run in a subprocess, stream its events, stop it.
 
-``TrainProcess.start(...)`` spawns ``python -m workbench.cli train ... --quiet``; a reader thread parses
-the child's ``@@PROGRESS {json}`` lines into a queue of event dicts. ``stop()`` asks the child to finish
+``TrainProcess.start(request)`` spawns ``python -m workbench.cli train ... --quiet`` (``TrainRequest.to_argv``); a
+reader thread parses the child's ``@@PROGRESS {json}`` lines into a queue of event dicts. ``stop()`` asks the child to finish
 the current iteration and checkpoint (SIGTERM, which the trainer turns into a clean stop), and kills it
 only if it does not exit in time. A child that dies with an error produces a final ``{"error": ...}``
 event carrying the tail of its stderr, so the UI can show why.
@@ -18,27 +18,11 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
+import dataclasses
 from pathlib import Path
 
-from workbench.policy.configs import TRAIN_CFGS, check_recipe
+from workbench.train.request import TrainRequest
 from workbench.train.run import PROGRESS_PREFIX, list_checkpoints
-
-
-@dataclass
-class TrainRequest:
-    policy: str = "baseline-e"
-    envs: int = 16
-    iterations: int = 100
-    run_dir: str | None = None
-    max_level: int = 3
-    save_every: int = 10
-    resume: str | None = None
-    sim_threads: int = 1
-    recipe: str = "default"
-    """``default`` or ``fast`` (Baseline E, new runs only; see ``train --recipe``)."""
-    teacher: str | None = None
-    """A teacher checkpoint: the child runs ``distill --teacher`` (a new Baseline E run) instead of ``train``."""
 
 
 def parse_progress_line(line: str) -> dict | None:
@@ -66,29 +50,12 @@ class TrainProcess:
 
     @classmethod
     def start(cls, request: TrainRequest, runs_root: str | Path = "runs") -> "TrainProcess":
-        """Validate the request and spawn the child (raises ValueError on bad parameters)."""
-        if request.policy not in TRAIN_CFGS:
-            raise ValueError(f"policy must be one of {list(TRAIN_CFGS)}, got {request.policy!r}")
-        if request.teacher is not None:
-            if request.policy != "baseline-e" or request.resume:
-                raise ValueError("distilling a teacher makes a new baseline-e run (no resume, policy baseline-e)")
-            if not Path(request.teacher).is_file():
-                raise ValueError(f"teacher checkpoint not found: {request.teacher}")
-        if not (2 <= request.envs <= 1024) or request.envs % 2:
-            raise ValueError(f"envs must be an even number in [2, 1024], got {request.envs}")
-        if not (1 <= request.iterations <= 100000):
-            raise ValueError(f"iterations must be in [1, 100000], got {request.iterations}")
-        check_recipe(request.recipe, request.policy, new_run=not request.resume)
+        """Validate the request and spawn ``python -m workbench.cli <request.to_argv()>`` (raises ValueError on bad
+        parameters). The child writes into ``request.run_dir`` (default ``runs_root/<time>_<policy>``), quietly."""
+        request.validate()
         run_dir = Path(request.run_dir or Path(runs_root) / f"{time.strftime('%Y%m%d-%H%M%S')}_{request.policy}")
-        verb = ["distill", "--teacher", str(request.teacher)] if request.teacher else ["train", "--policy", request.policy]
-        cmd = [sys.executable, "-m", "workbench.cli", *verb, "--envs", str(request.envs),
-               "--iterations", str(request.iterations), "--run-dir", str(run_dir), "--max-level",
-               str(request.max_level), "--save-every", str(request.save_every), "--sim-threads",
-               str(request.sim_threads), "--quiet"]
-        if request.resume:
-            cmd += ["--resume", request.resume]
-        if request.recipe != "default":
-            cmd += ["--recipe", request.recipe]
+        request = dataclasses.replace(request, run_dir=str(run_dir), quiet=True)
+        cmd = [sys.executable, "-m", "workbench.cli", *request.to_argv()]
         # OMP_WAIT_POLICY=PASSIVE: the child shares the cores with the workbench's simulation thread, and spinning
         # OpenMP workers made its update several times slower under load (see README, bench train).
         env = dict(os.environ, PYTHONUNBUFFERED="1", GIT_PYTHON_REFRESH="quiet")

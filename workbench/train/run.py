@@ -23,7 +23,6 @@ import os
 import signal
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np  # noqa: E402
@@ -42,6 +41,7 @@ from workbench.mdp.symmetry import SYMMETRY_FUNC  # noqa: E402
 from workbench.paths import list_checkpoints  # noqa: E402,F401 (re-exported for the trainer's callers)
 from workbench.sim.env import Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
+from workbench.train.request import TrainRequest  # noqa: E402,F401 (re-exported: what the trainer runs)
 
 PROGRESS_PREFIX = "@@PROGRESS "
 POLICIES = tuple(TRAIN_CFGS)
@@ -49,62 +49,6 @@ POLICIES = tuple(TRAIN_CFGS)
 
 class StopTraining(Exception):
     """Raised from the per-iteration hook to leave ``learn()`` cleanly."""
-
-
-@dataclass
-class TrainArgs:
-    policy: str = "baseline-e"
-    envs: int = 64
-    iterations: int = 100
-    """Total iterations of the run (a resumed run continues up to this count)."""
-    resume: str | None = None
-    """A run folder (or a checkpoint in one) to continue."""
-    teacher: str | None = None
-    """Distill this teacher checkpoint (a ``--policy teacher`` run's ``model_<it>.pt``) into a new Baseline E run with
-    rsl-rl's ``Distillation`` (DAgger) instead of training it by PPO; see ``policy.configs.distill_train_cfg``."""
-    init_from: str | None = None
-    """Start a *new* run from this checkpoint (a ``model_<it>.pt`` with its run's config.json beside it): same
-    network and algorithm settings, actor/critic/optimiser weights and curricula taken over, iteration counter,
-    env-step and wall-time counters from 0 (the parent is recorded in config.json). The env config is the
-    parent's, with any reward terms added since then at their current defaults, and ``overrides`` applied."""
-    run_dir: str | None = None
-    seed: int = 0
-    save_every: int = 10
-    max_level: int = 9
-    """Highest terrain-curriculum level (0 flat, 1-3 tiny, 4-6 medium, 7-9 hard)."""
-    init_max_level: int = 1
-    min_level: int = 0
-    """Lowest terrain-curriculum level (1 = stairs on every tile)."""
-    sim_threads: int = 2
-    torch_threads: int = 1
-    """Torch threads during rollout collection (the MuJoCo batch threads run beside it)."""
-    update_threads: int = 2
-    """Torch threads during the PPO update, when the simulation is idle (measured 1.65x faster than 1 on 2 cores)."""
-    init_blend: float = 0.0
-    blend_threshold: float = 0.5
-    """Centered feature similarity (see ``PPOWithAux.pc_similarities``) at which the PC blend advances."""
-    align_loss_coef: float = 0.5
-    """Weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)."""
-    recipe: str = "default"
-    """Update recipe of a new run: ``default`` or ``fast`` (Baseline E; see ``policy.configs.apply_fast_recipe``)."""
-    device: str = "cpu"
-    """Torch device of the learner (``cuda`` on a GPU machine); the simulation always runs on the CPU threads and
-    rsl-rl's runner moves observations and actions between them."""
-    reward_table: bool = False
-    """Before the first iteration of a new run, measure the reward per second of each term, standing vs walking (the
-    parent policy of an ``--init-from`` run, else a scripted trot), on every terrain level; write
-    ``reward_table.md`` in the run folder (``workbench.train.reward_table``)."""
-    quiet: bool = False
-    """No progress bar (events are still printed with ``@@PROGRESS``)."""
-    overrides: tuple[str, ...] = ()
-    """Env-config overrides ``"section.field=value"`` for numeric fields (``reward.foot_lift=0.25``,
-    ``command.heading_stiffness=1``) of a new or ``--init-from`` run; a resumed run keeps its config.json."""
-    symmetry: bool = False
-    """Left-right symmetry augmentation (rsl-rl's ``symmetry_cfg``, mirrored copies of every mini-batch; see
-    ``workbench.mdp.symmetry``) for a new or ``--init-from`` run of an MLP policy (teacher, Baseline A)."""
-    algo_overrides: tuple[str, ...] = ()
-    """Learning-algorithm overrides ``"name=value"`` for numeric fields of the runner cfg's ``algorithm``
-    (``entropy_coef=0.005``, ``learning_rate=5e-4``) of a new or ``--init-from`` run."""
 
 
 def apply_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None:
@@ -139,7 +83,7 @@ def apply_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None
         setattr(sub, name, number)
 
 
-def recorded_args(args: TrainArgs, started_as: dict | None = None) -> dict:
+def recorded_args(args: TrainRequest, started_as: dict | None = None) -> dict:
     """What a run's ``config.json`` keeps as ``args``: a new run's own; a resumed run's original arguments (its
     ``init_from`` / ``teacher`` lineage and overrides) with every resume appended under ``resumed``."""
     mine = dataclasses.asdict(args)
@@ -173,10 +117,8 @@ def apply_algo_overrides(algorithm: dict, overrides: tuple[str, ...] | list[str]
     algorithm.update(changes)
 
 
-def enable_symmetry(train_cfg: dict, resumed: bool = False) -> None:
+def enable_symmetry(train_cfg: dict) -> None:
     """Turn on rsl-rl's symmetry augmentation (mirrored mini-batches) in a PPO runner cfg with an MLP actor."""
-    if resumed:
-        raise ValueError("--symmetry cannot change a resumed run; use --init-from to start a new run from its checkpoint")
     model = train_cfg.get(policy_model_key(train_cfg), {})
     if "student" in train_cfg or model.get("class_name") != "MLPModel":
         raise ValueError("--symmetry needs a PPO run of an MLP policy (teacher, baseline-a): rsl-rl refuses it for "
@@ -185,7 +127,7 @@ def enable_symmetry(train_cfg: dict, resumed: bool = False) -> None:
                                               "mirror_loss_coeff": 0.0, "data_augmentation_func": SYMMETRY_FUNC}
 
 
-def default_env_cfg(args: TrainArgs) -> EnvCfg:
+def default_env_cfg(args: TrainRequest) -> EnvCfg:
     cfg = EnvCfg(num_envs=args.envs, seed=args.seed, pc_blend=args.init_blend)
     cfg.sim.num_threads = args.sim_threads
     cfg.curriculum = TerrainCurriculumCfg(enabled=True, max_level=args.max_level, init_max_level=args.init_max_level,
@@ -193,14 +135,14 @@ def default_env_cfg(args: TrainArgs) -> EnvCfg:
     return cfg
 
 
-def train_cfg_for(policy: str, args: TrainArgs | None = None) -> dict:
+def train_cfg_for(policy: str, args: TrainRequest | None = None) -> dict:
     """The runner cfg a new run of ``policy`` trains with: the baseline's cfg, with ``args.align_loss_coef`` (and a
     512-sample similarity probe) where the algorithm has the alignment loss. ``bench train`` measures this cfg."""
     if policy in TRAIN_CFGS:
         cfg = TRAIN_CFGS[policy]()
     else:
         raise ValueError(f"--policy must be one of {list(POLICIES)}, got {policy!r}")
-    args = args or TrainArgs()
+    args = args or TrainRequest()
     if "align_loss_coef" in cfg["algorithm"]:
         cfg["algorithm"]["align_loss_coef"] = args.align_loss_coef
         cfg["algorithm"]["similarity_max_samples"] = 512
@@ -269,16 +211,8 @@ def load_teacher_cfg(teacher: str | Path) -> dict:
 class Trainer:
     """Owns env, runner and curricula of one run; ``train()`` runs it to ``args.iterations``."""
 
-    def __init__(self, args: TrainArgs):
-        if args.policy not in POLICIES:
-            raise ValueError(f"--policy must be one of {list(POLICIES)}, got {args.policy!r}")
-        if args.envs < 2 or args.envs % 2:
-            raise ValueError(f"--envs must be an even number >= 2 (recurrent mini-batches split envs), got {args.envs}")
-        check_recipe(args.recipe, args.policy, new_run=not (args.resume or args.init_from))
-        if not 0.0 <= args.init_blend <= 1.0:
-            raise ValueError(f"--init-blend must be in [0, 1], got {args.init_blend}")
-        if args.teacher and args.resume:
-            raise ValueError("--teacher starts a new distillation run; a resumed run keeps its teacher")
+    def __init__(self, args: TrainRequest):
+        args.validate()
         self.args = args
         torch.set_num_threads(args.torch_threads)
         resume_ckpt = None
@@ -300,8 +234,6 @@ class Trainer:
             args.policy = saved.get("kind", args.policy)
         elif args.init_from and not args.teacher:
             init_ckpt = Path(args.init_from)
-            if not init_ckpt.is_file():
-                raise FileNotFoundError(f"--init-from: no checkpoint file {init_ckpt}")
             saved = json.loads((init_ckpt.parent / "config.json").read_text())
             env_cfg = env_cfg_from_dict(saved["env_cfg"])
             env_cfg.num_envs = args.envs
@@ -319,25 +251,17 @@ class Trainer:
         else:
             env_cfg = default_env_cfg(args)
             if args.teacher:
-                if args.policy != "baseline-e" or args.recipe != "default":
-                    raise ValueError("--teacher distills into Baseline E (policy baseline-e, recipe default)")
                 train_cfg = distill_train_cfg(load_teacher_cfg(args.teacher))
             else:
                 train_cfg = train_cfg_for(args.policy, args)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
         if args.overrides:
-            if args.resume:
-                raise ValueError("--reward/--set cannot change a resumed run (its settings are in its config.json); "
-                                 "use --init-from to start a new run from its checkpoint")
             apply_overrides(env_cfg, args.overrides)
         if args.algo_overrides:
-            if args.resume:
-                raise ValueError("--algo cannot change a resumed run (its settings are in its config.json); "
-                                 "use --init-from to start a new run from its checkpoint")
             apply_algo_overrides(train_cfg["algorithm"], args.algo_overrides)
         if args.symmetry:
-            enable_symmetry(train_cfg, resumed=bool(args.resume))
+            enable_symmetry(train_cfg)
         train_cfg["save_interval"] = args.save_every
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.env_cfg, self.train_cfg = env_cfg, train_cfg
@@ -539,7 +463,7 @@ class Trainer:
 
 
 def write_reward_table(trainer: Trainer) -> Path:
-    """``reward_table.md`` of a new run (see ``TrainArgs.reward_table``); warns where standing pays more."""
+    """``reward_table.md`` of a new run (see ``TrainRequest.reward_table``); warns where standing pays more."""
     from workbench.policy.loading import load_policy
     from workbench.train.reward_table import format_table, reward_table, standing_pays_more
 
@@ -556,7 +480,7 @@ def write_reward_table(trainer: Trainer) -> Path:
     return path
 
 
-def train(args: TrainArgs) -> Path:
+def train(args: TrainRequest) -> Path:
     trainer = Trainer(args)
     if args.reward_table and not args.resume:
         write_reward_table(trainer)
