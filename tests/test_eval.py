@@ -21,6 +21,7 @@ import torch
 
 from workbench.config import DIFFICULTY_GROUPS, EnvCfg, StairsCfg
 from workbench.eval import probes as P
+from workbench.utils.pca import fit_pca, project_pca
 from workbench.eval import tables
 from workbench.eval.protocol import (
     FILLER,
@@ -349,12 +350,14 @@ def test_logistic_and_pca():
     u = np.zeros(16)
     u[3] = 1.0
     X = rng.normal(size=(500, 16)) * 0.1 + rng.normal(size=(500, 1)) * 3.0 * u + 7.0
-    pca = P.fit_pca(X, 3)
+    pca = fit_pca(X, 3)
     assert pca["mean"].shape == (16,) and pca["components"].shape == (3, 16)
     assert abs(pca["components"][0] @ u) > 0.99 and pca["explained_variance_ratio"][0] > 0.9
     np.testing.assert_allclose(pca["components"] @ pca["components"].T, np.eye(3), atol=1e-9)
     assert np.all(np.diff(pca["explained_variance"]) <= 0)
-    assert P.project_pca(X, pca).shape == (500, 3)
+    assert project_pca(X, pca).shape == (500, 3)
+    fast = fit_pca(X, 2, randomized=True)  # the browser's online fit: same basis convention, same leading axis
+    assert fast["components"].shape == (2, 16) and fast["components"][0] @ pca["components"][0] > 0.999
 
 
 def test_probe_analysis_and_files_on_synthetic_recordings(tmp_path):
@@ -526,3 +529,22 @@ def test_probe_recorder_ground_truth_matches_next_step_features():
     arr = rec.arrays()
     assert arr["H"].shape[1] == 256 and len(arr["H"]) == len(arr["episode"]) > 10
     assert set(np.unique(arr["episode"])) <= set(range(4))
+
+
+def test_one_trained_env_config_reader_for_the_server_eval_and_record():
+    """``policy.loading.policy_env_cfg``: the checkpoint's env config, None where none is recorded, a clear error for
+    a broken one (the server, the evaluation protocol and ``record`` all read it)."""
+    from types import SimpleNamespace
+
+    from workbench.policy.loading import CheckpointError, policy_env_cfg
+    from workbench.server import sim_loop
+
+    assert policy_env_cfg(SimpleNamespace(cfg={}, path=None)) is None
+    assert policy_env_cfg(object()) is None  # a scripted policy has no config at all
+    cfg = EnvCfg()
+    cfg.outcome.progress_min_m = 2.0
+    got = policy_env_cfg(SimpleNamespace(cfg={"env_cfg": dataclasses.asdict(cfg)}, path="x.pt"))
+    assert got.outcome.progress_min_m == 2.0 and got == cfg
+    with pytest.raises(CheckpointError, match="not a valid env config"):
+        policy_env_cfg(SimpleNamespace(cfg={"env_cfg": {"sim": {"no_such_field": 1}}}, path="x.pt"))
+    assert not hasattr(sim_loop, "policy_env_cfg") or sim_loop.policy_env_cfg is policy_env_cfg

@@ -37,11 +37,9 @@ def _random_targets(rng: np.random.Generator, n: int, amp: float = 0.3) -> np.nd
 def bench_sim(quick: bool = False) -> int:
     """Raw ``mj_step`` throughput vs the full env (physics + LiDAR + reference cloud + obs + rewards)."""
     import mujoco
-    import mujoco.batch
     import torch
 
     from workbench.config import EnvCfg
-    from workbench.sim.env import Go2StairsEnv
     from workbench.sim.model import compile_model
     from workbench.terrain.stairs import make_stairs
 
@@ -49,16 +47,32 @@ def bench_sim(quick: bool = False) -> int:
     _header("bench sim")
     rng = np.random.default_rng(0)
     cfg = EnvCfg()
-    decim = cfg.sim.decimation
     geom = make_stairs(cfg.stairs, "stair-ascend", 0.10, rng)
     model, idx = compile_model(cfg, geom)
     key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+    decim = cfg.sim.decimation
+    raw_1 = _raw_model_rate(model, key, geom, decim, rng, 300 if quick else 1500)
+    print(f"raw mj_step, model alone, 1 thread: {raw_1:,.0f} physics steps/s = {raw_1 / decim:,.0f} control steps/s")
+    rows = []
+    for n in (64, 256):
+        for threads in (1, 2):
+            reps = (5 if quick else 20) if n == 256 else (10 if quick else 40)
+            raw = _batch_physics_rate(model, key, geom, decim, rng, n, threads, reps)
+            full, mem = _env_rate(n, threads, reps, rng)
+            rows.append((n, threads, raw, full, mem))
+    _print_sim_rows(rows)
+    _bench_contacts(quick)
+    print(f"peak RSS {_peak_rss_mb():.0f} MB")
+    return 0
 
-    # 1) The model alone: one MjData, mj_step in C, random joint targets every 4 physics steps.
+
+def _raw_model_rate(model, key: int, geom, decim: int, rng: np.random.Generator, n_ctrl: int) -> float:
+    """Physics steps/s of the model alone: one MjData, mj_step in C, random joint targets every ``decim`` steps."""
+    import mujoco
+
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, key)
     data.qpos[0] = geom.spawn_pose()[0]
-    n_ctrl = 300 if quick else 1500
     t = time.perf_counter()
     for i in range(n_ctrl):
         data.ctrl[:] = _random_targets(rng, 1, 0.2)[0]
@@ -66,41 +80,54 @@ def bench_sim(quick: bool = False) -> int:
         if i % 250 == 249:
             mujoco.mj_resetDataKeyframe(model, data, key)
             data.qpos[0] = geom.spawn_pose()[0]
-    raw_1 = n_ctrl * decim / (time.perf_counter() - t)
-    print(f"raw mj_step, model alone, 1 thread: {raw_1:,.0f} physics steps/s = {raw_1 / decim:,.0f} control steps/s")
+    return n_ctrl * decim / (time.perf_counter() - t)
 
-    rows = []
-    for n in (64, 256):
-        for threads in (1, 2):
-            reps = (5 if quick else 20) if n == 256 else (10 if quick else 40)
-            # 2) Physics ceiling of the same batch: Batch.step only.
-            b = mujoco.batch.Batch(model, nsim=n, nthread=threads, persistent=True)
-            b.reset(keyframe=key, stage=mujoco.mjtStage.mjSTAGE_NONE)
-            b.bind("qpos")[:, 0] = geom.spawn_pose()[0] + rng.uniform(-0.2, 0.2, n)
-            b.bind("qpos")[:, 1] = rng.uniform(-0.3, 0.3, n)
-            b.forward()
-            ctrl = b.bind("ctrl")
-            b.step(nstep=decim)
-            t = time.perf_counter()
-            for _ in range(reps):
-                ctrl[:] = _random_targets(rng, n, 0.25)
-                b.step(nstep=decim, stage=mujoco.mjtStage.mjSTAGE_VEL)
-            raw = n * reps / (time.perf_counter() - t)
-            del b
-            # 3) The full env on the same terrain group.
-            ecfg = EnvCfg(num_envs=n, task="stair-ascend", difficulty="tiny")
-            ecfg.sim.num_threads = threads
-            m0 = _rss_mb()
-            env = Go2StairsEnv(ecfg)
-            mem = (_rss_mb() - m0) / n
-            acts = torch.from_numpy(rng.uniform(-1, 1, (reps, n, 12)).astype(np.float32))  # targets +-0.25 rad
-            env.step(acts[0])
-            t = time.perf_counter()
-            for k in range(reps):
-                env.step(acts[k])
-            full = n * reps / (time.perf_counter() - t)
-            env.close()
-            rows.append((n, threads, raw, full, mem))
+
+def _batch_physics_rate(model, key: int, geom, decim: int, rng: np.random.Generator, n: int, threads: int,
+                        reps: int) -> float:
+    """Control steps/s of the physics ceiling of an ``n``-env batch: ``Batch.step`` only."""
+    import mujoco
+    import mujoco.batch
+
+    b = mujoco.batch.Batch(model, nsim=n, nthread=threads, persistent=True)
+    b.reset(keyframe=key, stage=mujoco.mjtStage.mjSTAGE_NONE)
+    b.bind("qpos")[:, 0] = geom.spawn_pose()[0] + rng.uniform(-0.2, 0.2, n)
+    b.bind("qpos")[:, 1] = rng.uniform(-0.3, 0.3, n)
+    b.forward()
+    ctrl = b.bind("ctrl")
+    b.step(nstep=decim)
+    t = time.perf_counter()
+    for _ in range(reps):
+        ctrl[:] = _random_targets(rng, n, 0.25)
+        b.step(nstep=decim, stage=mujoco.mjtStage.mjSTAGE_VEL)
+    raw = n * reps / (time.perf_counter() - t)
+    del b
+    return raw
+
+
+def _env_rate(n: int, threads: int, reps: int, rng: np.random.Generator) -> tuple[float, float]:
+    """(control steps/s, MB per env) of the full env on tiny stairs."""
+    import torch
+
+    from workbench.config import EnvCfg
+    from workbench.sim.env import Go2StairsEnv
+
+    ecfg = EnvCfg(num_envs=n, task="stair-ascend", difficulty="tiny")
+    ecfg.sim.num_threads = threads
+    m0 = _rss_mb()
+    env = Go2StairsEnv(ecfg)
+    mem = (_rss_mb() - m0) / n
+    acts = torch.from_numpy(rng.uniform(-1, 1, (reps, n, 12)).astype(np.float32))  # targets +-0.25 rad
+    env.step(acts[0])
+    t = time.perf_counter()
+    for k in range(reps):
+        env.step(acts[k])
+    full = n * reps / (time.perf_counter() - t)
+    env.close()
+    return full, mem
+
+
+def _print_sim_rows(rows: list[tuple[int, int, float, float, float]]) -> None:
     print(f"{'N':>5} {'thr':>4} {'physics ctrl-steps/s':>21} {'env ctrl-steps/s':>17} {'env/raw':>8} {'MB/env':>7}")
     for n, th, raw, full, mem in rows:
         print(f"{n:>5} {th:>4} {raw:>21,.0f} {full:>17,.0f} {full / raw:>8.2f} {mem:>7.2f}")
@@ -109,9 +136,6 @@ def bench_sim(quick: bool = False) -> int:
         two = [r for r in rows if r[0] == n and r[1] == 2][0]
         print(f"N={n}: env cost / raw physics = {one[2] / one[3]:.2f}x (1 thread), {two[2] / two[3]:.2f}x (2 threads) "
               f"[target <= 1.3x]; 1->2 thread scaling {two[3] / one[3]:.2f}x [target >= 1.8x]")
-    _bench_contacts(quick)
-    print(f"peak RSS {_peak_rss_mb():.0f} MB")
-    return 0
 
 
 CONTACT_VARIANTS: tuple[tuple[str, dict], ...] = (
@@ -360,8 +384,6 @@ def bench_serve(quick: bool = False) -> int:
     import torch
 
     from workbench.server.app import Workbench, resolve_policy
-    from workbench.server.bridge import Bridge
-    from workbench.server.sim_loop import SimLoop
     from workbench.server.wsclient import HeadlessClient
 
     _header("bench serve")
@@ -369,21 +391,8 @@ def bench_serve(quick: bool = False) -> int:
     policy = resolve_policy(None)
     print(f"policy: {policy.kind} ({'untrained' if policy.path is None else policy.path}); 1 env, 1 MuJoCo thread, "
           "torch 1 thread")
-
-    # 1) The loop alone, unpaced: how fast can policy + physics + LiDAR + snapshot go?
-    sim = SimLoop(Bridge(), policy, realtime=False)
-    for _ in range(20):
-        sim.tick()
-    n = 300 if quick else 1500
-    c0, t0 = time.process_time(), time.perf_counter()
-    for _ in range(n):
-        sim.tick()
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    sim.env.close()
-    print(f"sim + policy loop, unpaced: {n / wall:,.0f} steps/s ({1e3 * wall / n:.2f} ms/step wall, "
-          f"{1e3 * cpu / n:.2f} ms/step CPU incl. snapshot publishing)")
-
-    # 2) The served workbench, paced to real time (50 control steps/s), scene pushed every frame.
+    _serve_unpaced(policy, 300 if quick else 1500)
+    # The served workbench, paced to real time (50 control steps/s), scene pushed every frame.
     dur = 4.0 if quick else 12.0
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -393,28 +402,56 @@ def bench_serve(quick: bool = False) -> int:
             for k in (0, 1, 3):
                 while len(clients) < k:
                     clients.append(HeadlessClient(wb.port))
-                deadline = time.time() + 10
-                while len(wb.server.get_clients()) < k and time.time() < deadline:
-                    time.sleep(0.05)
-                time.sleep(1.0)  # let the initial scene replay finish
-                f0, s0 = wb.frames_pushed, wb.sim.step_count
-                b0 = [c.bytes_received for c in clients]
-                c0, t0 = time.process_time(), time.perf_counter()
-                scene_ms, lidar_ms, frame_ms = [], [], []
-                while time.perf_counter() - t0 < dur:
-                    time.sleep(0.25)
-                    scene_ms.append(wb.view_ms.get("scene", 0.0))
-                    lidar_ms.append(wb.view_ms.get("lidar", 0.0))
-                    frame_ms.append(wb.frame_ms)
-                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-                kb = [(c.bytes_received - b) / wall / 1024 for c, b in zip(clients, b0)]
-                rows.append((k, (wb.sim.step_count - s0) / wall, (wb.frames_pushed - f0) / wall,
-                             float(np.mean(scene_ms)) + float(np.mean(lidar_ms)), float(np.mean(frame_ms)),
-                             cpu / wall, float(np.mean(kb)) if kb else 0.0, wb.sim._step_ms))
+                rows.append(_serve_row(wb, clients, dur))
         finally:
             for c in clients:
                 c.close()
             wb.stop()
+    _print_serve_rows(rows, dur)
+    return 0
+
+
+def _serve_unpaced(policy, n: int) -> None:
+    """The loop alone, unpaced: how fast can policy + physics + LiDAR + snapshot go?"""
+    from workbench.server.bridge import Bridge
+    from workbench.server.sim_loop import SimLoop
+
+    sim = SimLoop(Bridge(), policy, realtime=False)
+    for _ in range(20):
+        sim.tick()
+    c0, t0 = time.process_time(), time.perf_counter()
+    for _ in range(n):
+        sim.tick()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    sim.env.close()
+    print(f"sim + policy loop, unpaced: {n / wall:,.0f} steps/s ({1e3 * wall / n:.2f} ms/step wall, "
+          f"{1e3 * cpu / n:.2f} ms/step CPU incl. snapshot publishing)")
+
+
+def _serve_row(wb, clients: list, dur: float) -> tuple:
+    """One row of the served measurement with ``clients`` connected, over ``dur`` seconds."""
+    k = len(clients)
+    deadline = time.time() + 10
+    while len(wb.server.get_clients()) < k and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)  # let the initial scene replay finish
+    f0, s0 = wb.frames_pushed, wb.sim.step_count
+    b0 = [c.bytes_received for c in clients]
+    c0, t0 = time.process_time(), time.perf_counter()
+    scene_ms, lidar_ms, frame_ms = [], [], []
+    while time.perf_counter() - t0 < dur:
+        time.sleep(0.25)
+        scene_ms.append(wb.view_ms.get("scene", 0.0))
+        lidar_ms.append(wb.view_ms.get("lidar", 0.0))
+        frame_ms.append(wb.frame_ms)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    kb = [(c.bytes_received - b) / wall / 1024 for c, b in zip(clients, b0)]
+    return (k, (wb.sim.step_count - s0) / wall, (wb.frames_pushed - f0) / wall,
+            float(np.mean(scene_ms)) + float(np.mean(lidar_ms)), float(np.mean(frame_ms)),
+            cpu / wall, float(np.mean(kb)) if kb else 0.0, wb.sim._step_ms)
+
+
+def _print_serve_rows(rows: list[tuple], dur: float) -> None:
     print(f"served, paced to real time, {dur:.0f} s per row (frame = every due view inside one atomic block):")
     print(f"{'clients':>7} {'sim steps/s':>11} {'frames/s':>9} {'poses+points ms':>15} {'frame ms':>9} "
           f"{'CPU cores':>9} {'KiB/s/client':>12} {'step ms':>8}")
@@ -423,4 +460,3 @@ def bench_serve(quick: bool = False) -> int:
     ok = all(fps >= 30 and cores < 1.0 for _, _, fps, _, _, cores, _, _ in rows)
     print(f"target >= 30 frames/s with < 1 core, Baseline E in the loop: {'met' if ok else 'NOT met'} "
           "(CPU cores = this process's CPU time / wall time: simulation, policy, viser serialisation and sending)")
-    return 0

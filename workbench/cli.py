@@ -91,11 +91,10 @@ def _run_rewards(a: argparse.Namespace) -> int:
     cfg = EnvCfg()
     policy = None
     if a.checkpoint:
-        from workbench.eval.protocol import policy_env_cfg
-        from workbench.policy.loading import load_policy
+        from workbench.policy.loading import load_policy, policy_env_cfg
 
         policy = load_policy(a.checkpoint)
-        cfg = policy_env_cfg(policy)
+        cfg = policy_env_cfg(policy) or EnvCfg()
     cfg.sim.num_threads = 1
     try:
         levels = [int(x) for x in a.levels.split(",")] if a.levels else None

@@ -456,15 +456,16 @@ def record(s: RecordSettings, out: str | Path, npz: str | Path | None = None, pr
     """Check everything, simulate, then write the MP4 and the npz. Nothing is written if an input is bad."""
     import torch
 
-    from workbench.eval.protocol import EvalSettings, eval_env_cfg, policy_env_cfg
-    from workbench.policy.loading import load_policy
+    from workbench.config import EnvCfg
+    from workbench.eval.protocol import EvalSettings, eval_env_cfg
+    from workbench.policy.loading import load_policy, policy_env_cfg
     from workbench.terrain.stairs import make_stairs
 
     mp4, npz_p = output_paths(out, npz)
     ckpt = resolve_checkpoint_arg(s.checkpoint, "--checkpoint")
     specs = robot_specs(s, ckpt)
     policies = [load_policy(sp.checkpoint) for sp in specs]  # CheckpointError (RuntimeError): one line, exit 2
-    base = policy_env_cfg(policies[0])
+    base = policy_env_cfg(policies[0]) or EnvCfg()
     dt = base.sim.physics_dt_s * base.sim.decimation
     n_steps = check_settings(s, base.sim.episode_length_s, dt)
     geom = make_stairs(base.stairs, s.task, s.step_height_m, np.random.default_rng([int(s.seed), 1]))

@@ -12,6 +12,7 @@ import argparse
 import json
 import re
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -87,12 +88,39 @@ def _load(path: str | Path, device: str = "cpu"):
     return ckpt, load_policy(ckpt, device=device)
 
 
-def _run(a: argparse.Namespace) -> int:
-    import torch
+@dataclass
+class _Job:
+    """What every mode of one ``eval`` command shares: the parsed arguments, the policy and where results go."""
 
-    from workbench.eval.protocol import EvalSettings, run_protocol, split_quota
+    a: argparse.Namespace
+    ckpt: Path
+    policy: Any
+    out: Path
+    overwrite: bool
+    sim_threads: int
+    progress: bool
+    episodes: int
+    """Episodes per setting, rounded to a whole quota per cell."""
+    tasks: tuple[str, ...]
+    baseline_a: tuple[Path, Any] | None = None
+    a_note: str = ""
 
-    torch.set_num_threads(1)
+    def settings(self, task: str, mask: bool = False, mask_from: int | None = None, name: str | None = None,
+                 episodes: int | None = None):
+        from workbench.eval.protocol import EvalSettings
+
+        a = self.a
+        return EvalSettings(task=task, episodes=self.episodes if episodes is None else episodes, envs=a.envs,
+                            seed=a.seed, mask_pc=mask, mask_from_step=mask_from, sim_threads=self.sim_threads,
+                            progress=self.progress, setting_name=name)
+
+
+def _report(res) -> None:
+    _say(f"{res.setting} / {res.task}: {len(res.records)} episodes in {res.wall_s:.1f} s "
+         f"({res.episodes_per_minute:.1f} episodes/min, {res.n_envs} envs)")
+
+
+def _check(a: argparse.Namespace) -> None:
     if not a.checkpoint:
         raise ValueError("--checkpoint PATH is required (a model_<iteration>.pt file or its run folder)")
     if a.envs < 1:
@@ -101,130 +129,148 @@ def _run(a: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
     if a.mask_from_step is not None and a.mask_from_step < 0:
         raise ValueError(f"--mask-from-step must be >= 0, got {a.mask_from_step}")
+
+
+def _job(a: argparse.Namespace) -> _Job:
+    """Load the checkpoint (and Baseline A for ``--table``), decide the output folder and the episode count."""
+    from workbench.eval.protocol import split_quota
+
     device = getattr(a, "device", "cpu")
     ckpt, policy = _load(a.checkpoint, device)
-    sim_threads = int(_opt(a, "sim_threads", 1))
-    progress = not bool(getattr(a, "quiet", False))
     out = Path(a.out) if a.out else default_eval_dir(ckpt)
     overwrite = bool(getattr(a, "overwrite", False))
     if is_shipped(out) and not overwrite:
         raise ValueError(f"--out {out} is in the shipped checkpoints folder: pass --overwrite to replace its results")
-    tasks = ("stair-ascend", "stair-descend") if a.table else (a.task,)
     quota, note = split_quota(a.episodes, len(tables.GROUPS))
-    episodes = quota * len(tables.GROUPS)
     if note and (a.table or not (a.sweep or a.probes)):
         _say(f"note: {note}")
-
-    def settings(task: str, mask: bool = False, mask_from: int | None = None, name: str | None = None):
-        return EvalSettings(task=task, episodes=episodes, envs=a.envs, seed=a.seed, mask_pc=mask,
-                            mask_from_step=mask_from, sim_threads=sim_threads, progress=progress, setting_name=name)
-
-    def report(res) -> None:
-        _say(f"{res.setting} / {res.task}: {len(res.records)} episodes in {res.wall_s:.1f} s "
-             f"({res.episodes_per_minute:.1f} episodes/min, {res.n_envs} envs)")
-
-    baseline_a: tuple[Path, Any] | None = None
-    a_note = ""
+    job = _Job(a=a, ckpt=ckpt, policy=policy, out=out, overwrite=overwrite,
+               sim_threads=int(_opt(a, "sim_threads", 1)), progress=not bool(getattr(a, "quiet", False)),
+               episodes=quota * len(tables.GROUPS),
+               tasks=("stair-ascend", "stair-descend") if a.table else (a.task,))
     if a.baseline_a:
         pa, pol_a = _load(a.baseline_a, device)
         if pol_a.kind != "baseline-a":
             raise ValueError(f"--baseline-a '{pa}' is a {pol_a.kind} checkpoint, not Baseline A")
-        baseline_a = (pa, pol_a)
+        job.baseline_a = (pa, pol_a)
     elif a.table:
         found = find_baseline_a(ckpt)
         if found is not None:
-            baseline_a = (found, _load(found, device)[1])
-            a_note = f"Baseline A checkpoint found at {found}"
-            _say(f"note: {a_note} (pass --baseline-a to choose another)")
-    did = False
+            job.baseline_a = (found, _load(found, device)[1])
+            job.a_note = f"Baseline A checkpoint found at {found}"
+            _say(f"note: {job.a_note} (pass --baseline-a to choose another)")
+    return job
 
-    if a.table:
-        if policy.kind != "baseline-e":
-            raise ValueError(f"--table needs a Baseline E --checkpoint (got {policy.kind}); "
-                             "give Baseline A with --baseline-a")
-        md_parts, rows_all, runs = [], [], []
-        for task in tasks:
-            rows = []
-            for name, mask in (("Baseline E (normal)", False), ("Baseline E (blind PC)", True)):
-                res = run_protocol(policy, settings(task, mask=mask, name=name), checkpoint=ckpt)
-                report(res)
-                res.write(out, f"{ckpt.stem}_{task}_{_slug(name)}_seed{a.seed}")
-                rows.append(res.summary())
-                runs.append(res)
-            if baseline_a is not None:
-                res = run_protocol(baseline_a[1], settings(task, name="Baseline A"), checkpoint=baseline_a[0])
-                report(res)
-                res.write(out, f"{baseline_a[0].stem}_{task}_baseline-a_seed{a.seed}")
-                row = res.summary()
-                if a_note:
-                    row.note = "; ".join(x for x in (row.note, a_note) if x)
-                rows.append(row)
-                runs.append(res)
-            else:
-                rows.append(tables.missing_row("Baseline A", task, "no Baseline A checkpoint given (--baseline-a "
-                                               "PATH) or found in a sibling run folder; not evaluated"))
-            footer = [f"Seed {a.seed}, {min(a.envs, episodes)} envs, fixed command 0.5 m/s; Baseline E checkpoint "
-                      f"{ckpt} (sha256 {runs[0].checkpoint_sha256})."]
-            md_parts.append(tables.markdown_table(rows, task, with_paper=True, footer=footer))
-            md_parts.append(tables.blind_markdown_settings([(r.setting, r.blind()) for r in runs if r.task == task],
-                                                           task))
-            rows_all += rows
-        md = "\n".join(md_parts)
-        stem = f"tables_{ckpt.stem}_seed{a.seed}"
-        tables.write_text(out / f"{stem}.md", md)
-        tables.write_csv(out / f"{stem}.csv", tables.long_rows(rows_all, with_paper=True))
-        tables.write_json(out / f"{stem}.json", {
-            "checkpoint": str(ckpt), "checkpoint_sha256": runs[0].checkpoint_sha256 if runs else None,
-            "baseline_a": str(baseline_a[0]) if baseline_a else None, "seed": a.seed, "episodes_per_setting": episodes,
-            "envs": a.envs, "rows": [tables.summary_dict(r) for r in rows_all], "paper": tables.PAPER_TABLES,
-            "runs": [{k: v for k, v in r.to_dict().items() if k != "episode_records"} for r in runs]})
-        print(md)
-        _say(f"wrote {out / stem}.md/.csv/.json")
-        did = True
 
-    if a.sweep:
-        from workbench.eval.sweep import run_sweep, write_sweep
+def _run(a: argparse.Namespace) -> int:
+    import torch
 
-        setups: list[tuple[Any, Path, bool, str]] = []
-        if policy.kind == "baseline-e":
-            setups += [(policy, ckpt, False, "Baseline E (normal)"), (policy, ckpt, True, "Baseline E (blind PC)")]
-        else:
-            setups.append((policy, ckpt, False, "Baseline A"))
-        if baseline_a is not None and policy.kind == "baseline-e":
-            setups.append((baseline_a[1], baseline_a[0], False, "Baseline A"))
-        for task in tasks:
-            results = []
-            for pol, path, mask, name in setups:
-                res = run_sweep(pol, EvalSettings(task=task, episodes=a.episodes, envs=a.envs, seed=a.seed,
-                                                  mask_pc=mask, sim_threads=sim_threads, progress=progress,
-                                                  setting_name=name), checkpoint=path)
-                for n_ in res.notes:
-                    _say(f"note: {n_}")
-                report(res)
-                results.append(res)
-            paths = write_sweep(results, out, f"sweep_{ckpt.stem}_{task}_seed{a.seed}")
-            _say(f"wrote {paths['csv']}, {paths['png']}")
-        did = True
-
-    if a.probes:
-        from workbench.eval.probe_run import run_probes, save_probe_files, write_probe_report
-
-        t_mask = a.mask_from_step if a.mask_from_step is not None else DEFAULT_PROBE_MASK_STEP
-        n_ep = int(_opt(a, "probe_episodes", DEFAULT_PROBE_EPISODES))
-        rep = run_probes(policy, a.task, episodes=n_ep, envs=a.envs, seed=a.seed, mask_from_step=t_mask,
-                         sim_threads=sim_threads, progress=progress)
-        # The UI reads probes.npz / hidden_pca.npz beside the checkpoint; a shipped one keeps its own unless asked.
-        saved = save_probe_files(rep, ckpt.parent if overwrite or not is_shipped(ckpt) else out, ckpt)
-        paths = write_probe_report(rep, out, f"probes_{ckpt.stem}_{a.task}_seed{a.seed}")
-        print(rep.to_markdown())
-        _say(f"wrote {saved['probes']}, {saved['pca']}, {paths['md']}, {paths['png']}")
-        did = True
-
-    if not did:
-        mask_from = None if a.mask_pc else a.mask_from_step
-        res = run_protocol(policy, settings(a.task, mask=a.mask_pc, mask_from=mask_from), checkpoint=ckpt)
-        report(res)
-        paths = res.write(out, f"{ckpt.stem}_{a.task}_{_slug(res.setting)}_seed{a.seed}")
-        print(res.to_markdown(with_paper=True))
-        _say("wrote " + ", ".join(str(p) for p in paths.values()))
+    torch.set_num_threads(1)
+    _check(a)
+    job = _job(a)
+    modes = [mode for flag, mode in ((a.table, _run_table), (a.sweep, _run_sweep), (a.probes, _run_probes)) if flag]
+    for mode in modes or [_run_single]:
+        mode(job)
     return 0
+
+
+def _run_table(job: _Job) -> None:
+    """The paper's settings (Baseline E normal / blind PC, Baseline A) on both tasks: tables_*.md/.csv/.json."""
+    from workbench.eval.protocol import run_protocol
+
+    a, ckpt, policy, baseline_a = job.a, job.ckpt, job.policy, job.baseline_a
+    if policy.kind != "baseline-e":
+        raise ValueError(f"--table needs a Baseline E --checkpoint (got {policy.kind}); "
+                         "give Baseline A with --baseline-a")
+    md_parts, rows_all, runs = [], [], []
+    for task in job.tasks:
+        rows = []
+        for name, mask in (("Baseline E (normal)", False), ("Baseline E (blind PC)", True)):
+            res = run_protocol(policy, job.settings(task, mask=mask, name=name), checkpoint=ckpt)
+            _report(res)
+            res.write(job.out, f"{ckpt.stem}_{task}_{_slug(name)}_seed{a.seed}")
+            rows.append(res.summary())
+            runs.append(res)
+        if baseline_a is not None:
+            res = run_protocol(baseline_a[1], job.settings(task, name="Baseline A"), checkpoint=baseline_a[0])
+            _report(res)
+            res.write(job.out, f"{baseline_a[0].stem}_{task}_baseline-a_seed{a.seed}")
+            row = res.summary()
+            if job.a_note:
+                row.note = "; ".join(x for x in (row.note, job.a_note) if x)
+            rows.append(row)
+            runs.append(res)
+        else:
+            rows.append(tables.missing_row("Baseline A", task, "no Baseline A checkpoint given (--baseline-a "
+                                           "PATH) or found in a sibling run folder; not evaluated"))
+        footer = [f"Seed {a.seed}, {min(a.envs, job.episodes)} envs, fixed command 0.5 m/s; Baseline E checkpoint "
+                  f"{ckpt} (sha256 {runs[0].checkpoint_sha256})."]
+        md_parts.append(tables.markdown_table(rows, task, with_paper=True, footer=footer))
+        md_parts.append(tables.blind_markdown_settings([(r.setting, r.blind()) for r in runs if r.task == task],
+                                                       task))
+        rows_all += rows
+    md = "\n".join(md_parts)
+    stem = f"tables_{ckpt.stem}_seed{a.seed}"
+    tables.write_text(job.out / f"{stem}.md", md)
+    tables.write_csv(job.out / f"{stem}.csv", tables.long_rows(rows_all, with_paper=True))
+    tables.write_json(job.out / f"{stem}.json", {
+        "checkpoint": str(ckpt), "checkpoint_sha256": runs[0].checkpoint_sha256 if runs else None,
+        "baseline_a": str(baseline_a[0]) if baseline_a else None, "seed": a.seed,
+        "episodes_per_setting": job.episodes, "envs": a.envs, "rows": [tables.summary_dict(r) for r in rows_all],
+        "paper": tables.PAPER_TABLES,
+        "runs": [{k: v for k, v in r.to_dict().items() if k != "episode_records"} for r in runs]})
+    print(md)
+    _say(f"wrote {job.out / stem}.md/.csv/.json")
+
+
+def _run_sweep(job: _Job) -> None:
+    """Step-height sweep of the policy (both cloud settings for Baseline E) and Baseline A if given."""
+    from workbench.eval.sweep import run_sweep, write_sweep
+
+    a, ckpt, policy = job.a, job.ckpt, job.policy
+    setups: list[tuple[Any, Path, bool, str]] = []
+    if policy.kind == "baseline-e":
+        setups += [(policy, ckpt, False, "Baseline E (normal)"), (policy, ckpt, True, "Baseline E (blind PC)")]
+    else:
+        setups.append((policy, ckpt, False, "Baseline A"))
+    if job.baseline_a is not None and policy.kind == "baseline-e":
+        setups.append((job.baseline_a[1], job.baseline_a[0], False, "Baseline A"))
+    for task in job.tasks:
+        results = []
+        for pol, path, mask, name in setups:
+            res = run_sweep(pol, job.settings(task, mask=mask, name=name, episodes=a.episodes), checkpoint=path)
+            for n_ in res.notes:
+                _say(f"note: {n_}")
+            _report(res)
+            results.append(res)
+        paths = write_sweep(results, job.out, f"sweep_{ckpt.stem}_{task}_seed{a.seed}")
+        _say(f"wrote {paths['csv']}, {paths['png']}")
+
+
+def _run_probes(job: _Job) -> None:
+    """Hidden-state probes and the PCA basis: saved beside a run's checkpoint (the UI reads them there)."""
+    from workbench.eval.probe_run import run_probes, save_probe_files, write_probe_report
+
+    a, ckpt = job.a, job.ckpt
+    t_mask = a.mask_from_step if a.mask_from_step is not None else DEFAULT_PROBE_MASK_STEP
+    n_ep = int(_opt(a, "probe_episodes", DEFAULT_PROBE_EPISODES))
+    rep = run_probes(job.policy, a.task, episodes=n_ep, envs=a.envs, seed=a.seed, mask_from_step=t_mask,
+                     sim_threads=job.sim_threads, progress=job.progress)
+    # The UI reads probes.npz / hidden_pca.npz beside the checkpoint; a shipped one keeps its own unless asked.
+    saved = save_probe_files(rep, ckpt.parent if job.overwrite or not is_shipped(ckpt) else job.out, ckpt)
+    paths = write_probe_report(rep, job.out, f"probes_{ckpt.stem}_{a.task}_seed{a.seed}")
+    print(rep.to_markdown())
+    _say(f"wrote {saved['probes']}, {saved['pca']}, {paths['md']}, {paths['png']}")
+
+
+def _run_single(job: _Job) -> None:
+    """The protocol for one setting (``--task``, ``--mask-pc`` / ``--mask-from-step``)."""
+    from workbench.eval.protocol import run_protocol
+
+    a = job.a
+    mask_from = None if a.mask_pc else a.mask_from_step
+    res = run_protocol(job.policy, job.settings(a.task, mask=a.mask_pc, mask_from=mask_from), checkpoint=job.ckpt)
+    _report(res)
+    paths = res.write(job.out, f"{job.ckpt.stem}_{a.task}_{_slug(res.setting)}_seed{a.seed}")
+    print(res.to_markdown(with_paper=True))
+    _say("wrote " + ", ".join(str(p) for p in paths.values()))

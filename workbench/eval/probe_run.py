@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from workbench.eval import probes as P
+from workbench.utils.pca import fit_pca
 from workbench.eval import tables
 from workbench.eval.protocol import EvalSettings, StepObserver, file_sha256, run_protocol
 from workbench.terrain.stairs import next_step_features
@@ -228,7 +229,7 @@ def analyse(vis: dict[str, np.ndarray], masked: dict[str, np.ndarray], mask_from
                             "masked_refit": refit}
     weights[f"{CLASS_TARGET}_w"], weights[f"{CLASS_TARGET}_b"] = w.astype(np.float32), np.float32(b)
     weights[f"{CLASS_TARGET}_l2"] = 1.0
-    pca = P.fit_pca(H, pca_k)
+    pca = fit_pca(H, pca_k)
     n = {"visible_train": int(tr.sum()), "visible_test": int(te.sum()), "masked_before": int((~after).sum()),
          "masked_after": int(after.sum()), "visible_episodes": int(len(np.unique(ep))),
          "masked_episodes": int(len(np.unique(masked["episode"])))}

@@ -167,30 +167,3 @@ def r2_by_bin(y_true: np.ndarray, y_pred: np.ndarray, key: np.ndarray, edges: Se
                     "r2": r2(y_true[m], y_pred[m]) if m.sum() >= 2 else math.nan})
     return out
 
-
-# --- PCA ----------------------------------------------------------------------------------------------------
-def fit_pca(H: np.ndarray, k: int = 3) -> dict[str, np.ndarray]:
-    """Principal components of hidden states ``H`` (n, d).
-
-    Returns ``mean`` (d,), ``components`` (k, d) (orthonormal rows, largest variance first, sign fixed so the
-    largest-magnitude entry of each row is positive), ``explained_variance`` (k,) (sample variance along each
-    component) and ``explained_variance_ratio`` (k,).
-    """
-    H = np.asarray(H, dtype=np.float64)
-    if H.ndim != 2 or len(H) < 2:
-        raise ValueError(f"fit_pca: need H (n >= 2, d), got {H.shape}")
-    k = int(min(k, H.shape[1], len(H)))
-    mean = H.mean(axis=0)
-    _, s, vt = np.linalg.svd(H - mean, full_matrices=False)
-    comps = vt[:k]
-    signs = np.sign(comps[np.arange(k), np.argmax(np.abs(comps), axis=1)])
-    comps = comps * np.where(signs == 0, 1.0, signs)[:, None]
-    var = s ** 2 / (len(H) - 1)
-    total = var.sum()
-    return {"mean": mean, "components": comps, "explained_variance": var[:k],
-            "explained_variance_ratio": var[:k] / total if total > 0 else np.zeros(k)}
-
-
-def project_pca(H: np.ndarray, pca: dict[str, np.ndarray]) -> np.ndarray:
-    """Coordinates (n, k) of hidden states in a basis from :func:`fit_pca`."""
-    return (np.asarray(H, dtype=np.float64) - pca["mean"]) @ pca["components"].T

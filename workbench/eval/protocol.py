@@ -39,6 +39,7 @@ import torch
 from workbench.config import DIFFICULTY_GROUPS, EnvCfg, StairsCfg, env_cfg_from_dict
 from workbench.eval import tables
 from workbench.paths import list_checkpoints
+from workbench.policy.loading import policy_env_cfg
 from workbench.terrain.stairs import StairGeometry, make_stairs
 
 PAPER_COMMAND_VX_MPS = 0.5
@@ -357,14 +358,6 @@ def resolve_checkpoint(path: str | Path) -> Path:
     return p
 
 
-def policy_env_cfg(policy: Any) -> EnvCfg:
-    """The EnvCfg the policy was trained with (``config.json`` 'env_cfg'), else the defaults."""
-    data = getattr(policy, "cfg", {}) or {}
-    if isinstance(data, dict) and isinstance(data.get("env_cfg"), dict):
-        return env_cfg_from_dict(data["env_cfg"])
-    return EnvCfg()
-
-
 def eval_env_cfg(base: EnvCfg, settings: EvalSettings, n_envs: int) -> tuple[EnvCfg, dict[str, Any]]:
     """Copy of ``base`` set up for evaluation, and the overrides applied (for the report)."""
     cfg = env_cfg_from_dict(dataclasses.asdict(base))
@@ -396,6 +389,65 @@ def mask_observation(obs: Any, masked: np.ndarray, group: str = "policy_pc") -> 
 
 
 # --- the rollout --------------------------------------------------------------------------------------------
+class BlindStats:
+    """Per-env accumulators of the blind-spot statistics over the running episode (N envs)."""
+
+    def __init__(self, n: int, ahead_cols: np.ndarray, sampler: "QuotaSampler"):
+        self.zone_n, self.blind_sum, self.miss_sum, self.all_n, self.blind_all_sum = (np.zeros(n) for _ in range(5))
+        self.ahead_cols, self.sampler = ahead_cols, sampler
+
+    def observe(self, env: Any, ep_step: np.ndarray) -> None:
+        """Add the current observation of every env that is past its first step (not a just-reset env's)."""
+        valid = ep_step >= 1  # env.last_state is this observation's state
+        blind = env.blind_mask()[:, self.ahead_cols].mean(axis=1)
+        miss = 1.0 - env.last_scan.hit.mean(axis=1)
+        x = env.last_state.base_pos_w[:, 0]
+        zone = valid & (x >= self.sampler.zone_lo) & (x <= self.sampler.zone_hi)
+        self.zone_n += zone
+        self.blind_sum += np.where(zone, blind, 0.0)
+        self.miss_sum += np.where(zone, miss, 0.0)
+        self.all_n += valid
+        self.blind_all_sum += np.where(valid, blind, 0.0)
+
+    def fields(self, i: int) -> dict[str, Any]:
+        """The ``EpisodeRecord`` blind-spot fields of env ``i``'s episode."""
+        z = self.zone_n[i]
+        return dict(blind_ahead_frac=float(self.blind_sum[i] / z) if z > 0 else math.nan,
+                    ray_miss_frac=float(self.miss_sum[i] / z) if z > 0 else math.nan,
+                    blind_ahead_frac_all=float(self.blind_all_sum[i] / self.all_n[i]) if self.all_n[i] > 0
+                    else math.nan, zone_steps=int(z))
+
+    def clear(self, ids: np.ndarray) -> None:
+        for a in (self.zone_n, self.blind_sum, self.miss_sum, self.all_n, self.blind_all_sum):
+            a[ids] = 0.0
+
+
+def episode_record(slot: int, env_id: int, cell: str, task: str, oc: Any, j: int,
+                   blind: dict[str, Any]) -> EpisodeRecord:
+    """Row ``j`` of the env's ``EpisodeOutcome`` as the record of scheduled episode ``slot``."""
+    return EpisodeRecord(
+        index=slot, env_id=env_id, cell=cell, task=task, tile_task=str(oc.task[j]),
+        step_height_m=float(oc.step_height_m[j]), success=bool(oc.success[j]),
+        time_out=bool(oc.time_out[j]), reached_tile_edge=bool(oc.reached_tile_edge[j]),
+        fell=bool(oc.fell[j]), unstable=bool(oc.unstable[j]), progress_m=float(oc.progress_m[j]),
+        progress_ok=bool(oc.progress_ok[j]), delta_z_m=float(oc.delta_z_m[j]),
+        h_target_m=float(oc.h_target_m[j]), stumble_steps=int(oc.stumble_steps[j]), steps=int(oc.steps[j]),
+        **blind,
+    )
+
+
+def protocol_notes(kind: str, mask_step: int | None) -> list[str]:
+    """Why masking does nothing for a policy that does not read the LiDAR cloud."""
+    if mask_step is None:
+        return []
+    if kind == "baseline-a":
+        return ["Baseline A does not read the point cloud: masking has no effect"]
+    if kind == "teacher":
+        return ["the teacher reads the reference cloud in its privileged group: masking the policy cloud has no "
+                "effect"]
+    return []
+
+
 def run_protocol(
     policy: PolicyLike,
     settings: EvalSettings,
@@ -417,31 +469,18 @@ def run_protocol(
         raise ValueError(f"envs must be >= 1, got {settings.envs}")
     mask_step = settings.mask_step()
     quota, note = split_quota(settings.episodes, len(settings.cells))
-    notes = [note] if note else []
-    base = env_cfg if env_cfg is not None else policy_env_cfg(policy)
+    base = env_cfg if env_cfg is not None else (policy_env_cfg(policy) or EnvCfg())
     schedule = make_schedule(settings.cells, quota, settings.task, base.stairs, settings.seed)
     n = min(int(settings.envs), len(schedule))
     cfg, overrides = eval_env_cfg(base, settings, n)
     torch.manual_seed(int(settings.seed))
     kind = getattr(policy, "kind", "unknown")
-    if kind == "baseline-a" and mask_step is not None:
-        notes.append("Baseline A does not read the point cloud: masking has no effect")
-    if kind == "teacher" and mask_step is not None:
-        notes.append("the teacher reads the reference cloud in its privileged group: masking the policy cloud has no "
-                     "effect")
-
+    notes = ([note] if note else []) + protocol_notes(kind, mask_step)
     name = settings.setting_name or setting_name(kind, mask_step)
     sampler = QuotaSampler(schedule, n, base.stairs, settings.zone_margin_m)
     env = Go2StairsEnv(cfg, tile_sampler=sampler)
+    stats = BlindStats(n, env.reference_grid[:, 0] >= settings.ahead_min_m, sampler)
     records: dict[int, EpisodeRecord] = {}
-    # Per-env accumulators of the blind-spot statistics over the current episode.
-    zone_n = np.zeros(n)
-    blind_sum = np.zeros(n)
-    miss_sum = np.zeros(n)
-    all_n = np.zeros(n)
-    blind_all_sum = np.zeros(n)
-    ahead_cols = env.reference_grid[:, 0] >= settings.ahead_min_m
-
     bar = None
     if settings.progress:
         from tqdm import tqdm
@@ -455,61 +494,16 @@ def run_protocol(
             slot = int(sampler.env_slot[i])
             if slot < 0:
                 continue
-            z = zone_n[i]
-            records[slot] = EpisodeRecord(
-                index=slot, env_id=int(i), cell=schedule[slot].cell, task=settings.task, tile_task=str(oc.task[j]),
-                step_height_m=float(oc.step_height_m[j]), success=bool(oc.success[j]),
-                time_out=bool(oc.time_out[j]), reached_tile_edge=bool(oc.reached_tile_edge[j]),
-                fell=bool(oc.fell[j]), unstable=bool(oc.unstable[j]), progress_m=float(oc.progress_m[j]),
-                progress_ok=bool(oc.progress_ok[j]), delta_z_m=float(oc.delta_z_m[j]),
-                h_target_m=float(oc.h_target_m[j]), stumble_steps=int(oc.stumble_steps[j]), steps=int(oc.steps[j]),
-                blind_ahead_frac=float(blind_sum[i] / z) if z > 0 else math.nan,
-                ray_miss_frac=float(miss_sum[i] / z) if z > 0 else math.nan,
-                blind_ahead_frac_all=float(blind_all_sum[i] / all_n[i]) if all_n[i] > 0 else math.nan,
-                zone_steps=int(z),
-            )
+            records[slot] = episode_record(slot, int(i), schedule[slot].cell, settings.task, oc, j, stats.fields(i))
             added += 1
-        for a in (zone_n, blind_sum, miss_sum, all_n, blind_all_sum):
-            a[ids] = 0.0
+        stats.clear(ids)
         if bar is not None and added:
             bar.update(added)
 
     env.episode_end_hooks.append(on_episode_end)
-    policy.reset(n)
-    for o in observers:
-        o.on_start(env, n)
-    ep_step = np.zeros(n, dtype=np.int64)
-    obs = env.get_observations()
-    guard = (len(schedule) // n + 2) * (env.max_episode_length + 1)
-    steps = 0
     t0 = time.perf_counter()
     try:
-        while len(records) < len(schedule):
-            if settings.blind_stats and steps > 0:
-                valid = ep_step >= 1  # env.last_state is this observation's state (not a just-reset env's)
-                blind = env.blind_mask()[:, ahead_cols].mean(axis=1)
-                miss = 1.0 - env.last_scan.hit.mean(axis=1)
-                x = env.last_state.base_pos_w[:, 0]
-                zone = valid & (x >= sampler.zone_lo) & (x <= sampler.zone_hi)
-                zone_n += zone
-                blind_sum += np.where(zone, blind, 0.0)
-                miss_sum += np.where(zone, miss, 0.0)
-                all_n += valid
-                blind_all_sum += np.where(valid, blind, 0.0)
-            obs_in = obs if mask_step is None else mask_observation(obs, ep_step >= mask_step)
-            actions = policy.act(obs_in)
-            for o in observers:
-                o.after_act(env, obs_in, policy, ep_step, sampler.env_slot)
-            obs, _, dones, _ = env.step(actions)
-            policy.reset_envs(dones)
-            for o in observers:
-                o.after_step(dones)
-            ep_step += 1
-            ep_step[dones.cpu().numpy().astype(bool)] = 0
-            steps += 1
-            if steps > guard:
-                raise RuntimeError(f"evaluation did not finish within {guard} control steps "
-                                   f"({len(records)}/{len(schedule)} episodes recorded)")
+        steps = _roll_out(env, policy, settings, observers, sampler, stats, records, len(schedule), mask_step)
     finally:
         if bar is not None:
             bar.close()
@@ -522,6 +516,38 @@ def run_protocol(
         records=[records[k] for k in sorted(records)], policy_kind=kind, checkpoint=ckpt, checkpoint_sha256=sha,
         n_envs=n, control_steps=steps, wall_s=wall, notes=notes, env_overrides=overrides,
     )
+
+
+def _roll_out(env: Any, policy: PolicyLike, settings: EvalSettings, observers: Sequence[StepObserver],
+              sampler: "QuotaSampler", stats: BlindStats, records: dict[int, EpisodeRecord], n_scheduled: int,
+              mask_step: int | None) -> int:
+    """Step ``env`` with ``policy`` until ``records`` holds every scheduled episode; returns the control steps."""
+    n = env.num_envs
+    policy.reset(n)
+    for o in observers:
+        o.on_start(env, n)
+    ep_step = np.zeros(n, dtype=np.int64)
+    obs = env.get_observations()
+    guard = (n_scheduled // n + 2) * (env.max_episode_length + 1)
+    steps = 0
+    while len(records) < n_scheduled:
+        if settings.blind_stats and steps > 0:
+            stats.observe(env, ep_step)
+        obs_in = obs if mask_step is None else mask_observation(obs, ep_step >= mask_step)
+        actions = policy.act(obs_in)
+        for o in observers:
+            o.after_act(env, obs_in, policy, ep_step, sampler.env_slot)
+        obs, _, dones, _ = env.step(actions)
+        policy.reset_envs(dones)
+        for o in observers:
+            o.after_step(dones)
+        ep_step += 1
+        ep_step[dones.cpu().numpy().astype(bool)] = 0
+        steps += 1
+        if steps > guard:
+            raise RuntimeError(f"evaluation did not finish within {guard} control steps "
+                               f"({len(records)}/{n_scheduled} episodes recorded)")
+    return steps
 
 
 def quick_eval(policy: Any, task: str, episodes: int = 40, envs: int = 8, seed: int = 0, **kw: Any) -> EvalResult:

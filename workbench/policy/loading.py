@@ -19,6 +19,7 @@ from tensordict import TensorDict
 
 from rsl_rl.utils import resolve_class
 
+from workbench.config import EnvCfg, env_cfg_from_dict
 from workbench.mdp.observations import DEFAULT_OBS_DIMS
 from workbench.policy.configs import policy_model_cfg, policy_model_key
 
@@ -170,6 +171,20 @@ def unreadable_reason(exc: BaseException, size_bytes: int) -> str:
     if isinstance(exc, (pickle.UnpicklingError, EOFError, KeyError, ValueError)):
         return "its contents are not a torch checkpoint"
     return f"torch could not read it ({type(exc).__name__})"
+
+
+def policy_env_cfg(policy) -> EnvCfg | None:
+    """The env config a policy was trained with (``env_cfg`` in the ``config.json`` beside its checkpoint), or None
+    where none is recorded (an untrained policy, a scripted one); raises ``CheckpointError`` if it is not valid."""
+    data = getattr(policy, "cfg", None)
+    data = data.get("env_cfg") if isinstance(data, dict) else None
+    if not data:
+        return None
+    try:
+        return env_cfg_from_dict(data)
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"'env_cfg' in the config beside {getattr(policy, 'path', None)} is not a valid env "
+                              f"config: {exc}") from None
 
 
 def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> LoadedPolicy:

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.utils.pca import fit_pca, project_pca
+
 PCA_FILE = "hidden_pca.npz"
 PROBES_FILE = "probes.npz"
 
@@ -33,22 +35,6 @@ def load_pca(path: str | Path, dim: int) -> dict[str, np.ndarray]:
     if mean.shape != (dim,) or comps.ndim != 2 or comps.shape[1] != dim or len(comps) < 2:
         raise PcaFileError(f"'{path}': mean {mean.shape} / components {comps.shape} do not fit hidden size {dim}")
     return {"mean": mean, "components": comps[:2]}
-
-
-def fit_pca_2d(H: np.ndarray) -> dict[str, np.ndarray]:
-    """Top-2 principal axes of (n, d) states: ``{"mean": (d,), "components": (2, d)}``.
-
-    Randomised (torch.pca_lowrank, single-threaded as the server sets torch): ~3 ms for 600 x 256, where a full
-    LAPACK SVD through numpy's multi-threaded OpenBLAS took ~0.5 s on a busy 2-core machine.
-    """
-    import torch
-
-    X = torch.from_numpy(np.ascontiguousarray(H, dtype=np.float64))
-    mean = X.mean(0)
-    _, _, v = torch.pca_lowrank(X - mean, q=min(6, X.shape[1], X.shape[0]), center=False, niter=3)
-    comps = v[:, :2].T.numpy().copy()
-    signs = np.sign(comps[np.arange(2), np.argmax(np.abs(comps), axis=1)])
-    return {"mean": mean.numpy().copy(), "components": comps * np.where(signs == 0, 1.0, signs)[:, None]}
 
 
 class HiddenProjector:
@@ -82,7 +68,7 @@ class HiddenProjector:
         H = self._buf[: min(self._n, len(self._buf))]
         if np.ptp(H, axis=0).max() < 1e-9:
             return
-        new = fit_pca_2d(H)
+        new = fit_pca(H, 2, randomized=True)
         if self.basis is not None:  # keep orientation: flip a component that points against its predecessor
             dots = np.sum(new["components"] * self.basis["components"], axis=1)
             new["components"] = new["components"] * np.where(dots < 0, -1.0, 1.0)[:, None]
@@ -93,7 +79,7 @@ class HiddenProjector:
         """(T, d) -> (T, 2); NaN until a basis exists."""
         if self.basis is None or len(H) == 0:
             return np.full((len(H), 2), np.nan)
-        return (H - self.basis["mean"]) @ self.basis["components"].T
+        return project_pca(H, self.basis)
 
 
 def _probe_pairs(z: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarray, float]]:

@@ -22,9 +22,9 @@ import mujoco
 import numpy as np
 import torch
 
-from workbench.config import EnvCfg, env_cfg_from_dict
+from workbench.config import EnvCfg
 from workbench.policy.configs import policy_model_cfg
-from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, untrained_policy
+from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, policy_env_cfg, untrained_policy
 from workbench.server import analysis
 from workbench.server.bridge import (
     Bridge,
@@ -95,18 +95,6 @@ def server_env_cfg(base: EnvCfg | None = None) -> EnvCfg:
     cfg.randomization.enabled = False
     cfg.command.fixed_vx_mps = 0.5
     return cfg
-
-
-def policy_env_cfg(policy: LoadedPolicy) -> EnvCfg | None:
-    """The env config a checkpoint was trained with (its ``config.json``), or None (untrained / not recorded)."""
-    data = policy.cfg.get("env_cfg") if isinstance(policy.cfg, dict) else None
-    if not data:
-        return None
-    try:
-        return env_cfg_from_dict(data)
-    except Exception as exc:  # noqa: BLE001
-        raise CheckpointError(f"'env_cfg' in the config beside {policy.path} is not a valid env config: "
-                              f"{exc}") from None
 
 
 def observation_settings(cfg: EnvCfg) -> tuple:

@@ -110,6 +110,16 @@ class Go2StairsEnv(VecEnv):
         self.num_unstable = 0
         """Envs reset because their simulation diverged (NaN or a MuJoCo error), since construction."""
 
+        first = self._build_model(cfg)
+        self._init_sensors(cfg)
+        self._init_state(cfg, first)
+        self._reset_envs(np.arange(n))
+        self._obs = self._observe()
+
+    # --- construction ------------------------------------------------------------------------------------
+    def _build_model(self, cfg: EnvCfg) -> StairGeometry:
+        """Compile the scene on a first tile, start the batch, bind its buffers, expand the per-env fields."""
+        n = cfg.num_envs
         first = make_stairs(cfg.stairs, cfg.task if cfg.difficulty != "flat" else "flat", cfg.stairs.step_height_m,
                             np.random.default_rng(0))
         self.model, self.idx = compile_model(cfg, first)
@@ -120,7 +130,10 @@ class Go2StairsEnv(VecEnv):
             self._friction = self.batch.expand("geom_friction")
             self._mass = self.batch.expand("body_mass")
             self._base_mass0 = float(self.model.body_mass[self.idx.base_body_id])
+        return first
 
+    def _init_sensors(self, cfg: EnvCfg) -> None:
+        """LiDAR mount and pattern, sensordata columns, the reference grid and the observation layout."""
         site = self.idx.lidar_site_id
         self._lidar_pos_local = self.model.site_pos[site].copy()
         self._lidar_rot_local = quat_to_mat(self.model.site_quat[site].copy())
@@ -135,6 +148,10 @@ class Go2StairsEnv(VecEnv):
         """Columns of the one float32 observation buffer (``workbench.mdp.observations``)."""
         self.obs_dims = self.obs_layout.dims
         """Width of each observation group, from this env's config."""
+
+    def _init_state(self, cfg: EnvCfg, first: StairGeometry) -> None:
+        """Per-env tile, command, episode and history buffers (every env starts on ``first``)."""
+        n = cfg.num_envs
         self.default_joint_pos = np.array(DEFAULT_JOINT_POS)
         self.home_key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "home")
 
@@ -163,8 +180,6 @@ class Go2StairsEnv(VecEnv):
         """Each weighted reward term (N,) of the last step, termination penalty included."""
         self.episode_end_hooks: list[Callable[[np.ndarray, outcomes.EpisodeOutcome], None]] = []
         """Called with (env ids, outcome) for finished envs before they reset (curricula, evaluation)."""
-        self._reset_envs(np.arange(n))
-        self._obs = self._observe()
 
     # --- MuJoCo bindings -------------------------------------------------------------------------------
     def _bind(self) -> None:

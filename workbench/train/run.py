@@ -23,6 +23,7 @@ import os
 import signal
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np  # noqa: E402
@@ -47,8 +48,9 @@ PROGRESS_PREFIX = "@@PROGRESS "
 POLICIES = tuple(TRAIN_CFGS)
 
 
-class StopTraining(Exception):
-    """Raised from the per-iteration hook to leave ``learn()`` cleanly."""
+class RunStopRequested(Exception):
+    """Raised from the per-iteration hook to leave ``learn()`` cleanly (SIGTERM, Ctrl-C or a STOP file); not the
+    workbench's ``StopTraining`` command, which sends the SIGTERM."""
 
 
 def apply_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None:
@@ -208,6 +210,83 @@ def load_teacher_cfg(teacher: str | Path) -> dict:
     return saved["train_cfg"]
 
 
+@dataclass
+class RunSetup:
+    """What a request resolves to before anything is built: the configs, the run folder and where weights come from."""
+
+    env_cfg: EnvCfg
+    train_cfg: dict
+    run_dir: Path
+    resume_ckpt: Path | None = None
+    """The checkpoint a resumed run continues from."""
+    started_as: dict | None = None
+    """A resumed run's original ``args`` (its config.json)."""
+
+
+def _new_run_dir(args: TrainRequest) -> Path:
+    return Path(args.run_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}_{args.policy}")
+
+
+def _resumed_run(args: TrainRequest) -> RunSetup:
+    """``--resume``: the run's own config.json and its newest (or the named) checkpoint."""
+    resume_dir, resume_ckpt = Path(args.resume), None
+    if resume_dir.is_file():
+        resume_ckpt, resume_dir = resume_dir, resume_dir.parent
+    saved = json.loads((resume_dir / "config.json").read_text())
+    env_cfg = env_cfg_from_dict(saved["env_cfg"])
+    env_cfg.num_envs = args.envs if args.envs else env_cfg.num_envs
+    env_cfg.sim.num_threads = args.sim_threads
+    if resume_ckpt is None:
+        ckpts = list_checkpoints(resume_dir)
+        if not ckpts:
+            raise FileNotFoundError(f"no checkpoint model_<it>.pt in {resume_dir} to resume from")
+        resume_ckpt = ckpts[-1]
+    args.policy = saved.get("kind", args.policy)
+    return RunSetup(env_cfg, saved["train_cfg"], resume_dir, resume_ckpt, saved.get("args"))
+
+
+def _init_from_run(args: TrainRequest) -> RunSetup:
+    """``--init-from`` (PPO): a new run with its parent's configs and this request's sizes and levels."""
+    init_ckpt = Path(args.init_from)
+    saved = json.loads((init_ckpt.parent / "config.json").read_text())
+    env_cfg = env_cfg_from_dict(saved["env_cfg"])
+    env_cfg.num_envs = args.envs
+    env_cfg.seed = args.seed
+    env_cfg.sim.num_threads = args.sim_threads
+    env_cfg.curriculum.max_level = args.max_level
+    env_cfg.curriculum.min_level = args.min_level
+    train_cfg = saved["train_cfg"]
+    if "student" in train_cfg:
+        raise ValueError(f"--init-from {init_ckpt}: a distilled student continues with `distill --teacher CKPT "
+                         "--init-from` (PPO fine-tuning of a student is not supported yet)")
+    args.policy = saved.get("kind", args.policy)
+    return RunSetup(env_cfg, train_cfg, _new_run_dir(args))
+
+
+def _fresh_run(args: TrainRequest) -> RunSetup:
+    """A new PPO run of ``args.policy``, or with ``args.teacher`` a new distillation."""
+    train_cfg = distill_train_cfg(load_teacher_cfg(args.teacher)) if args.teacher else train_cfg_for(args.policy, args)
+    return RunSetup(default_env_cfg(args), train_cfg, _new_run_dir(args))
+
+
+def resolve_run(args: TrainRequest) -> RunSetup:
+    """The configs of the run ``args`` asks for, with its ``--set`` / ``--algo`` / ``--symmetry`` changes applied."""
+    if args.resume:
+        setup = _resumed_run(args)
+    elif args.init_from and not args.teacher:
+        setup = _init_from_run(args)
+    else:
+        setup = _fresh_run(args)
+    if args.overrides:
+        apply_overrides(setup.env_cfg, args.overrides)
+    if args.algo_overrides:
+        apply_algo_overrides(setup.train_cfg["algorithm"], args.algo_overrides)
+    if args.symmetry:
+        enable_symmetry(setup.train_cfg)
+    setup.train_cfg["save_interval"] = args.save_every
+    return setup
+
+
 class Trainer:
     """Owns env, runner and curricula of one run; ``train()`` runs it to ``args.iterations``."""
 
@@ -215,64 +294,30 @@ class Trainer:
         args.validate()
         self.args = args
         torch.set_num_threads(args.torch_threads)
-        resume_ckpt = None
-        if args.resume:
-            resume_dir = Path(args.resume)
-            if resume_dir.is_file():
-                resume_ckpt, resume_dir = resume_dir, resume_dir.parent
-            saved = json.loads((resume_dir / "config.json").read_text())
-            env_cfg = env_cfg_from_dict(saved["env_cfg"])
-            env_cfg.num_envs = args.envs if args.envs else env_cfg.num_envs
-            env_cfg.sim.num_threads = args.sim_threads
-            train_cfg = saved["train_cfg"]
-            self.run_dir = resume_dir
-            if resume_ckpt is None:
-                ckpts = list_checkpoints(resume_dir)
-                if not ckpts:
-                    raise FileNotFoundError(f"no checkpoint model_<it>.pt in {resume_dir} to resume from")
-                resume_ckpt = ckpts[-1]
-            args.policy = saved.get("kind", args.policy)
-        elif args.init_from and not args.teacher:
-            init_ckpt = Path(args.init_from)
-            saved = json.loads((init_ckpt.parent / "config.json").read_text())
-            env_cfg = env_cfg_from_dict(saved["env_cfg"])
-            env_cfg.num_envs = args.envs
-            env_cfg.seed = args.seed
-            env_cfg.sim.num_threads = args.sim_threads
-            env_cfg.curriculum.max_level = args.max_level
-            env_cfg.curriculum.min_level = args.min_level
-            train_cfg = saved["train_cfg"]
-            if "student" in train_cfg:
-                raise ValueError(f"--init-from {init_ckpt}: a distilled student continues with `distill --teacher CKPT "
-                                 "--init-from` (PPO fine-tuning of a student is not supported yet)")
-            args.policy = saved.get("kind", args.policy)
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
-        else:
-            env_cfg = default_env_cfg(args)
-            if args.teacher:
-                train_cfg = distill_train_cfg(load_teacher_cfg(args.teacher))
-            else:
-                train_cfg = train_cfg_for(args.policy, args)
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
-        if args.overrides:
-            apply_overrides(env_cfg, args.overrides)
-        if args.algo_overrides:
-            apply_algo_overrides(train_cfg["algorithm"], args.algo_overrides)
-        if args.symmetry:
-            enable_symmetry(train_cfg)
-        train_cfg["save_interval"] = args.save_every
+        setup = resolve_run(args)
+        self.run_dir, self.env_cfg, self.train_cfg = setup.run_dir, setup.env_cfg, setup.train_cfg
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.env_cfg, self.train_cfg = env_cfg, train_cfg
+        self._build_env_and_curricula()
+        self._write_config(setup.started_as)
+        self._build_runner()
+        self._load_weights(setup.resume_ckpt)
+        self._stop = False
+        self._events = open(self.run_dir / "events.jsonl", "a")
+        self._orig_log = self.runner.logger.log
+        self.runner.logger.log = self._log_hook
+        self._bar = None
 
+    # --- construction ---------------------------------------------------------------------------------
+    def _build_env_and_curricula(self) -> None:
+        """The env and the terrain, command and PC-blend curricula that drive it."""
+        env_cfg = self.env_cfg
         self.env = Go2StairsEnv(env_cfg)
         rng = np.random.default_rng(env_cfg.seed + 1)
         self.terrain = TerrainCurriculum(env_cfg.curriculum, env_cfg.stairs, env_cfg.num_envs, rng)
         self.command = CommandCurriculum(env_cfg.command.vx_min_mps, env_cfg.command.vx_max_mps,
                                          env_cfg.command.vx_limit_mps)
-        self.blend = PcBlendCurriculum(blend=env_cfg.pc_blend, threshold=args.blend_threshold)
-        if args.policy != "baseline-e":
+        self.blend = PcBlendCurriculum(blend=env_cfg.pc_blend, threshold=self.args.blend_threshold)
+        if self.args.policy != "baseline-e":
             # Baseline A sees no cloud, the teacher reads the reference cloud in its privileged group: the blend
             # only decides what the (unused) policy_pc shows; keep it at the LiDAR for logging.
             self.blend.blend = 1.0
@@ -281,20 +326,31 @@ class Trainer:
         self.env.set_pc_blend(self.blend.blend)
         self.env.reset()
 
+    def _write_config(self, started_as: dict | None) -> None:
+        """The run's config.json: what ``load_policy`` rebuilds the actor from and what the run was asked to do."""
+        args = self.args
         atomic_write_text(self.run_dir / "config.json", json.dumps({
-            "kind": args.policy, "env_cfg": dataclasses.asdict(env_cfg), "train_cfg": train_cfg,
+            "kind": args.policy, "env_cfg": dataclasses.asdict(self.env_cfg), "train_cfg": self.train_cfg,
             "obs_dims": self.env.obs_dims, "num_actions": 12,
-            "args": recorded_args(args, saved.get("args") if args.resume else None),
+            "args": recorded_args(args, started_as if args.resume else None),
         }, indent=2))
-        self.distilling = "student" in train_cfg
+
+    def _build_runner(self) -> None:
+        args = self.args
+        self.distilling = "student" in self.train_cfg
         runner_class = WorkbenchDistillRunner if self.distilling else WorkbenchRunner
         if args.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"--device {args.device}: no CUDA device is available on this machine")
-        self.runner = runner_class(self.env, copy.deepcopy(train_cfg), log_dir=str(self.run_dir), device=args.device)
+        self.runner = runner_class(self.env, copy.deepcopy(self.train_cfg), log_dir=str(self.run_dir),
+                                   device=args.device)
         self.runner.state_provider = self.state
         self.runner.alg.update = with_torch_threads(self.runner.alg.update, args.update_threads)
         self.env_steps = 0
         self.wall_s = 0.0
+
+    def _load_weights(self, resume_ckpt: Path | None) -> None:
+        """The teacher (distillation), the run's own checkpoint (resume) or the parent's weights (``--init-from``)."""
+        args = self.args
         if args.teacher:
             infos = self.runner.load(str(args.teacher), load_cfg={"teacher": True, "iteration": False},
                                      map_location=args.device) or {}
@@ -318,11 +374,6 @@ class Trainer:
                                                                     "iteration": False},
                                      map_location=args.device) or {}
             self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
-        self._stop = False
-        self._events = open(self.run_dir / "events.jsonl", "a")
-        self._orig_log = self.runner.logger.log
-        self.runner.logger.log = self._log_hook
-        self._bar = None
 
     # --- curricula ------------------------------------------------------------------------------------
     def _on_episode_end(self, ids: np.ndarray, outcome) -> None:
@@ -411,7 +462,7 @@ class Trainer:
         }
         self._emit(event)
         if self._stop or (self.run_dir / "STOP").exists():
-            raise StopTraining()
+            raise RunStopRequested()
 
     def _emit(self, event: dict) -> None:
         line = json.dumps(event)
@@ -441,7 +492,7 @@ class Trainer:
         try:
             if remaining > 0:
                 self.runner.learn(num_learning_iterations=remaining)
-        except (StopTraining, KeyboardInterrupt):
+        except (RunStopRequested, KeyboardInterrupt):
             pass
         finally:
             signal.signal(signal.SIGTERM, old)
