@@ -208,8 +208,7 @@ def simulate(policies: list[Any], specs: list[RobotSpec], cfg: Any, geom: Any, n
     env.episode_end_hooks.append(on_end)
     for i in range(1, n):  # the ghost starts exactly where robot 0 does (same spawn noise)
         q0 = env.get_data(0).qpos
-        env.teleport(i, q0[0:3].copy(), float(yaw_of(q0[3:7])))
-        env.ep.spawn_pos[i] = env.ep.spawn_pos[0]
+        env.teleport(i, q0[0:3].copy(), float(yaw_of(q0[3:7])), as_spawn=True)
     env.set_mask_pc(False)  # refreshes the observation after the teleport (eval settings: never masked by the env)
     for p in policies:
         p.reset(1)
@@ -457,15 +456,16 @@ def record(s: RecordSettings, out: str | Path, npz: str | Path | None = None, pr
     """Check everything, simulate, then write the MP4 and the npz. Nothing is written if an input is bad."""
     import torch
 
-    from workbench.eval.protocol import EvalSettings, eval_env_cfg, policy_env_cfg
-    from workbench.policy.loading import load_policy
+    from workbench.config import EnvCfg
+    from workbench.eval.protocol import EvalSettings, eval_env_cfg
+    from workbench.policy.loading import load_policy, policy_env_cfg
     from workbench.terrain.stairs import make_stairs
 
     mp4, npz_p = output_paths(out, npz)
     ckpt = resolve_checkpoint_arg(s.checkpoint, "--checkpoint")
     specs = robot_specs(s, ckpt)
     policies = [load_policy(sp.checkpoint) for sp in specs]  # CheckpointError (RuntimeError): one line, exit 2
-    base = policy_env_cfg(policies[0])
+    base = policy_env_cfg(policies[0]) or EnvCfg()
     dt = base.sim.physics_dt_s * base.sim.decimation
     n_steps = check_settings(s, base.sim.episode_length_s, dt)
     geom = make_stairs(base.stairs, s.task, s.step_height_m, np.random.default_rng([int(s.seed), 1]))

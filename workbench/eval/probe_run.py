@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from workbench.eval import probes as P
+from workbench.utils.pca import fit_pca
 from workbench.eval import tables
 from workbench.eval.protocol import EvalSettings, StepObserver, file_sha256, run_protocol
 from workbench.terrain.stairs import next_step_features
@@ -69,13 +70,14 @@ class HiddenRecorder(StepObserver):
         if self.shadow is not None:
             self._hc.append(self.shadow.hidden_state()[-1][ids].detach().cpu().numpy().astype(np.float32))
         x = env.last_state.base_pos_w[ids, 0]
-        sign = np.sign(np.cos(env.heading[ids]))
-        feats = [next_step_features(env.tiles[i], x[j:j + 1], sign[j:j + 1]) for j, i in enumerate(ids)]
+        episodes = [env.episode_state(i) for i in ids]
+        sign = np.sign(np.cos([ep.heading_rad for ep in episodes]))
+        feats = [next_step_features(ep.tile, x[j:j + 1], sign[j:j + 1]) for j, ep in enumerate(episodes)]
         for k in (*REGRESSION_TARGETS, CLASS_TARGET):
             self._cols[k].append(np.concatenate([f[k] for f in feats]))
         self._cols["episode"].append(env_slot[ids].copy())
         self._cols["step"].append(ep_step[ids].copy())
-        self._cols["cell"].append(env.tile_group[ids].astype(str))
+        self._cols["cell"].append(np.array([ep.group for ep in episodes]))
 
     def after_step(self, dones: torch.Tensor) -> None:
         if self.shadow is not None:
@@ -236,7 +238,7 @@ def analyse(vis: dict[str, np.ndarray], masked: dict[str, np.ndarray], mask_from
                             "masked_refit": refit, "control_masked_refit": ctrl_refit}
     weights[f"{CLASS_TARGET}_w"], weights[f"{CLASS_TARGET}_b"] = w.astype(np.float32), np.float32(b)
     weights[f"{CLASS_TARGET}_l2"] = 1.0
-    pca = P.fit_pca(H, pca_k)
+    pca = fit_pca(H, pca_k)
     n = {"visible_train": int(tr.sum()), "visible_test": int(te.sum()), "masked_before": int((~after).sum()),
          "masked_after": int(after.sum()), "visible_episodes": int(len(np.unique(ep))),
          "masked_episodes": int(len(np.unique(masked["episode"])))}

@@ -25,6 +25,7 @@ from tensordict import TensorDict
 
 from workbench.config import DEFAULT_JOINT_POS, EnvCfg
 from workbench.mdp import observations
+from workbench.mdp import outcomes
 from workbench.mdp import rewards as rew
 from workbench.mdp import terminations as term
 from workbench.mdp.state import MdpState
@@ -67,6 +68,28 @@ class EpisodeBuffers:
         self.spawn_pos = np.zeros((self.n, 3))
 
 
+@dataclass(frozen=True)
+class EpisodeState:
+    """One env's running episode, as copies (what the UI, eval and recording read; never written back)."""
+
+    task: str
+    """The tile's task: stair-ascend, stair-descend or flat."""
+    group: str
+    """The tile's difficulty group (curriculum level name, eval cell or "custom")."""
+    tile: StairGeometry
+    heading_rad: float
+    """World yaw of the tile's walking direction (the heading hold's target)."""
+    command_vx_mps: float
+    steps: int
+    """Control steps since the episode started."""
+    time_s: float
+    stumble_steps: int
+    spawn_pos_w: np.ndarray
+    """(3,) world position of the base at spawn, m."""
+    spawn_ground_m: float
+    """Terrain height under the spawn point, m."""
+
+
 class Go2StairsEnv(VecEnv):
     """Vectorised Go2 stair env. Observation groups: ``obs_layout`` / ``obs_dims`` (``workbench.mdp.observations``);
     12 actions in Unitree order."""
@@ -87,6 +110,16 @@ class Go2StairsEnv(VecEnv):
         self.num_unstable = 0
         """Envs reset because their simulation diverged (NaN or a MuJoCo error), since construction."""
 
+        first = self._build_model(cfg)
+        self._init_sensors(cfg)
+        self._init_state(cfg, first)
+        self._reset_envs(np.arange(n))
+        self._obs = self._observe()
+
+    # --- construction ------------------------------------------------------------------------------------
+    def _build_model(self, cfg: EnvCfg) -> StairGeometry:
+        """Compile the scene on a first tile, start the batch, bind its buffers, expand the per-env fields."""
+        n = cfg.num_envs
         first = make_stairs(cfg.stairs, cfg.task if cfg.difficulty != "flat" else "flat", cfg.stairs.step_height_m,
                             np.random.default_rng(0))
         self.model, self.idx = compile_model(cfg, first)
@@ -97,7 +130,10 @@ class Go2StairsEnv(VecEnv):
             self._friction = self.batch.expand("geom_friction")
             self._mass = self.batch.expand("body_mass")
             self._base_mass0 = float(self.model.body_mass[self.idx.base_body_id])
+        return first
 
+    def _init_sensors(self, cfg: EnvCfg) -> None:
+        """LiDAR mount and pattern, sensordata columns, the reference grid and the observation layout."""
         site = self.idx.lidar_site_id
         self._lidar_pos_local = self.model.site_pos[site].copy()
         self._lidar_rot_local = quat_to_mat(self.model.site_quat[site].copy())
@@ -112,6 +148,10 @@ class Go2StairsEnv(VecEnv):
         """Columns of the one float32 observation buffer (``workbench.mdp.observations``)."""
         self.obs_dims = self.obs_layout.dims
         """Width of each observation group, from this env's config."""
+
+    def _init_state(self, cfg: EnvCfg, first: StairGeometry) -> None:
+        """Per-env tile, command, episode and history buffers (every env starts on ``first``)."""
+        n = cfg.num_envs
         self.default_joint_pos = np.array(DEFAULT_JOINT_POS)
         self.home_key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "home")
 
@@ -134,14 +174,12 @@ class Go2StairsEnv(VecEnv):
         self.last_scan: lidar_mod.LidarScan | None = None
         self.last_reference_world: np.ndarray | None = None
         self.last_state: MdpState | None = None
-        self.last_outcomes: term.EpisodeOutcome | None = None
+        self.last_outcomes: outcomes.EpisodeOutcome | None = None
         self.reward_sums: dict[str, np.ndarray] = {}
         self.last_reward_parts: dict[str, np.ndarray] = {}
         """Each weighted reward term (N,) of the last step, termination penalty included."""
-        self.episode_end_hooks: list[Callable[[np.ndarray, term.EpisodeOutcome], None]] = []
+        self.episode_end_hooks: list[Callable[[np.ndarray, outcomes.EpisodeOutcome], None]] = []
         """Called with (env ids, outcome) for finished envs before they reset (curricula, evaluation)."""
-        self._reset_envs(np.arange(n))
-        self._obs = self._observe()
 
     # --- MuJoCo bindings -------------------------------------------------------------------------------
     def _bind(self) -> None:
@@ -149,6 +187,7 @@ class Go2StairsEnv(VecEnv):
         self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self._sensordata = b.bind("sensordata")
         self._actuator_force = b.bind("actuator_force")
+        self._xpos, self._xquat = b.bind("xpos"), b.bind("xquat")
 
     # --- VecEnv ------------------------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
@@ -263,26 +302,21 @@ class Go2StairsEnv(VecEnv):
         return cmd
 
     # --- episodes --------------------------------------------------------------------------------------
-    def _outcomes(self, ids, state, time_out, edge, fell, unstable) -> term.EpisodeOutcome:
-        oc = self.cfg.outcome
+    def _outcomes(self, ids, state, time_out, edge, fell, unstable) -> outcomes.EpisodeOutcome:
         pos = state.base_pos_w[ids]
-        progress = np.linalg.norm(pos[:, :2] - self.ep.spawn_pos[ids, :2], axis=1)
-        # Height progression = change of the terrain height under the base: the base's own settling from the
-        # spawn height and its bobbing while walking are not progress.
-        dz = (pos[:, 2] - state.base_height_m[ids]) - self.ep.spawn_ground_m[ids]
-        h_target = oc.height_fraction * self._tile_arrays["total"][ids]
         task = self.task[ids].astype(str)
-        ok = progress >= oc.progress_min_m
-        succ = term.success(task, time_out[ids], edge[ids], ok, dz, h_target, fell[ids])
-        return term.EpisodeOutcome(
+        j = outcomes.judge(self.cfg.outcome, task, pos[:, :2], self.ep.spawn_pos[ids, :2],
+                           pos[:, 2] - state.base_height_m[ids], self.ep.spawn_ground_m[ids],
+                           self._tile_arrays["total"][ids], time_out[ids] | edge[ids], fell[ids])
+        return outcomes.EpisodeOutcome(
             task=task, group=self.tile_group[ids].astype(str), step_height_m=self._tile_arrays["h"][ids].copy(),
-            time_out=time_out[ids], reached_tile_edge=edge[ids], fell=fell[ids], progress_m=progress,
-            progress_ok=ok, delta_z_m=dz, h_target_m=h_target, success=succ,
+            time_out=time_out[ids], reached_tile_edge=edge[ids], fell=fell[ids], progress_m=j.progress_m,
+            progress_ok=j.progress_ok, delta_z_m=j.delta_z_m, h_target_m=j.h_target_m, success=j.success,
             stumble_steps=self.ep.stumble_steps[ids].copy(), steps=self.ep.length[ids].copy(),
             unstable=unstable[ids],
         )
 
-    def _episode_log(self, ids: np.ndarray, outcome: term.EpisodeOutcome) -> dict:
+    def _episode_log(self, ids: np.ndarray, outcome: outcomes.EpisodeOutcome) -> dict:
         log = {f"Episode_Reward/{k}": float(np.mean(v[ids]) / max(self.cfg.sim.episode_length_s, 1e-9))
                for k, v in self.reward_sums.items()}
         log["Episode/success"] = float(np.mean(outcome.success))
@@ -421,11 +455,80 @@ class Go2StairsEnv(VecEnv):
         return TensorDict({k: t[:, sl] for k, sl in layout.groups.items()}, batch_size=[self.num_envs],
                           device=self.device)
 
-    # --- helpers for the UI, eval and tests --------------------------------------------------------------
+    # --- driver API: what the UI, the trainer, eval and recording may change or read ------------------------
+    def refresh_observation(self) -> TensorDict:
+        """Re-observe the current physics state (after a command, mask, tile or pose change); returns it."""
+        self._obs = self._observe()
+        return self._obs
+
     def set_mask_pc(self, masked: bool) -> None:
         """Zero the policy's cloud from the next observation on (and refresh the current one)."""
         self.mask_pc = bool(masked)
-        self._obs = self._observe()
+        self.refresh_observation()
+
+    def set_forward_command(self, vx_mps: float) -> None:
+        """Command every env forward at ``vx_mps`` (m/s), now and after resets; refreshes the observation (the
+        command is part of the proprioceptive input)."""
+        vx = float(vx_mps)
+        self.cfg.command.fixed_vx_mps = vx
+        self.cmd_vx[:] = vx
+        self.refresh_observation()
+
+    def forward_command(self, ids: np.ndarray | None = None) -> np.ndarray:
+        """(N,) or (len(ids),) commanded forward speed of the running episodes, m/s (a copy)."""
+        return (self.cmd_vx if ids is None else self.cmd_vx[ids]).copy()
+
+    def command_range(self) -> tuple[float, float]:
+        """(min, max) forward speed, m/s, that resetting envs draw their command from (without a fixed command)."""
+        return self.cfg.command.vx_min_mps, self.cfg.command.vx_max_mps
+
+    def set_command_range(self, vx_min_mps: float, vx_max_mps: float) -> None:
+        """The (min, max) forward speed, m/s, that envs draw at their next reset (the command curriculum)."""
+        self.cfg.command.vx_min_mps, self.cfg.command.vx_max_mps = vx_min_mps, vx_max_mps
+
+    def set_pc_blend(self, blend: float) -> None:
+        """Probability that a resetting env's episode feeds the LiDAR cloud (else the reference) to the policy."""
+        if not 0.0 <= float(blend) <= 1.0:
+            raise ValueError(f"PC blend must be in [0, 1], got {blend}")
+        self.pc_blend = float(blend)
+
+    def set_tile_sampler(self, sampler: TileSampler) -> None:
+        """Who decides each resetting env's next tile (a curriculum, an eval schedule, the UI's tile)."""
+        self.tile_sampler = sampler
+
+    def episode_state(self, i: int) -> EpisodeState:
+        """Env ``i``'s running episode (copies)."""
+        steps = int(self.ep.length[i])
+        return EpisodeState(
+            task=str(self.task[i]), group=str(self.tile_group[i]), tile=self.tiles[i],
+            heading_rad=float(self.heading[i]), command_vx_mps=float(self.cmd_vx[i]), steps=steps,
+            time_s=steps * self.dt, stumble_steps=int(self.ep.stumble_steps[i]),
+            spawn_pos_w=self.ep.spawn_pos[i].copy(), spawn_ground_m=float(self.ep.spawn_ground_m[i]),
+        )
+
+    def judge_running(self, i: int) -> outcomes.Judgement:
+        """Env ``i``'s running episode judged as if it timed out now (``workbench.mdp.outcomes.judge``), with the
+        terrain height under the base from the same closed form as the finished episodes' outcome."""
+        pos = self._xpos[i:i + 1, self.idx.base_body_id]
+        ground = stair_rays.heights_under(self._tile_params[i:i + 1], pos[:, 0:1].copy(), pos[:, 1:2].copy())[:, 0]
+        one = slice(i, i + 1)
+        return outcomes.judge(self.cfg.outcome, self.task[one].astype(str), pos[:, :2], self.ep.spawn_pos[one, :2],
+                              ground, self.ep.spawn_ground_m[one], self._tile_arrays["total"][one],
+                              ended=np.ones(1, dtype=bool), fell=np.zeros(1, dtype=bool))
+
+    def body_poses(self, i: int, body_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (k, 3) and quaternions (k, 4, wxyz) of env ``i``'s bodies ``body_ids`` (copies)."""
+        return self._xpos[i, body_ids].copy(), self._xquat[i, body_ids].copy()
+
+    def base_position(self, i: int) -> np.ndarray:
+        """(3,) world position of env ``i``'s base body, m (a copy)."""
+        return self._xpos[i, self.idx.base_body_id].copy()
+
+    @property
+    def closed(self) -> bool:
+        return self.batch is None
+
+    # --- helpers for the UI, eval and tests --------------------------------------------------------------
 
     def blind_mask(self) -> np.ndarray:
         """(N, P) bool: reference terrain points (around/ahead of each robot) outside the LiDAR's field of view."""
@@ -441,9 +544,12 @@ class Go2StairsEnv(VecEnv):
         """MjModel of env ``i`` with its own tile."""
         return self.batch.get_model(i)
 
-    def teleport(self, i: int, pos: np.ndarray, yaw: float | None = None) -> None:
-        """Place env ``i``'s base at world ``pos`` (tests and the UI's reset)."""
+    def teleport(self, i: int, pos: np.ndarray, yaw: float | None = None, as_spawn: bool = False) -> None:
+        """Place env ``i``'s base at world ``pos`` (tests and the UI's reset). ``as_spawn``: progress is measured
+        from ``pos`` from now on (a ghost starting where another robot spawned, on the same tile)."""
         self._qpos[i, 0:3] = pos
+        if as_spawn:
+            self.ep.spawn_pos[i] = pos
         if yaw is not None:
             self._qpos[i, 3:7] = yaw_quat(np.array(yaw))
         self._qvel[i] = 0.0

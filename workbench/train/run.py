@@ -42,69 +42,15 @@ from workbench.mdp.symmetry import SYMMETRY_FUNC  # noqa: E402
 from workbench.paths import list_checkpoints  # noqa: E402,F401 (re-exported for the trainer's callers)
 from workbench.sim.env import Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
+from workbench.train.request import TrainRequest  # noqa: E402,F401 (re-exported: what the trainer runs)
 
 PROGRESS_PREFIX = "@@PROGRESS "
 POLICIES = tuple(TRAIN_CFGS)
 
 
-class StopTraining(Exception):
-    """Raised from the per-iteration hook to leave ``learn()`` cleanly."""
-
-
-@dataclass
-class TrainArgs:
-    policy: str = "baseline-e"
-    envs: int = 64
-    iterations: int = 100
-    """Total iterations of the run (a resumed run continues up to this count)."""
-    resume: str | None = None
-    """A run folder (or a checkpoint in one) to continue."""
-    teacher: str | None = None
-    """Distill this teacher checkpoint (a ``--policy teacher`` run's ``model_<it>.pt``) into a new Baseline E run with
-    rsl-rl's ``Distillation`` (DAgger) instead of training it by PPO; see ``policy.configs.distill_train_cfg``."""
-    init_from: str | None = None
-    """Start a *new* run from this checkpoint (a ``model_<it>.pt`` with its run's config.json beside it): same
-    network and algorithm settings, actor/critic/optimiser weights and curricula taken over, iteration counter,
-    env-step and wall-time counters from 0 (the parent is recorded in config.json). The env config is the
-    parent's, with any reward terms added since then at their current defaults, and ``overrides`` applied."""
-    run_dir: str | None = None
-    seed: int = 0
-    save_every: int = 10
-    max_level: int = 9
-    """Highest terrain-curriculum level (0 flat, 1-3 tiny, 4-6 medium, 7-9 hard)."""
-    init_max_level: int = 1
-    min_level: int = 0
-    """Lowest terrain-curriculum level (1 = stairs on every tile)."""
-    sim_threads: int = 2
-    torch_threads: int = 1
-    """Torch threads during rollout collection (the MuJoCo batch threads run beside it)."""
-    update_threads: int = 2
-    """Torch threads during the PPO update, when the simulation is idle (measured 1.65x faster than 1 on 2 cores)."""
-    init_blend: float = 0.0
-    blend_threshold: float = 0.5
-    """Centered feature similarity (see ``PPOWithAux.pc_similarities``) at which the PC blend advances."""
-    align_loss_coef: float = 0.5
-    """Weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)."""
-    recipe: str = "default"
-    """Update recipe of a new run: ``default`` or ``fast`` (Baseline E; see ``policy.configs.apply_fast_recipe``)."""
-    device: str = "cpu"
-    """Torch device of the learner (``cuda`` on a GPU machine); the simulation always runs on the CPU threads and
-    rsl-rl's runner moves observations and actions between them."""
-    reward_table: bool = False
-    """Before the first iteration of a new run, measure the reward per second of each term, standing vs walking (the
-    parent policy of an ``--init-from`` run, else a scripted trot), on every terrain level; write
-    ``reward_table.md`` in the run folder (``workbench.train.reward_table``)."""
-    quiet: bool = False
-    """No progress bar (events are still printed with ``@@PROGRESS``)."""
-    overrides: tuple[str, ...] = ()
-    """Env-config overrides ``"section.field=value"`` for numeric fields (``reward.foot_lift=0.25``,
-    ``command.heading_stiffness=1``) of a new or ``--init-from`` run; a resumed run keeps its config.json."""
-    symmetry: bool = False
-    """Left-right symmetry augmentation (rsl-rl's ``symmetry_cfg``, mirrored copies of every mini-batch; see
-    ``workbench.mdp.symmetry``) for a new or ``--init-from`` run of an MLP policy (teacher, Baseline A)."""
-    algo_overrides: tuple[str, ...] = ()
-    """Learning-algorithm overrides ``"name=value"`` for numeric fields of the runner cfg's ``algorithm``
-    (``entropy_coef=0.005``, ``learning_rate=5e-4``) of a new or ``--init-from`` run."""
+class RunStopRequested(Exception):
+    """Raised from the per-iteration hook to leave ``learn()`` cleanly (SIGTERM, Ctrl-C or a STOP file); not the
+    workbench's ``StopTraining`` command, which sends the SIGTERM."""
 
 
 def apply_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None:
@@ -139,7 +85,7 @@ def apply_overrides(cfg: EnvCfg, overrides: tuple[str, ...] | list[str]) -> None
         setattr(sub, name, number)
 
 
-def recorded_args(args: TrainArgs, started_as: dict | None = None) -> dict:
+def recorded_args(args: TrainRequest, started_as: dict | None = None) -> dict:
     """What a run's ``config.json`` keeps as ``args``: a new run's own; a resumed run's original arguments (its
     ``init_from`` / ``teacher`` lineage and overrides) with every resume appended under ``resumed``."""
     mine = dataclasses.asdict(args)
@@ -173,10 +119,8 @@ def apply_algo_overrides(algorithm: dict, overrides: tuple[str, ...] | list[str]
     algorithm.update(changes)
 
 
-def enable_symmetry(train_cfg: dict, resumed: bool = False) -> None:
+def enable_symmetry(train_cfg: dict) -> None:
     """Turn on rsl-rl's symmetry augmentation (mirrored mini-batches) in a PPO runner cfg with an MLP actor."""
-    if resumed:
-        raise ValueError("--symmetry cannot change a resumed run; use --init-from to start a new run from its checkpoint")
     model = train_cfg.get(policy_model_key(train_cfg), {})
     if "student" in train_cfg or model.get("class_name") != "MLPModel":
         raise ValueError("--symmetry needs a PPO run of an MLP policy (teacher, baseline-a): rsl-rl refuses it for "
@@ -185,7 +129,7 @@ def enable_symmetry(train_cfg: dict, resumed: bool = False) -> None:
                                               "mirror_loss_coeff": 0.0, "data_augmentation_func": SYMMETRY_FUNC}
 
 
-def default_env_cfg(args: TrainArgs) -> EnvCfg:
+def default_env_cfg(args: TrainRequest) -> EnvCfg:
     cfg = EnvCfg(num_envs=args.envs, seed=args.seed, pc_blend=args.init_blend)
     cfg.sim.num_threads = args.sim_threads
     cfg.curriculum = TerrainCurriculumCfg(enabled=True, max_level=args.max_level, init_max_level=args.init_max_level,
@@ -193,14 +137,14 @@ def default_env_cfg(args: TrainArgs) -> EnvCfg:
     return cfg
 
 
-def train_cfg_for(policy: str, args: TrainArgs | None = None) -> dict:
+def train_cfg_for(policy: str, args: TrainRequest | None = None) -> dict:
     """The runner cfg a new run of ``policy`` trains with: the baseline's cfg, with ``args.align_loss_coef`` (and a
     512-sample similarity probe) where the algorithm has the alignment loss. ``bench train`` measures this cfg."""
     if policy in TRAIN_CFGS:
         cfg = TRAIN_CFGS[policy]()
     else:
         raise ValueError(f"--policy must be one of {list(POLICIES)}, got {policy!r}")
-    args = args or TrainArgs()
+    args = args or TrainRequest()
     if "align_loss_coef" in cfg["algorithm"]:
         cfg["algorithm"]["align_loss_coef"] = args.align_loss_coef
         cfg["algorithm"]["similarity_max_samples"] = 512
@@ -266,111 +210,147 @@ def load_teacher_cfg(teacher: str | Path) -> dict:
     return saved["train_cfg"]
 
 
+@dataclass
+class RunSetup:
+    """What a request resolves to before anything is built: the configs, the run folder and where weights come from."""
+
+    env_cfg: EnvCfg
+    train_cfg: dict
+    run_dir: Path
+    resume_ckpt: Path | None = None
+    """The checkpoint a resumed run continues from."""
+    started_as: dict | None = None
+    """A resumed run's original ``args`` (its config.json)."""
+
+
+def _new_run_dir(args: TrainRequest) -> Path:
+    return Path(args.run_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}_{args.policy}")
+
+
+def _resumed_run(args: TrainRequest) -> RunSetup:
+    """``--resume``: the run's own config.json and its newest (or the named) checkpoint."""
+    resume_dir, resume_ckpt = Path(args.resume), None
+    if resume_dir.is_file():
+        resume_ckpt, resume_dir = resume_dir, resume_dir.parent
+    saved = json.loads((resume_dir / "config.json").read_text())
+    env_cfg = env_cfg_from_dict(saved["env_cfg"])
+    env_cfg.num_envs = args.envs if args.envs else env_cfg.num_envs
+    env_cfg.sim.num_threads = args.sim_threads
+    if resume_ckpt is None:
+        ckpts = list_checkpoints(resume_dir)
+        if not ckpts:
+            raise FileNotFoundError(f"no checkpoint model_<it>.pt in {resume_dir} to resume from")
+        resume_ckpt = ckpts[-1]
+    args.policy = saved.get("kind", args.policy)
+    return RunSetup(env_cfg, saved["train_cfg"], resume_dir, resume_ckpt, saved.get("args"))
+
+
+def _init_from_run(args: TrainRequest) -> RunSetup:
+    """``--init-from`` (PPO): a new run with its parent's configs and this request's sizes and levels."""
+    init_ckpt = Path(args.init_from)
+    saved = json.loads((init_ckpt.parent / "config.json").read_text())
+    env_cfg = env_cfg_from_dict(saved["env_cfg"])
+    env_cfg.num_envs = args.envs
+    env_cfg.seed = args.seed
+    env_cfg.sim.num_threads = args.sim_threads
+    env_cfg.curriculum.max_level = args.max_level
+    env_cfg.curriculum.min_level = args.min_level
+    train_cfg = saved["train_cfg"]
+    if "student" in train_cfg:
+        raise ValueError(f"--init-from {init_ckpt}: a distilled student continues with `distill --teacher CKPT "
+                         "--init-from` (PPO fine-tuning of a student is not supported yet)")
+    args.policy = saved.get("kind", args.policy)
+    return RunSetup(env_cfg, train_cfg, _new_run_dir(args))
+
+
+def _fresh_run(args: TrainRequest) -> RunSetup:
+    """A new PPO run of ``args.policy``, or with ``args.teacher`` a new distillation."""
+    train_cfg = distill_train_cfg(load_teacher_cfg(args.teacher)) if args.teacher else train_cfg_for(args.policy, args)
+    return RunSetup(default_env_cfg(args), train_cfg, _new_run_dir(args))
+
+
+def resolve_run(args: TrainRequest) -> RunSetup:
+    """The configs of the run ``args`` asks for, with its ``--set`` / ``--algo`` / ``--symmetry`` changes applied."""
+    if args.resume:
+        setup = _resumed_run(args)
+    elif args.init_from and not args.teacher:
+        setup = _init_from_run(args)
+    else:
+        setup = _fresh_run(args)
+    if args.overrides:
+        apply_overrides(setup.env_cfg, args.overrides)
+    if args.algo_overrides:
+        apply_algo_overrides(setup.train_cfg["algorithm"], args.algo_overrides)
+    if args.symmetry:
+        enable_symmetry(setup.train_cfg)
+    setup.train_cfg["save_interval"] = args.save_every
+    return setup
+
+
 class Trainer:
     """Owns env, runner and curricula of one run; ``train()`` runs it to ``args.iterations``."""
 
-    def __init__(self, args: TrainArgs):
-        if args.policy not in POLICIES:
-            raise ValueError(f"--policy must be one of {list(POLICIES)}, got {args.policy!r}")
-        if args.envs < 2 or args.envs % 2:
-            raise ValueError(f"--envs must be an even number >= 2 (recurrent mini-batches split envs), got {args.envs}")
-        check_recipe(args.recipe, args.policy, new_run=not (args.resume or args.init_from))
-        if not 0.0 <= args.init_blend <= 1.0:
-            raise ValueError(f"--init-blend must be in [0, 1], got {args.init_blend}")
-        if args.teacher and args.resume:
-            raise ValueError("--teacher starts a new distillation run; a resumed run keeps its teacher")
+    def __init__(self, args: TrainRequest):
+        args.validate()
         self.args = args
         torch.set_num_threads(args.torch_threads)
-        resume_ckpt = None
-        if args.resume:
-            resume_dir = Path(args.resume)
-            if resume_dir.is_file():
-                resume_ckpt, resume_dir = resume_dir, resume_dir.parent
-            saved = json.loads((resume_dir / "config.json").read_text())
-            env_cfg = env_cfg_from_dict(saved["env_cfg"])
-            env_cfg.num_envs = args.envs if args.envs else env_cfg.num_envs
-            env_cfg.sim.num_threads = args.sim_threads
-            train_cfg = saved["train_cfg"]
-            self.run_dir = resume_dir
-            if resume_ckpt is None:
-                ckpts = list_checkpoints(resume_dir)
-                if not ckpts:
-                    raise FileNotFoundError(f"no checkpoint model_<it>.pt in {resume_dir} to resume from")
-                resume_ckpt = ckpts[-1]
-            args.policy = saved.get("kind", args.policy)
-        elif args.init_from and not args.teacher:
-            init_ckpt = Path(args.init_from)
-            if not init_ckpt.is_file():
-                raise FileNotFoundError(f"--init-from: no checkpoint file {init_ckpt}")
-            saved = json.loads((init_ckpt.parent / "config.json").read_text())
-            env_cfg = env_cfg_from_dict(saved["env_cfg"])
-            env_cfg.num_envs = args.envs
-            env_cfg.seed = args.seed
-            env_cfg.sim.num_threads = args.sim_threads
-            env_cfg.curriculum.max_level = args.max_level
-            env_cfg.curriculum.min_level = args.min_level
-            train_cfg = saved["train_cfg"]
-            if "student" in train_cfg:
-                raise ValueError(f"--init-from {init_ckpt}: a distilled student continues with `distill --teacher CKPT "
-                                 "--init-from` (PPO fine-tuning of a student is not supported yet)")
-            args.policy = saved.get("kind", args.policy)
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
-        else:
-            env_cfg = default_env_cfg(args)
-            if args.teacher:
-                if args.policy != "baseline-e" or args.recipe != "default":
-                    raise ValueError("--teacher distills into Baseline E (policy baseline-e, recipe default)")
-                train_cfg = distill_train_cfg(load_teacher_cfg(args.teacher))
-            else:
-                train_cfg = train_cfg_for(args.policy, args)
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            self.run_dir = Path(args.run_dir or f"runs/{stamp}_{args.policy}")
-        if args.overrides:
-            if args.resume:
-                raise ValueError("--reward/--set cannot change a resumed run (its settings are in its config.json); "
-                                 "use --init-from to start a new run from its checkpoint")
-            apply_overrides(env_cfg, args.overrides)
-        if args.algo_overrides:
-            if args.resume:
-                raise ValueError("--algo cannot change a resumed run (its settings are in its config.json); "
-                                 "use --init-from to start a new run from its checkpoint")
-            apply_algo_overrides(train_cfg["algorithm"], args.algo_overrides)
-        if args.symmetry:
-            enable_symmetry(train_cfg, resumed=bool(args.resume))
-        train_cfg["save_interval"] = args.save_every
+        setup = resolve_run(args)
+        self.run_dir, self.env_cfg, self.train_cfg = setup.run_dir, setup.env_cfg, setup.train_cfg
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.env_cfg, self.train_cfg = env_cfg, train_cfg
+        self._build_env_and_curricula()
+        self._write_config(setup.started_as)
+        self._build_runner()
+        self._load_weights(setup.resume_ckpt)
+        self._stop = False
+        self._events = open(self.run_dir / "events.jsonl", "a")
+        self._orig_log = self.runner.logger.log
+        self.runner.logger.log = self._log_hook
+        self._bar = None
 
+    # --- construction ---------------------------------------------------------------------------------
+    def _build_env_and_curricula(self) -> None:
+        """The env and the terrain, command and PC-blend curricula that drive it."""
+        env_cfg = self.env_cfg
         self.env = Go2StairsEnv(env_cfg)
         rng = np.random.default_rng(env_cfg.seed + 1)
         self.terrain = TerrainCurriculum(env_cfg.curriculum, env_cfg.stairs, env_cfg.num_envs, rng)
         self.command = CommandCurriculum(env_cfg.command.vx_min_mps, env_cfg.command.vx_max_mps,
                                          env_cfg.command.vx_limit_mps)
-        self.blend = PcBlendCurriculum(blend=env_cfg.pc_blend, threshold=args.blend_threshold)
-        if args.policy != "baseline-e":
+        self.blend = PcBlendCurriculum(blend=env_cfg.pc_blend, threshold=self.args.blend_threshold)
+        if self.args.policy != "baseline-e":
             # Baseline A sees no cloud, the teacher reads the reference cloud in its privileged group: the blend
             # only decides what the (unused) policy_pc shows; keep it at the LiDAR for logging.
             self.blend.blend = 1.0
-        self.env.tile_sampler = self.terrain.sample
+        self.env.set_tile_sampler(self.terrain.sample)
         self.env.episode_end_hooks.append(self._on_episode_end)
-        self.env.pc_blend = self.blend.blend
+        self.env.set_pc_blend(self.blend.blend)
         self.env.reset()
 
+    def _write_config(self, started_as: dict | None) -> None:
+        """The run's config.json: what ``load_policy`` rebuilds the actor from and what the run was asked to do."""
+        args = self.args
         atomic_write_text(self.run_dir / "config.json", json.dumps({
-            "kind": args.policy, "env_cfg": dataclasses.asdict(env_cfg), "train_cfg": train_cfg,
+            "kind": args.policy, "env_cfg": dataclasses.asdict(self.env_cfg), "train_cfg": self.train_cfg,
             "obs_dims": self.env.obs_dims, "num_actions": 12,
-            "args": recorded_args(args, saved.get("args") if args.resume else None),
+            "args": recorded_args(args, started_as if args.resume else None),
         }, indent=2))
-        self.distilling = "student" in train_cfg
+
+    def _build_runner(self) -> None:
+        args = self.args
+        self.distilling = "student" in self.train_cfg
         runner_class = WorkbenchDistillRunner if self.distilling else WorkbenchRunner
         if args.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"--device {args.device}: no CUDA device is available on this machine")
-        self.runner = runner_class(self.env, copy.deepcopy(train_cfg), log_dir=str(self.run_dir), device=args.device)
+        self.runner = runner_class(self.env, copy.deepcopy(self.train_cfg), log_dir=str(self.run_dir),
+                                   device=args.device)
         self.runner.state_provider = self.state
         self.runner.alg.update = with_torch_threads(self.runner.alg.update, args.update_threads)
         self.env_steps = 0
         self.wall_s = 0.0
+
+    def _load_weights(self, resume_ckpt: Path | None) -> None:
+        """The teacher (distillation), the run's own checkpoint (resume) or the parent's weights (``--init-from``)."""
+        args = self.args
         if args.teacher:
             infos = self.runner.load(str(args.teacher), load_cfg={"teacher": True, "iteration": False},
                                      map_location=args.device) or {}
@@ -394,15 +374,10 @@ class Trainer:
                                                                     "iteration": False},
                                      map_location=args.device) or {}
             self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
-        self._stop = False
-        self._events = open(self.run_dir / "events.jsonl", "a")
-        self._orig_log = self.runner.logger.log
-        self.runner.logger.log = self._log_hook
-        self._bar = None
 
     # --- curricula ------------------------------------------------------------------------------------
     def _on_episode_end(self, ids: np.ndarray, outcome) -> None:
-        commanded = self.env.cmd_vx[ids] * outcome.steps * self.env.dt
+        commanded = self.env.forward_command(ids) * outcome.steps * self.env.dt
         self.terrain.update(ids, outcome, commanded)
 
     def state(self) -> dict:
@@ -448,8 +423,8 @@ class Trainer:
         self.env.reset()
 
     def _apply_curricula(self) -> None:
-        self.env.pc_blend = self.blend.blend
-        self.env.cfg.command.vx_min_mps, self.env.cfg.command.vx_max_mps = self.command.vx_min, self.command.vx_max
+        self.env.set_pc_blend(self.blend.blend)
+        self.env.set_command_range(self.command.vx_min, self.command.vx_max)
 
     # --- per-iteration hook ---------------------------------------------------------------------------
     def _log_hook(self, **kw) -> None:
@@ -487,7 +462,7 @@ class Trainer:
         }
         self._emit(event)
         if self._stop or (self.run_dir / "STOP").exists():
-            raise StopTraining()
+            raise RunStopRequested()
 
     def _emit(self, event: dict) -> None:
         line = json.dumps(event)
@@ -517,7 +492,7 @@ class Trainer:
         try:
             if remaining > 0:
                 self.runner.learn(num_learning_iterations=remaining)
-        except (StopTraining, KeyboardInterrupt):
+        except (RunStopRequested, KeyboardInterrupt):
             pass
         finally:
             signal.signal(signal.SIGTERM, old)
@@ -539,7 +514,7 @@ class Trainer:
 
 
 def write_reward_table(trainer: Trainer) -> Path:
-    """``reward_table.md`` of a new run (see ``TrainArgs.reward_table``); warns where standing pays more."""
+    """``reward_table.md`` of a new run (see ``TrainRequest.reward_table``); warns where standing pays more."""
     from workbench.policy.loading import load_policy
     from workbench.train.reward_table import format_table, reward_table, standing_pays_more
 
@@ -556,7 +531,7 @@ def write_reward_table(trainer: Trainer) -> Path:
     return path
 
 
-def train(args: TrainArgs) -> Path:
+def train(args: TrainRequest) -> Path:
     trainer = Trainer(args)
     if args.reward_table and not args.resume:
         write_reward_table(trainer)
