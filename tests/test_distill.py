@@ -78,6 +78,10 @@ def test_distill_trains_baseline_e_from_a_teacher_resumes_and_loads(tmp_path):
     assert resumed.distilling and resumed.runner.current_learning_iteration == 2
     assert resumed.train().name == "model_2.pt"
     assert [p.name for p in list_checkpoints(run)] == ["model_0.pt", "model_1.pt", "model_2.pt"]
+    # ... and from the command line, `distill --resume` needs no --teacher (the run keeps its own)
+    assert cli_main(["distill", "--resume", str(run), "--envs", "4", "--iterations", "4", "--save-every", "1",
+                     "--sim-threads", "1", "--quiet"]) == 0
+    assert list_checkpoints(run)[-1].name == "model_3.pt"
 
 
 def test_batched_update_replays_the_rollout_exactly(tmp_path):
@@ -117,6 +121,8 @@ def test_distill_refuses_a_checkpoint_that_is_not_a_teacher(tmp_path, capsys):
                      "--run-dir", str(tmp_path / "x"), "--quiet"]) == 2
     assert "distill from a '--policy teacher' run" in capsys.readouterr().err
     assert cli_main(["distill", "--teacher", str(tmp_path / "none.pt"), "--quiet"]) == 2
+    assert cli_main(["distill", "--envs", "4", "--quiet"]) == 2  # neither --teacher nor --resume
+    assert "needs --teacher CKPT (a new run) or --resume RUN" in capsys.readouterr().err
     with pytest.raises(ValueError, match="resumed run keeps its teacher"):
         Trainer(TrainRequest(teacher=str(e), resume=str(tmp_path / "a"), envs=4, quiet=True))
 

@@ -24,7 +24,7 @@ def _add_distill(sub: argparse._SubParsersAction) -> None:
 
 def _add_request_options(p: argparse.ArgumentParser, verb: str) -> None:
     """One option per ``TrainRequest`` field (its default and help), plus ``--reward NAME=VALUE`` (sugar for
-    ``--set reward.NAME=VALUE``). ``distill`` names the policy ``--student`` and requires ``--teacher``."""
+    ``--set reward.NAME=VALUE``). ``distill`` names the policy ``--student`` and requires ``--teacher`` unless it ``--resume``s a run."""
     import dataclasses
     import typing
 
@@ -34,8 +34,8 @@ def _add_request_options(p: argparse.ArgumentParser, verb: str) -> None:
     for f in dataclasses.fields(TrainRequest):
         flag, help_ = cli_flag(f, verb), f.metadata["help"]
         if f.name == "teacher":
-            if verb == "distill":
-                p.add_argument(flag, dest=f.name, required=True, help=help_)
+            if verb == "distill":  # required unless --resume continues a distillation run (checked in _run_train)
+                p.add_argument(flag, dest=f.name, default=None, help=help_)
             continue
         if f.name == "policy":
             choices = ["baseline-e"] if verb == "distill" else list(TrainRequest.POLICIES)
@@ -68,6 +68,8 @@ def request_from_args(a: argparse.Namespace):
 def _run_train(a: argparse.Namespace) -> int:
     from workbench.train.run import train
 
+    if a.cmd == "distill" and not (a.teacher or a.resume):
+        raise ValueError("distill needs --teacher CKPT (a new run) or --resume RUN (continue a distillation run)")
     path = train(request_from_args(a))
     print(f"checkpoint: {path}")
     return 0
