@@ -37,9 +37,20 @@ from typing import Any, Iterator
 
 import numpy as np
 
-RECORDING_FORMAT = "go2-workbench-recording"
-RECORDING_VERSION = 1
+from workbench.episode_rows import (  # noqa: F401 (re-exported: the recording format lives there)
+    ARRAYS,
+    RECORDING_FORMAT,
+    RECORDING_VERSION,
+    RUNNING,
+    TRAILING,
+    RowLog,
+    outcome_dict,
+    recording_meta,
+    start_like,
+)
+
 GHOST_MASKED = "masked"
+METRIC_PREFIX = "metric__"
 TASKS = ("stair-ascend", "stair-descend", "flat")
 
 
@@ -106,6 +117,9 @@ class Recording:
     hidden: np.ndarray            # (R, T, H) GRU hidden state (last layer) after the step's action; NaN: no GRU
     masked: np.ndarray            # (R, T) bool: the policy's cloud was zeroed
     active: np.ndarray            # (R, T) bool: the robot's episode was still running
+    metrics: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    """Optional per-step metrics, each (R, T) or (R, T, k) float32 (the browser's recorder writes progress, height
+    gained, stumbles, the hidden state's 2-D projection ...); stored as ``metric__<name>`` arrays."""
 
     @property
     def n_robots(self) -> int:
@@ -118,14 +132,6 @@ class Recording:
     def outcome(self, robot: int = 0) -> dict[str, Any]:
         """The env's episode-end outcome of ``robot`` (``label``: success | fell | failed | running)."""
         return self.meta["robots"][robot]["outcome"]
-
-
-ARRAYS: dict[str, tuple[str, int]] = {
-    "base_pos_m": ("f", 3), "base_quat_wxyz": ("f", 3), "joint_pos_rad": ("f", 3), "lidar_hits_world_m": ("f", 4),
-    "lidar_hit": ("b", 3), "reward": ("f", 2), "hidden": ("f", 3), "masked": ("b", 2), "active": ("b", 2),
-}
-"""The per-robot arrays of a recording: dtype kind and number of dimensions (the first two are R, T)."""
-TRAILING: dict[str, tuple[int, ...]] = {"base_pos_m": (3,), "base_quat_wxyz": (4,), "joint_pos_rad": (12,)}
 
 
 # --- input checks -------------------------------------------------------------------------------------------
@@ -179,14 +185,6 @@ def robot_specs(s: RecordSettings, checkpoint: Path) -> list[RobotSpec]:
 
 
 # --- simulation ---------------------------------------------------------------------------------------------
-def outcome_dict(oc: Any, j: int) -> dict[str, Any]:
-    """Row ``j`` of the env's ``EpisodeOutcome`` as plain JSON values, with a one-word ``label``."""
-    d = {k: (v[j].item() if hasattr(v[j], "item") else str(v[j])) for k, v in dataclasses.asdict(oc).items()}
-    d["label"] = "success" if d["success"] else ("fell" if d["fell"] else "failed")
-    d["ended"] = True
-    return d
-
-
 def simulate(policies: list[Any], specs: list[RobotSpec], cfg: Any, geom: Any, n_steps: int,
              progress: bool = False) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
     """Run the robots side by side in one env batch; return the stacked arrays and each robot's outcome."""
@@ -194,7 +192,6 @@ def simulate(policies: list[Any], specs: list[RobotSpec], cfg: Any, geom: Any, n
 
     from workbench.eval.protocol import mask_observation
     from workbench.sim.env import Go2StairsEnv
-    from workbench.utils.rotations import yaw_of
 
     n = len(policies)
     env = Go2StairsEnv(cfg, tile_sampler=lambda _env, ids: [(geom, "custom") for _ in ids])
@@ -207,13 +204,11 @@ def simulate(policies: list[Any], specs: list[RobotSpec], cfg: Any, geom: Any, n
 
     env.episode_end_hooks.append(on_end)
     for i in range(1, n):  # the ghost starts exactly where robot 0 does (same spawn noise)
-        q0 = env.get_data(0).qpos
-        env.teleport(i, q0[0:3].copy(), float(yaw_of(q0[3:7])))
-        env.ep.spawn_pos[i] = env.ep.spawn_pos[0]
+        start_like(env, 0, env, i)
     env.set_mask_pc(False)  # refreshes the observation after the teleport (eval settings: never masked by the env)
     for p in policies:
         p.reset(1)
-    rows: dict[str, list] = {k: [] for k in ARRAYS}
+    rows = RowLog()
     obs = env.get_observations()
     bar = _bar(n_steps, "simulate", "step", progress)
     try:
@@ -230,7 +225,7 @@ def simulate(policies: list[Any], specs: list[RobotSpec], cfg: Any, geom: Any, n
                 h = p.hidden_state()
                 hidden.append(h[-1, 0].float().numpy() if h is not None else None)
             obs, reward, _dones, _ = env.step(torch.cat(acts))
-            _append_rows(rows, qpos, hits, hit, reward.numpy(), hidden, masked, active)
+            rows.append(qpos, hits, hit, reward.numpy(), hidden, masked, active)
             if bar is not None:
                 bar.update(1)
             if outcomes[0] is not None:
@@ -239,49 +234,7 @@ def simulate(policies: list[Any], specs: list[RobotSpec], cfg: Any, geom: Any, n
         if bar is not None:
             bar.close()
         env.close()
-    arrays = _stack_rows(rows)
-    _freeze_inactive(arrays)
-    return arrays, [o or {"label": "running", "ended": False} for o in outcomes]
-
-
-def _append_rows(rows: dict[str, list], qpos: np.ndarray, hits: np.ndarray, hit: np.ndarray, reward: np.ndarray,
-                 hidden: list[np.ndarray | None], masked: np.ndarray, active: np.ndarray) -> None:
-    """One control step of every robot (``qpos`` (R, 19), ``hits`` (R, P, 3) ...) onto the row lists."""
-    rows["base_pos_m"].append(qpos[:, 0:3])
-    rows["base_quat_wxyz"].append(qpos[:, 3:7])
-    rows["joint_pos_rad"].append(qpos[:, 7:19])
-    rows["lidar_hits_world_m"].append(hits)
-    rows["lidar_hit"].append(hit)
-    rows["reward"].append(reward)
-    rows["hidden"].append(hidden)
-    rows["masked"].append(masked)
-    rows["active"].append(active)
-
-
-def _stack_rows(rows: dict[str, list]) -> dict[str, np.ndarray]:
-    """Row lists -> (R, T, ...) arrays, floats as float32; hidden states NaN-padded to the widest robot's."""
-    out = {}
-    for k, v in rows.items():
-        if k == "hidden":
-            dim = max((h.shape[-1] for step in v for h in step if h is not None), default=0)
-            pad = np.full(dim, np.nan, np.float32)
-            a = np.array([[pad if h is None else h for h in step] for step in v], np.float32).reshape(len(v), -1, dim)
-        else:
-            a = np.asarray(v)
-        out[k] = np.swapaxes(a, 0, 1).astype(np.float32 if ARRAYS[k][0] == "f" else bool)
-    return out
-
-
-def _freeze_inactive(arrays: dict[str, np.ndarray]) -> None:
-    """After a robot's episode ended the env respawned it: hold its last active row instead (reward 0)."""
-    for r, act in enumerate(arrays["active"]):
-        off = np.flatnonzero(~act)
-        if len(off) == 0:
-            continue
-        last = max(int(off[0]) - 1, 0)
-        for k, a in arrays.items():
-            if k not in ("active", "masked"):
-                a[r, off[0]:] = 0.0 if k == "reward" else a[r, last]
+    return rows.arrays(), [o or dict(RUNNING) for o in outcomes]
 
 
 def _bar(total: int, desc: str, unit: str, on: bool) -> Any:
@@ -373,7 +326,8 @@ def save_recording(rec: Recording, path: Path) -> None:
     tmp = path.with_name(f".{path.stem}.partial.npz")
     arrays = {k: getattr(rec, k) for k in ARRAYS}
     try:
-        np.savez_compressed(tmp, time_s=rec.time_s, meta=np.array(json.dumps(rec.meta)), **arrays)
+        metrics = {f"{METRIC_PREFIX}{k}": np.asarray(v, np.float32) for k, v in rec.metrics.items()}
+        np.savez_compressed(tmp, time_s=rec.time_s, meta=np.array(json.dumps(rec.meta)), **arrays, **metrics)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -401,7 +355,13 @@ def load_recording(path: str | Path) -> Recording:
     if meta.get("version") != RECORDING_VERSION:
         raise ValueError(f"'{p}': recording version {meta.get('version')!r}, this build reads {RECORDING_VERSION}")
     _check_arrays(p, data, meta)
-    return Recording(meta=meta, time_s=data["time_s"], **{k: data[k] for k in ARRAYS})
+    metrics = {k[len(METRIC_PREFIX):]: v for k, v in data.items() if k.startswith(METRIC_PREFIX)}
+    lead = data["reward"].shape
+    for k, v in metrics.items():
+        if v.dtype.kind != "f" or v.shape[:2] != lead:
+            raise ValueError(f"'{p}': metric '{k}' has dtype {v.dtype} and shape {v.shape}, expected floats "
+                             f"starting {lead}")
+    return Recording(meta=meta, time_s=data["time_s"], **{k: data[k] for k in ARRAYS}, metrics=metrics)
 
 
 def _check_arrays(p: Path, data: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
@@ -475,14 +435,11 @@ def record(s: RecordSettings, out: str | Path, npz: str | Path | None = None, pr
     t0 = time.perf_counter()
     arrays, outcomes = simulate(policies, specs, cfg, geom, n_steps, progress)
     sim_s = time.perf_counter() - t0
-    meta = {
-        "format": RECORDING_FORMAT, "version": RECORDING_VERSION, "checkpoint": str(ckpt), "task": s.task,
-        "step_height_m": float(geom.step_height_m), "seed": int(s.seed), "mask_from_step": s.mask_from_step,
-        "ghost": s.ghost, "seconds": float(s.seconds), "dt_s": dt, "fps": s.fps,
-        "robots": [{**dataclasses.asdict(sp), "kind": p.kind, "outcome": oc}
-                   for sp, p, oc in zip(specs, policies, outcomes)],
-        "tile": dataclasses.asdict(geom), "env_cfg": dataclasses.asdict(cfg),
-    }
+    meta = recording_meta(
+        checkpoint=str(ckpt), task=s.task, step_height_m=geom.step_height_m, seed=int(s.seed),
+        mask_from_step=s.mask_from_step, ghost=s.ghost, seconds=s.seconds, dt_s=dt, fps=s.fps,
+        robots=[{**dataclasses.asdict(sp), "kind": p.kind, "outcome": oc} for sp, p, oc in zip(specs, policies, outcomes)],
+        tile=geom, env_cfg=cfg)
     rec = Recording(meta=meta, time_s=(np.arange(arrays["reward"].shape[1]) * dt).astype(np.float32), **arrays)
     t1 = time.perf_counter()
     frames = write_mp4(render_frames(rec, s.width_px, s.height_px, s.fps, video, progress), mp4, s.fps, s.width_px,
