@@ -99,10 +99,9 @@ RUNNING = {"label": "running", "ended": False}
 def start_like(src: Any, i: int, dst: Any, j: int) -> None:
     """Put robot ``j`` of env ``dst`` where robot ``i`` of env ``src`` starts (same spawn pose, same spawn record):
     with the same tile, policy and command the two then run identically."""
-    from workbench.utils.rotations import yaw_of
-
-    q = src.get_data(i).qpos
-    dst.teleport(j, q[0:3].copy(), float(yaw_of(q[3:7])))
+    qs, qd = src.batch.bind("qpos"), dst.batch.bind("qpos")
+    qd[j] = qs[i]  # the whole pose, bit for bit (a yaw round trip would differ by ~1e-16)
+    dst.teleport(j, qs[i, 0:3].copy())  # zero velocity, forward kinematics
     dst.ep.spawn_pos[j] = src.ep.spawn_pos[i]
 
 

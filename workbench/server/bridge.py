@@ -270,6 +270,12 @@ class Snapshot:
     """The last few earlier settings' totals, newest first."""
     episode_start_step: int = 0
     """Global step index (as in ``trail_steps``) just before the running episode's first step."""
+    ghost: Any = None
+    """``compare.GhostView`` while a ghost runs (or a replayed recording has one), else None."""
+    recorder: Any = None
+    """``replay.RecorderStatus``: recording or not, the last file written, MP4 exports."""
+    replay: Any = None
+    """``replay.ReplayStatus`` while a recording is replayed (the robot, overlays and trails are the recording's)."""
 
 
 @dataclass(frozen=True)

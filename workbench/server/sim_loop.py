@@ -46,7 +46,9 @@ from workbench.server.bridge import (
     Step,
     StopTraining,
 )
+from workbench.server import replay
 from workbench.server.catalog import label_of
+from workbench.server.compare import GhostRunner, SetGhost
 from workbench.server.jobs import EvalJob, TrainingJob
 from workbench.server.scene_convert import body_meshes
 from workbench.server.tally import EpisodeTally, Setting
@@ -181,6 +183,9 @@ class SimLoop:
         self.evaluation = EvalJob(bridge.notify)
         self._last_poll = 0.0
         self._eval_seen = 0
+        self.ghost = GhostRunner(trail_len)
+        self.recorder = replay.Recorder((runs_root or Path("runs")) / replay.RECORDINGS_DIR)
+        self.replayer = replay.Replayer()
 
         self._build_env(self.cfg)
         self.policy: LoadedPolicy
@@ -265,6 +270,10 @@ class SimLoop:
     # --- commands ------------------------------------------------------------------------------------------
     def apply(self, cmd: Command):
         """Apply one command (in the simulation thread); returns a result or raises with a user-facing message."""
+        if isinstance(cmd, SetGhost):
+            return self.ghost.apply(self, cmd)
+        if isinstance(cmd, replay.RecordCommand):
+            return replay.apply(self, cmd)
         if isinstance(cmd, SetStairs):
             return self._set_stairs(cmd)
         if isinstance(cmd, SetMask):
@@ -378,9 +387,12 @@ class SimLoop:
         vel_true = obs["vel_target"][0].numpy().astype(np.float64)
         x_before = float(self._xpos[0, self.base_id, 0])
         self.tally.observe(self._setting())
-        _, _, dones, extras = env.step(actions)
+        self.ghost.step(self)  # the ghost's step of the same episode step (compare.py)
+        row = self.recorder.capture(self)
+        _, reward, dones, extras = env.step(actions)
         self.step_count += 1
         self._record(masked, vel_true, x_before)
+        self.recorder.commit(self, row, reward, bool(dones.any()))
         if bool(dones.any()):
             policy.reset_envs(dones)
             oc = extras.get("outcomes")
@@ -464,7 +476,10 @@ class SimLoop:
             evaluation=self.evaluation.current(), sim_steps_per_s=self.rate if not self.paused else 0.0,
             sim_step_ms=self._step_ms, totals=self.tally.current(), totals_history=self.tally.history(),
             episode_start_step=self.step_count - int(env.ep.length[0]),
+            ghost=self.ghost.view(self), recorder=self.recorder.status(),
         )
+        if self.replayer.active:
+            snap = self.replayer.overlay(snap)
         self.bridge.publish(snap)
 
     # --- offscreen render ----------------------------------------------------------------------------------
@@ -492,7 +507,9 @@ class SimLoop:
         settled = [(fut, self._apply_reporting(cmd)) for cmd, fut in self.bridge.drain()]
         changed = bool(settled)
         stepped = False
-        if not self.paused or self.pending_steps > 0:
+        if self.replayer.active:  # the live sim waits; a playing replay advances one row per control step
+            stepped = self.replayer.advance()
+        elif not self.paused or self.pending_steps > 0:
             try:
                 self.step_once()
                 stepped = True
@@ -508,6 +525,7 @@ class SimLoop:
             changed |= self.training.poll()
             ev = self.evaluation.current().version
             changed |= ev != self._eval_seen
+            changed |= self.recorder.poll(self.bridge.notify)
             self._eval_seen = ev
         if stepped or changed:
             self._publish()
@@ -522,7 +540,9 @@ class SimLoop:
         except (TerrainError, CheckpointError, ValueError, RuntimeError, OSError) as exc:
             title = {SetStairs: "Stairs not changed", LoadCheckpoint: "Checkpoint not loaded",
                      StartTraining: "Training not started", RunEvaluation: "Evaluation not started",
-                     RenderFrame: "Render failed"}.get(type(cmd), f"{type(cmd).__name__} refused")
+                     RenderFrame: "Render failed", SetGhost: "Ghost not changed",
+                     replay.OpenReplay: "Recording not opened",
+                     replay.ExportMp4: "MP4 not exported"}.get(type(cmd), f"{type(cmd).__name__} refused")
             self.bridge.notify(title, str(exc), "red", cmd.client_id)
             print(f"go2-workbench serve: {title}: {exc}", file=sys.stderr)
             return False, exc
@@ -538,7 +558,7 @@ class SimLoop:
             if not self.realtime:
                 continue
             now = time.perf_counter()
-            if self.paused and self.pending_steps == 0:
+            if self.paused and self.pending_steps == 0 and not self.replayer.playing:
                 time.sleep(0.01)
                 next_t = now
                 continue
@@ -560,6 +580,8 @@ class SimLoop:
         if self._thread is not None:
             self._thread.join(timeout_s)
         self.training.close()
+        self.recorder.close()
+        self.ghost.close()
         if not self.alive and self.env.batch is not None:
             self.env.close()  # free MuJoCo's thread pool now, not at interpreter teardown
 

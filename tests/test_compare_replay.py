@@ -1,0 +1,194 @@
+"""The sim-loop side of the ghost (lockstep compare), the live recorder and the replay, without a browser.
+
+The loop is driven by hand (``tick``) with the shipped default checkpoint (a walking policy) on the 5 cm tile the
+workbench opens on; one env per robot, one MuJoCo thread, one torch thread. Browser use is in test_browser.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from workbench.policy.loading import load_policy
+from workbench.record import load_recording
+from workbench.server import catalog
+from workbench.server.bridge import Bridge, Pause, Reset, SetMask
+from workbench.server.compare import DIVERGE_M, SetGhost, divergence_step
+from workbench.server.replay import (
+    CloseReplay,
+    ExportMp4,
+    OpenReplay,
+    ReplayPlay,
+    ReplaySeek,
+    ReplayStep,
+    StartRecording,
+    StopRecording,
+    path_metrics,
+)
+from workbench.server.sim_loop import SimLoop
+
+torch.set_num_threads(1)
+
+
+def run(sim: SimLoop, fut, ticks: int = 3):
+    for _ in range(ticks):
+        sim.tick()
+        if fut.done():
+            break
+    return fut.result(timeout=0)
+
+
+@pytest.fixture(scope="module")
+def ckpt():
+    path = catalog.default_checkpoint()
+    assert path is not None, "the shipped default checkpoint is needed"
+    return path
+
+
+@pytest.fixture()
+def sim(ckpt, tmp_path):
+    loop = SimLoop(Bridge(), load_policy(ckpt), realtime=False, runs_root=tmp_path / "runs")
+    for _ in range(3):
+        loop.tick()
+    yield loop
+    loop.stop()
+
+
+def ticks(sim: SimLoop, n: int) -> None:
+    for _ in range(n):
+        sim.tick()
+
+
+def test_divergence_step_is_the_first_row_further_apart_than_the_threshold():
+    a = np.zeros((5, 3))
+    b = np.zeros((5, 3))
+    b[2:, 0] = [0.01, DIVERGE_M + 0.001, 0.2]
+    assert divergence_step(a, b) == 3
+    assert divergence_step(a, a) is None
+
+
+def test_a_ghost_with_the_same_checkpoint_unmasked_runs_identically_in_lockstep(sim, ckpt):
+    label = run(sim, sim.bridge.submit(SetGhost("checkpoint", path=str(ckpt))))
+    assert "ghost" in label and sim.env.ep.length[0] == 1, "turning the ghost on restarts the episode"
+    ticks(sim, 119)
+    g = sim.bridge.snapshot().ghost
+    assert g is not None and g.active and not g.waiting and g.episode_step == 120
+    assert len(g.trail_robot) == 120 and sim.bridge.snapshot().episode.progress_m > 0.5, "robot 0 walks"
+    np.testing.assert_array_equal(g.trail_robot, g.trail_ghost)  # bit for bit, every step
+    np.testing.assert_array_equal(g.body_pos, sim.bridge.snapshot().body_pos)
+    assert g.divergence_step is None and g.distance_m == 0.0
+    assert len(g.hidden_xy) > 0
+    np.testing.assert_allclose(g.hidden_xy[-50:], sim.bridge.snapshot().trail_xy[-50:], atol=1e-9)
+    run(sim, sim.bridge.submit(SetGhost("off")))
+    assert sim.bridge.snapshot().ghost is None and sim.ghost.env is None
+
+
+def test_a_masked_ghost_diverges_after_its_mask_step_and_the_point_is_marked(sim):
+    run(sim, sim.bridge.submit(SetGhost("masked", mask_from_step=20)))
+    ticks(sim, 20)
+    g = sim.bridge.snapshot().ghost
+    assert g.episode_step == 21
+    np.testing.assert_array_equal(g.trail_robot, g.trail_ghost)  # identical until the mask step (and one after)
+    assert g.masked
+    ticks(sim, 200)
+    g = sim.bridge.snapshot().ghost
+    assert g.masked and not sim.bridge.snapshot().masked, "only the ghost is masked"
+    assert g.divergence_step is not None and g.divergence_step > 20, g.divergence_step
+    assert g.divergence_step == divergence_step(g.trail_robot, g.trail_ghost)
+    assert np.linalg.norm(g.divergence_pos[0] - g.divergence_pos[1]) > DIVERGE_M
+    # The user's mask checkbox reaches the ghost as well.
+    run(sim, sim.bridge.submit(SetMask(True)))
+    ticks(sim, 1)
+    assert sim.ghost.env.mask_pc
+
+
+def test_bad_ghost_settings_are_refused_in_one_line_and_the_loop_keeps_running(sim, tmp_path):
+    bad = tmp_path / "model_1.pt"
+    bad.write_bytes(b"junk")
+    for cmd, words in ((SetGhost("sideways"), "ghost mode must be"), (SetGhost("checkpoint"), "pick a checkpoint"),
+                       (SetGhost("checkpoint", path=str(bad)), "model_1.pt"),
+                       (SetGhost("masked", mask_from_step=-1), "mask-from step")):
+        fut = sim.bridge.submit(cmd)
+        ticks(sim, 1)
+        with pytest.raises(Exception, match=words) as err:
+            fut.result(timeout=0)
+        assert "\n" not in str(err.value)
+    assert sim.ghost.env is None
+    n = sim.step_count
+    ticks(sim, 3)
+    assert sim.step_count == n + 3
+
+
+def test_record_with_a_ghost_round_trips_through_load_recording_and_replays(sim):
+    run(sim, sim.bridge.submit(SetGhost("masked", mask_from_step=5)))
+    run(sim, sim.bridge.submit(StartRecording()))
+    ticks(sim, 59)
+    snap = sim.bridge.snapshot()
+    assert snap.recorder.recording and snap.recorder.steps == 61
+    path = run(sim, sim.bridge.submit(StopRecording()))
+    assert path.startswith(str(sim.recorder.folder)) and path.endswith(".npz")
+    assert sim.bridge.snapshot().recorder.last_path == path
+    rec = load_recording(path)
+    assert rec.n_robots == 2 and rec.n_steps == 61
+    assert rec.meta["ghost"] == "masked" and rec.meta["robots"][1]["mask_step"] == 5
+    assert rec.masked[1, 5:].all() and not rec.masked[1, :5].any() and not rec.masked[0].any()
+    np.testing.assert_array_equal(rec.base_pos_m[0, :6], rec.base_pos_m[1, :6])
+    assert rec.lidar_hits_world_m.shape == (2, 61, 96, 3) and np.isfinite(rec.hidden).all()
+    assert set(rec.metrics) >= {"progress_m", "delta_z_m", "hidden_pca_xy", "probe_pred", "probe_true"}
+    assert rec.metrics["progress_m"][0, -1] > 0.3
+    np.testing.assert_allclose(rec.metrics["progress_m"], path_metrics(rec.base_pos_m, sim.geom)["progress_m"])
+
+    live_step = sim.step_count
+    assert run(sim, sim.bridge.submit(OpenReplay(path))) == path
+    snap = sim.bridge.snapshot()
+    assert snap.replay is not None and snap.replay.n_steps == 61 and snap.replay.step == 0
+    np.testing.assert_allclose(snap.base_pos, rec.base_pos_m[0, 0], atol=1e-6)
+    run(sim, sim.bridge.submit(ReplaySeek(40)))
+    snap = sim.bridge.snapshot()
+    np.testing.assert_allclose(snap.base_pos, rec.base_pos_m[0, 40], atol=1e-6)
+    np.testing.assert_allclose(snap.lidar_points, rec.lidar_hits_world_m[0, 40], atol=1e-6)
+    np.testing.assert_allclose(snap.ghost.base_pos, rec.base_pos_m[1, 40], atol=1e-6)
+    base = snap.body_names.index("base")
+    np.testing.assert_allclose(snap.body_pos[base], rec.base_pos_m[0, 40], atol=1e-6)
+    assert len(snap.trail_xy) == 41 and len(snap.ghost.trail_ghost) == 41
+    run(sim, sim.bridge.submit(ReplayStep(-1)))
+    assert sim.bridge.snapshot().replay.step == 39
+    run(sim, sim.bridge.submit(ReplayPlay(True)))
+    ticks(sim, 5)
+    assert sim.bridge.snapshot().replay.step == 45  # one row per tick, the tick that applied Play included
+    assert sim.step_count == live_step, "the live sim waits during the replay"
+    run(sim, sim.bridge.submit(CloseReplay()))
+    ticks(sim, 2)
+    assert sim.bridge.snapshot().replay is None and sim.step_count == live_step + 3, "live resumes"
+
+
+def test_a_malformed_recording_gives_one_line_and_the_live_sim_goes_on(sim, tmp_path):
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip")
+    np.savez(tmp_path / "foreign.npz", a=np.zeros(2))
+    for path, words in ((junk, "not a readable .npz"), (tmp_path / "foreign.npz", "not a go2-workbench recording"),
+                        (tmp_path / "missing.npz", "does not exist")):
+        for cmd in (OpenReplay(str(path)), ExportMp4(str(path))):
+            fut = sim.bridge.submit(cmd)
+            ticks(sim, 1)
+            with pytest.raises((ValueError, OSError), match=words) as err:
+                fut.result(timeout=0)
+            assert "\n" not in str(err.value)
+    notes = sim.bridge.pop_notifications()
+    assert any(n.title == "Recording not opened" for n in notes)
+    assert sim.bridge.snapshot().replay is None
+    n = sim.step_count
+    ticks(sim, 3)
+    assert sim.step_count == n + 3
+
+
+def test_a_reset_during_a_recording_writes_what_was_recorded(sim):
+    run(sim, sim.bridge.submit(StartRecording()))
+    ticks(sim, 10)
+    run(sim, sim.bridge.submit(Reset()))
+    ticks(sim, 2)
+    assert not sim.recorder.recording
+    rec = load_recording(sim.recorder.last_path)
+    assert rec.n_robots == 1 and rec.n_steps >= 10
+    run(sim, sim.bridge.submit(Pause(True)))
