@@ -175,3 +175,85 @@ def test_browser_screenshot_artifact(served, page):
     img = client.get_render(height=360, width=640, transport_format="png", timeout=60)
     assert img.shape == (360, 640, 4) and np.asarray(img)[..., :3].std() > 10, "the 3-D canvas is not blank"
     wb.bridge.submit(Pause(False)).result(timeout=10)
+
+
+# --- compare (ghost), record and replay ----------------------------------------------------------------------
+def node_position(pg, name: str, visible_only: bool = False):
+    """The position of three.js object ``name`` in the page (what it draws), or None (absent, or hidden)."""
+    return pg.evaluate("([n, vis]) => { const m = window.__viserMutable; const o = m && m.nodeRefFromName[n];"
+                       " return o && (o.visible || !vis) ? o.position.toArray() : null }", [name, visible_only])
+
+
+def _open_lab_folder(page) -> None:
+    ghost = page.get_by_role("combobox", name="Ghost", exact=True)
+    if not ghost.is_visible():
+        page.get_by_text("Compare · record · replay", exact=True).first.dispatch_event("click")
+    ghost.wait_for(state="visible", timeout=30_000)
+
+
+def test_browser_ghost_control_runs_a_translucent_second_robot_in_lockstep(served, page):
+    wb = served[0]
+    _open_lab_folder(page)
+    page.get_by_role("combobox", name="Ghost", exact=True).dispatch_event("click")
+    option = page.get_by_role("option", name="cloud masked from step N")
+    option.wait_for(state="attached", timeout=30_000)
+    option.dispatch_event("click")
+    g = wait_for(lambda: (s := wb.bridge.snapshot()).ghost is not None and not s.ghost.waiting and s.ghost, 30)
+    assert g and g.mode == "masked" and g.mask_from_step == 50
+    assert wait_for(lambda: node_position(page, "/world/ghost/base", visible_only=True) is not None, 30), \
+        "ghost bodies drawn in the browser"
+    snap = wb.bridge.snapshot()
+    assert wait_for(lambda: np.allclose(node_position(page, "/world/ghost/base"), wb.bridge.snapshot().ghost.base_pos,
+                                        atol=0.3), 30)
+    assert snap.ghost.episode_step >= 1 and len(snap.ghost.trail_ghost) >= 1
+    assert "/world/compare/trail_ghost" in page.evaluate("() => Object.keys(window.__viserSceneTree.getState())")
+
+
+def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(served, page):
+    wb = served[0]
+    from workbench.record import load_recording
+
+    page.get_by_role("button", name="Record").dispatch_event("click")
+    assert wait_for(lambda: (r := wb.bridge.snapshot().recorder).recording or r.last_path, 30), "recording started"
+    assert wait_for(lambda: (r := wb.bridge.snapshot().recorder).steps >= 30 or r.last_path, 60)
+    if wb.bridge.snapshot().recorder.recording:
+        page.get_by_role("button", name="Stop and save").dispatch_event("click")
+    path = wait_for(lambda: wb.bridge.snapshot().recorder.last_path, 30)
+    assert path and path.startswith(str(wb.runs_root / "recordings"))
+    rec = load_recording(path)
+    assert rec.n_robots == 2 and rec.n_steps >= 2
+    assert page.get_by_text(path, exact=False).count() >= 1, "the path is shown"
+
+    name = path.rsplit("/", 1)[-1]
+    assert wait_for(lambda: name in wb.panels["replay"].pick.options, 30)
+    page.get_by_role("combobox", name="Recording").dispatch_event("click")
+    option = page.get_by_role("option", name=name)
+    option.wait_for(state="attached", timeout=30_000)
+    option.dispatch_event("click")
+    assert wait_for(lambda: wb.panels["replay"].pick.value == name, 30)
+    page.get_by_role("button", name="Replay", exact=True).dispatch_event("click")
+    assert wait_for(lambda: (s := wb.bridge.snapshot()).replay is not None and s.replay.step == 0, 30)
+    steps_live = wb.sim.step_count
+    slider = page.locator(f'[role="slider"][aria-valuemax="{rec.n_steps - 1}"]')
+    assert wait_for(lambda: slider.count() == 1, 30), "the replay scrubber"
+    for k in range(1, 4):
+        slider.dispatch_event("keydown", {"key": "ArrowRight", "code": "ArrowRight"})
+        slider.dispatch_event("keyup", {"key": "ArrowRight", "code": "ArrowRight"})
+        assert wait_for(lambda want=k: wb.bridge.snapshot().replay.step == want, 30)
+    t = wb.bridge.snapshot().replay.step
+    want = rec.base_pos_m[0, t]
+    assert not np.allclose(want, rec.base_pos_m[0, 0], atol=1e-4), "the recorded robot moved in those steps"
+    assert wait_for(lambda: np.allclose(node_position(page, "/world/go2/base"), want, atol=1e-4), 30), \
+        (node_position(page, "/world/go2/base"), want)
+    page.get_by_role("button", name="Step forward").dispatch_event("click")
+    assert wait_for(lambda: wb.bridge.snapshot().replay.step == t + 1, 30)
+    assert wait_for(lambda: np.allclose(node_position(page, "/world/go2/base"), rec.base_pos_m[0, t + 1], atol=1e-4),
+                    30)
+    assert wb.sim.step_count == steps_live, "the live sim waits during the replay"
+    wb.bridge.submit(Pause(True)).result(timeout=10)
+    time.sleep(2.0)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "browser_replay.png"), timeout=90_000)
+    wb.bridge.submit(Pause(False)).result(timeout=10)
+    page.get_by_role("button", name="Leave replay").dispatch_event("click")
+    assert wait_for(lambda: wb.bridge.snapshot().replay is None and wb.sim.step_count > steps_live, 30), "live again"

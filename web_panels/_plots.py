@@ -73,9 +73,10 @@ def normalised(y: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def trail_image(xy: np.ndarray, masked: np.ndarray, events: np.ndarray, size: tuple[int, int] = (320, 240),
-                title: str = "") -> np.ndarray:
+                title: str = "", ghost_xy: np.ndarray | None = None) -> np.ndarray:
     """RGB image of a 2-D trail: grey line, points blue (cloud fed) / orange (masked), rings where the mask
-    changed (``events`` (T,) bool), the latest point large. Axes scale to the trail with a margin."""
+    changed (``events`` (T,) bool), the latest point large. Axes scale to the trail with a margin. ``ghost_xy``
+    (G, 2): the ghost's trail on the same axes, a purple line ending in a purple square."""
     w, h = size
     img = np.full((h, w, 3), 250, np.uint8)
     pad = 18
@@ -88,12 +89,26 @@ def trail_image(xy: np.ndarray, masked: np.ndarray, events: np.ndarray, size: tu
                     (120, 120, 120), 1, cv2.LINE_AA)
         return img
     xy, masked, events = xy[ok], masked[ok], events[ok]
-    lo, hi = xy.min(0), xy.max(0)
+    gxy = np.zeros((0, 2)) if ghost_xy is None or len(ghost_xy) == 0 else ghost_xy[np.isfinite(ghost_xy).all(axis=1)]
+    both = np.concatenate([xy, gxy]) if len(gxy) else xy
+    lo, hi = both.min(0), both.max(0)
     span = np.maximum(hi - lo, 1e-6)
     lo, span = lo - 0.08 * span, span * 1.16
-    px = np.empty((len(xy), 2), np.int32)
-    px[:, 0] = (pad + (xy[:, 0] - lo[0]) / span[0] * (w - 2 * pad)).astype(np.int32)
-    px[:, 1] = (h - pad - (xy[:, 1] - lo[1]) / span[1] * (h - 2 * pad)).astype(np.int32)
+
+    def to_px(p: np.ndarray) -> np.ndarray:
+        out = np.empty((len(p), 2), np.int32)
+        out[:, 0] = (pad + (p[:, 0] - lo[0]) / span[0] * (w - 2 * pad)).astype(np.int32)
+        out[:, 1] = (h - pad - (p[:, 1] - lo[1]) / span[1] * (h - 2 * pad)).astype(np.int32)
+        return out
+
+    px = to_px(xy)
+    if len(gxy) >= 2:
+        purple = (150, 60, 200)
+        gpx = to_px(gxy)
+        cv2.polylines(img, [gpx.reshape(-1, 1, 2)], False, purple, 1, cv2.LINE_AA)
+        g = gpx[-1]
+        cv2.rectangle(img, (int(g[0]) - 5, int(g[1]) - 5), (int(g[0]) + 5, int(g[1]) + 5), purple, -1)
+        cv2.putText(img, "ghost", (w - pad - 40, pad + 8), cv2.FONT_HERSHEY_SIMPLEX, 0.38, purple, 1, cv2.LINE_AA)
     cv2.polylines(img, [px.reshape(-1, 1, 2)], False, (190, 190, 190), 1, cv2.LINE_AA)
     blue, orange = (31, 119, 180), (255, 127, 14)
     for p, m in zip(px, masked):

@@ -64,7 +64,9 @@ class HiddenStatePanel:
         mark = f", mask {'on' if last[1] else 'off'} at step {last[0]}" if last else ""
         self.info.content = f"PCA: {src}. Blue: cloud fed, orange: masked{mark}."
         ev = _mask_events(snap)
-        self.image.image = _plots.trail_image(snap.trail_xy, snap.trail_masked, ev, title=f"{p.label}"[-48:])
+        ghost = getattr(snap, "ghost", None)  # workbench.server.compare: the ghost's state on the same axes
+        self.image.image = _plots.trail_image(snap.trail_xy, snap.trail_masked, ev, title=f"{p.label}"[-48:],
+                                              ghost_xy=ghost.hidden_xy if ghost is not None else None)
         keep, t = episode_time(snap, self.dt)
         if len(t) < 2:
             return

@@ -180,7 +180,9 @@ class ScenePanel:
             words.append("UNTRAINED POLICY")
         if snap.masked:
             words.append("POINT CLOUD MASKED")
-        if snap.paused:
+        if snap.replay is not None:  # workbench.server.replay: the recorded robot, not the live one
+            words.append(f"REPLAY step {snap.replay.step}/{snap.replay.n_steps - 1}")
+        elif snap.paused:
             words.append("PAUSED")
         text = " | ".join(words)
         self.label.visible = bool(text)

@@ -89,12 +89,15 @@ class Workbench:
 
     # --- GUI -----------------------------------------------------------------------------------------------
     def _build_gui(self) -> None:
-        from web_panels import checkpoints, episode, evaluation, hidden_state, lidar, scene, stairs, training
+        from web_panels import checkpoints, compare, episode, evaluation, hidden_state, lidar, replay, scene, stairs, \
+            training
 
         server, bridge = self.server, self.bridge
         server.gui.configure_theme(show_share_button=False, control_width="large", brand_color=(38, 112, 196))
         server.gui.set_panel_label("Go2 stair workbench")
         ep_box = server.gui.add_folder("Episode", expand_by_default=True)
+        # Ghost, record and replay: one folder, closed at start, so the tab row keeps to one line.
+        lab_box = server.gui.add_folder("Compare · record · replay", expand_by_default=False)
         tabs = server.gui.add_tab_group()
         t_stairs = tabs.add_tab("Stairs")
         t_lidar = tabs.add_tab("LiDAR")
@@ -108,6 +111,10 @@ class Workbench:
         with ep_box:  # what runs, and how it is doing, stay in sight whatever tab is open
             self.panels["checkpoints"] = checkpoints.build(server, bridge)
             self.panels["episode"] = episode.build(server, bridge)
+        with lab_box, server.gui.add_folder("Ghost (side by side)"):
+            self.panels["compare"] = compare.build(server, bridge)
+        with lab_box, server.gui.add_folder("Record and replay"):
+            self.panels["replay"] = replay.build(server, bridge)
         for name, tab, mod in (("stairs", t_stairs, stairs), ("lidar", t_lidar, lidar),
                                ("hidden_state", t_hidden, hidden_state), ("evaluation", t_eval, evaluation),
                                ("training", t_train, training)):

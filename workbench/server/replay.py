@@ -137,6 +137,8 @@ class Recorder:
     def __init__(self, folder: Path):
         self.folder = Path(folder)
         self.recording = False
+        self._since_start = 0
+        """Steps taken since the recording started (a reset before any step does not end it)."""
         self.last_path: str | None = None
         self.exports: list[tuple[Path, subprocess.Popen | None, str]] = []
         self._new_episode(None)
@@ -152,7 +154,7 @@ class Recorder:
         """Robot 0's row before its step (after the policy acted: the hidden state is the one after the action)."""
         env = loop.env
         if int(env.ep.length[0]) == 0 or len(self.rows) >= int(env.max_episode_length) + 1:
-            if self.recording and len(self.rows):  # a reset by hand during a recording: keep what was recorded
+            if self.recording and self._since_start:  # a reset by hand during a recording: keep what was recorded
                 self._save(loop, ended=False)
             self._new_episode(loop)
         h = loop.policy.hidden_state()
@@ -178,12 +180,14 @@ class Recorder:
         true = loop.t_probe_true.buf[(loop.t_probe_true.n - 1) % len(loop.t_probe_true.buf)] \
             if loop.t_probe_true.n else np.nan
         self.probe.append((float(pred), float(true)))
+        self._since_start += 1
         if done and self.recording:
             self._save(loop, ended=True)
 
     # --- commands (sim thread) ---
     def start(self) -> bool:
-        self.recording = True
+        """From the running episode's first step (an episode about to start: from its first step)."""
+        self.recording, self._since_start = True, 0
         return True
 
     def stop(self, loop: Any) -> str:

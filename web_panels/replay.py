@@ -1,0 +1,143 @@
+"""Record / replay panel: record the live episode (robot, ghost, overlays, hidden state, per-step metrics) into the
+``go2-workbench record`` .npz format, export a recording as MP4, and replay one with a timeline scrubber.
+
+Every control sends a command from ``workbench.server.replay``; while a replay is open the sim loop publishes the
+recorded step instead of the live state (the scene, LiDAR and hidden-state panels draw it as they draw live), and
+the live sim waits until *Leave replay*.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import viser
+
+from workbench.server.bridge import Bridge, Snapshot
+from workbench.server.replay import (
+    CloseReplay,
+    ExportMp4,
+    OpenReplay,
+    ReplayPlay,
+    ReplaySeek,
+    ReplayStep,
+    StartRecording,
+    StopRecording,
+    list_recordings,
+)
+
+NONE = "(no recordings yet)"
+
+
+class ReplayPanel:
+    def __init__(self, server: viser.ViserServer, bridge: Bridge):
+        self.server, self.bridge = server, bridge
+        gui = server.gui
+        snap = bridge.snapshot()
+        self.folder = Path(snap.recorder.folder)
+        self.files: dict[str, str] = {}
+        self.record = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD,
+                                     hint="Keep the running episode from its first step until it ends or you press "
+                                          "again; writes an .npz under runs/recordings/.")
+        self.record_info = gui.add_markdown(f"Recordings go to `{self.folder}`.")
+        self.pick = gui.add_dropdown("Recording", options=self._scan() or [NONE])
+        self.open = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY,
+                                   hint="Pause the live sim and show the recording step by step.")
+        self.export = gui.add_button("Export MP4", icon=viser.Icon.MOVIE,
+                                     hint="OSMesa frames at 640 x 480, 25 frames/s, written beside the .npz "
+                                          "(in the background).")
+        self.scrub = gui.add_slider("Replay step", min=0, max=1, step=1, initial_value=0, disabled=True)
+        self.back = gui.add_button("Step back", icon=viser.Icon.PLAYER_TRACK_PREV, disabled=True)
+        self.play = gui.add_button("Play / pause", icon=viser.Icon.PLAYER_PLAY, disabled=True)
+        self.fwd = gui.add_button("Step forward", icon=viser.Icon.PLAYER_TRACK_NEXT, disabled=True)
+        self.leave = gui.add_button("Leave replay", icon=viser.Icon.PLAYER_STOP, disabled=True,
+                                    hint="Back to the live sim, as it was.")
+        self.replay_info = gui.add_markdown("")
+        self._playing = False
+        self._open = False
+
+        def submit(cmd) -> None:
+            bridge.submit(cmd)
+
+        @self.record.on_click
+        def _(event: viser.GuiEvent) -> None:
+            rec = bridge.snapshot().recorder
+            submit((StopRecording if rec.recording else StartRecording)(client_id=event.client_id))
+
+        @self.open.on_click
+        def _(event: viser.GuiEvent) -> None:
+            path = self.files.get(self.pick.value)
+            if path is not None:
+                submit(OpenReplay(path, client_id=event.client_id))
+
+        @self.export.on_click
+        def _(event: viser.GuiEvent) -> None:
+            path = self.files.get(self.pick.value)
+            if path is not None:
+                submit(ExportMp4(path, client_id=event.client_id))
+
+        @self.scrub.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:  # the server moved it (playing): no command
+                return
+            submit(ReplaySeek(int(self.scrub.value), client_id=event.client_id))
+
+        self.back.on_click(lambda e: submit(ReplayStep(-1, client_id=e.client_id)))
+        self.fwd.on_click(lambda e: submit(ReplayStep(1, client_id=e.client_id)))
+        self.play.on_click(lambda e: submit(ReplayPlay(not self._playing, client_id=e.client_id)))
+        self.leave.on_click(lambda e: submit(CloseReplay(client_id=e.client_id)))
+        bridge.add_view(self.update, hz=10.0, name="replay")
+        bridge.add_view(self.rescan, hz=0.5, name="replay-scan")
+
+    def _scan(self) -> list[str]:
+        self.files = {p.name: str(p) for p in list_recordings(self.folder)}
+        return list(self.files)
+
+    def rescan(self, snap: Snapshot) -> None:
+        options = self._scan() or [NONE]
+        if tuple(options) != tuple(self.pick.options):
+            current = self.pick.value
+            self.pick.options = options
+            last = snap.recorder.last_path
+            if last is not None and Path(last).name in self.files and current in (NONE, None):
+                self.pick.value = Path(last).name
+
+    def update(self, snap: Snapshot) -> None:
+        rec = snap.recorder
+        label = "Stop and save" if rec.recording else "Record"
+        if self.record.label != label:
+            self.record.label = label
+        words = [f"**Recording**: {rec.steps} steps so far" if rec.recording else f"Recordings go to `{rec.folder}`."]
+        if rec.last_path:
+            words.append(f"Last: `{rec.last_path}`")
+        for out, state in rec.exports[-2:]:
+            words.append(f"MP4 `{Path(out).name}`: {state}")
+        text = "  \n".join(words)
+        if self.record_info.content != text:
+            self.record_info.content = text
+        r = snap.replay
+        is_open = r is not None
+        if is_open != self._open:
+            self._open = is_open
+            for h in (self.scrub, self.back, self.play, self.fwd, self.leave):
+                h.disabled = not is_open
+            self.record.disabled = is_open
+        if not is_open:
+            if self.replay_info.content:
+                self.replay_info.content = ""
+            return
+        self._playing = r.playing
+        if self.scrub.max != r.n_steps - 1:
+            self.scrub.max = max(r.n_steps - 1, 1)
+        if int(self.scrub.value) != r.step:
+            self.scrub.value = r.step
+        outcomes = " · ".join(f"{lab}: {oc.get('label', '?')}" for lab, oc in zip(r.robots, r.outcomes))
+        text = (f"**Replaying** `{Path(r.path).name}`: step {r.step}/{r.n_steps - 1} "
+                f"({r.time_s:.2f} s){' — playing' if r.playing else ''}  \n{outcomes}  \n"
+                "The live sim waits until *Leave replay*.")
+        if self.replay_info.content != text:
+            self.replay_info.content = text
+
+
+def build(server: viser.ViserServer, bridge: Bridge) -> ReplayPanel:
+    """Record, export and replay controls."""
+    return ReplayPanel(server, bridge)
