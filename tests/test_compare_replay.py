@@ -192,3 +192,32 @@ def test_a_reset_during_a_recording_writes_what_was_recorded(sim):
     rec = load_recording(sim.recorder.last_path)
     assert rec.n_robots == 1 and rec.n_steps >= 10
     run(sim, sim.bridge.submit(Pause(True)))
+
+
+def test_export_mp4_runs_in_a_subprocess_and_writes_frames_opencv_reads(sim):
+    import cv2
+
+    from workbench.record import frame_rows
+
+    run(sim, sim.bridge.submit(StartRecording()))
+    ticks(sim, 19)
+    path = run(sim, sim.bridge.submit(StopRecording()))
+    out = run(sim, sim.bridge.submit(ExportMp4(path)))
+    assert out == path[:-4] + ".mp4"
+    n = sim.step_count
+    ticks(sim, 2)
+    assert sim.step_count == n + 2, "the loop keeps stepping while the export runs"
+    _, proc, state = sim.recorder.exports[-1]
+    assert state == "running"
+    proc.wait(timeout=600)
+    sim.recorder.poll(sim.bridge.notify)
+    assert sim.recorder.status().exports[-1] == (out, "done")
+    cap = cv2.VideoCapture(out)
+    frames = 0
+    while cap.read()[0]:
+        frames += 1
+    assert (cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) == (640, 480)
+    cap.release()
+    rec = load_recording(path)
+    assert rec.n_steps == 23, "the episode from its first step (3 steps before Record was pressed)"
+    assert frames == len(frame_rows(rec.n_steps, 25)) == 12

@@ -361,6 +361,7 @@ def bench_serve(quick: bool = False) -> int:
 
     from workbench.server.app import Workbench, resolve_policy
     from workbench.server.bridge import Bridge
+    from workbench.server.compare import SetGhost
     from workbench.server.sim_loop import SimLoop
     from workbench.server.wsclient import HeadlessClient
 
@@ -370,18 +371,23 @@ def bench_serve(quick: bool = False) -> int:
     print(f"policy: {policy.kind} ({'untrained' if policy.path is None else policy.path}); 1 env, 1 MuJoCo thread, "
           "torch 1 thread")
 
-    # 1) The loop alone, unpaced: how fast can policy + physics + LiDAR + snapshot go?
-    sim = SimLoop(Bridge(), policy, realtime=False)
-    for _ in range(20):
-        sim.tick()
-    n = 300 if quick else 1500
-    c0, t0 = time.process_time(), time.perf_counter()
-    for _ in range(n):
-        sim.tick()
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    sim.env.close()
-    print(f"sim + policy loop, unpaced: {n / wall:,.0f} steps/s ({1e3 * wall / n:.2f} ms/step wall, "
-          f"{1e3 * cpu / n:.2f} ms/step CPU incl. snapshot publishing)")
+    # 1) The loop alone, unpaced: how fast can policy + physics + LiDAR + snapshot go? (and with a ghost beside it)
+    for ghost in (False, True):
+        sim = SimLoop(Bridge(), policy, realtime=False)
+        if ghost:
+            fut = sim.bridge.submit(SetGhost("masked", mask_from_step=50))
+            sim.tick()
+            fut.result(timeout=0)
+        for _ in range(20):
+            sim.tick()
+        n = 300 if quick else 1500
+        c0, t0 = time.process_time(), time.perf_counter()
+        for _ in range(n):
+            sim.tick()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        sim.stop()
+        print(f"sim + policy loop{' + ghost' if ghost else ''}, unpaced: {n / wall:,.0f} steps/s "
+              f"({1e3 * wall / n:.2f} ms/step wall, {1e3 * cpu / n:.2f} ms/step CPU incl. snapshot publishing)")
 
     # 2) The served workbench, paced to real time (50 control steps/s), scene pushed every frame.
     dur = 4.0 if quick else 12.0
@@ -390,7 +396,12 @@ def bench_serve(quick: bool = False) -> int:
         wb = Workbench(policy, port=0, checkpoint_roots=(), runs_root=Path(tmp) / "runs").start()
         clients: list[HeadlessClient] = []
         try:
-            for k in (0, 1, 3):
+            # The last row runs a ghost (the same policy, its cloud masked from step 50) beside robot 0.
+            for k, ghost in ((0, False), (1, False), (3, False), (1, True)):
+                if ghost:
+                    wb.bridge.submit(SetGhost("masked", mask_from_step=50)).result(timeout=30)
+                while len(clients) > k:
+                    clients.pop().close()
                 while len(clients) < k:
                     clients.append(HeadlessClient(wb.port))
                 deadline = time.time() + 10
@@ -403,12 +414,13 @@ def bench_serve(quick: bool = False) -> int:
                 scene_ms, lidar_ms, frame_ms = [], [], []
                 while time.perf_counter() - t0 < dur:
                     time.sleep(0.25)
-                    scene_ms.append(wb.view_ms.get("scene", 0.0))
+                    scene_ms.append(wb.view_ms.get("scene", 0.0) + wb.view_ms.get("compare", 0.0))  # + ghost poses
                     lidar_ms.append(wb.view_ms.get("lidar", 0.0))
                     frame_ms.append(wb.frame_ms)
                 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
                 kb = [(c.bytes_received - b) / wall / 1024 for c, b in zip(clients, b0)]
-                rows.append((k, (wb.sim.step_count - s0) / wall, (wb.frames_pushed - f0) / wall,
+                rows.append((f"{k}{' + ghost' if ghost else ''}", (wb.sim.step_count - s0) / wall,
+                             (wb.frames_pushed - f0) / wall,
                              float(np.mean(scene_ms)) + float(np.mean(lidar_ms)), float(np.mean(frame_ms)),
                              cpu / wall, float(np.mean(kb)) if kb else 0.0, wb.sim._step_ms))
         finally:
@@ -416,11 +428,12 @@ def bench_serve(quick: bool = False) -> int:
                 c.close()
             wb.stop()
     print(f"served, paced to real time, {dur:.0f} s per row (frame = every due view inside one atomic block):")
-    print(f"{'clients':>7} {'sim steps/s':>11} {'frames/s':>9} {'poses+points ms':>15} {'frame ms':>9} "
+    print(f"{'clients':>11} {'sim steps/s':>11} {'frames/s':>9} {'poses+points ms':>15} {'frame ms':>9} "
           f"{'CPU cores':>9} {'KiB/s/client':>12} {'step ms':>8}")
     for k, sps, fps, push, fms, cores, kbs, step_ms in rows:
-        print(f"{k:>7} {sps:>11.1f} {fps:>9.1f} {push:>15.2f} {fms:>9.2f} {cores:>9.2f} {kbs:>12.0f} {step_ms:>8.2f}")
+        print(f"{k:>11} {sps:>11.1f} {fps:>9.1f} {push:>15.2f} {fms:>9.2f} {cores:>9.2f} {kbs:>12.0f} {step_ms:>8.2f}")
     ok = all(fps >= 30 and cores < 1.0 for _, _, fps, _, _, cores, _, _ in rows)
-    print(f"target >= 30 frames/s with < 1 core, Baseline E in the loop: {'met' if ok else 'NOT met'} "
+    print(f"target >= 30 frames/s with < 1 core, Baseline E in the loop (and with a ghost): "
+          f"{'met' if ok else 'NOT met'} "
           "(CPU cores = this process's CPU time / wall time: simulation, policy, viser serialisation and sending)")
     return 0
