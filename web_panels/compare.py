@@ -24,8 +24,8 @@ GHOST_RGB = (90, 150, 255)
 ROBOT_TRAIL_RGB = (240, 130, 30)
 GHOST_TRAIL_RGB = (70, 120, 240)
 MODES = {"off": "off", "cloud masked from step N": "masked", "second checkpoint": "checkpoint"}
-TRAIL_LIFT_M = 0.02
-"""Trails are drawn this far below the base (m), near the ground they were walked on, kept off the floor."""
+TRAIL_DROP_M = 0.27
+"""Trails and the divergence ball are drawn this far below the base (m): a few cm over the ground walked on."""
 
 
 def trail_segments(points: np.ndarray, lift_m: float = 0.0) -> np.ndarray:
@@ -137,11 +137,14 @@ class ComparePanel:
     def update_slow(self, snap: Snapshot) -> None:
         """Trails, divergence marker, visibility, the words; a refused SetGhost puts the dropdown back."""
         g = snap.ghost
-        fut = self._pending
-        if fut is not None and fut.done():
+        if self._pending is not None and self._pending.done():
             self._pending = None
-            if fut.exception() is not None:
-                self.mode.value = "off" if g is None else next(k for k, v in MODES.items() if v == g.mode)
+        if self._pending is None and snap.replay is None:  # show what runs (a refused change, another tab's pick)
+            want = "off" if g is None else next((k for k, v in MODES.items() if v == g.mode), self.mode.value)
+            if self.mode.value != want:
+                self.mode.value = want
+            if g is not None and g.mask_from_step is not None and int(self.mask_step.value) != g.mask_from_step:
+                self.mask_step.value = g.mask_from_step
         on = g is not None
         for b in self.bodies:
             if b.visible != on:
@@ -154,12 +157,12 @@ class ComparePanel:
                 self.diverge.visible = False
             self._say("Ghost off." if snap.replay is None else "This recording has one robot.")
             return
-        self.trail_robot.points = trail_segments(g.trail_robot, -TRAIL_LIFT_M - 0.25)
-        self.trail_ghost.points = trail_segments(g.trail_ghost, -TRAIL_LIFT_M - 0.24)
+        self.trail_robot.points = trail_segments(g.trail_robot, -TRAIL_DROP_M)
+        self.trail_ghost.points = trail_segments(g.trail_ghost, -TRAIL_DROP_M + 0.01)
         if self.diverge.visible != (g.divergence_pos is not None):
             self.diverge.visible = g.divergence_pos is not None
         if g.divergence_pos is not None:
-            self.diverge.position = tuple(np.mean(g.divergence_pos, axis=0))
+            self.diverge.position = tuple(np.mean(g.divergence_pos, axis=0) - (0.0, 0.0, TRAIL_DROP_M))
         self._say(summary(g, snap, float(self.bridge.static["dt"]))
                   + f"  \n*Divergence: bases more than {100 * DIVERGE_M:.0f} cm apart.*")
 
