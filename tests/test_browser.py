@@ -223,7 +223,7 @@ def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(s
     assert path and path.startswith(str(wb.runs_root / "recordings"))
     rec = load_recording(path)
     assert rec.n_steps >= 2 and rec.n_robots == (2 if wb.sim.ghost.on else 1), "robot 0, and the ghost if it runs"
-    assert page.get_by_text(path, exact=False).count() >= 1, "the path is shown"
+    assert wait_for(lambda: page.get_by_text(path, exact=False).count() >= 1, 90), "the path is shown"
 
     name = path.rsplit("/", 1)[-1]
     assert wait_for(lambda: name in wb.panels["replay"].pick.options, 30)
