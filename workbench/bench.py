@@ -384,6 +384,7 @@ def bench_serve(quick: bool = False) -> int:
     import torch
 
     from workbench.server.app import Workbench, resolve_policy
+    from workbench.server.compare import SetGhost
     from workbench.server.wsclient import HeadlessClient
 
     _header("bench serve")
@@ -391,7 +392,8 @@ def bench_serve(quick: bool = False) -> int:
     policy = resolve_policy(None)
     print(f"policy: {policy.kind} ({'untrained' if policy.path is None else policy.path}); 1 env, 1 MuJoCo thread, "
           "torch 1 thread")
-    _serve_unpaced(policy, 300 if quick else 1500)
+    for ghost in (False, True):
+        _serve_unpaced(policy, 300 if quick else 1500, ghost)
     # The served workbench, paced to real time (50 control steps/s), scene pushed every frame.
     dur = 4.0 if quick else 12.0
     rows = []
@@ -399,10 +401,15 @@ def bench_serve(quick: bool = False) -> int:
         wb = Workbench(policy, port=0, checkpoint_roots=(), runs_root=Path(tmp) / "runs").start()
         clients: list[HeadlessClient] = []
         try:
-            for k in (0, 1, 3):
+            # The last row runs a ghost (the same policy, its cloud masked from step 50) beside robot 0.
+            for k, ghost in ((0, False), (1, False), (3, False), (1, True)):
+                if ghost:
+                    wb.bridge.submit(SetGhost("masked", mask_from_step=50)).result(timeout=30)
+                while len(clients) > k:
+                    clients.pop().close()
                 while len(clients) < k:
                     clients.append(HeadlessClient(wb.port))
-                rows.append(_serve_row(wb, clients, dur))
+                rows.append(_serve_row(wb, clients, dur, f"{k}{' + ghost' if ghost else ''}"))
         finally:
             for c in clients:
                 c.close()
@@ -411,25 +418,30 @@ def bench_serve(quick: bool = False) -> int:
     return 0
 
 
-def _serve_unpaced(policy, n: int) -> None:
-    """The loop alone, unpaced: how fast can policy + physics + LiDAR + snapshot go?"""
+def _serve_unpaced(policy, n: int, ghost: bool = False) -> None:
+    """The loop alone, unpaced: how fast can policy + physics + LiDAR + snapshot go (with a masked ghost beside it)?"""
     from workbench.server.bridge import Bridge
+    from workbench.server.compare import SetGhost
     from workbench.server.sim_loop import SimLoop
 
     sim = SimLoop(Bridge(), policy, realtime=False)
+    if ghost:
+        fut = sim.bridge.submit(SetGhost("masked", mask_from_step=50))
+        sim.tick()
+        fut.result(timeout=0)
     for _ in range(20):
         sim.tick()
     c0, t0 = time.process_time(), time.perf_counter()
     for _ in range(n):
         sim.tick()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    sim.env.close()
-    print(f"sim + policy loop, unpaced: {n / wall:,.0f} steps/s ({1e3 * wall / n:.2f} ms/step wall, "
+    sim.stop()
+    print(f"sim + policy loop{' + ghost' if ghost else ''}, unpaced: {n / wall:,.0f} steps/s ({1e3 * wall / n:.2f} ms/step wall, "
           f"{1e3 * cpu / n:.2f} ms/step CPU incl. snapshot publishing)")
 
 
-def _serve_row(wb, clients: list, dur: float) -> tuple:
-    """One row of the served measurement with ``clients`` connected, over ``dur`` seconds."""
+def _serve_row(wb, clients: list, dur: float, label: str) -> tuple:
+    """One row (named ``label``) of the served measurement with ``clients`` connected, over ``dur`` seconds."""
     k = len(clients)
     deadline = time.time() + 10
     while len(wb.server.get_clients()) < k and time.time() < deadline:
@@ -441,22 +453,23 @@ def _serve_row(wb, clients: list, dur: float) -> tuple:
     scene_ms, lidar_ms, frame_ms = [], [], []
     while time.perf_counter() - t0 < dur:
         time.sleep(0.25)
-        scene_ms.append(wb.view_ms.get("scene", 0.0))
+        scene_ms.append(wb.view_ms.get("scene", 0.0) + wb.view_ms.get("compare", 0.0))  # + the ghost's poses
         lidar_ms.append(wb.view_ms.get("lidar", 0.0))
         frame_ms.append(wb.frame_ms)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     kb = [(c.bytes_received - b) / wall / 1024 for c, b in zip(clients, b0)]
-    return (k, (wb.sim.step_count - s0) / wall, (wb.frames_pushed - f0) / wall,
+    return (label, (wb.sim.step_count - s0) / wall, (wb.frames_pushed - f0) / wall,
             float(np.mean(scene_ms)) + float(np.mean(lidar_ms)), float(np.mean(frame_ms)),
             cpu / wall, float(np.mean(kb)) if kb else 0.0, wb.sim._step_ms)
 
 
 def _print_serve_rows(rows: list[tuple], dur: float) -> None:
     print(f"served, paced to real time, {dur:.0f} s per row (frame = every due view inside one atomic block):")
-    print(f"{'clients':>7} {'sim steps/s':>11} {'frames/s':>9} {'poses+points ms':>15} {'frame ms':>9} "
+    print(f"{'clients':>11} {'sim steps/s':>11} {'frames/s':>9} {'poses+points ms':>15} {'frame ms':>9} "
           f"{'CPU cores':>9} {'KiB/s/client':>12} {'step ms':>8}")
     for k, sps, fps, push, fms, cores, kbs, step_ms in rows:
-        print(f"{k:>7} {sps:>11.1f} {fps:>9.1f} {push:>15.2f} {fms:>9.2f} {cores:>9.2f} {kbs:>12.0f} {step_ms:>8.2f}")
+        print(f"{k:>11} {sps:>11.1f} {fps:>9.1f} {push:>15.2f} {fms:>9.2f} {cores:>9.2f} {kbs:>12.0f} {step_ms:>8.2f}")
     ok = all(fps >= 30 and cores < 1.0 for _, _, fps, _, _, cores, _, _ in rows)
-    print(f"target >= 30 frames/s with < 1 core, Baseline E in the loop: {'met' if ok else 'NOT met'} "
+    print(f"target >= 30 frames/s with < 1 core, Baseline E in the loop (and with a ghost): "
+          f"{'met' if ok else 'NOT met'} "
           "(CPU cores = this process's CPU time / wall time: simulation, policy, viser serialisation and sending)")
