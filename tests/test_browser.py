@@ -28,7 +28,7 @@ from playwright.sync_api import sync_playwright
 from workbench.policy.loading import untrained_policy, write_config
 from workbench.server import catalog
 from workbench.server.app import Workbench
-from workbench.server.bridge import Pause
+from workbench.server.bridge import LoadCheckpoint, Pause, Reset
 
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -95,11 +95,84 @@ def renderer_info(pg) -> dict | None:
 
 
 def test_browser_3d_scene_draws_robot_stairs_and_lidar(served, page):
-    info = wait_for(lambda: (i := renderer_info(page)) and i["triangles"] > 2000 and i["points"] >= 96 and i, 90)
+    info = wait_for(lambda: (i := renderer_info(page)) and i["triangles"] > 2000 and i, 90)
     assert info, f"three.js drew too little: {renderer_info(page)}"
     names = page.evaluate("() => Object.keys(window.__viserSceneTree.getState())")
     assert any(n.startswith("/world/go2/base") for n in names) and "/world/stairs" in names
-    assert "/world/lidar/hits" in names and "/world/go2/base/lidar/blind" in names, "LiDAR overlays"
+    assert "/world/go2/base/lidar_hits/r095" in names and "/world/go2/base/lidar/blind" in names, "LiDAR overlays"
+    assert "/world/go2/base/lidar_rays" in names
+
+
+CAPTURE_DRAWN_JS = """(names) => {
+  // Record what each rendered frame showed: the robot's base and every hit marker as three.js drew them, in the
+  // simulation's world frame (the /world node carries the following camera's offset and viser's Z-up root rotation).
+  // The record is taken right after the viewer's own animation-frame callback (message handling, pose appliers,
+  // render), from the matrices the render used; reading between frames instead would also see property changes
+  // that React committed after the render.
+  window.__drawnNames = names;
+  if (window.__drawnHooked) return true;
+  window.__drawnHooked = true;
+  const info = window.__viserTestpoints.rendererInfo;
+  const capture = () => {
+    const refs = window.__viserMutable.nodeRefFromName, nm = window.__drawnNames;
+    const world = refs['/world'], base = refs[nm.base];
+    const objs = nm.markers.map((n) => refs[n]);
+    if (!world || !base || objs.some((o) => !o)) return;
+    const inv = world.matrixWorld.clone().invert();
+    window.__drawn = {
+      frame: info.render.frame,
+      base: Array.from(inv.clone().multiply(base.matrixWorld).elements),
+      hits: objs.map((o) => o.position.clone().set(0, 0, 0).applyMatrix4(o.matrixWorld).applyMatrix4(inv).toArray()),
+    };
+  };
+  const raf = window.requestAnimationFrame.bind(window);
+  let seen = -1;
+  window.requestAnimationFrame = (cb) => raf((t) => {
+    cb(t);
+    if (info.render.frame !== seen) { seen = info.render.frame; try { capture(); } catch (e) {} }
+  });
+  return true;
+}"""
+
+
+def lidar_truth(env, base_pose: np.ndarray) -> np.ndarray:
+    """(R, 3) world points the env's LiDAR hits from the base pose ``base_pose`` (4x4) on the live tile: the
+    server's own caster and sensor mount, the robot where the browser draws it."""
+    from workbench.sensors import lidar as lidar_mod
+
+    pos, rot = base_pose[:3, 3][None], base_pose[:3, :3][None]
+    origin, srot = lidar_mod.sensor_pose(pos, rot, env._lidar_pos_local, env._lidar_rot_local)
+    scan = lidar_mod.cast(env.batch, env.cfg.lidar, env.lidar_pattern, origin, srot, pos, rot,
+                          tiles=env._tile_params, mount=env._lidar_mount)
+    return scan.points_world[0]
+
+
+def test_browser_lidar_hits_sit_where_the_drawn_robot_s_lidar_hits_the_terrain(served, page):
+    """Issue 12: during a running episode, each hit the browser draws (three.js world position) lies within 2 cm of
+    where the server's LiDAR, mounted on the robot as the browser draws it, hits the terrain. Hits drawn as a world
+    point cloud (the old overlay) trailed the robot by a browser frame: tens of centimetres here."""
+    wb = served[0]
+    walker = catalog.default_checkpoint()  # a policy that walks, so the robot moves between browser frames
+    assert walker is not None, "no shipped checkpoint"
+    wb.bridge.submit(LoadCheckpoint(str(walker))).result(timeout=60)
+    wb.bridge.submit(Reset()).result(timeout=10)
+    n = wb.sim.cfg.lidar.num_rays
+    names = {"base": "/world/go2/base", "markers": [f"/world/go2/base/lidar_hits/r{k:03d}" for k in range(n)]}
+    assert not wb.bridge.snapshot().paused
+    assert page.evaluate(CAPTURE_DRAWN_JS, names)
+    poses, worst, last = [], [], -1
+    for _ in range(5):
+        frame = wb.bridge.snapshot().frame
+        assert wb.bridge.wait_frame(frame + 10, timeout_s=10).frame > frame + 10, "the episode is running"
+        drawn = wait_for(lambda: (d := page.evaluate("() => window.__drawn || null")) and d["frame"] > last and d, 60)
+        assert drawn, "no rendered frame with the robot's base and the hit markers"
+        last = drawn["frame"]
+        pose = np.array(drawn["base"], np.float64).reshape(4, 4).T  # three.js elements are column-major
+        err = np.linalg.norm(np.array(drawn["hits"]) - lidar_truth(wb.sim.env, pose), axis=1)
+        poses.append(pose[:3, 3])
+        worst.append(float(err.max()))
+    assert max(worst) < 0.02, f"drawn hits off the drawn robot's LiDAR by up to {max(worst):.3f} m: {worst}"
+    assert np.ptp(np.array(poses), axis=0).max() > 0.05, "the robot walked between the samples"
 
 
 def test_browser_step_height_slider_changes_the_simulated_stairs(served, page):

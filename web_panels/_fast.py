@@ -42,3 +42,13 @@ class PoseWriter:
             impl.wxyz[:] = q
             queue(self._pos_msg(impl.name, tuple(p)))
             queue(self._rot_msg(impl.name, tuple(q)))
+
+    def write_positions(self, positions: np.ndarray) -> None:
+        """Set node k's position to ``positions[k]`` (3,), orientation unchanged; one message each."""
+        if not self.fast:
+            for h, p in zip(self.handles, positions):
+                h.position = p
+            return
+        for impl, queue, p in zip(self._impls, self._queues, positions.tolist()):
+            impl.position[:] = p
+            queue(self._pos_msg(impl.name, tuple(p)))

@@ -1,9 +1,19 @@
 """LiDAR panel: the 96 live hits (green hit / red miss), optional rays from the sensor, the reference cloud
 (blue where the sensor can see it, magenta where it cannot), and the blind-spot volumes.
 
-The field-of-view solid and the blind wedge under the nose are rigid in the sensor frame, so they are
-children of a sensor frame attached to the robot's base: they pitch and move with the robot at no per-frame
-cost, and the user sees a riser slide out of the lit volume into the red wedge as the robot pitches up.
+Everything robot-relative hangs under the robot's base node and is given in the base frame, the frame the policy
+sees its cloud in, so one pose update of the base moves all of it:
+
+* hits: one small marker node per ray under ``/world/go2/base/lidar_hits``, placed with a per-node position
+  message. The browser applies node poses in the frame that receives them (viser's pose appliers), while property
+  changes such as a point cloud's points reach the screen one rendered frame later (a React commit). A point cloud
+  of hits therefore trailed the robot by a frame (a second or more in a software-WebGL browser); markers placed by
+  position messages land in the same frame as the base pose they are relative to.
+* rays (sensor -> hit segments, ``/world/go2/base/lidar_rays``) and the reference cloud
+  (``/world/go2/base/lidar_reference``): base-frame geometry, so they move with the robot; their shape can be one
+  browser frame old.
+* the field-of-view solid and the blind wedge: rigid in the sensor frame, children of a sensor frame attached to
+  the base, at no per-frame cost.
 """
 
 from __future__ import annotations
@@ -11,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from workbench.sensors.lidar import fov_frustum
+from web_panels._fast import PoseWriter
+from workbench.sensors.lidar import fov_frustum, to_base_frame
 from workbench.server.bridge import Bridge, Snapshot
 from workbench.server.scene_convert import blind_wedge, fov_volume
 from workbench.utils.rotations import quat_to_mat
@@ -20,7 +31,15 @@ HIT_RGB = np.array([40, 220, 90], np.uint8)
 MISS_RGB = np.array([235, 60, 50], np.uint8)
 SEEN_RGB = np.array([60, 120, 255], np.uint8)
 BLIND_RGB = np.array([220, 40, 220], np.uint8)
-LIDAR = "/world/lidar"
+ROBOT = "/world/go2"
+
+
+def in_body_frame(points_world: np.ndarray, snap: Snapshot, body: str) -> np.ndarray:
+    """(P, 3) world points -> the frame of body ``body`` at its pose in ``snap`` (the pose the scene draws it at),
+    so composing them with that pose gives the world points back exactly."""
+    k = snap.body_names.index(body)
+    rot = quat_to_mat(snap.body_quat[k])
+    return to_base_frame(np.asarray(points_world, np.float64)[None], snap.body_pos[k][None], rot[None])[0]
 
 
 class LidarPanel:
@@ -30,13 +49,15 @@ class LidarPanel:
         cfg = st["lidar_cfg"]
         n = cfg.num_rays
         scene = server.scene
-        self.hits = scene.add_point_cloud(f"{LIDAR}/hits", points=np.zeros((n, 3), np.float32),
-                                          colors=np.tile(HIT_RGB, (n, 1)), point_size=0.025, point_shape="circle",
-                                          precision="float32")
-        self.rays = scene.add_line_segments(f"{LIDAR}/rays", np.zeros((n, 2, 3), np.float32),
+        self.base = str(st.get("base_body", "base"))
+        base = f"{ROBOT}/{self.base}"
+        self.hits_root = scene.add_frame(f"{base}/lidar_hits", show_axes=False)
+        self.markers: list = []
+        self._build_markers(n, 0.0125)
+        self.rays = scene.add_line_segments(f"{base}/lidar_rays", np.zeros((n, 2, 3), np.float32),
                                             colors=np.tile(HIT_RGB, (n, 2, 1)), thickness=1.5,
                                             thickness_units="screen")
-        self.ref = scene.add_point_cloud(f"{LIDAR}/reference", points=np.zeros((n, 3), np.float32),
+        self.ref = scene.add_point_cloud(f"{base}/lidar_reference", points=np.zeros((n, 3), np.float32),
                                          colors=np.tile(SEEN_RGB, (n, 1)), point_size=0.03, point_shape="diamond",
                                          precision="float32", visible=False)
         self._sensor = f"/world/go2/{st['sensor_body']}/lidar"
@@ -56,15 +77,26 @@ class LidarPanel:
                                            hint="Unseen region under and in front of the nose.")
         self.point_size = gui.add_slider("Point size (m)", min=0.01, max=0.08, step=0.005, initial_value=0.025)
         self.stats = gui.add_markdown("")
-        for box, handles in ((self.show_hits, (self.hits,)), (self.show_rays, (self.rays,)),
+        for box, handles in ((self.show_hits, (self.hits_root,)), (self.show_rays, (self.rays,)),
                              (self.show_ref, (self.ref,))):
             box.on_update(lambda _, b=box, hs=handles: [setattr(h, "visible", b.value) for h in hs])
         self.show_fov.on_update(
             lambda _: [setattr(h, "visible", self.show_fov.value) for h in (self.fov, self.fov_edges)])
         self.show_blind.on_update(lambda _: setattr(self.blind, "visible", self.show_blind.value))
-        self.point_size.on_update(lambda _: setattr(self.hits, "point_size", self.point_size.value))
+        self.point_size.on_update(lambda _: [setattr(m, "radius", self.point_size.value / 2) for m in self.markers])
         bridge.add_view(self.update, hz=float(st.get("scene_hz", 50.0)), name="lidar")
         bridge.add_view(self.update_stats, hz=3.0, name="lidar-stats")
+
+    def _build_markers(self, n: int, radius_m: float) -> None:
+        """One marker node per ray under the hits frame (rebuilt when a checkpoint brings another ray count)."""
+        for m in self.markers:
+            m.remove()
+        root = self.hits_root.name
+        self.markers = [self.server.scene.add_icosphere(f"{root}/r{k:03d}", radius=radius_m, color=tuple(HIT_RGB),
+                                                        subdivisions=1, cast_shadow=False, receive_shadow=False)
+                        for k in range(n)]
+        self.marker_writer = PoseWriter(self.markers)
+        self._hit = None
 
     def _build_fov(self, cfg) -> None:
         """Field-of-view volume, its edges and the blind wedge for ``cfg`` (rebuilt when a checkpoint brings its own
@@ -95,29 +127,34 @@ class LidarPanel:
         self._frame = snap.frame
         if self.bridge.static["lidar_cfg"] != self._cfg:
             self._build_fov(self.bridge.static["lidar_cfg"])
-        pts = snap.lidar_points.astype(np.float32)
+        pts = in_body_frame(snap.lidar_points, snap, self.base)
+        if len(pts) != len(self.markers):
+            self._build_markers(len(pts), self.point_size.value / 2)
+            self.rays.points = np.zeros((len(pts), 2, 3), np.float32)
         hit_changed = self._hit is None or not np.array_equal(self._hit, snap.lidar_hit)
-        if hit_changed:  # colours change only when a ray starts or stops hitting: skip the message otherwise
-            self._hit = snap.lidar_hit.copy()
-            colors = np.where(snap.lidar_hit[:, None], HIT_RGB, MISS_RGB).astype(np.uint8)
         if self.show_hits.value:
-            self.hits.points = pts
-            if hit_changed or self._stale_hits:
-                self.hits.colors = colors if hit_changed else np.where(self._hit[:, None], HIT_RGB, MISS_RGB)
+            self.marker_writer.write_positions(pts)
+            if hit_changed or self._stale_hits:  # colours change only when a ray starts or stops hitting
+                old = self._hit if not self._stale_hits else None
+                for k, (m, h) in enumerate(zip(self.markers, snap.lidar_hit)):
+                    if old is None or old[k] != h:
+                        m.color = tuple(int(c) for c in (HIT_RGB if h else MISS_RGB))
                 self._stale_hits = False
         elif hit_changed:
             self._stale_hits = True
         if self.show_rays.value:
-            origin = np.broadcast_to(snap.lidar_origin.astype(np.float32), pts.shape)
-            self.rays.points = np.stack([origin, pts], axis=1)
+            origin = in_body_frame(snap.lidar_origin[None], snap, self.base).astype(np.float32)
+            self.rays.points = np.stack([np.broadcast_to(origin, pts.shape), pts.astype(np.float32)], axis=1)
             if hit_changed or self._stale_rays:
-                c = np.where(self._hit[:, None], HIT_RGB, MISS_RGB).astype(np.uint8)
+                c = np.where(snap.lidar_hit[:, None], HIT_RGB, MISS_RGB).astype(np.uint8)
                 self.rays.colors = np.repeat(c[:, None, :], 2, axis=1)
                 self._stale_rays = False
         elif hit_changed:
             self._stale_rays = True
+        if hit_changed:
+            self._hit = snap.lidar_hit.copy()
         if self.show_ref.value:
-            self.ref.points = snap.reference_points.astype(np.float32)
+            self.ref.points = in_body_frame(snap.reference_points, snap, self.base).astype(np.float32)
             if self._blind is None or not np.array_equal(self._blind, snap.reference_blind):
                 self._blind = snap.reference_blind.copy()
                 self.ref.colors = np.where(self._blind[:, None], BLIND_RGB, SEEN_RGB).astype(np.uint8)
