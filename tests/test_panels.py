@@ -19,7 +19,7 @@ import viser
 from web_panels import _plots, episode, hidden_state, scene, stairs, training
 from workbench.config import StairsCfg
 from workbench.policy.configs import teacher_train_cfg
-from workbench.policy.loading import untrained_policy
+from workbench.policy.loading import untrained_policy, write_config
 from workbench.server import sim_loop
 from workbench.server.bridge import Bridge, LoadCheckpoint, Reset, SetMask, SetStairs, TrainingStatus
 from workbench.server.sim_loop import SimLoop
@@ -170,6 +170,88 @@ def test_hidden_state_plots_use_the_episode_clock(sim):
     snap = dataclasses.replace(snap, trail_steps=steps, trail_masked=np.zeros(n, bool), episode_start_step=1019)
     keep, t = hidden_state.episode_time(snap, 0.02)
     assert keep.sum() == 20 and t[0] == pytest.approx(0.02) and t[-1] == pytest.approx(0.4)
+
+
+def test_live_probe_readout_is_the_probes_on_the_live_hidden_state_against_the_terrain_truth(sim, server, tmp_path):
+    """Issue 12, live probe read-out: with probes.npz beside the checkpoint (the layout `eval --probes` writes), the
+    plotted and printed predictions are the linear probes applied to the GRU state the policy just produced, the
+    truth is the terrain's next step / edge under the base, and the error before and after a mask is their mean."""
+    ckpt = tmp_path / "run" / "model_3.pt"
+    ckpt.parent.mkdir(parents=True)
+    torch.manual_seed(0)
+    pol = untrained_policy("baseline-e")
+    write_config(ckpt.parent, pol.cfg["train_cfg"], pol.obs_dims, kind="baseline-e")
+    torch.save({"actor_state_dict": pol.actor.state_dict(), "iter": 3}, ckpt)
+    rng = np.random.default_rng(1)
+    w = {"next_step_height_m": rng.normal(size=256) * 0.02, "dist_to_edge_m": rng.normal(size=256) * 0.1}
+    b = {"next_step_height_m": 0.04, "dist_to_edge_m": 0.7}
+    np.savez(ckpt.parent / "probes.npz", targets=np.array(list(w) + ["on_stairs"]),
+             **{f"{t}_w": v for t, v in w.items()}, **{f"{t}_b": np.array(b[t]) for t in w},
+             on_stairs_w=np.zeros(256), on_stairs_b=np.array(0.0))
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, SetStairs("stair-ascend", 0.08, 0.3, 8, reset=True))
+    panel = hidden_state.build(server, sim.bridge)
+    for _ in range(40):
+        sim.tick()
+    run(sim, SetMask(True), ticks=1)
+    for _ in range(30):
+        x_obs = float(sim._xpos[0, sim.base_id, 0])  # where the next observation is taken
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    panel.update(snap)
+    h = sim.policy.hidden_state()[-1, 0].numpy().astype(np.float64)
+    truth = terrain.next_step_features(sim.geom, np.array([x_obs]), np.array([1.0]))
+    got = {r.target: r for r in panel.readouts}
+    assert set(got) == set(w)
+    for t in w:
+        assert got[t].predicted == pytest.approx(float(h @ w[t] + b[t]), abs=1e-6), t
+        assert got[t].true == pytest.approx(float(truth[t][0]), abs=1e-9), t
+        plot = panel.probes[t].data
+        k = snap.probe_targets.index(t)
+        H = sim.t_hidden.ordered()[-len(plot[0]):]
+        np.testing.assert_allclose(plot[1], H @ w[t] + b[t], atol=1e-6)  # the whole plotted trail
+        err = np.abs(plot[1] - plot[2])
+        on = int(np.flatnonzero(np.isfinite(plot[4]))[-1])
+        assert plot[3][on] == 1.0 and plot[3][on - 1] == 0.0 and got[t].mask_start_s == pytest.approx(plot[0][on])
+        before = (plot[0] < plot[0][on]) & (plot[0] >= plot[0][on] - 0.5)
+        assert before.sum() == 25 and got[t].err_before == pytest.approx(err[before].mean())
+        assert got[t].err_latest == pytest.approx(err[plot[0] > plot[0][-1] - 0.5].mean())
+        assert snap.probe_true[-1, k] == got[t].true
+    text = panel.readout.content
+    assert f"{100 * got['next_step_height_m'].predicted:.1f} cm" in text and "masked at **t =" in text
+    run(sim, SetMask(False), ticks=1)
+
+
+def test_lidar_hits_are_base_frame_markers_that_compose_with_the_base_pose_to_the_world_hits(sim, server):
+    """Issue 12, the overlay that never lies: every hit is a marker node under the robot's base node, in the base
+    frame, so the base pose the scene sends composes with it to the world hit point; markers move by pose
+    messages (applied by the browser in the frame that receives them, like the base pose), not by a property."""
+    from web_panels import lidar
+    from workbench.utils.rotations import quat_to_mat
+
+    scene.build(server, sim.bridge)
+    panel = lidar.build(server, sim.bridge)
+    for _ in range(5):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    sent, writer = [], panel.marker_writer
+    assert writer.fast, "viser's pose messages are reachable"
+    original = writer._queues
+    writer._queues = [lambda msg, q=q: (sent.append(msg), q(msg)) for q in original]
+    try:
+        panel.update(snap)
+    finally:
+        writer._queues = original
+    k = snap.body_names.index("base")
+    rot, pos = quat_to_mat(snap.body_quat[k]), snap.body_pos[k]
+    local = np.array([m.position for m in panel.markers])
+    assert all(m.name.startswith("/world/go2/base/lidar_hits/") for m in panel.markers)
+    np.testing.assert_allclose(local @ rot.T + pos, snap.lidar_points, atol=1e-6)
+    moved = {m.name for m in sent if type(m).__name__ == "SetPositionMessage"}
+    assert moved == {m.name for m in panel.markers}, "one position message per marker"
+    rays = panel.rays.points
+    np.testing.assert_allclose(rays[:, 1] @ rot.T + pos, snap.lidar_points, atol=1e-5)
+    np.testing.assert_allclose(rays[0, 0] @ rot.T + pos, snap.lidar_origin, atol=1e-5)
 
 
 # --- 4. inputs --------------------------------------------------------------------------------------------------

@@ -229,8 +229,10 @@ def test_hidden_state_uses_the_pca_and_probes_saved_beside_the_checkpoint(sim, t
     assert snap.policy.pca_source == "file" and "next_step_height_m" in snap.policy.probes
     h = sim.policy.hidden_state()[-1, 0].numpy()
     np.testing.assert_allclose(snap.trail_xy[-1], comps[:2] @ h, atol=1e-5)
-    assert snap.probe_pred[-1] == pytest.approx(float(h @ w + 0.05), abs=1e-5)
-    assert np.isfinite(snap.vel_est[-1]).all() and np.isfinite(snap.probe_true[-1])
+    k = snap.probe_targets.index("next_step_height_m")
+    assert snap.probe_pred[-1, k] == pytest.approx(float(h @ w + 0.05), abs=1e-5)
+    assert np.isnan(snap.probe_pred[-1, snap.probe_targets.index("dist_to_edge_m")]), "no edge probe in the file"
+    assert np.isfinite(snap.vel_est[-1]).all() and np.isfinite(snap.probe_true[-1]).all()
 
 
 def test_online_pca_fits_when_no_basis_is_saved(sim):

@@ -10,8 +10,10 @@ PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
 MASK_FILL = "rgba(255, 140, 0, 0.18)"
 
 
-def series(labels: tuple[str, ...], x_label: str, mask: bool = False, dashed: tuple[int, ...] = ()) -> tuple:
-    """uPlot series for (x, y1, y2, ...), plus a shaded 0/1 'masked' series on its own hidden scale."""
+def series(labels: tuple[str, ...], x_label: str, mask: bool = False, dashed: tuple[int, ...] = (),
+           onset: bool = False) -> tuple:
+    """uPlot series for (x, y1, y2, ...), plus a shaded 0/1 'masked' series on its own hidden scale and, with
+    ``onset``, a 'mask on' marker series on that scale (1 where masking started, NaN elsewhere: a dot)."""
     out = [up.Series(label=x_label)]
     for i, lab in enumerate(labels):
         s = up.Series(label=lab, stroke=PALETTE[i % len(PALETTE)], width=1.5)
@@ -21,7 +23,18 @@ def series(labels: tuple[str, ...], x_label: str, mask: bool = False, dashed: tu
     if mask:
         out.append(up.Series(label="masked", stroke="rgba(255,140,0,0.8)", fill=MASK_FILL, width=1.0,
                              scale="mask"))
+    if mask and onset:
+        out.append(up.Series(label="mask on", stroke="rgba(200,30,30,1)", width=0.0, scale="mask",
+                             points={"show": True, "size": 9.0, "fill": "rgba(200,30,30,1)"}))
     return tuple(out)
+
+
+def onset_marks(masked: np.ndarray) -> np.ndarray:
+    """(T,) 1.0 at the entries where ``masked`` turns on, NaN elsewhere (the 'mask on' series)."""
+    m = np.asarray(masked, bool)
+    on = m.copy()
+    on[1:] &= ~m[:-1]
+    return np.where(on, 1.0, np.nan)
 
 
 def scales(mask: bool = False) -> dict:

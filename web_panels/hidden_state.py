@@ -1,8 +1,15 @@
 """Hidden-state panel: the GRU state projected on two principal axes with a trail of recent steps (orange while
 the cloud is masked, red rings where the mask changed), the auxiliary velocity estimate against the true base
-velocity, and the probes' next-step-height read-out when probes are saved beside the checkpoint."""
+velocity, and the live probe read-out when probes are saved beside the checkpoint (``probes.npz`` from
+``go2-workbench eval --probes``): the linear probes applied to the live GRU state, next-step height and distance to
+the step edge against the truth from the terrain under the robot, over the trail (the last ``trail_len`` steps of
+the episode), with the masked stretch shaded, a red dot where masking started, and the mean error just before the
+mask against the latest one (how the stair knowledge decays once the cloud is gone)."""
 
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 import viser
@@ -27,6 +34,63 @@ def episode_time(snap: Snapshot, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return keep, (snap.trail_steps[keep] - snap.episode_start_step).astype(np.float64) * dt
 
 
+PROBE_PLOTS: dict[str, tuple[str, float, str]] = {
+    "next_step_height_m": ("Probe: next-step height (m)", 100.0, "cm"),
+    "dist_to_edge_m": ("Probe: distance to the step edge (m)", 1.0, "m"),
+}
+"""Probe target -> (plot title, factor and unit for the read-out text)."""
+ERROR_WINDOW_S = 0.5
+
+
+@dataclass(frozen=True)
+class ProbeReadout:
+    """One probe's live read-out over the running episode's trail. Values in the target's unit (m)."""
+
+    target: str
+    predicted: float
+    """The probe on the latest GRU state."""
+    true: float
+    """The truth at the latest step (terrain under the base)."""
+    mask_start_s: float | None
+    """Episode time of the latest mask onset in the trail (None: no onset in it)."""
+    err_before: float
+    """Mean |predicted - true| over the ``window_s`` before that onset (NaN: none)."""
+    err_latest: float
+    """Mean |predicted - true| over the last ``window_s``."""
+
+
+def _mean_abs(d: np.ndarray) -> float:
+    d = d[np.isfinite(d)]
+    return float(np.mean(np.abs(d))) if d.size else math.nan
+
+
+def probe_readout(target: str, t: np.ndarray, pred: np.ndarray, true: np.ndarray, masked: np.ndarray,
+                  window_s: float = ERROR_WINDOW_S) -> ProbeReadout:
+    """The read-out of one probe from the episode's trail: ``t`` (T,) episode time (s), ``pred``/``true`` (T,),
+    ``masked`` (T,) bool."""
+    err = np.asarray(pred, np.float64) - np.asarray(true, np.float64)
+    onsets = np.flatnonzero(np.isfinite(_plots.onset_marks(masked)))
+    start = float(t[onsets[-1]]) if len(onsets) and onsets[-1] > 0 else None
+    before = _mean_abs(err[(t < start) & (t >= start - window_s)]) if start is not None else math.nan
+    return ProbeReadout(target, float(pred[-1]), float(true[-1]), start, before,
+                        _mean_abs(err[t > t[-1] - window_s]))
+
+
+def readout_markdown(rows: list[ProbeReadout], masked_now: bool, window_s: float = ERROR_WINDOW_S) -> str:
+    """The read-out table under the probe plots."""
+    lines = [f"| probe | predicted | true | mean error, {window_s:g} s before the mask | last {window_s:g} s |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        _, k, unit = PROBE_PLOTS.get(r.target, (r.target, 1.0, "m"))
+        f = (lambda v: "–" if not math.isfinite(v) else f"{k * v:.{1 if unit == 'cm' else 2}f} {unit}")  # noqa: E731
+        lines.append(f"| {r.target} | **{f(r.predicted)}** | {f(r.true)} | {f(r.err_before)} | {f(r.err_latest)} |")
+    start = next((r.mask_start_s for r in rows if r.mask_start_s is not None), None)
+    if start is not None:
+        state = "masked" if masked_now else "fed again"
+        lines.append(f"\nCloud masked at **t = {start:.2f} s** (red dot), now {state}.")
+    return "\n".join(lines)
+
+
 class HiddenStatePanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         gui = server.gui
@@ -38,10 +102,14 @@ class HiddenStatePanel:
                                                       "episode time (s)", mask=True, dashed=(1, 3)),
                                  title="Aux decoder: base velocity (m/s)", scales=_plots.scales(True),
                                  axes=_plots.axes(True), aspect=1.6)
-        self.probe = gui.add_uplot((np.zeros(2),) * 4, _plots.series(("predicted", "true"), "episode time (s)", mask=True,
-                                                                     dashed=(1,)),
-                                   title="Probe: next-step height (m)", scales=_plots.scales(True),
-                                   axes=_plots.axes(True), aspect=1.6, visible=False)
+        self.probes = {
+            target: gui.add_uplot((np.zeros(2),) * 5, _plots.series(("predicted", "true"), "episode time (s)",
+                                                                   mask=True, dashed=(1,), onset=True),
+                                  title=title, scales=_plots.scales(True), axes=_plots.axes(True), aspect=1.6,
+                                  visible=False)
+            for target, (title, _, _) in PROBE_PLOTS.items()}
+        self.readout = gui.add_markdown("")
+        self.readouts: list[ProbeReadout] = []
         self.probe_note = gui.add_markdown("")
         self._seen = -1
         self.dt = float(bridge.static["dt"])
@@ -54,7 +122,10 @@ class HiddenStatePanel:
         p = snap.policy
         if not p.recurrent:
             self.info.content = f"**{p.kind}** has no recurrent state (proprioceptive MLP): nothing to project."
-            self.image.visible = self.vel.visible = self.probe.visible = False
+            self.image.visible = self.vel.visible = False
+            for plot in self.probes.values():
+                plot.visible = False
+            self.readout.content = ""
             return
         self.image.visible = self.vel.visible = True
         src = {"file": "basis from `hidden_pca.npz` beside the checkpoint",
@@ -72,14 +143,23 @@ class HiddenStatePanel:
         ve, vt = snap.vel_est[keep], snap.vel_true[keep]
         self.vel.data = (t, _plots.finite(ve[:, 0]), _plots.finite(vt[:, 0]), _plots.finite(ve[:, 2]),
                          _plots.finite(vt[:, 2]), m)
-        if p.probes and np.isfinite(snap.probe_pred).any():
-            self.probe.visible = True
-            self.probe.data = (t, _plots.finite(snap.probe_pred[keep]), _plots.finite(snap.probe_true[keep]), m)
+        self.readouts = []
+        for target, plot in self.probes.items():
+            k = snap.probe_targets.index(target) if target in snap.probe_targets else -1
+            pred = snap.probe_pred[keep, k] if k >= 0 else np.full(len(t), np.nan)
+            plot.visible = bool(np.isfinite(pred).any())
+            if not plot.visible:
+                continue
+            true = snap.probe_true[keep, k]
+            plot.data = (t, _plots.finite(pred), _plots.finite(true), m, _plots.onset_marks(m > 0.5))
+            self.readouts.append(probe_readout(target, t, pred, true, m > 0.5))
+        if self.readouts:
+            self.readout.content = readout_markdown(self.readouts, bool(snap.masked))
             self.probe_note.content = ""
         else:
-            self.probe.visible = False
-            self.probe_note.content = ("No next-step-height probe beside this checkpoint (`probes.npz`); "
-                                       "`go2-workbench eval --probes` fits and saves them.")
+            self.readout.content = ""
+            self.probe_note.content = ("No next-step-height / edge-distance probe beside this checkpoint "
+                                       "(`probes.npz`); `go2-workbench eval --probes` fits and saves them.")
 
 
 def build(server: viser.ViserServer, bridge: Bridge) -> HiddenStatePanel:

@@ -252,8 +252,8 @@ class Snapshot:
     trail_masked: np.ndarray      # (T,) bool
     vel_est: np.ndarray           # (T, 3) auxiliary decoder's base-velocity estimate (NaN: Baseline A)
     vel_true: np.ndarray          # (T, 3) true base velocity (base frame)
-    probe_pred: np.ndarray        # (T,) predicted next-step height (NaN without probes)
-    probe_true: np.ndarray        # (T,) true next-step height
+    probe_pred: np.ndarray        # (T, K) linear probes on the GRU state, one column per ``probe_targets`` (NaN: none)
+    probe_true: np.ndarray        # (T, K) the truth from the terrain under the base (next step height m, edge m)
     mask_events: tuple[tuple[int, bool], ...]
     """(step, masked) each time the mask checkbox changed."""
     training: TrainingStatus
@@ -268,6 +268,8 @@ class Snapshot:
     """The last few earlier settings' totals, newest first."""
     episode_start_step: int = 0
     """Global step index (as in ``trail_steps``) just before the running episode's first step."""
+    probe_targets: tuple[str, ...] = ()
+    """Names of the ``probe_pred`` / ``probe_true`` columns (``terrain.stairs.next_step_features`` keys)."""
 
 
 @dataclass(frozen=True)

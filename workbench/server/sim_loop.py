@@ -46,6 +46,7 @@ from workbench.server.bridge import (
     Step,
     StopTraining,
 )
+from workbench.eval.probe_run import REGRESSION_TARGETS as PROBE_TARGETS
 from workbench.server.catalog import label_of
 from workbench.server.jobs import EvalJob, TrainingJob
 from workbench.server.scene_convert import body_meshes
@@ -225,7 +226,7 @@ class SimLoop:
             self.bridge.notify("Hidden-state files ignored", p, "yellow")
         self.projector = analysis.HiddenProjector(dim, basis) if dim else None
         self.probes = probes
-        self.probe_target = probes.target_like("next_step_height") if probes else None
+        self.probe_names = tuple((probes.target_like(t) if probes else None) for t in PROBE_TARGETS)
         untrained = bool(policy.cfg.get("untrained"))
         label = f"untrained {policy.kind} (random weights)" if untrained or policy.path is None else label_of(policy.path)
         self.policy_info = PolicyInfo(
@@ -245,8 +246,8 @@ class SimLoop:
         self.t_masked = Ring(n, (), bool, False)
         self.t_vel_est = Ring(n, 3)
         self.t_vel_true = Ring(n, 3)
-        self.t_probe_pred = Ring(n)
-        self.t_probe_true = Ring(n)
+        self.t_probe_pred = Ring(n, len(PROBE_TARGETS))
+        self.t_probe_true = Ring(n, len(PROBE_TARGETS))
 
     # --- commands ------------------------------------------------------------------------------------------
     def apply(self, cmd: Command):
@@ -395,9 +396,10 @@ class SimLoop:
             self.t_hidden.push(hv)
             self.projector.observe(hv)
             sign = np.sign(np.cos(self.env.episode_state(0).heading_rad)) or 1.0
-            truth = next_step_features(self.geom, np.array([x]), np.array([sign]))["next_step_height_m"][0]
-            self.t_probe_true.push(truth)
-            self.t_probe_pred.push(self.probes.predict(self.probe_target, hv) if self.probe_target else np.nan)
+            # The truth at the base position the observation was taken at, as `eval --probes` fits the probes.
+            feats = next_step_features(self.geom, np.array([x]), np.array([sign]))
+            self.t_probe_true.push([feats[t][0] for t in PROBE_TARGETS])
+            self.t_probe_pred.push([self.probes.predict(t, hv) if t else np.nan for t in self.probe_names])
 
     # --- snapshot ------------------------------------------------------------------------------------------
     def _episode(self) -> EpisodeMetrics:
@@ -432,7 +434,7 @@ class SimLoop:
             episodes_done=self.episodes_done, successes=self.successes,
             trail_steps=self.t_steps.ordered(), trail_xy=trail_xy, trail_masked=self.t_masked.ordered(),
             vel_est=self.t_vel_est.ordered(), vel_true=self.t_vel_true.ordered(),
-            probe_pred=self.t_probe_pred.ordered(), probe_true=self.t_probe_true.ordered(),
+            probe_pred=self.t_probe_pred.ordered(), probe_true=self.t_probe_true.ordered(), probe_targets=PROBE_TARGETS,
             mask_events=tuple(self.mask_events), training=self.training.status,
             evaluation=self.evaluation.current(), sim_steps_per_s=self.rate if not self.paused else 0.0,
             sim_step_ms=self._step_ms, totals=self.tally.current(), totals_history=self.tally.history(),
