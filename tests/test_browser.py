@@ -191,6 +191,32 @@ def test_browser_step_height_slider_changes_the_simulated_stairs(served, page):
     assert half[2] == pytest.approx(expected / 2), "MuJoCo's stair geom follows the slider"
 
 
+TYPE_JS = """(el, text) => {
+  // What typing does to a React-controlled input: the native value setter, then an input event.
+  Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set.call(el, text);
+  el.dispatchEvent(new Event('input', {bubbles: true}));
+}"""
+
+
+def test_browser_step_height_box_puts_the_value_back_after_abc_and_takes_a_number(served, page):
+    """Issue 12: "abc" typed into the step-height box used to leave it blank for as long as the page stayed open.
+    Now the box shows the live value again, a notice says why, and the stairs are untouched; a number applies."""
+    wb = served[0]
+    assert page.locator('input.mantine-NumberInput-input').first.is_hidden(), "viser's own slider box is hidden"
+    box = page.get_by_role("textbox", name="Step height, typed (m)")
+    assert box.count() == 1
+    h0 = wb.bridge.snapshot().tile.step_height_m
+    shown = f"{h0:.3f}"
+    assert wait_for(lambda: box.input_value() == shown, 30), box.input_value()
+    box.evaluate(TYPE_JS, "abc")
+    page.get_by_text("is not a number", exact=False).first.wait_for(state="attached", timeout=60_000)
+    assert wait_for(lambda: box.input_value() == shown, 30), f"box shows {box.input_value()!r}, not {shown}"
+    assert wb.bridge.snapshot().tile.step_height_m == h0
+    box.evaluate(TYPE_JS, "0.09")
+    assert wait_for(lambda: abs(wb.bridge.snapshot().tile.step_height_m - 0.09) < 1e-9, 30)
+    assert box.input_value() == "0.09"
+
+
 def test_browser_mask_checkbox_zeroes_the_policy_cloud_input(served, page):
     wb = served[0]
     box = page.get_by_role("checkbox", name="Mask point cloud")

@@ -282,30 +282,48 @@ def test_stairs_sliders_offer_only_combinations_that_fit(sim, server):
         assert stairs.slider_maxima(lim, t_max, 1)[1] >= n
 
 
-class _Handle:
-    value = 0.05
+def test_typed_number_verdicts():
+    from web_panels._inputs import parse_typed
+
+    assert parse_typed("abc", 0.0, 0.3).verdict == "invalid" and parse_typed("0.05x", 0.0, 0.3).verdict == "invalid"
+    assert parse_typed(" 0.1 ", 0.0, 0.3) .value == pytest.approx(0.1)
+    assert parse_typed("0.35", 0.0, 0.3).verdict == "invalid", "out of range whatever follows"
+    assert parse_typed("0", 0.15, 1.0).verdict == "pending", "on the way to 0.35"
+    assert parse_typed("0.1", 0.15, 1.0).verdict == "pending" and parse_typed("0.10", 0.15, 1.0).verdict == "invalid"
+    assert [parse_typed(t, 0.0, 0.3).verdict for t in ("", "0.", "1e", "-", "nan", "inf")] == \
+        ["pending", "ok", "pending", "invalid", "invalid", "invalid"]
+    assert parse_typed("7", 1, 9, integer=True).value == 7 and parse_typed("3.5", 1, 9, integer=True).verdict == "invalid"
 
 
-def test_number_box_gets_its_value_back_after_invalid_text():
-    h, now = _Handle(), [0.0]
-    box = _new("web_panels._inputs").BoxRefresher(h, idle_s=2.0, clock=lambda: now[0])
-    assert box.due() is None, "not while the user may be typing"
-    now[0] = 2.5
-    first = box.due()
-    now[0] = 5.0
-    second = box.due()
-    assert {first, second} == {0.05, float(np.nextafter(0.05, 1.0))}, "a changed value: the box re-reads it"
-    assert f"{second:.3f}" == "0.050"
-    h.value = math.nan  # a client that sends NaN for text: put the last good value back at once
-    assert box.due() == 0.05
+def _type_into(handle, text: str) -> None:
+    """What viser does when a tab sends an edit of a text box: store it, run the handle's callbacks."""
+    handle._impl.value = text
+    for cb in list(handle._impl.update_cb):
+        cb(viser.GuiEvent(client_id=None, client=None, target=handle))
 
 
-def test_stairs_panel_puts_a_non_finite_step_height_back(sim, server):
+def test_stairs_step_height_box_reverts_invalid_text_at_once_and_applies_valid_numbers(sim, server):
+    """Issue 12: "abc" in the step-height box used to leave it blank for good (viser's number box sends nothing for
+    it). The typed entry puts the current value back on that very edit and leaves the stairs alone; a number is
+    applied as the slider would apply it."""
     panel = stairs.build(server, sim.bridge)
-    good = panel.height.value
-    panel.height._impl.value = math.nan  # what a client sending NaN for "abc" would leave
-    panel.update(sim.bridge.snapshot())
-    assert panel.height.value == good
+    sim.bridge.drain()
+    entry, good = panel.height_entry, panel.height.value
+    assert entry.text.value == f"{good:.3f}"
+    _type_into(entry.text, "abc")
+    assert entry.text.value == f"{good:.3f}" and entry.last.verdict == "invalid" and panel.height.value == good
+    assert sim.bridge.drain() == [], "nothing sent for invalid text"
+    _type_into(entry.text, "")
+    assert entry.text.value == "" and entry.last.verdict == "pending", "an emptied box waits for the next key"
+    _type_into(entry.text, "0.12")
+    assert panel.height.value == pytest.approx(0.12) and entry.text.value == "0.12", "not rewritten while typing"
+    cmds = [c for c, _ in sim.bridge.drain()]
+    assert [round(c.step_height_m, 6) for c in cmds if isinstance(c, SetStairs)] == [0.12]
+    _set = panel._set_quietly  # the server puts the slider back (a refused edit): the box follows
+    _set(panel.height, good)
+    assert entry.text.value == f"{good:.3f}"
+    _type_into(panel.steps_entry.text, "2.5")
+    assert panel.steps_entry.text.value == str(panel.steps.value), "a count takes whole numbers only"
 
 
 # --- 5. camera presets ------------------------------------------------------------------------------------------

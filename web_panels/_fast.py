@@ -52,3 +52,16 @@ class PoseWriter:
         for impl, queue, p in zip(self._impls, self._queues, positions.tolist()):
             impl.position[:] = p
             queue(self._pos_msg(impl.name, tuple(p)))
+
+
+def widen_message_window(server, messages: int) -> bool:
+    """Let one websocket message to a browser carry up to ``messages`` scene messages (viser's broadcast buffer sends
+    at most 128 per websocket message; 1.1.1 has no public setting for it). One frame of the scene (13 body poses,
+    96 hit markers, the following camera's offset, ...) is more than that; split in two, a browser may draw a frame
+    between the halves, the robot from one step and the hits from the last. Returns whether it took effect."""
+    try:
+        buf = server._websock_server._broadcast_buffer
+        buf.max_window_size = max(int(buf.max_window_size), int(messages))
+        return True
+    except AttributeError:  # another viser version
+        return False

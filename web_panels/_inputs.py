@@ -1,83 +1,152 @@
-"""Number boxes that show the value again after invalid text.
+"""Typed number entry for sliders: a text box whose every edit reaches the server, which puts it right at once.
 
-What viser (1.1.1) does: a slider's companion number box (Mantine ``NumberInput``) ignores text that is not a
-finite number (the client's ``finiteNumberOrNull``): nothing reaches the server, and the box stays blank or shows
-the text for as long as the page is open. Setting the same value again does not help: the box only re-reads its
-value when the value changes. ``BoxRefresher`` therefore re-sends the current value, alternately as itself and as
-the next float above it (the same number at any displayed precision), once the handle has been idle for
-``idle_s``. If a client ever does deliver a non-finite value, the last finite one is put back at once.
+What viser (1.1.1) does with a slider's own number box (Mantine ``NumberInput``): text that is not a finite number
+(``abc``, an empty box) is dropped in the browser (the client's ``finiteNumberOrNull``), nothing reaches the server,
+and the box stays blank for as long as the page is open; it re-reads its value only when the value changes. There
+is no invalid-input event to react to. So a slider gets a ``TypedEntry`` instead: a text box (viser sends every edit
+of a text box) that the server parses on each edit:
+
+* a number within the slider's current range: the slider takes it (its own callbacks send the command);
+* text that can still become one (``""``, ``"0."``, ``"0"`` on the way to ``0.35`` for a 0.15-1.0 range): left as
+  typed until the next keystroke;
+* anything else (``abc``, ``0.5x``, out of range whatever follows, a fraction for a count): the box shows the
+  current value again at once, and the tab that typed it gets a one-line notice.
+
+The slider's own box is hidden by a scoped style rule (``hide_slider_boxes``), so no box on the page can go blank.
 """
 
 from __future__ import annotations
 
 import math
-import time
+import re
+from dataclasses import dataclass
 
-import numpy as np
+import viser
 
-
-def refresh_value(value: float, flip: bool) -> float:
-    """The value to re-send: ``value`` itself or the next float above it (a change the box notices, invisible)."""
-    return float(np.nextafter(value, math.inf)) if flip else float(value)
-
-
-class BoxRefresher:
-    """Keeps a slider's number box showing the handle's value. Call ``touched()`` from the handle's update
-    callback and ``tick()`` from a periodic view."""
-
-    def __init__(self, handle, idle_s: float | None = 2.0, clock=time.monotonic, assign=None):
-        self.handle, self.clock = handle, clock
-        self.idle_s = None if idle_s is None else float(idle_s)
-        """Seconds between refreshes of an idle box; None: only put a non-finite value right (no periodic
-        messages)."""
-        self.assign = assign if assign is not None else (lambda v: setattr(handle, "value", v))
-        """Sets the handle's value when it must be put right (the panel's quiet setter: no command is sent)."""
-        self._last_edit = clock()
-        self._last_refresh = -math.inf
-        self._flip = False
-        self._good = float(handle.value)
-
-    def touched(self) -> None:
-        """The value just changed (by the user or the server): wait ``idle_s`` before the next refresh."""
-        self._last_edit = self.clock()
-        v = self.handle.value
-        if isinstance(v, (int, float)) and math.isfinite(v):
-            self._good = float(v)
-
-    def due(self) -> float | None:
-        """The value to send now, or None: immediately if the handle holds a non-finite value (then the last finite
-        one), else at most once per ``idle_s`` after ``idle_s`` without edits."""
-        v = self.handle.value
-        if not (isinstance(v, (int, float)) and math.isfinite(v)):
-            return self._good
-        if self.idle_s is None:
-            return None
-        now = self.clock()
-        if now - self._last_edit < self.idle_s or now - self._last_refresh < self.idle_s:
-            return None
-        self._last_refresh = now
-        self._flip = not self._flip
-        return refresh_value(float(v), self._flip)
-
-    def tick(self) -> float | None:
-        """Send ``due()`` to every client without touching the handle's state or running its callbacks."""
-        value = self.due()
-        if value is None:
-            return None
-        v = self.handle.value
-        if not (isinstance(v, (int, float)) and math.isfinite(v)):
-            self.assign(value)  # the server's copy is wrong too: put it right
-            return value
-        send_raw(self.handle, value)
-        return value
+_PREFIX = re.compile(r"^[+-]?(\d*\.?\d*)([eE][+-]?\d*)?$")
+"""Text a number could still be typed from (digits, one dot, an exponent being typed)."""
+HIDE_STYLE = '[id="{uuid}"] ~ div {{ display: none !important; }}'
+"""Hides the number box viser puts beside the slider whose root element has this id."""
 
 
-def send_raw(handle, value: float) -> None:
-    """Queue a value update for ``handle`` to the clients only (viser's own message; the server-side value stays)."""
+@dataclass(frozen=True)
+class Typed:
+    """What a typed text means for a slider with range [lo, hi]."""
+
+    verdict: str
+    """"ok" (use ``value``), "pending" (may still become a valid number: wait) or "invalid" (put the value back)."""
+    value: float | None = None
+    reason: str = ""
+    """Why it is invalid, for the notice."""
+
+
+def _may_reach_range(text: str, value: float, lo: float, hi: float) -> bool:
+    """Whether appending characters to the plain decimal ``text`` (no exponent) can bring it into [lo, hi]."""
+    if "e" in text.lower() or value < 0 or value > hi:
+        return False  # (non-negative ranges only) more digits only move a number further from zero
+    frac = text.split(".", 1)[1] if "." in text else None
+    upper = value + (10.0 ** -len(frac) if frac is not None else 1.0)  # "0.1" -> [0.1, 0.2), "2" -> [2, 3) via "2."
+    return upper > lo
+
+
+def parse_typed(text: str, lo: float, hi: float, integer: bool = False) -> Typed:
+    """Read ``text`` typed into the entry of a slider with range [lo, hi] (``integer``: a count)."""
+    s = str(text).strip()
     try:
-        from viser import _messages
+        v = float(s)
+    except ValueError:
+        if not _PREFIX.match(s):
+            return Typed("invalid", reason="is not a number")
+        if s.startswith("-") and lo >= 0:
+            return Typed("invalid", reason=f"is below {lo:g}")
+        return Typed("pending")
+    if not math.isfinite(v):
+        return Typed("invalid", reason="is not a finite number")
+    if integer and v != int(v):
+        return Typed("invalid", reason="is not a whole number")
+    if lo - 1e-9 <= v <= hi + 1e-9:
+        return Typed("ok", value=int(v) if integer else min(max(v, lo), hi))
+    if not integer and _may_reach_range(s, v, lo, hi):
+        return Typed("pending")
+    return Typed("invalid", reason=f"is outside {lo:g}-{hi:g}")
 
-        impl = handle._impl
-        impl.gui_api._websock_interface.queue_message(_messages.GuiUpdateMessage(impl.uuid, {"value": value}))
-    except Exception:  # noqa: BLE001, S110 (another viser version: skip the refresh rather than break the panel)
-        pass
+
+def decimals_for(step: float) -> int:
+    """Decimals that show a slider value of this step exactly (0.005 -> 3, 0.01 -> 2, 1 -> 0)."""
+    step = float(step)
+    for d in range(7):
+        if abs(round(step, d) - step) < 1e-12:
+            return d
+    return 6
+
+
+def format_value(value: float, decimals: int) -> str:
+    """``value`` as the entry shows it (trailing zeros kept to ``decimals``)."""
+    return f"{float(value):.{int(decimals)}f}" if decimals > 0 else str(int(round(float(value))))
+
+
+def hide_slider_boxes(gui, sliders) -> object:
+    """One style element hiding viser's own number box beside each of ``sliders`` (their typed entries replace
+    them). The handle id is viser's element id, the slider root's ``id`` attribute in the page."""
+    rules = " ".join(HIDE_STYLE.format(uuid=s._impl.uuid) for s in sliders)
+    return gui.add_html(f"<style>{rules}</style>")
+
+
+class TypedEntry:
+    """A text box bound to a slider: typing a valid number moves the slider (so the slider's callbacks act on it),
+    moving the slider rewrites the box, anything else typed is put back at once with a notice."""
+
+    def __init__(self, gui, slider, label: str, unit: str = "", hint: str | None = None):
+        self.slider, self.label, self.unit = slider, label, unit
+        self.integer = isinstance(slider.value, int) and not isinstance(slider.value, bool)
+        self.decimals = 0 if self.integer else decimals_for(slider.step)
+        self.text = gui.add_text(label, initial_value=self.shown(), hint=hint or "Type a value and it applies "
+                                 "as you type; anything that is not a number in range is put back.")
+        self.last: Typed | None = None
+        self._notice = None
+        self._quiet = False
+        slider.on_update(lambda _: self.follow())
+        self.text.on_update(self.on_text)
+
+    def shown(self) -> str:
+        return format_value(self.slider.value, self.decimals)
+
+    def follow(self) -> None:
+        """The slider moved (dragged, a preset, the server putting it back): show its value unless the box already
+        reads that number (so a value being typed, "0.1" for 0.100, is not rewritten under the cursor)."""
+        t = parse_typed(self.text.value, float(self.slider.min), float(self.slider.max), self.integer)
+        if t.verdict != "ok" or abs(float(t.value) - float(self.slider.value)) > 1e-12:
+            self._show()
+
+    def _show(self) -> None:
+        """Write the slider's value into the box without treating it as typed."""
+        self._quiet = True
+        try:
+            self.text.value = self.shown()
+        finally:
+            self._quiet = False
+
+    def on_text(self, event: viser.GuiEvent) -> None:
+        if self._quiet:
+            return
+        typed = self.text.value
+        t = parse_typed(typed, float(self.slider.min), float(self.slider.max), self.integer)
+        self.last = t
+        if t.verdict == "ok":
+            if abs(float(t.value) - float(self.slider.value)) > 1e-12:
+                self.slider.value = t.value  # the slider's callbacks send the command
+        elif t.verdict == "invalid":
+            self._show()
+            self._tell(event.client, f"'{typed}' {t.reason}; kept {self.shown()}{(' ' + self.unit) if self.unit else ''}.")
+
+    def _tell(self, client, body: str) -> None:
+        """One notice per entry at a time: a new one replaces the last (typing 'abc' gives one, not three)."""
+        if client is None:
+            return
+        try:
+            if self._notice is not None:
+                self._notice.remove()
+            self._notice = client.add_notification(f"{self.label}: not changed", body, color="yellow",
+                                                   with_close_button=True, auto_close_seconds=6.0)
+        except Exception:  # noqa: BLE001, S110 (the tab may have just closed)
+            self._notice = None

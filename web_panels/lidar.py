@@ -8,7 +8,8 @@ sees its cloud in, so one pose update of the base moves all of it:
   message. The browser applies node poses in the frame that receives them (viser's pose appliers), while property
   changes such as a point cloud's points reach the screen one rendered frame later (a React commit). A point cloud
   of hits therefore trailed the robot by a frame (a second or more in a software-WebGL browser); markers placed by
-  position messages land in the same frame as the base pose they are relative to.
+  position messages land in the same frame as the base pose they are relative to, provided one frame's messages
+  reach the browser in one websocket message (``widen_message_window``: viser's default cap is 128 messages).
 * rays (sensor -> hit segments, ``/world/go2/base/lidar_rays``) and the reference cloud
   (``/world/go2/base/lidar_reference``): base-frame geometry, so they move with the robot; their shape can be one
   browser frame old.
@@ -21,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from web_panels._fast import PoseWriter
+from web_panels._fast import PoseWriter, widen_message_window
 from workbench.sensors.lidar import fov_frustum, to_base_frame
 from workbench.server.bridge import Bridge, Snapshot
 from workbench.server.scene_convert import blind_wedge, fov_volume
@@ -49,6 +50,7 @@ class LidarPanel:
         cfg = st["lidar_cfg"]
         n = cfg.num_rays
         scene = server.scene
+        widen_message_window(server, 1024)  # a frame's base pose and hit markers travel together
         self.base = str(st.get("base_body", "base"))
         base = f"{ROBOT}/{self.base}"
         self.hits_root = scene.add_frame(f"{base}/lidar_hits", show_axes=False)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import viser
 
-from web_panels._inputs import BoxRefresher
+from web_panels._inputs import TypedEntry, hide_slider_boxes
 from workbench.config import DIFFICULTY_GROUPS, TASKS
 from workbench.server.bridge import Bridge, SetStairs, Snapshot, StairLimits
 
@@ -40,27 +40,26 @@ class StairsPanel:
                                        hint=f"Sets the step height to the middle of a group: {preset_hint()}.")
         self.height = gui.add_slider("Step height (m)", min=0.0, max=float(cfg.max_step_height_m), step=0.005,
                                      initial_value=round(tile.step_height_m, 3))
+        self.height_entry = TypedEntry(gui, self.height, "Step height, typed (m)", "m")
         lim: StairLimits = st["stair_limits"]
         self._limits = lim
         tread_max, steps_max = slider_maxima(lim, tile.tread_m, tile.num_steps)
         self.tread = gui.add_slider("Tread depth (m)", min=lim.tread_min_m, max=tread_max, step=lim.tread_step_m,
                                     initial_value=tile.tread_m,
                                     hint="Longest tread that still fits the tile with this number of steps.")
+        self.tread_entry = TypedEntry(gui, self.tread, "Tread depth, typed (m)", "m")
         self.steps = gui.add_slider("Number of steps", min=1, max=steps_max, step=1, initial_value=int(tile.num_steps),
                                     hint=f"At most what fits the {cfg.tile_length_m:.0f} m tile with this tread "
                                          f"(and {int(cfg.max_steps)} in all).")
+        self.steps_entry = TypedEntry(gui, self.steps, "Number of steps, typed")
+        self.entries = (self.height_entry, self.tread_entry, self.steps_entry)
+        hide_slider_boxes(gui, (self.height, self.tread, self.steps))
         self.reset = gui.add_checkbox("Reset robot on change", initial_value=False,
                                       hint="Off: the robot keeps walking while the stairs change under it.")
         self.info = gui.add_markdown("")
         self._syncing = False
         self._revert = False
         self._tile_version = snap.tile_version
-        # idle_s=None: the periodic refresh (which does bring a blank box back, see web_panels/_inputs.py) is off
-        # until it is known not to disturb the checkpoint dropdown (a browser run with it on lost that dropdown).
-        self.boxes = [BoxRefresher(h, idle_s=None, assign=lambda v, h=h: self._set_quietly(h, v))
-                      for h in (self.height, self.tread, self.steps)]
-        for box in self.boxes:
-            box.handle.on_update(lambda _, b=box: b.touched())
 
         def send(event: viser.GuiEvent, group: str | None = None) -> None:
             if self._syncing:
@@ -122,8 +121,6 @@ class StairsPanel:
         if lim != self._limits:  # a checkpoint brought other stairs settings
             self._limits = lim
             self._limit()
-        for box in self.boxes:
-            box.tick()
         if self._revert:  # the last edit was refused: show the live tile again
             self._revert = False
             self._set_quietly(self.task, t.task)
