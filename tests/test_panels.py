@@ -195,7 +195,7 @@ def test_live_probe_readout_is_the_probes_on_the_live_hidden_state_against_the_t
         sim.tick()
     run(sim, SetMask(True), ticks=1)
     for _ in range(30):
-        x_obs = float(sim._xpos[0, sim.base_id, 0])  # where the next observation is taken
+        x_obs = float(sim.env.base_position(0)[0])  # where the next observation is taken
         sim.tick()
     snap = sim.bridge.snapshot()
     panel.update(snap)

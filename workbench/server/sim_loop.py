@@ -195,7 +195,7 @@ class SimLoop:
             sensor_pos_local=model.site_pos[site].copy(), sensor_quat_local=model.site_quat[site].copy(),
             sensor_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.site_bodyid[site])),
             vx_limit_mps=cfg.command.vx_limit_mps, speed_range=SPEED_RANGE,
-            base_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, self.base_id),
+            base_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(self.env.idx.base_body_id)),
         )
 
     # --- tiles ---------------------------------------------------------------------------------------------
