@@ -203,7 +203,7 @@ def test_browser_step_height_box_puts_the_value_back_after_abc_and_takes_a_numbe
     Now the box shows the live value again, a notice says why, and the stairs are untouched; a number applies."""
     wb = served[0]
     assert page.locator('input.mantine-NumberInput-input').first.is_hidden(), "viser's own slider box is hidden"
-    box = page.get_by_role("textbox", name="Step height, typed (m)")
+    box = page.locator("xpath=//*[normalize-space(text())='Step height, typed (m)']/following::input[1]")
     assert box.count() == 1
     h0 = wb.bridge.snapshot().tile.step_height_m
     shown = f"{h0:.3f}"
