@@ -19,7 +19,7 @@ import viser
 from web_panels import _plots, episode, hidden_state, scene, stairs, training
 from workbench.config import StairsCfg
 from workbench.policy.configs import teacher_train_cfg
-from workbench.policy.loading import untrained_policy
+from workbench.policy.loading import untrained_policy, write_config
 from workbench.server import sim_loop
 from workbench.server.bridge import Bridge, LoadCheckpoint, Reset, SetMask, SetStairs, TrainingStatus
 from workbench.server.sim_loop import SimLoop
@@ -172,6 +172,88 @@ def test_hidden_state_plots_use_the_episode_clock(sim):
     assert keep.sum() == 20 and t[0] == pytest.approx(0.02) and t[-1] == pytest.approx(0.4)
 
 
+def test_live_probe_readout_is_the_probes_on_the_live_hidden_state_against_the_terrain_truth(sim, server, tmp_path):
+    """Issue 12, live probe read-out: with probes.npz beside the checkpoint (the layout `eval --probes` writes), the
+    plotted and printed predictions are the linear probes applied to the GRU state the policy just produced, the
+    truth is the terrain's next step / edge under the base, and the error before and after a mask is their mean."""
+    ckpt = tmp_path / "run" / "model_3.pt"
+    ckpt.parent.mkdir(parents=True)
+    torch.manual_seed(0)
+    pol = untrained_policy("baseline-e")
+    write_config(ckpt.parent, pol.cfg["train_cfg"], pol.obs_dims, kind="baseline-e")
+    torch.save({"actor_state_dict": pol.actor.state_dict(), "iter": 3}, ckpt)
+    rng = np.random.default_rng(1)
+    w = {"next_step_height_m": rng.normal(size=256) * 0.02, "dist_to_edge_m": rng.normal(size=256) * 0.1}
+    b = {"next_step_height_m": 0.04, "dist_to_edge_m": 0.7}
+    np.savez(ckpt.parent / "probes.npz", targets=np.array(list(w) + ["on_stairs"]),
+             **{f"{t}_w": v for t, v in w.items()}, **{f"{t}_b": np.array(b[t]) for t in w},
+             on_stairs_w=np.zeros(256), on_stairs_b=np.array(0.0))
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, SetStairs("stair-ascend", 0.08, 0.3, 8, reset=True))
+    panel = hidden_state.build(server, sim.bridge)
+    for _ in range(40):
+        sim.tick()
+    run(sim, SetMask(True), ticks=1)
+    for _ in range(30):
+        x_obs = float(sim.env.base_position(0)[0])  # where the next observation is taken
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    panel.update(snap)
+    h = sim.policy.hidden_state()[-1, 0].numpy().astype(np.float64)
+    truth = terrain.next_step_features(sim.geom, np.array([x_obs]), np.array([1.0]))
+    got = {r.target: r for r in panel.readouts}
+    assert set(got) == set(w)
+    for t in w:
+        assert got[t].predicted == pytest.approx(float(h @ w[t] + b[t]), abs=1e-6), t
+        assert got[t].true == pytest.approx(float(truth[t][0]), abs=1e-9), t
+        plot = panel.probes[t].data
+        k = snap.probe_targets.index(t)
+        H = sim.t_hidden.ordered()[-len(plot[0]):]
+        np.testing.assert_allclose(plot[1], H @ w[t] + b[t], atol=1e-6)  # the whole plotted trail
+        err = np.abs(plot[1] - plot[2])
+        on = int(np.flatnonzero(np.isfinite(plot[4]))[-1])
+        assert plot[3][on] == 1.0 and plot[3][on - 1] == 0.0 and got[t].mask_start_s == pytest.approx(plot[0][on])
+        before = (plot[0] < plot[0][on]) & (plot[0] >= plot[0][on] - 0.5)
+        assert before.sum() == 25 and got[t].err_before == pytest.approx(err[before].mean())
+        assert got[t].err_latest == pytest.approx(err[plot[0] > plot[0][-1] - 0.5].mean())
+        assert snap.probe_true[-1, k] == got[t].true
+    text = panel.readout.content
+    assert f"{100 * got['next_step_height_m'].predicted:.1f} cm" in text and "masked at **t =" in text
+    run(sim, SetMask(False), ticks=1)
+
+
+def test_lidar_hits_are_base_frame_markers_that_compose_with_the_base_pose_to_the_world_hits(sim, server):
+    """Issue 12, the overlay that never lies: every hit is a marker node under the robot's base node, in the base
+    frame, so the base pose the scene sends composes with it to the world hit point; markers move by pose
+    messages (applied by the browser in the frame that receives them, like the base pose), not by a property."""
+    from web_panels import lidar
+    from workbench.utils.rotations import quat_to_mat
+
+    scene.build(server, sim.bridge)
+    panel = lidar.build(server, sim.bridge)
+    for _ in range(5):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    sent, writer = [], panel.marker_writer
+    assert writer.fast, "viser's pose messages are reachable"
+    original = writer._queues
+    writer._queues = [lambda msg, q=q: (sent.append(msg), q(msg)) for q in original]
+    try:
+        panel.update(snap)
+    finally:
+        writer._queues = original
+    k = snap.body_names.index("base")
+    rot, pos = quat_to_mat(snap.body_quat[k]), snap.body_pos[k]
+    local = np.array([m.position for m in panel.markers])
+    assert all(m.name.startswith("/world/go2/base/lidar_hits/") for m in panel.markers)
+    np.testing.assert_allclose(local @ rot.T + pos, snap.lidar_points, atol=1e-6)
+    moved = {m.name for m in sent if type(m).__name__ == "SetPositionMessage"}
+    assert moved == {m.name for m in panel.markers}, "one position message per marker"
+    rays = panel.rays.points
+    np.testing.assert_allclose(rays[:, 1] @ rot.T + pos, snap.lidar_points, atol=1e-5)
+    np.testing.assert_allclose(rays[0, 0] @ rot.T + pos, snap.lidar_origin, atol=1e-5)
+
+
 # --- 4. inputs --------------------------------------------------------------------------------------------------
 def test_max_num_steps_is_the_rule_validate_applies():
     cfg = StairsCfg()
@@ -200,30 +282,48 @@ def test_stairs_sliders_offer_only_combinations_that_fit(sim, server):
         assert stairs.slider_maxima(lim, t_max, 1)[1] >= n
 
 
-class _Handle:
-    value = 0.05
+def test_typed_number_verdicts():
+    from web_panels._inputs import parse_typed
+
+    assert parse_typed("abc", 0.0, 0.3).verdict == "invalid" and parse_typed("0.05x", 0.0, 0.3).verdict == "invalid"
+    assert parse_typed(" 0.1 ", 0.0, 0.3) .value == pytest.approx(0.1)
+    assert parse_typed("0.35", 0.0, 0.3).verdict == "invalid", "out of range whatever follows"
+    assert parse_typed("0", 0.15, 1.0).verdict == "pending", "on the way to 0.35"
+    assert parse_typed("0.1", 0.15, 1.0).verdict == "pending" and parse_typed("0.10", 0.15, 1.0).verdict == "invalid"
+    assert [parse_typed(t, 0.0, 0.3).verdict for t in ("", "0.", "1e", "-", "nan", "inf")] == \
+        ["pending", "ok", "pending", "invalid", "invalid", "invalid"]
+    assert parse_typed("7", 1, 9, integer=True).value == 7 and parse_typed("3.5", 1, 9, integer=True).verdict == "invalid"
 
 
-def test_number_box_gets_its_value_back_after_invalid_text():
-    h, now = _Handle(), [0.0]
-    box = _new("web_panels._inputs").BoxRefresher(h, idle_s=2.0, clock=lambda: now[0])
-    assert box.due() is None, "not while the user may be typing"
-    now[0] = 2.5
-    first = box.due()
-    now[0] = 5.0
-    second = box.due()
-    assert {first, second} == {0.05, float(np.nextafter(0.05, 1.0))}, "a changed value: the box re-reads it"
-    assert f"{second:.3f}" == "0.050"
-    h.value = math.nan  # a client that sends NaN for text: put the last good value back at once
-    assert box.due() == 0.05
+def _type_into(handle, text: str) -> None:
+    """What viser does when a tab sends an edit of a text box: store it, run the handle's callbacks."""
+    handle._impl.value = text
+    for cb in list(handle._impl.update_cb):
+        cb(viser.GuiEvent(client_id=None, client=None, target=handle))
 
 
-def test_stairs_panel_puts_a_non_finite_step_height_back(sim, server):
+def test_stairs_step_height_box_reverts_invalid_text_at_once_and_applies_valid_numbers(sim, server):
+    """Issue 12: "abc" in the step-height box used to leave it blank for good (viser's number box sends nothing for
+    it). The typed entry puts the current value back on that very edit and leaves the stairs alone; a number is
+    applied as the slider would apply it."""
     panel = stairs.build(server, sim.bridge)
-    good = panel.height.value
-    panel.height._impl.value = math.nan  # what a client sending NaN for "abc" would leave
-    panel.update(sim.bridge.snapshot())
-    assert panel.height.value == good
+    sim.bridge.drain()
+    entry, good = panel.height_entry, panel.height.value
+    assert entry.text.value == f"{good:.3f}"
+    _type_into(entry.text, "abc")
+    assert entry.text.value == f"{good:.3f}" and entry.last.verdict == "invalid" and panel.height.value == good
+    assert sim.bridge.drain() == [], "nothing sent for invalid text"
+    _type_into(entry.text, "")
+    assert entry.text.value == "" and entry.last.verdict == "pending", "an emptied box waits for the next key"
+    _type_into(entry.text, "0.12")
+    assert panel.height.value == pytest.approx(0.12) and entry.text.value == "0.12", "not rewritten while typing"
+    cmds = [c for c, _ in sim.bridge.drain()]
+    assert [round(c.step_height_m, 6) for c in cmds if isinstance(c, SetStairs)] == [0.12]
+    _set = panel._set_quietly  # the server puts the slider back (a refused edit): the box follows
+    _set(panel.height, good)
+    assert entry.text.value == f"{good:.3f}"
+    _type_into(panel.steps_entry.text, "2.5")
+    assert panel.steps_entry.text.value == str(panel.steps.value), "a count takes whole numbers only"
 
 
 # --- 5. camera presets ------------------------------------------------------------------------------------------

@@ -252,8 +252,8 @@ class Snapshot:
     trail_masked: np.ndarray      # (T,) bool
     vel_est: np.ndarray           # (T, 3) auxiliary decoder's base-velocity estimate (NaN: Baseline A)
     vel_true: np.ndarray          # (T, 3) true base velocity (base frame)
-    probe_pred: np.ndarray        # (T,) predicted next-step height (NaN without probes)
-    probe_true: np.ndarray        # (T,) true next-step height
+    probe_pred: np.ndarray        # (T, K) linear probes on the GRU state, one column per ``probe_targets`` (NaN: none)
+    probe_true: np.ndarray        # (T, K) the truth from the terrain under the base (next step height m, edge m)
     mask_events: tuple[tuple[int, bool], ...]
     """(step, masked) each time the mask checkbox changed."""
     training: TrainingStatus
@@ -274,6 +274,8 @@ class Snapshot:
     """``replay.RecorderStatus``: recording or not, the last file written, MP4 exports."""
     replay: Any = None
     """``replay.ReplayStatus`` while a recording is replayed (the robot, overlays and trails are the recording's)."""
+    probe_targets: tuple[str, ...] = ()
+    """Names of the ``probe_pred`` / ``probe_true`` columns (``terrain.stairs.next_step_features`` keys)."""
 
 
 @dataclass(frozen=True)

@@ -176,11 +176,7 @@ class Recorder:
                 lst.append(v)
         self.rows.append(np.stack(qs), np.stack(hs), np.stack(hts), np.array(rs), hids, np.array(ms),
                          np.array(acts))
-        pred = loop.t_probe_pred.buf[(loop.t_probe_pred.n - 1) % len(loop.t_probe_pred.buf)] \
-            if loop.t_probe_pred.n else np.nan
-        true = loop.t_probe_true.buf[(loop.t_probe_true.n - 1) % len(loop.t_probe_true.buf)] \
-            if loop.t_probe_true.n else np.nan
-        self.probe.append((float(pred), float(true)))
+        self.probe.append((_latest(loop.t_probe_pred), _latest(loop.t_probe_true)))  # (K,) each
         self._since_start += 1
         if done and self.recording:
             self._save(loop, ended=True)
@@ -212,9 +208,12 @@ class Recorder:
         if proj is not None and hid.shape[-1] == proj.dim and proj.basis is not None:
             metrics["hidden_pca_xy"] = proj.project(hid.reshape(-1, hid.shape[-1]).astype(np.float64)) \
                 .reshape(hid.shape[0], n, 2).astype(np.float32)
-        pp = np.full((arrays["reward"].shape[0], n, 2), np.nan, np.float32)
-        pp[0] = np.array(self.probe[:n], np.float32).reshape(n, 2)
-        metrics["probe_pred"], metrics["probe_true"] = pp[..., 0], pp[..., 1]
+        # the live probes (columns: the snapshot's probe_targets), robot 0 only: (R, T, K), NaN for the ghost
+        k = len(loop.t_probe_pred.buf[0])
+        pp = np.full((2, arrays["reward"].shape[0], n, k), np.nan, np.float32)
+        if self.probe[:n]:
+            pp[:, 0] = np.array(self.probe[:n], np.float32).reshape(n, 2, k).transpose(1, 0, 2)
+        metrics["probe_pred"], metrics["probe_true"] = pp[0], pp[1]
         info = loop.policy_info
         robot0 = {"label": "policy", "checkpoint": info.path, "kind": info.kind,
                   "mask_step": _first(arrays["masked"][0]),
@@ -413,8 +412,10 @@ class Replayer:
         else:
             steps_xy = steps
         nan3 = np.full((len(steps_xy), 3), np.nan)
-        probe = (m["probe_pred"][0, : t + 1], m["probe_true"][0, : t + 1]) if "probe_pred" in m and len(steps_xy) \
-            else (np.full(len(steps_xy), np.nan),) * 2
+        k = len(snap.probe_targets)
+        probe = (m["probe_pred"][0, : t + 1], m["probe_true"][0, : t + 1]) \
+            if "probe_pred" in m and m["probe_pred"].ndim == 3 and m["probe_pred"].shape[2] == k and len(steps_xy) \
+            else (np.full((len(steps_xy), k), np.nan),) * 2
         metrics = m if "progress_m" in m else path_metrics(rec.base_pos_m, self.geom)
         progress, dz = float(metrics["progress_m"][0, t]), float(metrics["delta_z_m"][0, t])
         oc = self.cfg.outcome
@@ -508,3 +509,10 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def _latest(ring: Any) -> np.ndarray:
+    """The newest row of a sim-loop ``Ring`` (all NaN before the first push)."""
+    if not ring.n:
+        return np.full(ring.buf.shape[1:], np.nan)
+    return np.asarray(ring.buf[(ring.n - 1) % len(ring.buf)], np.float64)
