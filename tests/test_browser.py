@@ -28,7 +28,7 @@ from playwright.sync_api import sync_playwright
 
 from workbench.policy.loading import untrained_policy, write_config
 from workbench.server import catalog
-from workbench.server.app import Workbench
+from workbench.app import Workbench
 from workbench.server.bridge import LoadCheckpoint, Pause, Reset
 
 CHROMIUM = "/usr/bin/chromium"

@@ -20,7 +20,7 @@ import torch
 
 from workbench.policy.loading import untrained_policy, write_config
 from workbench.server import catalog
-from workbench.server.app import Workbench
+from workbench.app import Workbench
 from workbench.server.bridge import (
     Bridge,
     LoadCheckpoint,

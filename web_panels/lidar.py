@@ -23,10 +23,7 @@ import numpy as np
 import viser
 
 from web_panels._fast import PoseWriter, widen_message_window
-from workbench.sensors.lidar import fov_frustum, to_base_frame
 from workbench.server.bridge import Bridge, Snapshot
-from workbench.server.scene_convert import blind_wedge, fov_volume
-from workbench.utils.rotations import quat_to_mat
 
 HIT_RGB = np.array([40, 220, 90], np.uint8)
 MISS_RGB = np.array([235, 60, 50], np.uint8)
@@ -35,19 +32,12 @@ BLIND_RGB = np.array([220, 40, 220], np.uint8)
 ROBOT = "/world/go2"
 
 
-def in_body_frame(points_world: np.ndarray, snap: Snapshot, body: str) -> np.ndarray:
-    """(P, 3) world points -> the frame of body ``body`` at its pose in ``snap`` (the pose the scene draws it at),
-    so composing them with that pose gives the world points back exactly."""
-    k = snap.body_names.index(body)
-    rot = quat_to_mat(snap.body_quat[k])
-    return to_base_frame(np.asarray(points_world, np.float64)[None], snap.body_pos[k][None], rot[None])[0]
-
-
 class LidarPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         self.server, self.bridge = server, bridge
         st = bridge.static
-        cfg = st["lidar_cfg"]
+        drawing = st["lidar_drawing"]
+        cfg = drawing.cfg
         n = cfg.num_rays
         scene = server.scene
         widen_message_window(server, 1024)  # a frame's base pose and hit markers travel together
@@ -64,7 +54,7 @@ class LidarPanel:
                                          precision="float32", visible=False)
         self._sensor = f"/world/go2/{st['sensor_body']}/lidar"
         scene.add_frame(self._sensor, position=st["sensor_pos_local"], wxyz=st["sensor_quat_local"], show_axes=False)
-        self._build_fov(cfg)
+        self._build_fov(drawing)
         self._frame = -1
         self._hit = self._blind = None
         self._stale_hits = self._stale_rays = False
@@ -100,25 +90,17 @@ class LidarPanel:
         self.marker_writer = PoseWriter(self.markers)
         self._hit = None
 
-    def _build_fov(self, cfg) -> None:
-        """Field-of-view volume, its edges and the blind wedge for ``cfg`` (rebuilt when a checkpoint brings its own
-        LiDAR settings)."""
-        scene, st, sensor = self.server.scene, self.bridge.static, self._sensor
-        self._cfg = cfg
-        fv, ff = fov_volume(cfg, range_m=cfg.max_range_m)
-        self.fov = scene.add_mesh_simple(f"{sensor}/fov", fv, ff, color=(70, 150, 255), opacity=0.18, side="double",
-                                         cast_shadow=False, receive_shadow=False)
-        edge = fov_frustum(cfg, np.zeros(3), np.eye(3), range_m=cfg.max_range_m)
-        ring = edge[1:]
-        k = len(ring) // 4
-        corners = ring[[0, k, 2 * k, 3 * k]]
-        segs = np.concatenate([np.stack([ring, np.roll(ring, -1, 0)], 1),
-                               np.stack([np.zeros_like(corners), corners], 1)]).astype(np.float32)
-        self.fov_edges = scene.add_line_segments(f"{sensor}/fov_edges", segs, colors=(60, 140, 230), thickness=1.5,
-                                                 thickness_units="screen")
-        bv, bf = blind_wedge(cfg, quat_to_mat(np.asarray(st["sensor_quat_local"], np.float64)), range_m=1.2)
-        self.blind = scene.add_mesh_simple(f"{sensor}/blind", bv, bf, color=(255, 70, 50), opacity=0.28,
-                                           side="double", cast_shadow=False, receive_shadow=False)
+    def _build_fov(self, drawing) -> None:
+        """Field-of-view volume, its edges and the blind wedge of ``drawing`` (the bridge's static
+        ``lidar_drawing``, rebuilt when a checkpoint brings its own LiDAR settings)."""
+        scene, sensor, d = self.server.scene, self._sensor, drawing
+        self._cfg = d.cfg
+        self.fov = scene.add_mesh_simple(f"{sensor}/fov", d.fov_verts, d.fov_faces, color=(70, 150, 255), opacity=0.18,
+                                         side="double", cast_shadow=False, receive_shadow=False)
+        self.fov_edges = scene.add_line_segments(f"{sensor}/fov_edges", d.edge_segs, colors=(60, 140, 230),
+                                                 thickness=1.5, thickness_units="screen")
+        self.blind = scene.add_mesh_simple(f"{sensor}/blind", d.blind_verts, d.blind_faces, color=(255, 70, 50),
+                                           opacity=0.28, side="double", cast_shadow=False, receive_shadow=False)
         if hasattr(self, "show_fov"):  # a rebuild keeps the user's visibility choices
             self.fov.visible = self.fov_edges.visible = self.show_fov.value
             self.blind.visible = self.show_blind.value
@@ -127,9 +109,10 @@ class LidarPanel:
         if snap.frame == self._frame:
             return
         self._frame = snap.frame
-        if self.bridge.static["lidar_cfg"] != self._cfg:
-            self._build_fov(self.bridge.static["lidar_cfg"])
-        pts = in_body_frame(snap.lidar_points, snap, self.base)
+        drawing = self.bridge.static["lidar_drawing"]
+        if drawing.cfg != self._cfg:
+            self._build_fov(drawing)
+        pts = snap.in_body_frame(snap.lidar_points, self.base)
         if len(pts) != len(self.markers):
             self._build_markers(len(pts), self.point_size.value / 2)
             self.rays.points = np.zeros((len(pts), 2, 3), np.float32)
@@ -145,7 +128,7 @@ class LidarPanel:
         elif hit_changed:
             self._stale_hits = True
         if self.show_rays.value:
-            origin = in_body_frame(snap.lidar_origin[None], snap, self.base).astype(np.float32)
+            origin = snap.in_body_frame(snap.lidar_origin[None], self.base).astype(np.float32)
             self.rays.points = np.stack([np.broadcast_to(origin, pts.shape), pts.astype(np.float32)], axis=1)
             if hit_changed or self._stale_rays:
                 c = np.where(snap.lidar_hit[:, None], HIT_RGB, MISS_RGB).astype(np.uint8)
@@ -156,7 +139,7 @@ class LidarPanel:
         if hit_changed:
             self._hit = snap.lidar_hit.copy()
         if self.show_ref.value:
-            self.ref.points = in_body_frame(snap.reference_points, snap, self.base).astype(np.float32)
+            self.ref.points = snap.in_body_frame(snap.reference_points, self.base).astype(np.float32)
             if self._blind is None or not np.array_equal(self._blind, snap.reference_blind):
                 self._blind = snap.reference_blind.copy()
                 self.ref.colors = np.where(self._blind[:, None], BLIND_RGB, SEEN_RGB).astype(np.uint8)

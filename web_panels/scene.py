@@ -17,7 +17,6 @@ import viser
 from web_panels._fast import PoseWriter
 from workbench.server.bridge import Bridge, RenderFrame, Snapshot
 from workbench.server.scene_convert import stair_instances, tile_outline, unit_box
-from workbench.terrain.stairs import height_at
 
 WORLD = "/world"
 ROBOT = "/world/go2"
@@ -129,8 +128,7 @@ class ScenePanel:
         """Where preset ``name`` puts the camera for this snapshot (scene coordinates)."""
         origin = (0.0, 0.0, 0.0)
         if not self.follow.value:
-            x, y = float(snap.base_pos[0]), float(snap.base_pos[1])
-            origin = (x, y, float(height_at(snap.tile, np.array(x), np.array(y))))
+            origin = (float(snap.base_pos[0]), float(snap.base_pos[1]), snap.ground_under_base_m())
         return camera_preset(name, snap.tile.spawn_pose()[2], origin)
 
     def apply_camera(self, snap: Snapshot | None) -> None:
@@ -154,7 +152,7 @@ class ScenePanel:
         self._frame = snap.frame
         if self.follow.value:
             x, y = float(snap.base_pos[0]), float(snap.base_pos[1])
-            ground = float(height_at(snap.tile, np.array(x), np.array(y)))
+            ground = snap.ground_under_base_m()
             self._z += 0.08 * (ground - self._z)  # smooth the climb so the view does not jump per step
             self.world.position = (-x, -y, -self._z)
         else:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import viser
 
 from web_panels._inputs import TypedEntry, hide_slider_boxes
-from workbench.config import DIFFICULTY_GROUPS, TASKS
 from workbench.server.bridge import Bridge, SetStairs, Snapshot, StairLimits
 
 PRESETS: dict[str, float] = {"flat": 0.0, "tiny": 0.04, "medium": 0.10, "hard": 0.175}
@@ -15,8 +14,9 @@ PRESETS: dict[str, float] = {"flat": 0.0, "tiny": 0.04, "medium": 0.10, "hard": 
 CUSTOM = "custom"
 
 
-def preset_hint() -> str:
-    return ", ".join(f"{g} {lo:.2f}-{hi:.2f} m" for g, (lo, hi) in DIFFICULTY_GROUPS.items() if hi > 0)
+def preset_hint(groups: dict[str, tuple[float, float]]) -> str:
+    """The difficulty groups' step-height ranges (``config.DIFFICULTY_GROUPS``, sent in the bridge's static info)."""
+    return ", ".join(f"{g} {lo:.2f}-{hi:.2f} m" for g, (lo, hi) in groups.items() if hi > 0)
 
 
 def slider_maxima(limits: StairLimits, tread_m: float, num_steps: int) -> tuple[float, int]:
@@ -33,11 +33,11 @@ class StairsPanel:
         snap = bridge.snapshot()
         tile = snap.tile
         gui = server.gui
-        self.task = gui.add_dropdown("Task", options=list(TASKS), initial_value=tile.task,
+        self.task = gui.add_dropdown("Task", options=list(st["tasks"]), initial_value=tile.task,
                                      hint="Ascend, descend or flat ground; changing it restarts the episode.")
         self.preset = gui.add_dropdown("Difficulty preset", options=[CUSTOM] + list(PRESETS),
                                        initial_value=snap.tile_group if snap.tile_group in PRESETS else CUSTOM,
-                                       hint=f"Sets the step height to the middle of a group: {preset_hint()}.")
+                                       hint=f"Sets the step height to the middle of a group: {preset_hint(st['difficulty_groups'])}.")
         self.height = gui.add_slider("Step height (m)", min=0.0, max=float(cfg.max_step_height_m), step=0.005,
                                      initial_value=round(tile.step_height_m, 3))
         self.height_entry = TypedEntry(gui, self.height, "Step height, typed (m)", "m")

@@ -383,7 +383,7 @@ def bench_serve(quick: bool = False) -> int:
 
     import torch
 
-    from workbench.server.app import Workbench, resolve_policy
+    from workbench.app import Workbench, resolve_policy
     from workbench.server.compare import SetGhost
     from workbench.server.wsclient import HeadlessClient
 

@@ -220,7 +220,7 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_serve(a: argparse.Namespace) -> int:
-    from workbench.server.app import serve
+    from workbench.app import serve
 
     return serve(checkpoint=a.checkpoint, host=a.host, port=a.port)
 

@@ -5,7 +5,7 @@ Threads:
   * The simulation thread (``workbench.server.sim_loop.SimLoop``) owns the env and the policy. Between two
     control steps it drains the queue, applies each command, then publishes a new ``Snapshot`` (numpy
     copies, never views of MuJoCo buffers).
-  * The UI thread (``workbench.server.app``) reads ``bridge.snapshot()`` and pushes scene / GUI updates,
+  * The UI thread (``workbench.app``) reads ``bridge.snapshot()`` and pushes scene / GUI updates,
     and shows the notifications the simulation thread posted with ``bridge.notify``.
 
 No panel touches MuJoCo data: everything it needs is in the snapshot.
@@ -25,8 +25,10 @@ from typing import Any
 import numpy as np
 
 from workbench.server.tally import SettingTotals
-from workbench.terrain.stairs import StairGeometry
+from workbench.sensors.lidar import to_base_frame
+from workbench.terrain.stairs import StairGeometry, height_at
 from workbench.train.request import TrainRequest, workbench_request
+from workbench.utils.rotations import quat_to_mat
 
 # --- commands (GUI -> simulation thread) -------------------------------------------------------------------
 
@@ -276,6 +278,18 @@ class Snapshot:
     """``replay.ReplayStatus`` while a recording is replayed (the robot, overlays and trails are the recording's)."""
     probe_targets: tuple[str, ...] = ()
     """Names of the ``probe_pred`` / ``probe_true`` columns (``terrain.stairs.next_step_features`` keys)."""
+
+    def in_body_frame(self, points_world: np.ndarray, body: str) -> np.ndarray:
+        """(P, 3) world points -> the frame of body ``body`` at its pose in this snapshot (the pose the scene draws
+        it at), so composing them with that pose gives the world points back exactly."""
+        k = self.body_names.index(body)
+        rot = quat_to_mat(self.body_quat[k])
+        return to_base_frame(np.asarray(points_world, np.float64)[None], self.body_pos[k][None], rot[None])[0]
+
+    def ground_under_base_m(self) -> float:
+        """Terrain height (m) of this snapshot's tile under its base's x, y (``terrain.stairs.height_at``)."""
+        x, y = float(self.base_pos[0]), float(self.base_pos[1])
+        return float(height_at(self.tile, np.array(x), np.array(y)))
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,9 @@ import numpy as np
 import trimesh
 
 from workbench.config import LidarCfg
+from workbench.sensors.lidar import fov_frustum
 from workbench.terrain.stairs import StairGeometry, box_layout
+from workbench.utils.rotations import quat_to_mat
 
 VISUAL_GROUP = 2
 """Geom group of the Go2's visual geoms (group 3 holds the collision geoms)."""
@@ -167,3 +169,35 @@ def tile_outline(geom: StairGeometry, z_m: float = 0.003) -> np.ndarray:
     hx, hy = geom.tile_length_m / 2, geom.tile_width_m / 2
     c = np.array([[-hx, -hy, z_m], [hx, -hy, z_m], [hx, hy, z_m], [-hx, hy, z_m]], dtype=np.float32)
     return np.stack([c, np.roll(c, -1, axis=0)], axis=1)
+
+
+@dataclass(frozen=True)
+class LidarDrawing:
+    """What the LiDAR panel draws in the sensor's frame for one ``LidarCfg`` (metres): the field-of-view volume
+    (``fov_volume``), its edges (rim ring + four corner spokes of ``sensors.lidar.fov_frustum``) and the blind wedge.
+    Sent once in the bridge's static info (``lidar_drawing``) and again when a checkpoint brings its own settings."""
+
+    cfg: LidarCfg
+    fov_verts: np.ndarray     # (V, 3)
+    fov_faces: np.ndarray     # (F, 3)
+    edge_segs: np.ndarray     # (S, 2, 3) float32
+    blind_verts: np.ndarray   # (V', 3)
+    blind_faces: np.ndarray   # (F', 3)
+
+
+def fov_edge_segments(cfg: LidarCfg) -> np.ndarray:
+    """(S, 2, 3) float32 line segments in the sensor frame: the frustum's far rim and four spokes from the origin."""
+    edge = fov_frustum(cfg, np.zeros(3), np.eye(3), range_m=cfg.max_range_m)
+    ring = edge[1:]
+    k = len(ring) // 4
+    corners = ring[[0, k, 2 * k, 3 * k]]
+    return np.concatenate([np.stack([ring, np.roll(ring, -1, 0)], 1),
+                           np.stack([np.zeros_like(corners), corners], 1)]).astype(np.float32)
+
+
+def lidar_drawing(cfg: LidarCfg, sensor_quat_local: np.ndarray) -> LidarDrawing:
+    """The LiDAR panel's static geometry for ``cfg``, the sensor mounted at ``sensor_quat_local`` (wxyz) in its body."""
+    fv, ff = fov_volume(cfg, range_m=cfg.max_range_m)
+    bv, bf = blind_wedge(cfg, quat_to_mat(np.asarray(sensor_quat_local, np.float64)), range_m=1.2)
+    return LidarDrawing(cfg=cfg, fov_verts=fv, fov_faces=ff, edge_segs=fov_edge_segments(cfg), blind_verts=bv,
+                        blind_faces=bf)

@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 import torch
 
-from workbench.config import EnvCfg
+from workbench.config import DIFFICULTY_GROUPS, TASKS, EnvCfg
 from workbench.policy.configs import policy_model_cfg
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, policy_env_cfg, untrained_policy
 from workbench.server import analysis
@@ -51,7 +51,7 @@ from workbench.eval.probe_run import REGRESSION_TARGETS as PROBE_TARGETS
 from workbench.server.catalog import label_of
 from workbench.server.compare import GhostRunner, SetGhost
 from workbench.server.jobs import EvalJob, TrainingJob
-from workbench.server.scene_convert import body_meshes
+from workbench.server.scene_convert import body_meshes, lidar_drawing
 from workbench.server.tally import EpisodeTally, Setting
 from workbench.sim.env import Go2StairsEnv
 from workbench.terrain.stairs import (
@@ -201,6 +201,8 @@ class SimLoop:
             sensor_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.site_bodyid[site])),
             vx_limit_mps=cfg.command.vx_limit_mps, speed_range=SPEED_RANGE,
             base_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(self.env.idx.base_body_id)),
+            lidar_drawing=lidar_drawing(cfg.lidar, model.site_quat[site]), tasks=TASKS,
+            difficulty_groups=dict(DIFFICULTY_GROUPS),
         )
 
     # --- tiles ---------------------------------------------------------------------------------------------

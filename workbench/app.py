@@ -1,4 +1,8 @@
-"""``go2-workbench serve``: the viser web workbench.
+"""``go2-workbench serve``: the viser web workbench, assembled from ``workbench.server`` and ``web_panels``.
+
+Dependency direction: this module imports both ``workbench.server`` (bridge, sim loop, catalog) and ``web_panels``;
+``web_panels`` imports only the bridge's types (``workbench.server.bridge``) and ``workbench.server`` never imports
+``web_panels`` (``tests/test_imports.py``). It lives outside ``workbench/server`` so that holds.
 
 Threads (all daemon, all stopped by ``Workbench.stop``):
   * viser's own: websocket server loop + a thread pool for GUI callbacks (callbacks only enqueue commands).
