@@ -8,7 +8,6 @@ from pathlib import Path
 
 import viser
 
-from workbench.server import catalog
 from workbench.server.bridge import Bridge, LoadCheckpoint, Snapshot
 
 UNTRAINED = {"untrained baseline-e (random weights)": "baseline-e", "untrained baseline-a (random weights)": "baseline-a"}
@@ -42,8 +41,7 @@ class CheckpointsPanel:
         bridge.add_view(self.rescan, hz=0.5, name="checkpoints-scan")
 
     def _scan(self, snap: Snapshot) -> list[str]:
-        found = catalog.scan(self.bridge.checkpoint_roots)
-        paths: dict[str, Path | None] = {catalog.label_of(p): p for p in found}
+        paths: dict[str, Path | None] = dict(self.bridge.checkpoints())
         for label in UNTRAINED:
             paths[label] = None
         if snap.policy.label not in paths:  # e.g. a --checkpoint outside the scanned folders

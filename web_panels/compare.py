@@ -1,7 +1,7 @@
 """Compare panel: a second, translucent robot (the ghost) on the same episode, its trail beside robot 0's, the
 divergence point, and both outcomes.
 
-The ghost control sends ``compare.SetGhost`` (off / cloud masked from step N / a second checkpoint, from the same
+The ghost control sends ``bridge.SetGhost`` (off / cloud masked from step N / a second checkpoint, from the same
 list as the Checkpoints panel); turning it on restarts the episode so both robots start together. Scene nodes:
 ``/world/ghost/<body>`` (translucent copies of the robot's bodies), ``/world/compare/trail_robot`` (orange) and
 ``/world/compare/trail_ghost`` (blue) base trails, ``/world/compare/diverge`` (a red ball where the bases first
@@ -14,9 +14,7 @@ import numpy as np
 import viser
 
 from web_panels._fast import PoseWriter
-from workbench.server import catalog
-from workbench.server.bridge import Bridge, Snapshot
-from workbench.server.compare import DIVERGE_M, SetGhost
+from workbench.server.bridge import Bridge, SetGhost, Snapshot
 
 GHOST = "/world/ghost"
 COMPARE = "/world/compare"
@@ -116,8 +114,7 @@ class ComparePanel:
         bridge.add_view(self.rescan, hz=0.5, name="compare-scan")
 
     def _scan(self) -> list[str]:
-        found = catalog.scan(self.bridge.checkpoint_roots)
-        self.paths = {catalog.label_of(p): str(p) for p in found}
+        self.paths = {label: str(p) for label, p in self.bridge.checkpoints().items()}
         return list(self.paths)
 
     def rescan(self, snap: Snapshot) -> None:
@@ -164,7 +161,7 @@ class ComparePanel:
         if g.divergence_pos is not None:
             self.diverge.position = tuple(np.mean(g.divergence_pos, axis=0) - (0.0, 0.0, TRAIL_DROP_M))
         self._say(summary(g, snap, float(self.bridge.static["dt"]))
-                  + f"  \n*Divergence: bases more than {100 * DIVERGE_M:.0f} cm apart.*")
+                  + f"  \n*Divergence: bases more than {100 * float(self.bridge.static['ghost_diverge_m']):.0f} cm apart.*")
 
     def _say(self, text: str) -> None:
         if self.info.content != text:

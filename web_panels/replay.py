@@ -12,17 +12,17 @@ from pathlib import Path
 
 import viser
 
-from workbench.server.bridge import Bridge, Snapshot
-from workbench.server.replay import (
+from workbench.server.bridge import (
+    Bridge,
     CloseReplay,
     ExportMp4,
     OpenReplay,
     ReplayPlay,
     ReplaySeek,
     ReplayStep,
+    Snapshot,
     StartRecording,
     StopRecording,
-    list_recordings,
 )
 
 NONE = "(no recordings yet)"
@@ -89,7 +89,7 @@ class ReplayPanel:
         bridge.add_view(self.rescan, hz=0.5, name="replay-scan")
 
     def _scan(self) -> list[str]:
-        self.files = {p.name: str(p) for p in list_recordings(self.folder)}
+        self.files = {p.name: str(p) for p in self.bridge.recordings(self.folder)}
         return list(self.files)
 
     def rescan(self, snap: Snapshot) -> None:

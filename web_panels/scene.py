@@ -16,7 +16,6 @@ import viser
 
 from web_panels._fast import PoseWriter
 from workbench.server.bridge import Bridge, RenderFrame, Snapshot
-from workbench.server.scene_convert import stair_instances, tile_outline, unit_box
 
 WORLD = "/world"
 ROBOT = "/world/go2"
@@ -33,8 +32,8 @@ its left, the robot walking to the screen's left, the flight ahead of it in view
 looking back at the robot and the steps in front of it. In all three the robot sits left of the control panel."""
 
 
-def _stair_props(snap_tile, max_steps: int):
-    inst = stair_instances(snap_tile, max_steps)
+def _stair_props(snap: Snapshot, max_steps: int):
+    inst = snap.stair_instances(max_steps)
     n = len(inst.positions)
     quats = np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (max(n, 1), 1))
     if n == 0:  # a flat tile: keep one parked, hidden instance so the handle stays valid
@@ -62,7 +61,7 @@ class ScenePanel:
         shadows = bool(st.get("shadows", True))
         scene.configure_default_lights(enabled=True, cast_shadow=shadows)
         self.world = scene.add_frame(WORLD, show_axes=False)
-        v, f = unit_box()
+        v, f = st["unit_box"]
         self.floor = scene.add_mesh_simple(f"{WORLD}/floor", v, f, color=(176, 180, 186), flat_shading=True,
                                            scale=(60.0, 60.0, 0.02), position=(0.0, 0.0, -0.0101),
                                            cast_shadow=False, receive_shadow=0.35)
@@ -70,11 +69,11 @@ class ScenePanel:
                                    position=(0.0, 0.0, 0.002), cell_color=(150, 154, 160),
                                    section_color=(110, 114, 120), shadow_opacity=0.0, fade_distance=18.0)
         snap = bridge.snapshot()
-        q, p, s, c, vis = _stair_props(snap.tile, self.max_steps)
+        q, p, s, c, vis = _stair_props(snap, self.max_steps)
         self.stairs = scene.add_batched_meshes_simple(
             f"{WORLD}/stairs", v, f, batched_wxyzs=q, batched_positions=p, batched_scales=s, batched_colors=c,
             flat_shading=True, lod="off", visible=vis, cast_shadow=True, receive_shadow=True)
-        self.outline = scene.add_line_segments(f"{WORLD}/tile_edge", tile_outline(snap.tile),
+        self.outline = scene.add_line_segments(f"{WORLD}/tile_edge", snap.tile_outline(),
                                                colors=(230, 120, 40), thickness=3.0, thickness_units="screen")
         self.bodies = {
             name: scene.add_mesh_trimesh(f"{ROBOT}/{name}", mesh, cast_shadow=True, receive_shadow=True)
@@ -160,13 +159,13 @@ class ScenePanel:
         self.poses.write(snap.body_pos, snap.body_quat)
         if snap.tile_version != self._tile_version:
             self._tile_version = snap.tile_version
-            q, p, s, c, vis = _stair_props(snap.tile, self.max_steps)
+            q, p, s, c, vis = _stair_props(snap, self.max_steps)
             self.stairs.batched_wxyzs = q
             self.stairs.batched_positions = p
             self.stairs.batched_scales = s
             self.stairs.batched_colors = c
             self.stairs.visible = vis
-            self.outline.points = tile_outline(snap.tile)
+            self.outline.points = snap.tile_outline()
             if snap.tile.task != self._task:  # the robot now walks the other way: turn the picked preset with it
                 self._task = snap.tile.task
                 self.apply_camera(snap)

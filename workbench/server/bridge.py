@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from workbench.server import catalog
+from workbench.server.scene_convert import StairInstances, stair_instances, tile_outline
 from workbench.server.tally import SettingTotals
 from workbench.sensors.lidar import to_base_frame
 from workbench.terrain.stairs import StairGeometry, height_at
@@ -286,6 +288,14 @@ class Snapshot:
         rot = quat_to_mat(self.body_quat[k])
         return to_base_frame(np.asarray(points_world, np.float64)[None], self.body_pos[k][None], rot[None])[0]
 
+    def stair_instances(self, max_steps: int) -> StairInstances:
+        """The unit-box instances (position, scale, colour) that draw this snapshot's tile (``scene_convert``)."""
+        return stair_instances(self.tile, max_steps)
+
+    def tile_outline(self) -> np.ndarray:
+        """(S, 2, 3) line segments around this snapshot's tile (``scene_convert.tile_outline``)."""
+        return tile_outline(self.tile)
+
     def ground_under_base_m(self) -> float:
         """Terrain height (m) of this snapshot's tile under its base's x, y (``terrain.stairs.height_at``)."""
         x, y = float(self.base_pos[0]), float(self.base_pos[1])
@@ -298,6 +308,70 @@ class Notification:
     body: str
     color: str | None = None
     client_id: int | None = None
+
+
+# --- ghost and record / replay commands (handled by ``compare.GhostRunner`` and ``replay``) -----------------
+GHOST_MODES = ("off", "masked", "checkpoint")
+
+
+@dataclass(frozen=True)
+class SetGhost(Command):
+    """Turn the ghost off, or run it masked from episode step ``mask_from_step`` on, or with checkpoint ``path``."""
+
+    mode: str = "off"
+    mask_from_step: int = 0
+    path: str | None = None
+
+
+@dataclass(frozen=True)
+class RecordCommand(Command):
+    """Base of the record / replay commands (the sim loop hands them to this module)."""
+
+
+@dataclass(frozen=True)
+class StartRecording(RecordCommand):
+    """Record the running episode (from its first step) until it ends or ``StopRecording``."""
+
+
+@dataclass(frozen=True)
+class StopRecording(RecordCommand):
+    """Stop recording and write the file now."""
+
+
+@dataclass(frozen=True)
+class ExportMp4(RecordCommand):
+    """Render recording ``path`` (.npz) to an MP4 beside it, in a background process."""
+
+    path: str
+
+
+@dataclass(frozen=True)
+class OpenReplay(RecordCommand):
+    """Pause the live sim and show recording ``path`` (.npz) at step 0."""
+
+    path: str
+
+
+@dataclass(frozen=True)
+class ReplaySeek(RecordCommand):
+    step: int
+
+
+@dataclass(frozen=True)
+class ReplayStep(RecordCommand):
+    delta: int = 1
+
+
+@dataclass(frozen=True)
+class ReplayPlay(RecordCommand):
+    playing: bool
+
+
+@dataclass(frozen=True)
+class CloseReplay(RecordCommand):
+    """Leave the replay: the live sim resumes as it was."""
+
+
 
 
 @dataclass
@@ -326,6 +400,15 @@ class Bridge:
         """Facts fixed at start-up that panels need to build their GUI (set by the simulation loop)."""
 
     # GUI side -------------------------------------------------------------------------------------------
+    def checkpoints(self) -> dict[str, Path]:
+        """label -> path of every checkpoint under ``checkpoint_roots`` now (``catalog.scan`` order)."""
+        return {catalog.label_of(p): p for p in catalog.scan(self.checkpoint_roots)}
+
+    @staticmethod
+    def recordings(folder: Path) -> list[Path]:
+        """The recordings (``.npz``) in ``folder``, newest first (``catalog.list_recordings``)."""
+        return catalog.list_recordings(folder)
+
     def submit(self, command: Command) -> Future:
         """Queue a command for the simulation thread; the future resolves once it has been applied."""
         fut: Future = Future()

@@ -73,3 +73,10 @@ def default_checkpoint(shipped: Path = SHIPPED_DIR) -> Path | None:
         print(f"go2-workbench: {marker} names {name!r}, which holds no checkpoint; picking the last Baseline E one")
     e = [p for p in found if _kind(p) == "baseline-e"]
     return (e or found)[-1]
+
+
+def list_recordings(folder: Path) -> list[Path]:
+    """The ``.npz`` files in ``folder``, newest first (no folder: none)."""
+    if not folder.is_dir():
+        return []
+    return sorted((p for p in folder.glob("*.npz") if not p.name.startswith(".")), key=lambda p: -p.stat().st_mtime)

@@ -24,20 +24,10 @@ import torch
 
 from workbench.episode_rows import outcome_dict, start_like
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy
-from workbench.server.bridge import Command
+from workbench.server.bridge import GHOST_MODES, SetGhost  # noqa: F401 (the ghost command: one of the bridge's types)
 
-GHOST_MODES = ("off", "masked", "checkpoint")
 DIVERGE_M = 0.03
 """Base positions further apart than this (m) mark the divergence point."""
-
-
-@dataclass(frozen=True)
-class SetGhost(Command):
-    """Turn the ghost off, or run it masked from episode step ``mask_from_step`` on, or with checkpoint ``path``."""
-
-    mode: str = "off"
-    mask_from_step: int = 0
-    path: str | None = None
 
 
 @dataclass(frozen=True)

@@ -27,59 +27,21 @@ import numpy as np
 
 from workbench.episode_rows import RUNNING, RowLog, recording_meta
 from workbench.mdp import outcomes
-from workbench.server.bridge import Command, EpisodeMetrics, Snapshot
+from workbench.server.bridge import (  # noqa: F401 (the record / replay commands: defined with the bridge's types)
+    CloseReplay,
+    EpisodeMetrics,
+    ExportMp4,
+    OpenReplay,
+    RecordCommand,
+    ReplayPlay,
+    ReplaySeek,
+    ReplayStep,
+    Snapshot,
+    StartRecording,
+    StopRecording,
+)
 
 RECORDINGS_DIR = "recordings"
-
-
-# --- commands ------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class RecordCommand(Command):
-    """Base of the record / replay commands (the sim loop hands them to this module)."""
-
-
-@dataclass(frozen=True)
-class StartRecording(RecordCommand):
-    """Record the running episode (from its first step) until it ends or ``StopRecording``."""
-
-
-@dataclass(frozen=True)
-class StopRecording(RecordCommand):
-    """Stop recording and write the file now."""
-
-
-@dataclass(frozen=True)
-class ExportMp4(RecordCommand):
-    """Render recording ``path`` (.npz) to an MP4 beside it, in a background process."""
-
-    path: str
-
-
-@dataclass(frozen=True)
-class OpenReplay(RecordCommand):
-    """Pause the live sim and show recording ``path`` (.npz) at step 0."""
-
-    path: str
-
-
-@dataclass(frozen=True)
-class ReplaySeek(RecordCommand):
-    step: int
-
-
-@dataclass(frozen=True)
-class ReplayStep(RecordCommand):
-    delta: int = 1
-
-
-@dataclass(frozen=True)
-class ReplayPlay(RecordCommand):
-    playing: bool
-
-
-@dataclass(frozen=True)
-class CloseReplay(RecordCommand):
-    """Leave the replay: the live sim resumes as it was."""
 
 
 # --- status in the snapshot ----------------------------------------------------------------------------------
@@ -123,12 +85,6 @@ def path_metrics(base_pos: np.ndarray, geom: Any) -> dict[str, np.ndarray]:
     ground = height_at(geom, p[..., 0], p[..., 1])
     return {"progress_m": progress.astype(np.float32), "delta_z_m": (ground - ground[:, :1]).astype(np.float32)}
 
-
-def list_recordings(folder: Path) -> list[Path]:
-    """The ``.npz`` files in ``folder``, newest first (no folder: none)."""
-    if not folder.is_dir():
-        return []
-    return sorted((p for p in folder.glob("*.npz") if not p.name.startswith(".")), key=lambda p: -p.stat().st_mtime)
 
 
 # --- recorder --------------------------------------------------------------------------------------------------

@@ -49,9 +49,9 @@ from workbench.server.bridge import (
 from workbench.server import replay
 from workbench.eval.probe_run import REGRESSION_TARGETS as PROBE_TARGETS
 from workbench.server.catalog import label_of
-from workbench.server.compare import GhostRunner, SetGhost
+from workbench.server.compare import DIVERGE_M, GhostRunner, SetGhost
 from workbench.server.jobs import EvalJob, TrainingJob
-from workbench.server.scene_convert import body_meshes, lidar_drawing
+from workbench.server.scene_convert import body_meshes, lidar_drawing, unit_box
 from workbench.server.tally import EpisodeTally, Setting
 from workbench.sim.env import Go2StairsEnv
 from workbench.terrain.stairs import (
@@ -202,7 +202,7 @@ class SimLoop:
             vx_limit_mps=cfg.command.vx_limit_mps, speed_range=SPEED_RANGE,
             base_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(self.env.idx.base_body_id)),
             lidar_drawing=lidar_drawing(cfg.lidar, model.site_quat[site]), tasks=TASKS,
-            difficulty_groups=dict(DIFFICULTY_GROUPS),
+            difficulty_groups=dict(DIFFICULTY_GROUPS), unit_box=unit_box(), ghost_diverge_m=DIVERGE_M,
         )
 
     # --- tiles ---------------------------------------------------------------------------------------------
