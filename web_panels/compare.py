@@ -68,6 +68,8 @@ class ComparePanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         self.server, self.bridge = server, bridge
         st = bridge.static
+        self.diverge_m = float(st["ghost_diverge_m"])
+        """Bases further apart than this (m) mark the divergence point (``compare.DIVERGE_M``, in the static info)."""
         scene, gui = server.scene, server.gui
         snap = bridge.snapshot()
         self.bodies = [scene.add_mesh_simple(f"{GHOST}/{n}", np.asarray(m.vertices, np.float32),
@@ -161,7 +163,7 @@ class ComparePanel:
         if g.divergence_pos is not None:
             self.diverge.position = tuple(np.mean(g.divergence_pos, axis=0) - (0.0, 0.0, TRAIL_DROP_M))
         self._say(summary(g, snap, float(self.bridge.static["dt"]))
-                  + f"  \n*Divergence: bases more than {100 * float(self.bridge.static['ghost_diverge_m']):.0f} cm apart.*")
+                  + f"  \n*Divergence: bases more than {100 * self.diverge_m:.0f} cm apart.*")
 
     def _say(self, text: str) -> None:
         if self.info.content != text:

@@ -1,9 +1,9 @@
 """Record / replay panel: record the live episode (robot, ghost, overlays, hidden state, per-step metrics) into the
 ``go2-workbench record`` .npz format, export a recording as MP4, and replay one with a timeline scrubber.
 
-Every control sends a command from ``workbench.server.replay``; while a replay is open the sim loop publishes the
-recorded step instead of the live state (the scene, LiDAR and hidden-state panels draw it as they draw live), and
-the live sim waits until *Leave replay*.
+Every control sends a record / replay command (``workbench.server.bridge``, applied by ``workbench.server.replay``);
+while a replay is open the sim loop publishes the recorded step instead of the live state (the scene, LiDAR and
+hidden-state panels draw it as they draw live), and the live sim waits until *Leave replay*.
 """
 
 from __future__ import annotations

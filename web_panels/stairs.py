@@ -35,9 +35,10 @@ class StairsPanel:
         gui = server.gui
         self.task = gui.add_dropdown("Task", options=list(st["tasks"]), initial_value=tile.task,
                                      hint="Ascend, descend or flat ground; changing it restarts the episode.")
+        hint = preset_hint(st["difficulty_groups"])
         self.preset = gui.add_dropdown("Difficulty preset", options=[CUSTOM] + list(PRESETS),
                                        initial_value=snap.tile_group if snap.tile_group in PRESETS else CUSTOM,
-                                       hint=f"Sets the step height to the middle of a group: {preset_hint(st['difficulty_groups'])}.")
+                                       hint=f"Sets the step height to the middle of a group: {hint}.")
         self.height = gui.add_slider("Step height (m)", min=0.0, max=float(cfg.max_step_height_m), step=0.005,
                                      initial_value=round(tile.step_height_m, 3))
         self.height_entry = TypedEntry(gui, self.height, "Step height, typed (m)", "m")

@@ -8,7 +8,9 @@ Threads:
   * The UI thread (``workbench.app``) reads ``bridge.snapshot()`` and pushes scene / GUI updates,
     and shows the notifications the simulation thread posted with ``bridge.notify``.
 
-No panel touches MuJoCo data: everything it needs is in the snapshot.
+No panel touches MuJoCo data: everything it needs is in the snapshot (and its methods: points in a body's frame, the
+ground under the base, the tile's drawing) or in ``Bridge.static``, and the commands it sends (the ghost's and the
+record / replay ones included) are defined here: ``web_panels`` imports nothing else of ``workbench``.
 """
 
 from __future__ import annotations
