@@ -75,18 +75,26 @@ def served(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def page(served):
-    wb = served[0]
+def browser_ctx():
     with sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(tempfile.mkdtemp(prefix="chromium-"), executable_path=CHROMIUM,
                                                    headless=True, args=FLAGS,
                                                    viewport={"width": 1100, "height": 720})
-        pg = ctx.new_page()
-        pg.set_default_timeout(60_000)
-        pg.goto(wb.url)
-        assert wait_for(lambda: wb.server.get_clients(), 60), "the page never connected"
-        yield pg
+        yield ctx
         ctx.close()
+
+
+@pytest.fixture
+def page(served, browser_ctx):
+    """A fresh page per test (one browser for the module): no test depends on what an earlier one left open."""
+    wb = served[0]
+    pg = browser_ctx.new_page()
+    pg.set_default_timeout(60_000)
+    pg.goto(wb.url)
+    assert wait_for(lambda: len(wb.server.get_clients()) >= 1, 60), "the page never connected"
+    yield pg
+    pg.close()
+    wait_for(lambda: not wb.server.get_clients(), 10)
 
 
 def renderer_info(pg) -> dict | None:
@@ -203,7 +211,8 @@ def test_browser_step_height_box_puts_the_value_back_after_abc_and_takes_a_numbe
     """Issue 12: "abc" typed into the step-height box used to leave it blank for as long as the page stayed open.
     Now the box shows the live value again, a notice says why, and the stairs are untouched; a number applies."""
     wb = served[0]
-    assert page.locator('input.mantine-NumberInput-input').first.is_hidden(), "viser's own slider box is hidden"
+    own_box = page.locator(f'[id="{wb.panels["stairs"].height._impl.uuid}"] ~ div input')
+    assert own_box.count() == 1 and own_box.is_hidden(), "viser's own box beside the step-height slider is hidden"
     box = page.locator("xpath=//*[normalize-space(text())='Step height, typed (m)']/following::input[1]")
     assert box.count() == 1
     h0 = wb.bridge.snapshot().tile.step_height_m

@@ -10,6 +10,8 @@ import json
 import math
 import os
 
+import numpy as np
+
 os.environ.setdefault("GIT_PYTHON_REFRESH", "quiet")
 
 import pytest
@@ -477,8 +479,12 @@ class _NotATensor:
     ("object", "Python objects"), ("text", "not a torch checkpoint")])
 def test_load_policy_corrupt_file_says_in_one_line_what_is_wrong(tmp_path, content, reason):
     ckpt = tmp_path / "model_0.pt"
-    if content == "random":
-        ckpt.write_bytes(os.urandom(4096))
+    if content == "random":  # 200 seeded blobs cover each error torch's unpickler raises on them (see below)
+        for seed in range(200):
+            ckpt.write_bytes(np.random.default_rng(seed).bytes(4096))
+            write_config(tmp_path, baseline_e_train_cfg(), OBS_DIMS)
+            with pytest.raises(CheckpointError, match=reason):
+                load_policy(ckpt)
     elif content == "empty":
         ckpt.write_bytes(b"")
     elif content == "text":

@@ -168,7 +168,8 @@ def unreadable_reason(exc: BaseException, size_bytes: int) -> str:
         return "it is truncated or damaged (not a complete torch zip archive)"
     if isinstance(exc, pickle.UnpicklingError) and "Unsupported global" in text:
         return "it holds Python objects other than tensors and plain containers, which are never loaded"
-    if isinstance(exc, (pickle.UnpicklingError, EOFError, KeyError, ValueError)):
+    # what torch's legacy (non-zip) unpickler raises on bytes that are not a pickle stream
+    if isinstance(exc, (pickle.UnpicklingError, EOFError, KeyError, ValueError, IndexError, UnicodeDecodeError)):
         return "its contents are not a torch checkpoint"
     return f"torch could not read it ({type(exc).__name__})"
 
