@@ -17,6 +17,7 @@ from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, Ter
 from workbench.train.package import package
 from workbench.train.process import TrainProcess, TrainRequest, find_checkpoints, parse_progress_line
 from workbench.train.run import Trainer, list_checkpoints
+from workbench.utils.hardware import bf16_is_fast, cpu_flags
 
 torch.set_num_threads(1)
 
@@ -104,7 +105,8 @@ def test_fast_recipe_trains_a_loadable_policy_with_the_paper_sizes(tmp_path):
     path = Trainer(_args(tmp_path, "baseline-e", 1, recipe="fast")).train()
     cfg = json.loads((tmp_path / "baseline-e" / "config.json").read_text())["train_cfg"]
     alg = cfg["algorithm"]
-    assert (alg["num_learning_epochs"], alg["num_mini_batches"], alg["use_mixed_precision"]) == (1, 2, True)
+    # bf16 autocast only where the processor multiplies bf16 natively (elsewhere it slows the update down)
+    assert (alg["num_learning_epochs"], alg["num_mini_batches"], alg["use_mixed_precision"]) == (1, 2, bf16_is_fast())
     assert cfg["critic"]["hidden_dims"] == [256, 128, 64] and cfg["actor"]["hidden_dims"] == [128]
     assert (cfg["actor"]["point_feature_dim"], cfg["actor"]["rnn_hidden_dim"]) == (64, 256)  # the paper's sizes
     events = [json.loads(line) for line in (tmp_path / "baseline-e" / "events.jsonl").read_text().splitlines()]
@@ -337,3 +339,11 @@ def test_a_bad_request_names_the_parameter(changes, message):
 
     with pytest.raises(ValueError, match=message):
         TrainRequest(**changes).validate()
+
+
+def test_bf16_autocast_is_chosen_by_the_processor_flags():
+    amd = "processor\t: 0\nflags\t\t: fpu sse avx2 avx512f avx512_vnni\n"
+    intel = "processor\t: 0\nflags\t\t: fpu avx512f avx512_bf16 amx_tile amx_bf16\n"
+    assert "avx512f" in cpu_flags(amd) and not bf16_is_fast("cpu", amd)
+    assert bf16_is_fast("cpu", intel) and bf16_is_fast("cuda", amd)
+    assert cpu_flags("no flags line here") == set()

@@ -192,17 +192,19 @@ def _train_levers() -> list[tuple[str, dict]]:
     """
     from workbench.policy.configs import apply_fast_recipe
     from workbench.train.run import train_cfg_for
+    from workbench.utils.hardware import bf16_is_fast
 
     cfg = train_cfg_for("baseline-e")
     levers = [("default recipe: 2 epochs x 2 mini-batches", copy.deepcopy(cfg))]
     # Not 1 x 1: the adaptive-KL schedule then only sees KL ~ 0 and drives the learning rate up (apply_fast_recipe).
     cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=2)
     levers.append(("+ 1 epoch x 2 mini-batches", copy.deepcopy(cfg)))
-    # rsl-rl's own switch: the update's forward pass under bf16 autocast (AMX / AVX-512 BF16 CPUs gain from it).
+    # rsl-rl's own switch: the update's forward pass under bf16 autocast (AMX / AVX-512 BF16 CPUs gain from it,
+    # others lose: measured so here, the fast recipe keeps it only where bf16_is_fast says so).
     cfg["algorithm"]["use_mixed_precision"] = True
     levers.append(("+ bf16 autocast in the update", copy.deepcopy(cfg)))
-    apply_fast_recipe(cfg)  # adds the smaller critic and fusion MLP to the two cuts above
-    levers.append(("+ critic 256-128-64, fusion 128 (= --recipe fast)", copy.deepcopy(cfg)))
+    apply_fast_recipe(cfg, bf16=bf16_is_fast())  # the smaller critic and fusion MLP; autocast as on this machine
+    levers.append((f"+ critic 256-128-64, fusion 128{'' if bf16_is_fast() else ', no bf16'} (= --recipe fast)", copy.deepcopy(cfg)))
     cfg["actor"]["activation"] = cfg["critic"]["activation"] = "relu"
     levers.append(("+ ReLU instead of ELU", copy.deepcopy(cfg)))
     cfg["actor"]["pointnet_hidden_dim"] = 16

@@ -229,13 +229,14 @@ def check_recipe(recipe: str, policy: str, new_run: bool = True) -> None:
                          "cheap; a resumed or --init-from run keeps the settings in its parent's config.json)")
 
 
-def apply_fast_recipe(cfg: dict) -> dict:
+def apply_fast_recipe(cfg: dict, bf16: bool = False) -> dict:
     """Cut the learner's work of a Baseline E runner cfg (in place; returned for chaining).
 
     The cuts ``bench train`` measured to speed the loop up on 2 cores, all keeping the sizes the paper fixes (64-d
     ``z_pc``, GRU 256, 12 actions): one epoch of two mini-batches per iteration (each sample goes through one forward
-    and backward pass instead of two), bf16 autocast in the update (rsl-rl's ``use_mixed_precision``; the AMX /
-    AVX-512 BF16 units do the matrix products), a 256-128-64 critic and a 128-wide fusion MLP (the paper fixes neither).
+    and backward pass instead of two), with ``bf16`` autocast in the update (rsl-rl's ``use_mixed_precision``: pass
+    ``workbench.utils.hardware.bf16_is_fast(device)``, only AMX / AVX-512 BF16 units or a GPU gain from it; on other
+    CPUs it made the update 4.4x slower), a 256-128-64 critic and a 128-wide fusion MLP (the paper fixes neither).
 
     Why a fixed learning rate (3e-4, the range the adaptive schedule settles in with the default recipe): rsl-rl's
     adaptive schedule measures the KL divergence of each mini-batch *before* its gradient step. With one epoch, the
@@ -245,7 +246,7 @@ def apply_fast_recipe(cfg: dict) -> dict:
     iteration 82, where episodes went from 525 to 14 steps and never recovered.
     """
     check_recipe("fast", cfg.get("kind", ""))
-    cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=2, use_mixed_precision=True,
+    cfg["algorithm"].update(num_learning_epochs=1, num_mini_batches=2, use_mixed_precision=bool(bf16),
                             schedule="fixed", learning_rate=3.0e-4)
     cfg["critic"]["hidden_dims"] = [256, 128, 64]
     cfg["actor"]["hidden_dims"] = [128]

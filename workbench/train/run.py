@@ -43,6 +43,7 @@ from workbench.paths import list_checkpoints  # noqa: E402,F401 (re-exported for
 from workbench.sim.env import Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 from workbench.train.request import TrainRequest  # noqa: E402,F401 (re-exported: what the trainer runs)
+from workbench.utils.hardware import bf16_is_fast  # noqa: E402
 
 PROGRESS_PREFIX = "@@PROGRESS "
 POLICIES = tuple(TRAIN_CFGS)
@@ -150,7 +151,7 @@ def train_cfg_for(policy: str, args: TrainRequest | None = None) -> dict:
         cfg["algorithm"]["similarity_max_samples"] = 512
     check_recipe(args.recipe, policy)
     if args.recipe == "fast":
-        apply_fast_recipe(cfg)
+        apply_fast_recipe(cfg, bf16=bf16_is_fast(args.device))
     return cfg
 
 
