@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -208,7 +207,7 @@ def test_live_probe_readout_is_the_probes_on_the_live_hidden_state_against_the_t
         assert got[t].true == pytest.approx(float(truth[t][0]), abs=1e-9), t
         plot = panel.probes[t].data
         k = snap.probe_targets.index(t)
-        H = sim.t_hidden.ordered()[-len(plot[0]):]
+        H = sim.trails.hidden.ordered()[-len(plot[0]):]
         np.testing.assert_allclose(plot[1], H @ w[t] + b[t], atol=1e-6)  # the whole plotted trail
         err = np.abs(plot[1] - plot[2])
         on = int(np.flatnonzero(np.isfinite(plot[4]))[-1])

@@ -395,3 +395,26 @@ def test_default_checkpoint_follows_the_default_file_and_falls_back_to_the_last_
     (tmp_path / catalog.DEFAULT_FILE).write_text("gone")
     assert catalog.default_checkpoint(tmp_path).parent.name == "e-second"
     assert "names 'gone'" in capsys.readouterr().out
+
+
+def test_every_command_type_has_a_handler_with_a_notice_title():
+    """The dispatch table (``workbench.server.commands.HANDLERS``) covers every command the bridge defines; a
+    sub-type finds its base's handler; an unknown command is refused by name."""
+    import inspect
+
+    from workbench.server import bridge as bridge_mod
+    from workbench.server.commands import HANDLERS, handler_for
+
+    commands = [c for _, c in inspect.getmembers(bridge_mod, inspect.isclass)
+                if issubclass(c, bridge_mod.Command) and c not in (bridge_mod.Command, bridge_mod.RecordCommand)]
+    assert len(commands) > 15
+    missing = [c.__name__ for c in commands if c not in HANDLERS]
+    assert not missing, f"commands without a handler: {missing}"
+    assert all(h.failure_title for h in HANDLERS.values())
+
+    class Reset2(bridge_mod.Reset):
+        pass
+
+    assert handler_for(Reset2()) is HANDLERS[bridge_mod.Reset]
+    with pytest.raises(ValueError, match="unknown command Command"):
+        handler_for(bridge_mod.Command())

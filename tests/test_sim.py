@@ -420,6 +420,14 @@ def test_driver_api_sets_the_command_and_reports_the_running_episode():
     env.set_pc_blend(0.0)
     env.reset()
     assert torch.equal(env.get_observations()["policy_pc"], env.get_observations()["reference"])
+    for _ in range(5):
+        env.step(torch.zeros(2, 12))
+    q = env.pose(0)
+    env.set_pose(1, q, as_spawn=True)  # robot 1 at robot 0's pose, at rest, its progress counted from there
+    assert np.array_equal(env.pose(1), q) and env.judge_running(1).progress_m[0] == 0.0
+    assert np.allclose(env.base_position(1), q[0:3])
+    with pytest.raises(ValueError, match="qpos must have shape"):
+        env.set_pose(0, q[:7])
     env.close()
     assert env.closed
 
@@ -445,6 +453,11 @@ def _env_attribute_misuse(tree) -> list[tuple[int, str]]:
     for node in ast.walk(tree):
         if isinstance(node, ast.Attribute) and is_env(node.value) and node.attr.startswith("_"):
             found.append((node.lineno, f"reads .{node.attr}"))
+        # The MuJoCo batch is the env's storage, whatever the variable holding the env is called (mujoco.batch,
+        # the module, is not).
+        if isinstance(node, ast.Attribute) and node.attr == "batch" and not (
+                isinstance(node.value, ast.Name) and node.value.id == "mujoco"):
+            found.append((node.lineno, "reads .batch"))
         targets = (node.targets if isinstance(node, ast.Assign) else [node.target]
                    if isinstance(node, (ast.AugAssign, ast.AnnAssign)) else [])
         for t in targets:
@@ -459,9 +472,10 @@ def test_the_misuse_check_finds_private_reads_and_assignments():
     import ast
 
     src = ("env._qpos[0] = 1\nx = self.env._obs\nself.env.cfg.command.fixed_vx_mps = 1\nenv.cmd_vx[:] = 2\n"
-           "a, self.env.pc_blend = 1, 2\nenv.ep.length += 1\ny = env.cmd_vx[0]\nenv.set_pc_blend(1)\nself.cfg.a = 1\n")
+           "a, self.env.pc_blend = 1, 2\nenv.ep.length += 1\ny = env.cmd_vx[0]\nenv.set_pc_blend(1)\nself.cfg.a = 1\n"
+           "q = src.batch.bind('qpos')\nb = mujoco.batch.Batch\n")
     lines = sorted({line for line, _ in _env_attribute_misuse(ast.parse(src))})
-    assert lines == [1, 2, 3, 4, 5, 6]
+    assert lines == [1, 2, 3, 4, 5, 6, 10]
 
 
 def test_nothing_outside_sim_reads_env_internals_or_assigns_env_attributes():

@@ -204,7 +204,8 @@ def _train_levers() -> list[tuple[str, dict]]:
     cfg["algorithm"]["use_mixed_precision"] = True
     levers.append(("+ bf16 autocast in the update", copy.deepcopy(cfg)))
     apply_fast_recipe(cfg, bf16=bf16_is_fast())  # the smaller critic and fusion MLP; autocast as on this machine
-    levers.append((f"+ critic 256-128-64, fusion 128{'' if bf16_is_fast() else ', no bf16'} (= --recipe fast)", copy.deepcopy(cfg)))
+    fast_name = f"+ critic 256-128-64, fusion 128{'' if bf16_is_fast() else ', no bf16'} (= --recipe fast)"
+    levers.append((fast_name, copy.deepcopy(cfg)))
     cfg["actor"]["activation"] = cfg["critic"]["activation"] = "relu"
     levers.append(("+ ReLU instead of ELU", copy.deepcopy(cfg)))
     cfg["actor"]["pointnet_hidden_dim"] = 16
@@ -462,7 +463,7 @@ def _serve_row(wb, clients: list, dur: float, label: str) -> tuple:
     kb = [(c.bytes_received - b) / wall / 1024 for c, b in zip(clients, b0)]
     return (label, (wb.sim.step_count - s0) / wall, (wb.frames_pushed - f0) / wall,
             float(np.mean(scene_ms)) + float(np.mean(lidar_ms)), float(np.mean(frame_ms)),
-            cpu / wall, float(np.mean(kb)) if kb else 0.0, wb.sim._step_ms)
+            cpu / wall, float(np.mean(kb)) if kb else 0.0, wb.sim.meter.step_ms)
 
 
 def _print_serve_rows(rows: list[tuple], dur: float) -> None:

@@ -100,9 +100,8 @@ def start_like(src: Any, i: int, dst: Any, j: int) -> None:
     """Put robot ``j`` of env ``dst`` where robot ``i`` of env ``src`` starts (same spawn pose, same spawn record):
     with the same tile, policy and command the two then run identically. Call it at the first step of robot ``i``'s
     episode (its base still on its spawn point, which becomes robot ``j``'s)."""
-    qs, qd = src.batch.bind("qpos"), dst.batch.bind("qpos")
-    qd[j] = qs[i]  # the whole pose, bit for bit (a yaw round trip would differ by ~1e-16)
-    dst.teleport(j, qs[i, 0:3].copy(), as_spawn=True)  # zero velocity, forward kinematics, progress from here
+    # The whole pose, bit for bit (a yaw round trip would differ by ~1e-16); at rest, progress measured from here.
+    dst.set_pose(j, src.pose(i), as_spawn=True)
 
 
 def recording_meta(*, checkpoint: str | None, task: str, step_height_m: float, seed: int | None,

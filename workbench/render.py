@@ -96,6 +96,20 @@ class FrameRenderer:
         self.renderer.close()
 
 
+def render_env(env, i: int = 0, width: int = 640, height: int = 480, show_rays: bool = True,
+               show_reference: bool = False) -> np.ndarray:
+    """RGB (H, W, 3) frame of robot ``i`` of a ``Go2StairsEnv`` as it is now, with its last LiDAR scan."""
+    model, data = env.get_model(i), env.get_data(i)
+    mujoco.mj_forward(model, data)
+    fr = FrameRenderer(model, CameraCfg(width=int(width), height=int(height)))
+    try:
+        scan = env.last_scan
+        return fr.render(model, data, scan.points_world[i], scan.hit[i], scan.origin_world[i], show_rays=show_rays,
+                         reference_world=env.last_reference_world[i] if show_reference else None)
+    finally:
+        fr.close()
+
+
 def screenshot(task: str, step_height_m: float, out: str, steps: int = 0, tread_m: float = 0.30,
                num_steps: int = 8, seed: int = 0, show_reference: bool = False) -> np.ndarray:
     """Render a one-env scene of ``task`` (robot at its spawn, optionally after ``steps`` zero-action steps)."""

@@ -122,7 +122,7 @@ class GhostRunner:
         self.mode, self.policy, self.env, self.label = cmd.mode, policy, env, label
         self.mask_from_step, self.path = int(cmd.mask_from_step), cmd.path
         self._main_env, self._policy_version = loop.env, loop.policy_info.version
-        loop._reset()  # both start the next episode together
+        loop.reset_episode()  # both start the next episode together
         self._clear()
         return label
 
@@ -172,7 +172,7 @@ class GhostRunner:
         if self._seen_tile != loop.tile_version:
             self._seen_tile = loop.tile_version
             self.env.set_tiles(np.array([0]), [(loop.geom, loop.group)])
-            self.env.set_mask_pc(self.env.mask_pc)
+            self.env.refresh_observation()  # re-cast the ghost's LiDAR on the edited tile
 
     def _sync(self, loop: Any) -> None:
         """Robot 0 starts an episode: the ghost starts the same one from the same state."""
@@ -210,7 +210,7 @@ class GhostRunner:
             env.set_mask_pc(bool(main.mask_pc))
         own = self.mode == "masked" and self.ep_step >= self.mask_from_step
         self.masked_now = bool(env.mask_pc) or own
-        q_ghost = env.batch.bind("qpos")[0].copy()
+        q_ghost = env.pose(0)
         base_r = main.base_position(0)
         base_g = env.base_position(0)
         k = min(self._n, len(self._trail[0]) - 1)

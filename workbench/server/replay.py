@@ -21,7 +21,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -117,7 +117,7 @@ class Recorder:
         h = loop.policy.hidden_state()
         hv = h[-1, 0].float().numpy() if h is not None else None
         scan = env.last_scan
-        return (env.batch.bind("qpos")[0].copy(), scan.points_world[0].copy(), scan.hit[0].copy(), hv,
+        return (env.pose(0), scan.points_world[0].copy(), scan.hit[0].copy(), hv,
                 bool(env.mask_pc))
 
     def commit(self, loop: Any, row: tuple, reward: Any, done: bool) -> None:
@@ -132,7 +132,7 @@ class Recorder:
                 lst.append(v)
         self.rows.append(np.stack(qs), np.stack(hs), np.stack(hts), np.array(rs), hids, np.array(ms),
                          np.array(acts))
-        self.probe.append((_latest(loop.t_probe_pred), _latest(loop.t_probe_true)))  # (K,) each
+        self.probe.append((loop.trails.probe_pred.latest(), loop.trails.probe_true.latest()))  # (K,) each
         self._since_start += 1
         if done and self.recording:
             self._save(loop, ended=True)
@@ -165,7 +165,7 @@ class Recorder:
             metrics["hidden_pca_xy"] = proj.project(hid.reshape(-1, hid.shape[-1]).astype(np.float64)) \
                 .reshape(hid.shape[0], n, 2).astype(np.float32)
         # the live probes (columns: the snapshot's probe_targets), robot 0 only: (R, T, K), NaN for the ghost
-        k = len(loop.t_probe_pred.buf[0])
+        k = len(loop.trails.probe_pred.latest())
         pp = np.full((2, arrays["reward"].shape[0], n, k), np.nan, np.float32)
         if self.probe[:n]:
             pp[:, 0] = np.array(self.probe[:n], np.float32).reshape(n, 2, k).transpose(1, 0, 2)
@@ -412,36 +412,46 @@ class Replayer:
 
 
 # --- dispatch (sim thread) -------------------------------------------------------------------------------------
-def apply(loop: Any, cmd: RecordCommand) -> Any:
-    """Apply one record / replay command to ``loop`` (its ``recorder`` and ``replayer``)."""
+def _start(loop: Any, cmd: StartRecording) -> Any:
+    if loop.replayer.active:
+        raise ValueError("leave the replay to record the live episode")
+    return loop.recorder.start()
+
+
+def _open(loop: Any, cmd: OpenReplay) -> Any:
+    if loop.recorder.recording:
+        raise ValueError("stop the recording before replaying")
+    return loop.replayer.open(loop, cmd.path)
+
+
+def _step(loop: Any, cmd: ReplayStep) -> Any:
     rp = loop.replayer
-    if isinstance(cmd, StartRecording):
-        if rp.active:
-            raise ValueError("leave the replay to record the live episode")
-        return loop.recorder.start()
-    if isinstance(cmd, StopRecording):
-        return loop.recorder.stop(loop)
-    if isinstance(cmd, ExportMp4):
-        return loop.recorder.export(cmd.path)
-    if isinstance(cmd, OpenReplay):
-        if loop.recorder.recording:
-            raise ValueError("stop the recording before replaying")
-        return rp.open(loop, cmd.path)
-    if isinstance(cmd, ReplaySeek):
-        return rp.seek(cmd.step)
-    if isinstance(cmd, ReplayStep):
-        rp._need()
-        rp.playing = False
-        return rp.seek(rp.t + int(cmd.delta))
-    if isinstance(cmd, ReplayPlay):
-        rp._need()
-        if cmd.playing and rp.t >= rp.rec.n_steps - 1:
-            rp.t = 0  # play again from the start
-        rp.playing = bool(cmd.playing)
-        return rp.playing
-    if isinstance(cmd, CloseReplay):
-        return rp.close(loop)
-    raise ValueError(f"unknown command {type(cmd).__name__}")
+    rp._need()
+    rp.playing = False
+    return rp.seek(rp.t + int(cmd.delta))
+
+
+def _play(loop: Any, cmd: ReplayPlay) -> bool:
+    rp = loop.replayer
+    rp._need()
+    if cmd.playing and rp.t >= rp.rec.n_steps - 1:
+        rp.t = 0  # play again from the start
+    rp.playing = bool(cmd.playing)
+    return rp.playing
+
+
+HANDLERS: dict[type, tuple[Callable[[Any, Any], Any], str]] = {
+    StartRecording: (_start, "Recording not started"),
+    StopRecording: (lambda loop, cmd: loop.recorder.stop(loop), "Recording not saved"),
+    ExportMp4: (lambda loop, cmd: loop.recorder.export(cmd.path), "MP4 not exported"),
+    OpenReplay: (_open, "Recording not opened"),
+    ReplaySeek: (lambda loop, cmd: loop.replayer.seek(cmd.step), "Replay not moved"),
+    ReplayStep: (_step, "Replay not moved"),
+    ReplayPlay: (_play, "Replay not started"),
+    CloseReplay: (lambda loop, cmd: loop.replayer.close(loop), "Replay not closed"),
+}
+"""Record / replay command type -> (handler(loop, cmd) -> result, title of the notice if it fails). The sim
+loop's dispatch table (``workbench.server.commands``) includes these."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -466,9 +476,3 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     sys.exit(main())
 
-
-def _latest(ring: Any) -> np.ndarray:
-    """The newest row of a sim-loop ``Ring`` (all NaN before the first push)."""
-    if not ring.n:
-        return np.full(ring.buf.shape[1:], np.nan)
-    return np.asarray(ring.buf[(ring.n - 1) % len(ring.buf)], np.float64)

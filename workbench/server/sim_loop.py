@@ -1,10 +1,13 @@
-"""The simulation thread: owns one ``Go2StairsEnv`` and the loaded policy, applies queued commands between
+"""The simulation thread: owns one ``Go2StairsEnv`` and the running policy, applies queued commands between
 control steps, and publishes a ``Snapshot`` after every step.
 
-Per iteration: drain the bridge's queue -> apply commands (stairs, mask, checkpoint, pause, ...) -> one
-control step (policy act on the current observation, env step, recurrent reset on done) -> record the
-hidden state / velocity estimate / probe read-outs in ring buffers -> publish -> sleep to real time x speed.
+Per iteration (``tick``): drain the bridge's queue -> each command's handler (``commands.HANDLERS``) -> one
+control step (policy act on the current observation, env step, recurrent reset on done) -> the trails
+(``trails.Trails``: hidden state, velocity estimate, probe read-outs) -> poll the training / evaluation jobs ->
+publish -> ``run`` waits until the next control period (``pacing.Pacer``).
 
+The parts: ``commands`` (what a command does), ``active_policy`` (installing a policy and what the panels read
+beside it), ``trails``, ``pacing``, ``compare`` (the ghost), ``replay`` (recording and replay), ``jobs``.
 Everything the UI sees leaves this thread as numpy copies inside the snapshot.
 """
 
@@ -23,36 +26,27 @@ import numpy as np
 import torch
 
 from workbench.config import DIFFICULTY_GROUPS, TASKS, EnvCfg
-from workbench.policy.configs import policy_model_cfg
+from workbench.eval.probe_run import REGRESSION_TARGETS as PROBE_TARGETS
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, policy_env_cfg, untrained_policy
-from workbench.server import analysis
+from workbench.server import active_policy, replay
+from workbench.server.active_policy import ActivePolicy, reads_point_cloud  # noqa: F401 (re-exported)
 from workbench.server.bridge import (
     Bridge,
     Command,
     EpisodeMetrics,
     LoadCheckpoint,
-    Pause,
     PolicyInfo,
-    RenderFrame,
-    Reset,
-    RunEvaluation,
-    SetCommand,
-    SetMask,
-    SetSpeed,
     SetStairs,
     Snapshot,
     StairLimits,
-    StartTraining,
-    Step,
-    StopTraining,
 )
-from workbench.server import replay
-from workbench.eval.probe_run import REGRESSION_TARGETS as PROBE_TARGETS
-from workbench.server.catalog import label_of
-from workbench.server.compare import DIVERGE_M, GhostRunner, SetGhost
+from workbench.server.commands import SPEED_RANGE, handler_for
+from workbench.server.compare import DIVERGE_M, GhostRunner
 from workbench.server.jobs import EvalJob, TrainingJob
+from workbench.server.pacing import Pacer, RateMeter
 from workbench.server.scene_convert import body_meshes, lidar_drawing, unit_box
 from workbench.server.tally import EpisodeTally, Setting
+from workbench.server.trails import Trails
 from workbench.sim.env import Go2StairsEnv
 from workbench.terrain.stairs import (
     TREAD_RANGE_M,
@@ -60,10 +54,8 @@ from workbench.terrain.stairs import (
     StairGeometry,
     TerrainError,
     make_stairs,
-    next_step_features,
 )
 
-SPEED_RANGE = (0.05, 8.0)
 DEFAULT_STEP_HEIGHT_M = 0.05
 """Step height of the tile the workbench opens on: a tiny staircase, which the shipped default policy climbs."""
 TREAD_GRID_M = (*TREAD_RANGE_M, 0.01)
@@ -76,15 +68,6 @@ def stair_limits(cfg, grid_m: tuple[float, float, float] = TREAD_GRID_M) -> Stai
     treads = lo + step * np.arange(int(round((hi - lo) / step)) + 1)
     return StairLimits(tread_min_m=lo, tread_step_m=step,
                        max_steps=tuple(max_num_steps(cfg, round(float(t), 6)) for t in treads))
-
-
-def reads_point_cloud(policy: LoadedPolicy) -> bool:
-    """Whether the policy's own input has the LiDAR cloud group (``policy_pc``), which the mask zeroes."""
-    train_cfg = policy.cfg.get("train_cfg") if isinstance(policy.cfg, dict) else None
-    try:
-        return "policy_pc" in policy_model_cfg(train_cfg)[1]
-    except (KeyError, TypeError):  # no runner cfg recorded: go by the kind
-        return policy.kind == "baseline-e"
 
 
 def server_env_cfg(base: EnvCfg | None = None) -> EnvCfg:
@@ -104,29 +87,6 @@ def observation_settings(cfg: EnvCfg) -> tuple:
     """The parts of an env config that change what a policy sees or what its actions mean."""
     return (cfg.lidar, cfg.reference, cfg.action, cfg.sim.physics_dt_s, cfg.sim.decimation, cfg.obs.noise,
             cfg.command.heading_stiffness, cfg.sim.xml_path)
-
-
-class Ring:
-    """Fixed-capacity ring of rows; ``ordered()`` returns a copy, oldest first."""
-
-    def __init__(self, capacity: int, width: int | tuple[int, ...] = (), dtype=np.float64, fill=np.nan):
-        shape = (capacity,) + ((width,) if isinstance(width, int) else tuple(width))
-        self.buf = np.full(shape, fill, dtype=dtype)
-        self.n = 0
-
-    def push(self, row) -> None:
-        self.buf[self.n % len(self.buf)] = row
-        self.n += 1
-
-    def ordered(self) -> np.ndarray:
-        k = len(self.buf)
-        if self.n <= k:
-            return self.buf[: self.n].copy()
-        i = self.n % k
-        return np.concatenate([self.buf[i:], self.buf[:i]])
-
-    def clear(self) -> None:
-        self.n = 0
 
 
 def _outcome_dict(oc, j: int = 0) -> dict:
@@ -165,21 +125,19 @@ class SimLoop:
         self.mask_events: list[tuple[int, bool]] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._rate_t0, self._rate_n, self.rate = time.perf_counter(), 0, 0.0
-        self._step_ms = 0.0
+        self.meter = RateMeter()
         self.trail_len = trail_len
-        self.training = TrainingJob(runs_root or Path("runs"), bridge.notify)
+        runs = runs_root or Path("runs")
+        self.training = TrainingJob(runs, bridge.notify)
         self.evaluation = EvalJob(bridge.notify)
         self._last_poll = 0.0
         self._eval_seen = 0
         self.ghost = GhostRunner(trail_len)
-        self.recorder = replay.Recorder((runs_root or Path("runs")) / replay.RECORDINGS_DIR)
+        self.recorder = replay.Recorder(runs / replay.RECORDINGS_DIR)
         self.replayer = replay.Replayer()
 
         self._build_env(self.cfg)
-        self.policy: LoadedPolicy
-        self.policy_info: PolicyInfo
-        self._policy_version = 0
+        self.active: ActivePolicy
         self._install(policy if policy is not None else untrained_policy("baseline-e"))
         self.tally = EpisodeTally(self._setting())
         self._publish()
@@ -210,120 +168,42 @@ class SimLoop:
         """Auto-resets keep the tile the user built."""
         return [(self.geom, self.group) for _ in ids]
 
-    # --- policy --------------------------------------------------------------------------------------------
-    def _install(self, policy: LoadedPolicy) -> None:
-        """Make ``policy`` current after a trial step on the live observation (raises CheckpointError)."""
-        try:
-            policy.reset(1)
-            with torch.inference_mode():
-                a = policy.act(self.env.get_observations())
-            if tuple(a.shape) != (1, self.env.num_actions):
-                raise CheckpointError(f"the policy returns actions of shape {tuple(a.shape)}, expected (1, 12)")
-        except CheckpointError:
-            raise
-        except Exception as exc:  # wrong observation widths and the like
-            raise CheckpointError(f"the policy cannot run on this env's observations: {exc}") from exc
-        policy.reset(1)
-        self.policy = policy
-        self._policy_version += 1
-        h = policy.hidden_state()
-        dim = int(h.shape[-1]) if h is not None else 0
-        basis, probes, problems = analysis.read_beside(policy.path, dim) if dim else (None, None, [])
-        for p in problems:
-            self.bridge.notify("Hidden-state files ignored", p, "yellow")
-        self.projector = analysis.HiddenProjector(dim, basis) if dim else None
-        self.probes = probes
-        self.probe_names = tuple((probes.target_like(t) if probes else None) for t in PROBE_TARGETS)
-        untrained = bool(policy.cfg.get("untrained"))
-        label = f"untrained {policy.kind} (random weights)" if untrained or policy.path is None else label_of(policy.path)
-        self.policy_info = PolicyInfo(
-            label=label, kind=policy.kind, path=str(policy.path) if policy.path else None, untrained=untrained,
-            recurrent=policy.is_recurrent, version=self._policy_version,
-            pca_source="none" if self.projector is None else self.projector.source,
-            probes=probes.targets if probes else (), reads_cloud=reads_point_cloud(policy),
-        )
-        self._clear_trails(dim)
-
-    def _clear_trails(self, dim: int | None = None) -> None:
-        if dim is None:
-            dim = self.projector.dim if self.projector is not None else 0
-        n = self.trail_len
-        self.t_steps = Ring(n, (), np.int64, 0)
-        self.t_hidden = Ring(n, max(dim, 1))
-        self.t_masked = Ring(n, (), bool, False)
-        self.t_vel_est = Ring(n, 3)
-        self.t_vel_true = Ring(n, 3)
-        self.t_probe_pred = Ring(n, len(PROBE_TARGETS))
-        self.t_probe_true = Ring(n, len(PROBE_TARGETS))
-
-    # --- commands ------------------------------------------------------------------------------------------
-    def apply(self, cmd: Command):
-        """Apply one command (in the simulation thread); returns a result or raises with a user-facing message."""
-        if isinstance(cmd, SetGhost):
-            return self.ghost.apply(self, cmd)
-        if isinstance(cmd, replay.RecordCommand):
-            return replay.apply(self, cmd)
-        if isinstance(cmd, SetStairs):
-            return self._set_stairs(cmd)
-        if isinstance(cmd, SetMask):
-            if bool(cmd.masked) != self.env.mask_pc:
-                self.env.set_mask_pc(bool(cmd.masked))
-                self.mask_events.append((self.step_count, bool(cmd.masked)))
-                del self.mask_events[:-50]
-            return self.env.mask_pc
-        if isinstance(cmd, LoadCheckpoint):
-            return self._load(cmd)
-        if isinstance(cmd, Pause):
-            self.paused = bool(cmd.paused)
-            return self.paused
-        if isinstance(cmd, Step):
-            if not (1 <= int(cmd.n) <= 10000):
-                raise ValueError(f"step count must be in [1, 10000], got {cmd.n}")
-            self.pending_steps += int(cmd.n)
-            return self.pending_steps
-        if isinstance(cmd, Reset):
-            self._reset()
-            return True
-        if isinstance(cmd, SetSpeed):
-            lo, hi = SPEED_RANGE
-            if not (lo <= float(cmd.speed) <= hi):
-                raise ValueError(f"speed must be in [{lo}, {hi}] x real time, got {cmd.speed}")
-            self.speed = float(cmd.speed)
-            return self.speed
-        if isinstance(cmd, SetCommand):
-            lim = self.cfg.command.vx_limit_mps
-            if not (0.0 <= float(cmd.vx_mps) <= lim):
-                raise ValueError(f"command speed must be in [0, {lim}] m/s, got {cmd.vx_mps}")
-            self.env.set_forward_command(float(cmd.vx_mps))
-            return float(cmd.vx_mps)
-        if isinstance(cmd, StartTraining):
-            self.training.start(cmd.request)
-            return self.training.status.run_dir
-        if isinstance(cmd, StopTraining):
-            self.training.stop()
-            return True
-        if isinstance(cmd, RunEvaluation):
-            self.evaluation.start(copy.deepcopy(self.policy), cmd.task, cmd.episodes, cmd.envs, cmd.masked,
-                                  self.policy_info.label)
-            return True
-        if isinstance(cmd, RenderFrame):
-            return self.render(cmd.width, cmd.height)
-        raise ValueError(f"unknown command {type(cmd).__name__}")
-
-    def _set_stairs(self, cmd: SetStairs) -> StairGeometry:
+    def set_stairs(self, cmd: SetStairs) -> StairGeometry:
+        """The tile of ``cmd`` (``TerrainError`` names a bad parameter); a new task also resets the episode."""
         geom = make_stairs(self.cfg.stairs, cmd.task, float(cmd.step_height_m), self.rng, tread_m=float(cmd.tread_m),
-                           num_steps=int(cmd.num_steps))  # TerrainError names the bad parameter
+                           num_steps=int(cmd.num_steps))
         task_changed = geom.task != self.geom.task
         self.geom, self.group = geom, cmd.group
         self.tile_version += 1
         if cmd.reset or task_changed:  # a new task means a new spawn point and heading
-            self._reset()
+            self.reset_episode()
         else:
             self.env.set_tiles(np.array([0]), [(geom, cmd.group)])
             self.env.refresh_observation()  # re-cast the LiDAR on the new geometry
         return geom
 
-    def _load(self, cmd: LoadCheckpoint) -> str:
+    # --- policy --------------------------------------------------------------------------------------------
+    @property
+    def policy(self) -> LoadedPolicy:
+        return self.active.policy
+
+    @property
+    def policy_info(self) -> PolicyInfo:
+        return self.active.info
+
+    @property
+    def projector(self):
+        return self.active.projector
+
+    def _install(self, policy: LoadedPolicy) -> None:
+        """Make ``policy`` current after a trial step on the live observation (raises CheckpointError)."""
+        version = self.active.info.version + 1 if hasattr(self, "active") else 1
+        self.active = active_policy.prepare(policy, self.env.get_observations(), self.env.num_actions, version,
+                                            self.bridge.notify)
+        self.trails = Trails(self.trail_len, self.active.hidden_dim)
+
+    def load(self, cmd: LoadCheckpoint) -> str:
+        """Load and install ``cmd``'s checkpoint (or an untrained policy); on failure the running one stays."""
         try:
             policy = untrained_policy(cmd.kind) if cmd.path is None else load_policy(cmd.path)
             wanted = policy_env_cfg(policy)
@@ -347,10 +227,12 @@ class SimLoop:
                                   f"The current policy ({self.policy_info.label}) is still running.") from None
         return self.policy_info.label
 
-    def _reset(self) -> None:
+    # --- episodes ------------------------------------------------------------------------------------------
+    def reset_episode(self) -> None:
+        """A new episode on the current tile (the policy's memory and the trails start over)."""
         self.env.reset()
         self.policy.reset(1)
-        self._clear_trails()
+        self.trails = Trails(self.trail_len, self.active.hidden_dim)
         self.tally.observe(self._setting())
         self.tally.episode_started()
 
@@ -361,6 +243,15 @@ class SimLoop:
                        step_height_m=round(float(g.step_height_m), 6), tread_m=round(float(g.tread_m), 6),
                        num_steps=int(g.num_steps), masked=bool(self.env.mask_pc),
                        command_vx_mps=round(float(self.env.forward_command()[0]), 6))
+
+    def _episode_ended(self, oc) -> None:
+        if oc is None:
+            self.tally.episode_started()
+            return
+        self.last_outcome = _outcome_dict(oc)
+        self.episodes_done += 1
+        self.successes += int(bool(self.last_outcome["success"]))
+        self.tally.episode_ended(bool(self.last_outcome["success"]), bool(self.last_outcome["fell"]))
 
     # --- stepping ------------------------------------------------------------------------------------------
     def step_once(self) -> None:
@@ -377,43 +268,14 @@ class SimLoop:
         row = self.recorder.capture(self)
         _, reward, dones, extras = env.step(actions)
         self.step_count += 1
-        self._record(masked, vel_true, x_before)
+        a = self.active
+        self.trails.record(self.step_count, masked, vel_true, policy, a.projector, a.probes, a.probe_names,
+                           self.geom, x_before, env.episode_state(0).heading_rad)
         self.recorder.commit(self, row, reward, bool(dones.any()))
         if bool(dones.any()):
             policy.reset_envs(dones)
-            oc = extras.get("outcomes")
-            if oc is not None:
-                self.last_outcome = _outcome_dict(oc)
-                self.episodes_done += 1
-                self.successes += int(bool(self.last_outcome["success"]))
-                self.tally.episode_ended(bool(self.last_outcome["success"]), bool(self.last_outcome["fell"]))
-            else:
-                self.tally.episode_started()
-        ms = (time.perf_counter() - t0) * 1e3
-        self._step_ms = 0.9 * self._step_ms + 0.1 * ms if self._step_ms else ms
-        self._rate_n += 1
-        now = time.perf_counter()
-        if now - self._rate_t0 >= 1.0:
-            self.rate = self._rate_n / (now - self._rate_t0)
-            self._rate_t0, self._rate_n = now, 0
-
-    def _record(self, masked: bool, vel_true: np.ndarray, x: float) -> None:
-        p = self.policy
-        self.t_steps.push(self.step_count)
-        self.t_masked.push(masked)
-        self.t_vel_true.push(vel_true)
-        est = p.vel_estimate()
-        self.t_vel_est.push(est[0].detach().numpy() if est is not None else np.nan)
-        h = p.hidden_state()
-        if h is not None and self.projector is not None:
-            hv = h[-1, 0].detach().numpy().astype(np.float64)
-            self.t_hidden.push(hv)
-            self.projector.observe(hv)
-            sign = np.sign(np.cos(self.env.episode_state(0).heading_rad)) or 1.0
-            # The truth at the base position the observation was taken at, as `eval --probes` fits the probes.
-            feats = next_step_features(self.geom, np.array([x]), np.array([sign]))
-            self.t_probe_true.push([feats[t][0] for t in PROBE_TARGETS])
-            self.t_probe_pred.push([self.probes.predict(t, hv) if t else np.nan for t in self.probe_names])
+            self._episode_ended(extras.get("outcomes"))
+        self.meter.stepped(time.perf_counter() - t0)
 
     # --- snapshot ------------------------------------------------------------------------------------------
     def _episode(self) -> EpisodeMetrics:
@@ -426,13 +288,12 @@ class SimLoop:
         )
 
     def _publish(self) -> None:
-        env = self.env
+        env, tr, proj = self.env, self.trails, self.projector
         scan = env.last_scan
         self.frame += 1
-        hidden = self.t_hidden.ordered()
-        trail_xy = self.projector.project(hidden) if self.projector is not None else np.zeros((0, 2))
-        if self.projector is not None and self.policy_info.pca_source != self.projector.source:
-            self.policy_info = dataclasses.replace(self.policy_info, pca_source=self.projector.source)
+        trail_xy = proj.project(tr.hidden.ordered()) if proj is not None else np.zeros((0, 2))
+        if proj is not None and self.policy_info.pca_source != proj.source:
+            self.active.info = dataclasses.replace(self.policy_info, pca_source=proj.source)
         self.tally.observe(self._setting())
         body_pos, body_quat = env.body_poses(0, self.body_ids)
         snap = Snapshot(
@@ -446,12 +307,12 @@ class SimLoop:
             masked=env.mask_pc, policy_pc_abs_max=float(env.get_observations()["policy_pc"].abs().max()),
             policy=self.policy_info, episode=self._episode(), last_outcome=self.last_outcome,
             episodes_done=self.episodes_done, successes=self.successes,
-            trail_steps=self.t_steps.ordered(), trail_xy=trail_xy, trail_masked=self.t_masked.ordered(),
-            vel_est=self.t_vel_est.ordered(), vel_true=self.t_vel_true.ordered(),
-            probe_pred=self.t_probe_pred.ordered(), probe_true=self.t_probe_true.ordered(), probe_targets=PROBE_TARGETS,
+            trail_steps=tr.steps.ordered(), trail_xy=trail_xy, trail_masked=tr.masked.ordered(),
+            vel_est=tr.vel_est.ordered(), vel_true=tr.vel_true.ordered(),
+            probe_pred=tr.probe_pred.ordered(), probe_true=tr.probe_true.ordered(), probe_targets=PROBE_TARGETS,
             mask_events=tuple(self.mask_events), training=self.training.status,
-            evaluation=self.evaluation.current(), sim_steps_per_s=self.rate if not self.paused else 0.0,
-            sim_step_ms=self._step_ms, totals=self.tally.current(), totals_history=self.tally.history(),
+            evaluation=self.evaluation.current(), sim_steps_per_s=self.meter.steps_per_s if not self.paused else 0.0,
+            sim_step_ms=self.meter.step_ms, totals=self.tally.current(), totals_history=self.tally.history(),
             episode_start_step=self.step_count - env.episode_state(0).steps,
             ghost=self.ghost.view(self), recorder=self.recorder.status(),
         )
@@ -463,17 +324,9 @@ class SimLoop:
     def render(self, width: int = 640, height: int = 480, show_rays: bool = True,
                show_reference: bool = False) -> np.ndarray:
         """RGB (H, W, 3) MuJoCo offscreen frame of the live state with the LiDAR markers (needs MUJOCO_GL)."""
-        from workbench.render import CameraCfg, FrameRenderer
+        from workbench.render import render_env
 
-        model, data = self.env.get_model(0), self.env.get_data(0)
-        mujoco.mj_forward(model, data)
-        fr = FrameRenderer(model, CameraCfg(width=int(width), height=int(height)))
-        try:
-            scan = self.env.last_scan
-            return fr.render(model, data, scan.points_world[0], scan.hit[0], scan.origin_world[0], show_rays=show_rays,
-                             reference_world=self.env.last_reference_world[0] if show_reference else None)
-        finally:
-            fr.close()
+        return render_env(self.env, 0, width, height, show_rays=show_rays, show_reference=show_reference)
 
     # --- loop ----------------------------------------------------------------------------------------------
     def tick(self) -> bool:
@@ -483,43 +336,58 @@ class SimLoop:
         """
         settled = [(fut, self._apply_reporting(cmd)) for cmd, fut in self.bridge.drain()]
         changed = bool(settled)
-        stepped = False
-        if self.replayer.active:  # the live sim waits; a playing replay advances one row per control step
-            stepped = self.replayer.advance()
-        elif not self.paused or self.pending_steps > 0:
-            try:
-                self.step_once()
-                stepped = True
-            except Exception as exc:  # noqa: BLE001 (a policy/sim bug must not take the server down: pause and say why)
-                traceback.print_exc()
-                self.paused = True
-                self.bridge.notify("Simulation paused", f"{type(exc).__name__}: {exc}", "red")
-            if self.pending_steps > 0:
-                self.pending_steps -= 1
-        now = time.perf_counter()
-        if now - self._last_poll > 0.5:
-            self._last_poll = now
-            changed |= self.training.poll()
-            ev = self.evaluation.current().version
-            changed |= ev != self._eval_seen
-            changed |= self.recorder.poll(self.bridge.notify)
-            self._eval_seen = ev
+        stepped = self._advance()
+        changed |= self._poll_jobs()
         if stepped or changed:
             self._publish()
         for fut, (ok, value) in settled:
             fut.set_result(value) if ok else fut.set_exception(value)
         return stepped or changed
 
+    def _advance(self) -> bool:
+        """One control step (or replay row) if running or a step is pending; True if one was taken."""
+        if self.replayer.active:  # the live sim waits; a playing replay advances one row per control step
+            return self.replayer.advance()
+        if self.paused and self.pending_steps <= 0:
+            return False
+        stepped = False
+        try:
+            self.step_once()
+            stepped = True
+        except Exception as exc:  # noqa: BLE001 (a policy/sim bug must not take the server down: pause and say why)
+            traceback.print_exc()
+            self.paused = True
+            self.bridge.notify("Simulation paused", f"{type(exc).__name__}: {exc}", "red")
+        if self.pending_steps > 0:
+            self.pending_steps -= 1
+        return stepped
+
+    def _poll_jobs(self, every_s: float = 0.5) -> bool:
+        """Training, evaluation and MP4 export progress (at most every ``every_s``); True if any changed."""
+        now = time.perf_counter()
+        if now - self._last_poll <= every_s:
+            return False
+        self._last_poll = now
+        changed = self.training.poll()
+        ev = self.evaluation.current().version
+        changed |= ev != self._eval_seen
+        changed |= self.recorder.poll(self.bridge.notify)
+        self._eval_seen = ev
+        return changed
+
+    def apply(self, cmd: Command):
+        """Apply one command (in the simulation thread); returns a result or raises with a user-facing message."""
+        return handler_for(cmd).run(self, cmd)
+
     def _apply_reporting(self, cmd: Command) -> tuple[bool, object]:
         """(True, result) or (False, exception); failures are also posted as notifications."""
         try:
             return True, self.apply(cmd)
         except (TerrainError, CheckpointError, ValueError, RuntimeError, OSError) as exc:
-            title = {SetStairs: "Stairs not changed", LoadCheckpoint: "Checkpoint not loaded",
-                     StartTraining: "Training not started", RunEvaluation: "Evaluation not started",
-                     RenderFrame: "Render failed", SetGhost: "Ghost not changed",
-                     replay.OpenReplay: "Recording not opened",
-                     replay.ExportMp4: "MP4 not exported"}.get(type(cmd), f"{type(cmd).__name__} refused")
+            try:
+                title = handler_for(cmd).failure_title
+            except ValueError:
+                title = f"{type(cmd).__name__} refused"
             self.bridge.notify(title, str(exc), "red", cmd.client_id)
             print(f"go2-workbench serve: {title}: {exc}", file=sys.stderr)
             return False, exc
@@ -529,21 +397,17 @@ class SimLoop:
             return False, exc
 
     def run(self) -> None:
-        next_t = time.perf_counter()
+        pacer = Pacer()
         while not self._stop.is_set():
             stepped = self.tick()
             if not self.realtime:
                 continue
-            now = time.perf_counter()
             if self.paused and self.pending_steps == 0 and not self.replayer.playing:
                 time.sleep(0.01)
-                next_t = now
+                pacer.idle()
                 continue
             if stepped:
-                next_t += self.dt / self.speed
-                if now - next_t > 0.25:  # far behind (slow machine, long command): drop the backlog
-                    next_t = now
-                delay = next_t - now
+                delay = pacer.delay_s(self.dt / self.speed)
                 if delay > 0:
                     self._stop.wait(delay)
 

@@ -547,11 +547,26 @@ class Go2StairsEnv(VecEnv):
     def teleport(self, i: int, pos: np.ndarray, yaw: float | None = None, as_spawn: bool = False) -> None:
         """Place env ``i``'s base at world ``pos`` (tests and the UI's reset). ``as_spawn``: progress is measured
         from ``pos`` from now on (a ghost starting where another robot spawned, on the same tile)."""
-        self._qpos[i, 0:3] = pos
-        if as_spawn:
-            self.ep.spawn_pos[i] = pos
+        qpos = self._qpos[i].copy()
+        qpos[0:3] = pos
         if yaw is not None:
-            self._qpos[i, 3:7] = yaw_quat(np.array(yaw))
+            qpos[3:7] = yaw_quat(np.array(yaw))
+        self.set_pose(i, qpos, as_spawn=as_spawn)
+
+    def pose(self, i: int) -> np.ndarray:
+        """(7 + 12,) generalized position of env ``i`` (a copy): base position (m, world), base quaternion (wxyz),
+        joint angles (rad, Unitree order)."""
+        return self._qpos[i].copy()
+
+    def set_pose(self, i: int, qpos: np.ndarray, as_spawn: bool = False) -> None:
+        """Put env ``i`` at rest in the generalized position ``qpos`` (as :meth:`pose` returns it), bit for bit.
+        ``as_spawn``: progress is measured from the new base position from now on."""
+        qpos = np.asarray(qpos, dtype=np.float64)
+        if qpos.shape != self._qpos[i].shape:
+            raise ValueError(f"qpos must have shape {self._qpos[i].shape}, got {qpos.shape}")
+        self._qpos[i] = qpos
+        if as_spawn:
+            self.ep.spawn_pos[i] = qpos[0:3]
         self._qvel[i] = 0.0
         self.batch.forward([i])
 

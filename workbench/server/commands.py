@@ -1,0 +1,127 @@
+"""What each command from the browser does in the sim thread: one handler per command type, in one table.
+
+A handler is ``handler(loop, cmd) -> result``; it validates its input and raises with a message for the user
+(the loop posts it as a notice titled by the table and leaves the simulation as it was). Sub-types find their
+handler through the class hierarchy, most specific first. Adding a command: a ``Command`` subclass in
+``bridge.py``, a handler and a row here.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from workbench.server import replay
+from workbench.server.bridge import (
+    Command,
+    LoadCheckpoint,
+    Pause,
+    RenderFrame,
+    Reset,
+    RunEvaluation,
+    SetCommand,
+    SetGhost,
+    SetMask,
+    SetSpeed,
+    SetStairs,
+    StartTraining,
+    Step,
+    StopTraining,
+)
+
+SPEED_RANGE = (0.05, 8.0)
+"""Simulation speed the loop accepts, x real time."""
+MAX_PENDING_STEPS = 10000
+"""Most control steps one Step command may queue."""
+
+
+@dataclass(frozen=True)
+class Handler:
+    run: Callable[[Any, Any], Any]
+    failure_title: str
+    """Title of the notice when the command is refused."""
+
+
+def _set_mask(loop, cmd: SetMask) -> bool:
+    env = loop.env
+    if bool(cmd.masked) != env.mask_pc:
+        env.set_mask_pc(bool(cmd.masked))
+        loop.mask_events.append((loop.step_count, bool(cmd.masked)))
+        del loop.mask_events[:-50]
+    return env.mask_pc
+
+
+def _pause(loop, cmd: Pause) -> bool:
+    loop.paused = bool(cmd.paused)
+    return loop.paused
+
+
+def _step(loop, cmd: Step) -> int:
+    if not (1 <= int(cmd.n) <= MAX_PENDING_STEPS):
+        raise ValueError(f"step count must be in [1, {MAX_PENDING_STEPS}], got {cmd.n}")
+    loop.pending_steps += int(cmd.n)
+    return loop.pending_steps
+
+
+def _reset(loop, cmd: Reset) -> bool:
+    loop.reset_episode()
+    return True
+
+
+def _set_speed(loop, cmd: SetSpeed) -> float:
+    lo, hi = SPEED_RANGE
+    if not (lo <= float(cmd.speed) <= hi):
+        raise ValueError(f"speed must be in [{lo}, {hi}] x real time, got {cmd.speed}")
+    loop.speed = float(cmd.speed)
+    return loop.speed
+
+
+def _set_command(loop, cmd: SetCommand) -> float:
+    lim = loop.cfg.command.vx_limit_mps
+    if not (0.0 <= float(cmd.vx_mps) <= lim):
+        raise ValueError(f"command speed must be in [0, {lim}] m/s, got {cmd.vx_mps}")
+    loop.env.set_forward_command(float(cmd.vx_mps))
+    return float(cmd.vx_mps)
+
+
+def _start_training(loop, cmd: StartTraining) -> str | None:
+    loop.training.start(cmd.request)
+    return loop.training.status.run_dir
+
+
+def _stop_training(loop, cmd: StopTraining) -> bool:
+    loop.training.stop()
+    return True
+
+
+def _run_evaluation(loop, cmd: RunEvaluation) -> bool:
+    loop.evaluation.start(copy.deepcopy(loop.policy), cmd.task, cmd.episodes, cmd.envs, cmd.masked,
+                          loop.policy_info.label)
+    return True
+
+
+HANDLERS: dict[type, Handler] = {
+    SetStairs: Handler(lambda loop, cmd: loop.set_stairs(cmd), "Stairs not changed"),
+    SetMask: Handler(_set_mask, "Mask not changed"),
+    LoadCheckpoint: Handler(lambda loop, cmd: loop.load(cmd), "Checkpoint not loaded"),
+    Pause: Handler(_pause, "Pause refused"),
+    Step: Handler(_step, "Step refused"),
+    Reset: Handler(_reset, "Reset refused"),
+    SetSpeed: Handler(_set_speed, "Speed not changed"),
+    SetCommand: Handler(_set_command, "Command not changed"),
+    StartTraining: Handler(_start_training, "Training not started"),
+    StopTraining: Handler(_stop_training, "Training not stopped"),
+    RunEvaluation: Handler(_run_evaluation, "Evaluation not started"),
+    RenderFrame: Handler(lambda loop, cmd: loop.render(cmd.width, cmd.height), "Render failed"),
+    SetGhost: Handler(lambda loop, cmd: loop.ghost.apply(loop, cmd), "Ghost not changed"),
+    **{t: Handler(fn, title) for t, (fn, title) in replay.HANDLERS.items()},
+}
+
+
+def handler_for(cmd: Command, table: dict[type, Handler] = HANDLERS) -> Handler:
+    """The handler of ``cmd``'s type or of its nearest base class in ``table``; ``ValueError`` if none."""
+    for klass in type(cmd).__mro__:
+        if klass in table:
+            return table[klass]
+    raise ValueError(f"unknown command {type(cmd).__name__}")
