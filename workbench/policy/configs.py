@@ -146,7 +146,8 @@ def teacher_train_cfg() -> dict:
     The teacher sees what no real robot has: proprioception, the true base velocity, the *reference* cloud (the
     complete terrain around and ahead of the robot, never blind) and the foot contacts (340 values). It is an MLP, so
     its PPO update is several times cheaper per sample than the PointNet + GRU's; Baseline E then learns from it by
-    distillation (``workbench.train.distill``). This is not the paper's recipe; it is a clearly named extra route.
+    distillation (``go2-workbench distill``: ``WorkbenchDistillRunner`` in ``workbench.train.run``). This is not the
+    paper's recipe; it is a clearly named extra route.
     """
     cfg = baseline_a_train_cfg()
     cfg.update(kind="teacher", experiment_name="go2_stairs_teacher",
