@@ -155,6 +155,23 @@ def test_training_plots_do_not_back_fill_and_each_loss_fills_its_plot(sim, serve
     assert "pc_align 3.2e+03" in panel.loss_note.content
 
 
+def test_training_status_says_where_the_iteration_time_goes(sim, server):
+    """Issue 12: a run launched from the panel shows its measured rate and why: update vs collection time, and
+    how much of the machine the live simulation keeps busy beside it."""
+    busy = training.rate_note({"collect_s": 0.5, "learn_s": 1.5}, 2, 50.0, 8.0)
+    assert "75 % update" in busy and "0.4 of this machine's 2 core(s)" in busy and "bench train" in busy
+    idle = training.rate_note({"collect_s": 1.0, "learn_s": 0.5}, 2, 0.0, 8.0)
+    assert "idle" in idle and "bench train" not in idle
+    assert training.rate_note({}, 2, 50.0, 8.0) == ""
+    panel = training.build(server, sim.bridge)
+    hist = tuple(dict(e, collect_s=0.6, learn_s=0.9) for e in _history())
+    snap = dataclasses.replace(sim.bridge.snapshot(), sim_steps_per_s=50.0, sim_step_ms=6.0,
+                               training=TrainingStatus(running=True, run_dir="runs/x", iteration=11,
+                                                       total_iterations=20, history=hist, version=98))
+    panel.update(snap)
+    assert "60 % update" in panel.status.content and "0.3 of this machine's" in panel.status.content
+
+
 def test_plot_helpers_keep_gaps_and_normalise():
     x, y = _plots.finite_rows(np.arange(5.0), np.array([np.nan, np.nan, 1.0, np.nan, 2.0]))
     assert x.tolist() == [2.0, 4.0] and y.tolist() == [1.0, 2.0]

@@ -4,6 +4,8 @@ checkpoints land in a run folder the checkpoint dropdown scans; a crash shows it
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import viser
 
@@ -45,6 +47,34 @@ def plot_data(history: tuple[dict, ...]) -> dict[str, tuple[np.ndarray, ...]]:
     return out
 
 
+def usable_cores() -> int:
+    """Cores this process may run on (the training child inherits them)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def rate_note(last: dict, cores: int, sim_steps_per_s: float, sim_step_ms: float) -> str:
+    """Why the run goes at the rate it does, from its last progress event (``collect_s`` / ``learn_s`` per
+    iteration) and the live simulation's load on the same cores (steps/s x ms per step)."""
+    collect, learn = float(last.get("collect_s") or 0.0), float(last.get("learn_s") or 0.0)
+    if collect + learn <= 0:
+        return ""
+    sim_load = max(sim_steps_per_s, 0.0) * max(sim_step_ms, 0.0) / 1e3  # cores' worth the live sim keeps busy
+    parts = [f"Per iteration: collecting {collect:.2f} s, PPO update {learn:.2f} s "
+             f"({100 * learn / (collect + learn):.0f} % update)."]
+    if sim_load >= 0.05:
+        parts.append(f"The live simulation keeps {sim_load:.1f} of this machine's {cores} core(s) busy beside the run; "
+                     "pause it to give the run those cycles.")
+    else:
+        parts.append(f"The live simulation is idle; the run has this machine's {cores} core(s) to itself.")
+    if learn > collect:
+        parts.append("The update (PointNet + GRU backward pass on the CPU) bounds the rate: "
+                     "`go2-workbench bench train` shows the levers.")
+    return " ".join(parts)
+
+
 class TrainingPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         gui = server.gui
@@ -60,8 +90,8 @@ class TrainingPanel:
         self.iterations = gui.add_number("Iterations", initial_value=start.iterations, min=TrainRequest.ITERATIONS[0],
                                          max=TrainRequest.ITERATIONS[1], step=1)
         self.recipe = gui.add_dropdown("Update recipe", options=list(TrainRequest.RECIPES), initial_value=start.recipe,
-                                       hint="fast (Baseline E): 1 epoch x 2 mini-batches, bf16, smaller critic and "
-                                            "fusion MLP; about 1.8x the env steps/s on 2 cores.")
+                                       hint="fast (Baseline E): 1 epoch x 2 mini-batches, smaller critic and fusion "
+                                            "MLP, bf16 where the CPU multiplies it natively.")
         self.level = gui.add_slider("Max terrain level", min=TrainRequest.LEVELS[0], max=TrainRequest.LEVELS[1], step=1,
                                     initial_value=start.max_level,
                                     hint="0 flat, 1-3 tiny, 4-6 medium, 7-9 hard.")
@@ -119,6 +149,10 @@ class TrainingPanel:
             ret = "n/a (no episode finished yet)" if ret is None else f"{ret:.2f}"
             lines.append(f"{sps:,.0f} env steps/s, mean return {ret}, PC blend {last.get('pc_blend') or 0:.2f}, "
                          f"terrain level {last.get('terrain_level') or 0:.2f}")
+            if t.running:
+                note = rate_note(last, usable_cores(), snap.sim_steps_per_s, snap.sim_step_ms)
+                if note:
+                    lines.append(f"_{note}_")
         if t.done_checkpoint:
             lines.append(f"Last checkpoint: `{t.done_checkpoint}` (in the Checkpoint dropdown)")
         if t.error:
