@@ -320,9 +320,6 @@ def test_browser_ghost_control_runs_a_translucent_second_robot_in_lockstep(serve
     assert "/world/compare/trail_ghost" in page.evaluate("() => Object.keys(window.__viserSceneTree.getState())")
 
 
-@pytest.mark.xfail(reason="open bug (issue 12): Record saves and the server lists the recording, but the Recording "
-                          "dropdown's options never appear in headless Chromium, so the replay half cannot be driven",
-                   strict=False)
 def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(served, page):
     wb = served[0]
     from workbench.record import load_recording
@@ -341,7 +338,12 @@ def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(s
 
     name = path.rsplit("/", 1)[-1]
     assert wait_for(lambda: name in wb.panels["replay"].pick.options, 30)
-    page.get_by_role("combobox", name="Recording").dispatch_event("click")
+    pick = page.get_by_role("combobox", name="Recording")
+    # Below the fold the list opens hidden (the popover follows its input off screen) and has no visible options:
+    # bring the input into view first, as a user scrolling to it would (by script: Playwright's own scrolling waits
+    # for two identical frames, which a software-rendered page under load may never give it).
+    pick.evaluate("e => e.scrollIntoView({block: 'center'})")
+    pick.dispatch_event("click")
     option = page.get_by_role("option", name=name)
     option.wait_for(state="attached", timeout=120_000)  # a loaded machine opens lists slowly
     option.dispatch_event("click")
