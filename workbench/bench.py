@@ -291,11 +291,11 @@ def bench_train(quick: bool = False) -> int:
     if not quick:
         print("levers, N = 64, each row adds one cut to the row above "
               "(row 1: the default recipe; row 4: --recipe fast):")
-        print(f"{'':<50} {'bare env s/it':>14} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} "
+        print(f"{'':<60} {'bare env s/it':>14} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} "
               f"{'overhead':>9}")
         for name, cfg in _train_levers():
             m = _measure_train(64, cfg, iters)
-            print(f"{name:<50} {m['bare']:>14.3f} {m['infer']:>15.3f} {m['update']:>12.3f} "
+            print(f"{name:<60} {m['bare']:>14.3f} {m['infer']:>15.3f} {m['update']:>12.3f} "
                   f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
     print(f"peak RSS {_peak_rss_mb():.0f} MB")
     return 0
@@ -307,13 +307,13 @@ def _bench_routes(iters: int) -> None:
     from workbench.policy.configs import distill_train_cfg, teacher_train_cfg
 
     print("teacher-student route, N = 128:")
-    print(f"{'':<50} {'bare env s/it':>14} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} "
+    print(f"{'':<60} {'bare env s/it':>14} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} "
           f"{'overhead':>9}")
     teacher = teacher_train_cfg()
     for name, cfg in (("teacher: privileged MLP, PPO 2 x 2", teacher),
                       ("distill: Baseline E from the teacher, 2 x 2", distill_train_cfg(teacher))):
         m = _measure_train(128, cfg, iters)
-        print(f"{name:<50} {m['bare']:>14.3f} {m['infer']:>15.3f} {m['update']:>12.3f} "
+        print(f"{name:<60} {m['bare']:>14.3f} {m['infer']:>15.3f} {m['update']:>12.3f} "
               f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
 
 
