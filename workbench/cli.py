@@ -77,7 +77,9 @@ def _run_train(a: argparse.Namespace) -> int:
 
 def _add_rewards(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("rewards", help="reward per second of each term, standing vs walking, on each terrain level")
-    p.add_argument("--checkpoint", default=None, help="the walker (default: a scripted open-loop trot)")
+    p.add_argument("--checkpoint", default=None,
+                   help="the walker (default: the shipped teacher, checkpoints/teacher-stairs; its env settings are used)")
+    p.add_argument("--scripted", action="store_true", help="walk with the scripted open-loop trot instead")
     p.add_argument("--levels", default=None, help="comma-separated levels (default: all)")
     p.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per level and behaviour")
     p.add_argument("--envs", type=int, default=8)
@@ -88,15 +90,11 @@ def _run_rewards(a: argparse.Namespace) -> int:
     from pathlib import Path
 
     from workbench.config import EnvCfg
-    from workbench.train.reward_table import format_table, reward_table, standing_pays_more
+    from workbench.policy.loading import policy_env_cfg
+    from workbench.train.reward_table import choose_walker, format_table, reward_table, standing_pays_more
 
-    cfg = EnvCfg()
-    policy = None
-    if a.checkpoint:
-        from workbench.policy.loading import load_policy, policy_env_cfg
-
-        policy = load_policy(a.checkpoint)
-        cfg = policy_env_cfg(policy) or EnvCfg()
+    policy, label = choose_walker(a.checkpoint, scripted=a.scripted)
+    cfg = (policy_env_cfg(policy) if a.checkpoint else None) or EnvCfg()  # a named walker: its own settings
     cfg.sim.num_threads = 1
     try:
         levels = [int(x) for x in a.levels.split(",")] if a.levels else None
@@ -107,7 +105,7 @@ def _run_rewards(a: argparse.Namespace) -> int:
     if not (a.seconds > 0 and a.envs >= 1):
         raise ValueError("--seconds must be > 0 and --envs >= 1")
     rows = reward_table(cfg, policy, levels, a.seconds, a.envs)
-    text = format_table(rows, a.checkpoint or "scripted trot")
+    text = format_table(rows, label)
     print(text)
     if a.out:
         Path(a.out).write_text(text)

@@ -12,6 +12,11 @@ RUNS_DIR = Path("runs")
 """Training runs and new evaluation results (relative to the working directory, as ``train``'s run folders)."""
 
 
+REFERENCE_WALKER_DIR = SHIPPED_DIR / "teacher-stairs"
+"""The shipped policy that walks and climbs for the reward arithmetic (``rewards``, ``train --reward-table``) when
+no walker is named: what a policy that has learnt the task earns, term by term."""
+
+
 CHECKPOINT_NAME = re.compile(r"model_(\d+)\.pt")
 """rsl-rl's checkpoint file name, ``model_<iteration>.pt``."""
 
@@ -33,3 +38,9 @@ def default_eval_dir(checkpoint: str | Path) -> Path:
     shipped one (so a quick run never replaces the shipped 500-episode tables)."""
     ckpt = Path(checkpoint)
     return RUNS_DIR / "eval" / ckpt.parent.name if is_shipped(ckpt) else ckpt.parent / "eval"
+
+
+def reference_walker() -> Path | None:
+    """The newest checkpoint in :data:`REFERENCE_WALKER_DIR`, or None if it is not there."""
+    found = list_checkpoints(REFERENCE_WALKER_DIR) if REFERENCE_WALKER_DIR.is_dir() else []
+    return found[-1] if found else None

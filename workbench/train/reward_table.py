@@ -2,7 +2,7 @@
 
 A curriculum only teaches climbing if, at every level, climbing pays better than standing at the first riser.
 :func:`reward_table` measures it on the real env: for each terrain level it runs a standing robot (default joint
-pose, zero actions) and a walker (a policy checkpoint if given, else the scripted trot of
+pose, zero actions) and a walker (a policy checkpoint if given, else the shipped teacher, else the scripted trot of
 :mod:`workbench.sim.slip`) on that level's tiles, ascend and descend mixed, and reports each reward term in
 reward units per second of episode. The termination penalty is paid once per fall; it is reported per second too.
 ``train`` writes the table to ``reward_table.md`` in a new run's folder before the first iteration.
@@ -121,6 +121,21 @@ def format_table(rows: list[RewardRow], walker: str) -> str:
             verdicts.append(f"- level {level}: walking {pair['walking'].total_per_s:+.3f}/s vs standing "
                             f"{pair['standing'].total_per_s:+.3f}/s: {'walking pays more' if ok else '**STANDING PAYS MORE**'}")
     return "\n".join(lines + [""] + verdicts) + "\n"
+
+
+def choose_walker(checkpoint: str | None, scripted: bool = False) -> tuple[object | None, str]:
+    """(policy or None for the scripted trot, its label): ``checkpoint`` if given, else the shipped reference walker
+    (``workbench.paths.reference_walker``), else the trot. The trot walks badly (it earns less velocity tracking than
+    standing still), so a table measured with it says little about the reward weights; the label says which it is."""
+    from workbench.paths import reference_walker
+    from workbench.policy.loading import load_policy
+
+    if scripted:
+        return None, "scripted open-loop trot"
+    path = checkpoint or reference_walker()
+    if path is None:
+        return None, "scripted open-loop trot (no walker checkpoint found)"
+    return load_policy(path), str(path)
 
 
 def standing_pays_more(rows: list[RewardRow]) -> list[int]:

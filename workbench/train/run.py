@@ -516,16 +516,15 @@ class Trainer:
 
 def write_reward_table(trainer: Trainer) -> Path:
     """``reward_table.md`` of a new run (see ``TrainRequest.reward_table``); warns where standing pays more."""
-    from workbench.policy.loading import load_policy
-    from workbench.train.reward_table import format_table, reward_table, standing_pays_more
+    from workbench.train.reward_table import choose_walker, format_table, reward_table, standing_pays_more
 
     args = trainer.args
-    walker = load_policy(args.init_from) if args.init_from else None
-    cfg = env_cfg_from_dict(dataclasses.asdict(trainer.env_cfg))
+    walker, label = choose_walker(args.init_from)  # the run's parent, else the shipped teacher, else the trot
+    cfg = env_cfg_from_dict(dataclasses.asdict(trainer.env_cfg))  # this run's rewards, whoever walks
     cfg.sim.num_threads = 1
     rows = reward_table(cfg, walker, seconds=4.0)
     path = trainer.run_dir / "reward_table.md"
-    atomic_write_text(path, format_table(rows, args.init_from or "scripted trot"))
+    atomic_write_text(path, format_table(rows, label))
     bad = standing_pays_more(rows)
     if bad:
         print(f"warning: standing pays at least as much as walking on levels {bad} (see {path})", file=sys.stderr)
