@@ -116,8 +116,11 @@ def test_sim_snapshot_resets_the_totals_when_the_stairs_change_and_the_panel_pri
     n, k = snap.totals.episodes, snap.totals.successes
     assert n >= 1
     assert f"{k}/{n} successful" in episode.metrics_markdown(snap)
+    summary = episode.summary_markdown(snap)  # the two lines kept in sight say the same
+    assert f"this setting {k}/{n} successful" in summary and "last: **" in summary and "need 1.5" in summary
     run(sim, SetStairs("stair-ascend", 0.12, 0.3, 8))
     snap = sim.bridge.snapshot()
+    assert "no episode finished yet" in episode.summary_markdown(snap)
     assert snap.totals.episodes == 0 and snap.totals.setting.step_height_m == pytest.approx(0.12)
     assert snap.totals_history[0].episodes == n and snap.totals_history[0].setting.step_height_m == pytest.approx(0.05)
     assert "no episode finished yet" in episode.metrics_markdown(snap)

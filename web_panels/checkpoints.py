@@ -71,13 +71,13 @@ class CheckpointsPanel:
             if p.untrained:
                 lines[0] = (f"**UNTRAINED {p.kind}** (random weights): it will not walk. Pick a checkpoint above or "
                             "train one (*Train* tab).")
-            extras = []
+            extras = []  # what came with it (the GRU state tab names the probes)
             if p.pca_source == "file":
-                extras.append("hidden_pca.npz")
+                extras.append("PCA")
             if p.probes:
-                extras.append(f"probes.npz ({', '.join(p.probes)})")
-            if extras:
-                lines.append("with " + ", ".join(extras))
+                extras.append(f"{len(p.probes)} probe{'s' if len(p.probes) != 1 else ''}")
+            if extras and not p.untrained:
+                lines[0] += " · shipped " + " and ".join(extras)
             self.info.content = "  \n".join(lines)
 
 

@@ -5,7 +5,7 @@ The ghost control sends ``bridge.SetGhost`` (off / cloud masked from step N / a 
 list as the Checkpoints panel); turning it on restarts the episode so both robots start together. Scene nodes:
 ``/world/ghost/<body>`` (translucent copies of the robot's bodies), ``/world/compare/trail_robot`` (orange) and
 ``/world/compare/trail_ghost`` (blue) base trails, ``/world/compare/diverge`` (a red ball where the bases first
-came more than 3 cm apart). The ghost's hidden state is drawn in the Hidden state tab's projection.
+came more than 3 cm apart). The ghost's hidden state is drawn in the GRU state tab's projection.
 """
 
 from __future__ import annotations

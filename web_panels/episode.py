@@ -36,6 +36,27 @@ def metrics_markdown(snap: Snapshot) -> str:
     return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
 
 
+def summary_markdown(snap: Snapshot) -> str:
+    """Two lines that stay in sight: the running episode against the criteria, then the last outcome, this
+    setting's totals and the sim rate (the table in *Criteria and totals* has the same figures in full)."""
+    e = snap.episode
+    line1 = [f"**{e.time_s:.1f} s** `{e.task}`",
+             f"progress {e.progress_m:.2f} m ({_flag(e.progress_ok)}, need {e.progress_min_m:g})"]
+    if e.task != "flat":
+        need = f"+{e.h_target_m:.2f}" if e.task == "stair-ascend" else f"−{e.h_target_m:.2f}"
+        line1.append(f"Δz {e.delta_z_m:+.2f} m ({_flag(e.height_ok)}, need {need})")
+    oc = snap.last_outcome
+    line2 = []
+    if oc is not None:
+        end = "fell" if oc["fell"] else ("tile edge" if oc["reached_tile_edge"] else "time-out")
+        line2.append(f"last: {'**success**' if oc['success'] else '**failure**'} ({end})")
+    t = snap.totals
+    line2.append(f"this setting {t.successes}/{t.episodes} successful" if t is not None and t.episodes
+                 else "no episode finished yet")
+    line2.append("paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s")
+    return " · ".join(line1) + "  \n" + " · ".join(line2)
+
+
 def _totals_cell(t) -> str:
     """``k/n successful, f fell`` of one setting's totals (``SettingTotals``), plus the episodes not counted."""
     if t is None:
@@ -87,8 +108,11 @@ class EpisodePanel:
         self.speed = gui.add_slider("Speed (× real time)", min=0.1, max=min(4.0, hi), step=0.1, initial_value=1.0)
         self.command = gui.add_slider("Command vx (m/s)", min=0.0, max=float(st["vx_limit_mps"]), step=0.05,
                                       initial_value=0.5, hint="Forward speed command (the paper evaluates at 0.5).")
-        self.metrics = gui.add_markdown("")
-        self.history = gui.add_markdown("")
+        self.summary = gui.add_markdown("")
+        # The full criteria table and the earlier settings, closed at start: the tabs below keep most of the panel.
+        with gui.add_folder("Criteria and totals", expand_by_default=False):
+            self.metrics = gui.add_markdown("")
+            self.history = gui.add_markdown("")
         self._paused = False
         self._pending = None
 
@@ -117,6 +141,9 @@ class EpisodePanel:
         if settled and snap.paused != self._paused:  # a failure paused the loop
             self._paused = snap.paused
             self._label()
+        text = summary_markdown(snap)
+        if text != self.summary.content:
+            self.summary.content = text
         text = metrics_markdown(snap)
         if text != self.metrics.content:
             self.metrics.content = text

@@ -34,6 +34,10 @@ def episode_time(snap: Snapshot, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return keep, (snap.trail_steps[keep] - snap.episode_start_step).astype(np.float64) * dt
 
 
+PLOT_ASPECT = 2.4
+"""Width / height of the velocity and probe plots (three under the trail image)."""
+TRAIL_SIZE = (320, 200)
+"""Pixels (w, h) of the hidden-state trail image."""
 PROBE_PLOTS: dict[str, tuple[str, float, str]] = {
     "next_step_height_m": ("Probe: next-step height (m)", 100.0, "cm"),
     "dist_to_edge_m": ("Probe: distance to the step edge (m)", 1.0, "m"),
@@ -95,17 +99,18 @@ class HiddenStatePanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         gui = server.gui
         self.info = gui.add_markdown("")
-        self.image = gui.add_image(_plots.trail_image(np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0, bool)),
+        self.image = gui.add_image(_plots.trail_image(np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0, bool),
+                                                      size=TRAIL_SIZE),
                                    label="GRU state, 2 principal axes (trail of recent steps)", format="png")
         empty = (np.zeros(2),) * 6
         self.vel = gui.add_uplot(empty, _plots.series(("vx estimate", "vx true", "vz estimate", "vz true"),
                                                       "episode time (s)", mask=True, dashed=(1, 3)),
                                  title="Aux decoder: base velocity (m/s)", scales=_plots.scales(True),
-                                 axes=_plots.axes(True), aspect=1.6)
+                                 axes=_plots.axes(True), aspect=PLOT_ASPECT)
         self.probes = {
             target: gui.add_uplot((np.zeros(2),) * 5, _plots.series(("predicted", "true"), "episode time (s)",
                                                                    mask=True, dashed=(1,), onset=True),
-                                  title=title, scales=_plots.scales(True), axes=_plots.axes(True), aspect=1.6,
+                                  title=title, scales=_plots.scales(True), axes=_plots.axes(True), aspect=PLOT_ASPECT,
                                   visible=False)
             for target, (title, _, _) in PROBE_PLOTS.items()}
         self.readout = gui.add_markdown("")
@@ -136,7 +141,8 @@ class HiddenStatePanel:
         self.info.content = f"PCA: {src}. Blue: cloud fed, orange: masked{mark}."
         ev = _mask_events(snap)
         ghost = getattr(snap, "ghost", None)  # workbench.server.compare: the ghost's state on the same axes
-        self.image.image = _plots.trail_image(snap.trail_xy, snap.trail_masked, ev, title=f"{p.label}"[-48:],
+        title = "/".join(p.label.split("/")[-2:])[-48:]  # run folder / file: what tells two checkpoints apart
+        self.image.image = _plots.trail_image(snap.trail_xy, snap.trail_masked, ev, size=TRAIL_SIZE, title=title,
                                               ghost_xy=ghost.hidden_xy if ghost is not None else None)
         keep, t = episode_time(snap, self.dt)
         if len(t) < 2:

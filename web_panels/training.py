@@ -13,6 +13,8 @@ from web_panels import _plots
 from workbench.server.bridge import Bridge, Snapshot, StartTraining, StopTraining, TrainRequest, workbench_request
 
 LOSSES = ("value", "surrogate", "aux_vel", "pc_align")
+PLOT_ASPECT = 2.8
+"""Width / height of each training plot: four of them fit the tab without scrolling at 900 px."""
 
 
 def _col(history: tuple[dict, ...], key: str, sub: str | None = None) -> np.ndarray:
@@ -101,15 +103,15 @@ class TrainingPanel:
         self.status = gui.add_markdown("_No training run started from this server._")
         x = (np.zeros(2),)
         self.p_reward = gui.add_uplot(x * 2, _plots.series(("mean return",), "iteration"), title="Reward",
-                                      scales=_plots.scales(), aspect=2.0)
+                                      scales=_plots.scales(), aspect=PLOT_ASPECT)
         self.p_len = gui.add_uplot(x * 2, _plots.series(("mean length (steps)",), "iteration"),
-                                   title="Episode length", scales=_plots.scales(), aspect=2.0)
+                                   title="Episode length", scales=_plots.scales(), aspect=PLOT_ASPECT)
         self.p_loss = gui.add_uplot(x * (1 + len(LOSSES)), _plots.series(LOSSES, "iteration"),
                                     title="Losses, each ÷ its largest |value| (below)", scales=_plots.scales(),
-                                    aspect=2.0)
+                                    aspect=PLOT_ASPECT)
         self.loss_note = gui.add_markdown("")
         self.p_curr = gui.add_uplot(x * 3, _plots.series(("PC blend", "terrain level / 9"), "iteration"),
-                                    title="Curricula", scales=_plots.scales(), aspect=2.0)
+                                    title="Curricula", scales=_plots.scales(), aspect=PLOT_ASPECT)
         self._version = -1
 
         @self.launch.on_click

@@ -105,7 +105,7 @@ class Workbench:
         tabs = server.gui.add_tab_group()
         t_stairs = tabs.add_tab("Stairs")
         t_lidar = tabs.add_tab("LiDAR")
-        t_hidden = tabs.add_tab("Hidden state")
+        t_hidden = tabs.add_tab("GRU state")  # short: the six tab names keep to one row
         t_eval = tabs.add_tab("Eval")
         t_train = tabs.add_tab("Train")
         t_view = tabs.add_tab("View")
