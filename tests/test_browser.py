@@ -286,6 +286,26 @@ def test_browser_screenshot_artifact(served, page):
     wb.bridge.submit(Pause(False)).result(timeout=10)
 
 
+TABS_JS = "() => Array.from(document.querySelectorAll('[role=tab]')).map(e => e.getBoundingClientRect().top)"
+
+
+def test_browser_layout_keeps_the_tab_row_on_one_line_and_leaves_the_tabs_room(served, page):
+    """Issue 12, layout: at 1400 x 900 the six tabs stay on one row whichever is active (the active one is drawn
+    outlined, which wrapped the row with the old names), and the Episode section above them leaves the tabs at least
+    40 % of the height (it used to push the tab row to 68 % of the way down)."""
+    page.set_viewport_size({"width": 1400, "height": 900})
+    tabs = page.get_by_role("tab")
+    assert wait_for(lambda: tabs.count() == 6, 60), tabs.count()
+    for i in range(6):
+        tab = tabs.nth(i)
+        tab.focus()
+        page.keyboard.press("Enter")  # keyboard activation (a dispatched click does not switch Mantine tabs)
+        assert wait_for(lambda t=tab: t.get_attribute("aria-selected") == "true", 30), i
+        tops = page.evaluate(TABS_JS)
+        assert max(tops) - min(tops) < 2, f"tab row wrapped with tab {i} active: {tops}"
+    assert min(page.evaluate(TABS_JS)) < 0.6 * 900, "the Episode section leaves the tabs too little room"
+
+
 # --- compare (ghost), record and replay ----------------------------------------------------------------------
 def node_position(pg, name: str, visible_only: bool = False):
     """The position of three.js object ``name`` in the page (what it draws), or None (absent, or hidden)."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -244,7 +245,9 @@ def untrained_policy(kind: str, obs_dims: dict[str, int] | None = None, num_acti
 def write_config(
     run_dir: str | Path, train_cfg: dict, obs_dims: dict[str, int], num_actions: int = NUM_ACTIONS, **extra
 ) -> Path:
-    """Write ``config.json`` in the format :func:`load_policy` reads (a helper for trainers and tests)."""
+    """Write ``config.json`` in the format :func:`load_policy` reads: the runner cfg, the observation widths, the
+    policy kind and ``extra`` (the trainer adds ``env_cfg`` and ``args``). Written atomically (a reader never sees
+    half a file)."""
     path = Path(run_dir) / CONFIG_NAME
     config = {
         "train_cfg": train_cfg,
@@ -254,5 +257,7 @@ def write_config(
         **extra,
     }
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(config, indent=2, default=str))
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(config, indent=2, default=str))
+    os.replace(tmp, path)
     return path

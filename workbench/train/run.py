@@ -40,6 +40,7 @@ from workbench.policy.configs import (  # noqa: E402
 )
 from workbench.mdp.symmetry import SYMMETRY_FUNC  # noqa: E402
 from workbench.paths import list_checkpoints  # noqa: E402,F401 (re-exported for the trainer's callers)
+from workbench.policy.loading import write_config  # noqa: E402
 from workbench.sim.env import Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 from workbench.train.request import TrainRequest  # noqa: E402,F401 (re-exported: what the trainer runs)
@@ -330,11 +331,9 @@ class Trainer:
     def _write_config(self, started_as: dict | None) -> None:
         """The run's config.json: what ``load_policy`` rebuilds the actor from and what the run was asked to do."""
         args = self.args
-        atomic_write_text(self.run_dir / "config.json", json.dumps({
-            "kind": args.policy, "env_cfg": dataclasses.asdict(self.env_cfg), "train_cfg": self.train_cfg,
-            "obs_dims": self.env.obs_dims, "num_actions": 12,
-            "args": recorded_args(args, started_as if args.resume else None),
-        }, indent=2))
+        write_config(self.run_dir, self.train_cfg, self.env.obs_dims, self.env.num_actions, kind=args.policy,
+                     env_cfg=dataclasses.asdict(self.env_cfg),
+                     args=recorded_args(args, started_as if args.resume else None))
 
     def _build_runner(self) -> None:
         args = self.args
