@@ -45,7 +45,8 @@ def plot_data(history: tuple[dict, ...]) -> dict[str, tuple[np.ndarray, ...]]:
         scales.append(s if np.isfinite(y).any() else float("nan"))  # NaN: this algorithm does not log it
     out["losses"] = (it, *losses)
     out["loss_scales"] = tuple(scales)
-    out["curricula"] = (it, _plots.finite(_col(history, "pc_blend")), _plots.finite(_col(history, "terrain_level")) / TrainRequest.LEVELS[1])
+    level = _plots.finite(_col(history, "terrain_level")) / TrainRequest.LEVELS[1]
+    out["curricula"] = (it, _plots.finite(_col(history, "pc_blend")), level)
     return out
 
 
@@ -81,23 +82,27 @@ class TrainingPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         gui = server.gui
         start = workbench_request()
-        self.policy = gui.add_dropdown("Policy", options=list(TrainRequest.POLICIES), initial_value=start.policy,
-                                       hint="Baseline E: PointNet + GRU (the paper). Baseline A: proprio MLP. Teacher: "
-                                            "privileged MLP (true velocity, complete terrain, contacts) to distill.")
-        self.teacher = gui.add_text("Distill from teacher", initial_value="",
-                                    hint="Path of a teacher checkpoint (runs/.../model_<it>.pt): trains Baseline E by "
-                                         "distillation from it instead of PPO. Empty: PPO.")
-        self.envs = gui.add_number("Envs", initial_value=start.envs, min=TrainRequest.ENVS[0],
-                                   max=TrainRequest.ENVS[1], step=2)
-        self.iterations = gui.add_number("Iterations", initial_value=start.iterations, min=TrainRequest.ITERATIONS[0],
-                                         max=TrainRequest.ITERATIONS[1], step=1)
-        self.recipe = gui.add_dropdown("Update recipe", options=list(TrainRequest.RECIPES), initial_value=start.recipe,
-                                       hint="fast (Baseline E): 1 epoch x 2 mini-batches, smaller critic and fusion "
-                                            "MLP, bf16 where the CPU multiplies it natively.")
-        self.level = gui.add_slider("Max terrain level", min=TrainRequest.LEVELS[0], max=TrainRequest.LEVELS[1], step=1,
-                                    initial_value=start.max_level,
-                                    hint="0 flat, 1-3 tiny, 4-6 medium, 7-9 hard.")
-        self.launch = gui.add_button("Launch training", icon=viser.Icon.PLAYER_PLAY)
+        # The settings of the next run in a folder of their own: collapse it to watch a run's four plots unscrolled.
+        with gui.add_folder("New run"):
+            self.policy = gui.add_dropdown(
+                "Policy", options=list(TrainRequest.POLICIES), initial_value=start.policy,
+                hint="Baseline E: PointNet + GRU (the paper). Baseline A: proprio MLP. Teacher: privileged MLP (true "
+                     "velocity, complete terrain, contacts) to distill.")
+            self.teacher = gui.add_text("Distill from teacher", initial_value="",
+                                        hint="Path of a teacher checkpoint (runs/.../model_<it>.pt): trains Baseline E "
+                                             "by distillation from it instead of PPO. Empty: PPO.")
+            self.envs = gui.add_number("Envs", initial_value=start.envs, min=TrainRequest.ENVS[0],
+                                       max=TrainRequest.ENVS[1], step=2)
+            self.iterations = gui.add_number("Iterations", initial_value=start.iterations,
+                                             min=TrainRequest.ITERATIONS[0], max=TrainRequest.ITERATIONS[1], step=1)
+            self.recipe = gui.add_dropdown("Update recipe", options=list(TrainRequest.RECIPES),
+                                           initial_value=start.recipe,
+                                           hint="fast (Baseline E): 1 epoch x 2 mini-batches, smaller critic and "
+                                                "fusion MLP, bf16 where the CPU multiplies it natively.")
+            self.level = gui.add_slider("Max terrain level", min=TrainRequest.LEVELS[0], max=TrainRequest.LEVELS[1],
+                                        step=1, initial_value=start.max_level,
+                                        hint="0 flat, 1-3 tiny, 4-6 medium, 7-9 hard.")
+            self.launch = gui.add_button("Launch training", icon=viser.Icon.PLAYER_PLAY)
         self.stop = gui.add_button("Stop training", icon=viser.Icon.PLAYER_STOP, color="red", disabled=True)
         self.progress = gui.add_progress_bar(0.0, animated=False)
         self.status = gui.add_markdown("_No training run started from this server._")
