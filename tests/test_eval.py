@@ -217,6 +217,7 @@ def test_rollout_quota_and_criteria_scripted_standing():
         lo, hi = DIFFICULTY_GROUPS[r.cell]
         assert lo <= r.step_height_m <= hi
         assert not r.progress_ok  # standing still
+        assert r.fell or r.fall_cause == ""
     flat = [r for r in res.records if r.cell == "flat"]
     assert all(r.time_out and not r.fell and r.success and r.steps == 50 for r in flat)
     assert not any(r.success for r in res.records if r.cell != "flat")
@@ -309,6 +310,19 @@ def test_quick_eval_writers_and_blind_stats(tmp_path):
     assert blind_md.count("| A |") == 5
     all_row = next(line for line in blind_md.splitlines() if line.startswith("| A | all |"))
     assert "n/a" not in all_row.split("|")[4]  # the 'ahead points outside FOV' column is measured
+
+
+def test_falls_table_counts_each_cell_s_falls_by_cause():
+    from types import SimpleNamespace as R
+
+    recs = [R(cell="hard", fell=True, fall_cause="base contact"), R(cell="hard", fell=True, fall_cause="base contact"),
+            R(cell="hard", fell=True, fall_cause="tipped over"), R(cell="hard", fell=False, fall_cause=""),
+            R(cell="tiny", fell=False, fall_cause=""), R(cell="medium", fell=True, fall_cause="")]
+    counts = {c: (n, f, causes) for c, n, f, causes in tables.fall_counts(recs)}
+    assert counts["hard"] == (4, 3, {"base contact": 2, "tipped over": 1})
+    assert counts["flat"] == (0, 0, {}) and counts["medium"] == (1, 1, {"not recorded": 1})
+    md = tables.falls_markdown(recs, "stair-ascend")
+    assert "| hard | 4 | 3 | base contact 2, tipped over 1 |" in md and "| tiny | 1 | 0 | none |" in md
 
 
 # --- probes -----------------------------------------------------------------------------------------------

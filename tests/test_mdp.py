@@ -61,3 +61,20 @@ def test_zero_weight_terms_are_left_out_and_termination_is_charged():
     assert "foot_clearance" not in parts
     assert parts["termination"][0] == cfg.termination and parts["termination"][1] == 0.0
     np.testing.assert_allclose(total, np.sum(np.stack(list(parts.values())), axis=0))
+
+
+def test_fall_causes_name_the_first_condition_met():
+    """``terminations.fall_causes``: a contact names its body (the first listed wins), then a low base, then a tip."""
+    from workbench.config import TerminationCfg
+    from workbench.mdp.terminations import fall_causes, fell
+
+    cfg = TerminationCfg()
+    contacts = np.zeros((5, len(cfg.fall_contact_bodies)), bool)
+    contacts[1, [2, 4]] = True  # FL_thigh and RL_thigh: FL_thigh is listed first
+    contacts[4, 0] = True  # the trunk
+    height = np.array([0.3, 0.3, 0.05, 0.3, 0.05])
+    gravity = np.tile([0.0, 0.0, -1.0], (5, 1))
+    gravity[3] = [0.0, -0.9, -0.3]  # tipped over sideways
+    s = _state(5, fall_contacts=contacts, fall_contact=contacts.any(1), base_height_m=height, gravity_b=gravity)
+    assert fall_causes(s, cfg).tolist() == ["", "FL_thigh contact", "base too low", "tipped over", "base contact"]
+    assert (fall_causes(s, cfg) != "").tolist() == fell(s, cfg).tolist()

@@ -128,6 +128,7 @@ def test_fall_terminates_and_auto_resets():
     assert done.tolist() == [True, False]
     out = extras["outcomes"]
     assert out.fell[0] and not out.success[0]
+    assert out.fall_cause[0] in ("base contact", "base too low"), out.fall_cause  # the trunk on the floor
     assert env.episode_length_buf[0] == 0 and env.episode_length_buf[1] == 2
     assert env.get_observations()["proprio"][0, 5] < -0.99  # reset upright: gravity along -z
 

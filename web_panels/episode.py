@@ -26,7 +26,7 @@ def metrics_markdown(snap: Snapshot) -> str:
                                        f"{100 * e.height_fraction:g} % of the rise)"))
     oc = snap.last_outcome
     if oc is not None:
-        end = "fell" if oc["fell"] else ("tile edge" if oc["reached_tile_edge"] else "time-out")
+        end = _ending(oc)
         verdict = "**success**" if oc["success"] else "**failure**"
         rows.append(("Last episode", (f"{verdict} ({end}), {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
                                       f"{oc['stumble_steps']} stumbles")))
@@ -48,13 +48,20 @@ def summary_markdown(snap: Snapshot) -> str:
     oc = snap.last_outcome
     line2 = []
     if oc is not None:
-        end = "fell" if oc["fell"] else ("tile edge" if oc["reached_tile_edge"] else "time-out")
+        end = _ending(oc)
         line2.append(f"last: {'**success**' if oc['success'] else '**failure**'} ({end})")
     t = snap.totals
     line2.append(f"this setting {t.successes}/{t.episodes} successful" if t is not None and t.episodes
                  else "no episode finished yet")
     line2.append("paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s")
     return " · ".join(line1) + "  \n" + " · ".join(line2)
+
+
+def _ending(oc: dict) -> str:
+    """How a finished episode ended: 'fell: base contact', 'tile edge' or 'time-out'."""
+    if oc["fell"]:
+        return f"fell: {oc['fall_cause']}" if oc.get("fall_cause") else "fell"
+    return "tile edge" if oc["reached_tile_edge"] else "time-out"
 
 
 def _totals_cell(t) -> str:

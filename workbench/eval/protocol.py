@@ -232,6 +232,9 @@ class EpisodeRecord:
     blind_ahead_frac_all: float = math.nan
     """Like ``blind_ahead_frac`` over all steps of the episode."""
     zone_steps: int = 0
+    fall_cause: str = ""
+    """Why the episode fell (``terminations.fall_causes``: '<body> contact', 'base too low', 'tipped over',
+    'unstable simulation'); '' if it did not."""
 
 
 class PolicyLike(Protocol):
@@ -307,6 +310,8 @@ class EvalResult:
                                      footer=footer)
         if self.settings.blind_stats:
             text += "\n" + tables.blind_markdown(self.blind(), self.task)
+        if any(r.fell for r in self.records):
+            text += "\n" + tables.falls_markdown(self.records, self.task, self.cells)
         return text
 
     def episode_rows(self) -> list[dict[str, Any]]:
@@ -432,7 +437,7 @@ def episode_record(slot: int, env_id: int, cell: str, task: str, oc: Any, j: int
         fell=bool(oc.fell[j]), unstable=bool(oc.unstable[j]), progress_m=float(oc.progress_m[j]),
         progress_ok=bool(oc.progress_ok[j]), delta_z_m=float(oc.delta_z_m[j]),
         h_target_m=float(oc.h_target_m[j]), stumble_steps=int(oc.stumble_steps[j]), steps=int(oc.steps[j]),
-        **blind,
+        fall_cause=str(oc.fall_cause[j]) if oc.fall_cause is not None else "", **blind,
     )
 
 

@@ -381,3 +381,27 @@ def blind_markdown_settings(per_setting: Sequence[tuple[str, Sequence[BlindStats
                          f"{pct(s.ray_miss)} | {pct(s.blind_ahead_success)} (n={s.n_success}) | "
                          f"{pct(s.blind_ahead_failure)} (n={s.n_failure}) |")
     return "\n".join(lines) + "\n"
+
+
+def fall_counts(records: Sequence[Any], cells: Sequence[str] = GROUPS) -> list[tuple[str, int, int, dict[str, int]]]:
+    """Per cell: (cell, episodes, falls, {cause: count}) from the records' ``fall_cause`` (most frequent first)."""
+    out = []
+    for cell in cells:
+        rs = [r for r in records if r.cell == cell]
+        causes: dict[str, int] = {}
+        for r in rs:
+            if r.fell:
+                key = getattr(r, "fall_cause", "") or "not recorded"
+                causes[key] = causes.get(key, 0) + 1
+        out.append((cell, len(rs), sum(causes.values()), dict(sorted(causes.items(), key=lambda kv: -kv[1]))))
+    return out
+
+
+def falls_markdown(records: Sequence[Any], task: str, cells: Sequence[str] = GROUPS) -> str:
+    """Markdown table of the falls per cell and what ended them (``terminations.fall_causes``)."""
+    lines = [f"**Falls on {task}, by cause** (the first fall condition met: a trunk / thigh contact names its body)",
+             "", "| Cell | Episodes | Falls | Causes |", "|---|---|---|---|"]
+    for cell, n, falls, causes in fall_counts(records, cells):
+        text = ", ".join(f"{k} {v}" for k, v in causes.items()) or "none"
+        lines.append(f"| {cell} | {n} | {falls} | {text} |")
+    return "\n".join(lines) + "\n"

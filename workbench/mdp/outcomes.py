@@ -76,3 +76,5 @@ class EpisodeOutcome:
     stumble_steps: np.ndarray   # (M,) int
     steps: np.ndarray           # (M,) int
     unstable: np.ndarray        # (M,) bool: ended because the simulation diverged
+    fall_cause: np.ndarray | None = None
+    """(M,) str: ``terminations.fall_causes`` of a fall ('unstable simulation' for a divergence), '' otherwise."""

@@ -35,3 +35,4 @@ class MdpState:
     base_height_m: np.ndarray       # (N,) base z above the terrain under it
     stumble: np.ndarray             # (N,) bool: any foot stumbles (see terminations.stumbles)
     dt_s: float                     # policy step
+    fall_contacts: np.ndarray | None = None  # (N, B) bool: each of TerminationCfg.fall_contact_bodies touches terrain

@@ -15,6 +15,21 @@ def fell(s: MdpState, cfg: TerminationCfg) -> np.ndarray:
     return s.fall_contact | too_low | tipped
 
 
+def fall_causes(s: MdpState, cfg: TerminationCfg) -> np.ndarray:
+    """(N,) str: why each env fell this step, '' where it did not. A contact names its body
+    (``"<body> contact"``, the first of ``cfg.fall_contact_bodies`` in contact); otherwise ``"base too low"`` or
+    ``"tipped over"``. One cause per env, in that order of precedence."""
+    out = np.full(len(s.base_height_m), "", dtype=object)
+    out[s.gravity_b[:, 2] > -np.cos(cfg.max_tilt_rad)] = "tipped over"
+    out[s.base_height_m < cfg.min_base_height_m] = "base too low"
+    if s.fall_contacts is None:
+        out[s.fall_contact] = "contact"
+    else:
+        for j in reversed(range(s.fall_contacts.shape[1])):  # the first body listed wins
+            out[s.fall_contacts[:, j]] = f"{cfg.fall_contact_bodies[j]} contact"
+    return out
+
+
 def reached_tile_edge(base_xy_local: np.ndarray, tile_length_m: np.ndarray, tile_width_m: np.ndarray) -> np.ndarray:
     """The base left its tile (tile-frame xy (N, 2))."""
     return (np.abs(base_xy_local[:, 0]) > tile_length_m / 2) | (np.abs(base_xy_local[:, 1]) > tile_width_m / 2)

@@ -92,7 +92,7 @@ def observation_settings(cfg: EnvCfg) -> tuple:
 def _outcome_dict(oc, j: int = 0) -> dict:
     keys = ("task", "group", "step_height_m", "time_out", "reached_tile_edge", "fell", "progress_m", "progress_ok",
             "delta_z_m", "h_target_m", "success", "stumble_steps", "steps", "unstable")
-    out = {}
+    out = {"fall_cause": str(oc.fall_cause[j]) if oc.fall_cause is not None else ""}
     for k in keys:
         v = getattr(oc, k)[j]
         out[k] = v.item() if hasattr(v, "item") else v

@@ -279,6 +279,7 @@ class Go2StairsEnv(VecEnv):
         heights = stair_rays.heights_under(self._tile_params, xs, ys)
         ground = heights[:, 0]
         command = self._command(yaw)
+        fall_contacts = sd[:, self.idx.fall_found_adr] > 0
         self._pose = (base_pos, rot, lin_vel_b, yaw, command)  # reused by _observe if no env resets this step
         return MdpState(
             base_pos_w=base_pos, base_rot_w=rot, lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, gravity_b=gravity_b,
@@ -289,8 +290,8 @@ class Go2StairsEnv(VecEnv):
             foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:],
             foot_speed_xy=np.sqrt(np.sum(foot_vel * foot_vel, axis=2)),
             calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
-            fall_contact=(sd[:, self.idx.fall_found_adr] > 0).any(axis=1), base_height_m=base_pos[:, 2] - ground,
-            stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt,
+            fall_contact=fall_contacts.any(axis=1), base_height_m=base_pos[:, 2] - ground,
+            stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt, fall_contacts=fall_contacts,
         )
 
     def _command(self, yaw: np.ndarray) -> np.ndarray:
@@ -313,8 +314,14 @@ class Go2StairsEnv(VecEnv):
             time_out=time_out[ids], reached_tile_edge=edge[ids], fell=fell[ids], progress_m=j.progress_m,
             progress_ok=j.progress_ok, delta_z_m=j.delta_z_m, h_target_m=j.h_target_m, success=j.success,
             stumble_steps=self.ep.stumble_steps[ids].copy(), steps=self.ep.length[ids].copy(),
-            unstable=unstable[ids],
+            unstable=unstable[ids], fall_cause=self._fall_causes(ids, state, fell, unstable),
         )
+
+    def _fall_causes(self, ids, state, fell, unstable) -> np.ndarray:
+        causes = term.fall_causes(state, self.cfg.termination)[ids]
+        causes[~fell[ids]] = ""
+        causes[unstable[ids]] = "unstable simulation"
+        return causes
 
     def _episode_log(self, ids: np.ndarray, outcome: outcomes.EpisodeOutcome) -> dict:
         log = {f"Episode_Reward/{k}": float(np.mean(v[ids]) / max(self.cfg.sim.episode_length_s, 1e-9))
