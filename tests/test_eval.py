@@ -499,6 +499,19 @@ def test_cli_single_and_table(tmp_path, capsys):
     ca = make_checkpoint(tmp_path / "runs" / "a", kind="baseline-a")
     assert eval_cli.find_baseline_a(ck) == ca
 
+    # Falls judged on trunk contact only (Isaac Lab's base_contact): separate files, rows named so, the paper beside
+    assert eval_cli.run(_args(checkpoint=str(ck), table=True, out=str(out), fall_contacts="base")) == 0
+    md = (out / "tables_model_3_seed0_falls-base.md").read_text()
+    assert "Baseline E (normal) [falls: base contact] (ours)" in md and "Baseline E (normal) (paper)" in md
+    data = json.loads(next(out.glob("model_3_stair-ascend_baseline-e-normal-falls-base-contact_seed0.json"))
+                      .read_text())
+    assert data["env_overrides"]["termination.fall_contact_bodies"] == ["base"]
+    assert (out / "tables_model_3_seed0.md").read_text().count("[falls:") == 0, "the default table is untouched"
+    from workbench.cli import main
+
+    assert main(["eval", "--checkpoint", str(ck), "--fall-contacts", "base,tail", "--quiet"]) == 2
+    assert "fall contacts must be some of" in capsys.readouterr().err
+
 
 def test_cli_probes_and_sweep(tmp_path, capsys):
     from workbench.eval import cli as eval_cli

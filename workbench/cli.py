@@ -200,6 +200,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                    help="allow writing into the shipped checkpoints/ folder (its tables, probes and PCA)")
     p.add_argument("--probe-episodes", type=int, default=96, help="episodes per probe rollout (visible, masked)")
     p.add_argument("--sim-threads", type=int, default=1, help="MuJoCo batch threads")
+    p.add_argument("--fall-contacts", default=None, metavar="BODY,...",
+                   help="judge falls on these bodies' terrain contacts instead of the training config's (trunk and "
+                        "thighs): 'base' is Isaac Lab's base_contact termination")
     p.add_argument("--device", default="cpu", help="torch device of the policy: cpu or cuda")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -109,10 +109,19 @@ class _Job:
                  episodes: int | None = None):
         from workbench.eval.protocol import EvalSettings
 
+        from workbench.eval.protocol import falls_suffix
+
         a = self.a
+        falls = self.fall_contacts
         return EvalSettings(task=task, episodes=self.episodes if episodes is None else episodes, envs=a.envs,
                             seed=a.seed, mask_pc=mask, mask_from_step=mask_from, sim_threads=self.sim_threads,
-                            progress=self.progress, setting_name=name)
+                            progress=self.progress, setting_name=None if name is None else name + falls_suffix(falls),
+                            fall_contacts=falls)
+
+    @property
+    def fall_contacts(self) -> tuple[str, ...] | None:
+        spec = getattr(self.a, "fall_contacts", None)
+        return None if spec is None else tuple(b.strip() for b in spec.split(",") if b.strip())
 
 
 def _report(res) -> None:
@@ -129,6 +138,10 @@ def _check(a: argparse.Namespace) -> None:
         raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
     if a.mask_from_step is not None and a.mask_from_step < 0:
         raise ValueError(f"--mask-from-step must be >= 0, got {a.mask_from_step}")
+    if getattr(a, "fall_contacts", None) is not None:
+        from workbench.eval.protocol import check_fall_contacts
+
+        check_fall_contacts([b.strip() for b in a.fall_contacts.split(",") if b.strip()])
 
 
 def _job(a: argparse.Namespace) -> _Job:
@@ -188,13 +201,13 @@ def _run_table(job: _Job) -> None:
         for name, mask in (("Baseline E (normal)", False), ("Baseline E (blind PC)", True)):
             res = run_protocol(policy, job.settings(task, mask=mask, name=name), checkpoint=ckpt)
             _report(res)
-            res.write(job.out, f"{ckpt.stem}_{task}_{_slug(name)}_seed{a.seed}")
+            res.write(job.out, f"{ckpt.stem}_{task}_{_slug(res.setting)}_seed{a.seed}")
             rows.append(res.summary())
             runs.append(res)
         if baseline_a is not None:
             res = run_protocol(baseline_a[1], job.settings(task, name="Baseline A"), checkpoint=baseline_a[0])
             _report(res)
-            res.write(job.out, f"{baseline_a[0].stem}_{task}_baseline-a_seed{a.seed}")
+            res.write(job.out, f"{baseline_a[0].stem}_{task}_{_slug(res.setting)}_seed{a.seed}")
             row = res.summary()
             if job.a_note:
                 row.note = "; ".join(x for x in (row.note, job.a_note) if x)
@@ -210,7 +223,8 @@ def _run_table(job: _Job) -> None:
                                                        task))
         rows_all += rows
     md = "\n".join(md_parts)
-    stem = f"tables_{ckpt.stem}_seed{a.seed}"
+    stem = f"tables_{ckpt.stem}_seed{a.seed}" + ("" if job.fall_contacts is None else
+                                                 f"_falls-{'-'.join(job.fall_contacts)}")
     tables.write_text(job.out / f"{stem}.md", md)
     tables.write_csv(job.out / f"{stem}.csv", tables.long_rows(rows_all, with_paper=True))
     tables.write_json(job.out / f"{stem}.json", {

@@ -36,7 +36,7 @@ from typing import Any, Protocol, Sequence
 import numpy as np
 import torch
 
-from workbench.config import DIFFICULTY_GROUPS, EnvCfg, StairsCfg, env_cfg_from_dict
+from workbench.config import DIFFICULTY_GROUPS, THIGH_BODIES, EnvCfg, StairsCfg, env_cfg_from_dict
 from workbench.eval import tables
 from workbench.paths import list_checkpoints
 from workbench.policy.loading import policy_env_cfg
@@ -180,6 +180,10 @@ class EvalSettings:
     """Keep the observation noise of the training config (off: the play-env setting)."""
     setting_name: str | None = None
     """Row name in the table; default from the policy kind and the masking."""
+    fall_contacts: tuple[str, ...] | None = None
+    """Bodies whose terrain contact is a fall. None: the policy's training config (trunk and thighs, this project's
+    default); ``("base",)``: the trunk only, as Isaac Lab's Go2 ``base_contact`` termination, which the paper's
+    Isaac Lab setup most likely used. Low base and tipping over are falls either way."""
 
     def mask_step(self) -> int | None:
         """First masked control step of an episode (None: no masking)."""
@@ -380,7 +384,28 @@ def eval_env_cfg(base: EnvCfg, settings: EvalSettings, n_envs: int) -> tuple[Env
     cfg.obs.noise = overrides["obs.noise"]
     cfg.randomization.enabled = False
     cfg.sim.num_threads = max(1, int(settings.sim_threads))
+    if settings.fall_contacts is not None:
+        bodies = check_fall_contacts(settings.fall_contacts)
+        cfg.termination.fall_contact_bodies = bodies
+        overrides["termination.fall_contact_bodies"] = list(bodies)
     return cfg, overrides
+
+
+FALL_CONTACT_CHOICES: tuple[str, ...] = ("base",) + THIGH_BODIES
+"""Bodies an evaluation may judge falls on (each has a terrain-contact sensor in the model)."""
+
+
+def check_fall_contacts(bodies: Sequence[str]) -> tuple[str, ...]:
+    """``bodies`` as a tuple, or ``ValueError`` naming the allowed ones."""
+    bodies = tuple(bodies)
+    if not bodies or not set(bodies) <= set(FALL_CONTACT_CHOICES):
+        raise ValueError(f"fall contacts must be some of {list(FALL_CONTACT_CHOICES)}, got {list(bodies)}")
+    return bodies
+
+
+def falls_suffix(fall_contacts: Sequence[str] | None) -> str:
+    """What a row name adds when falls are judged on other contacts than the training config's."""
+    return "" if fall_contacts is None else f" [falls: {'/'.join(fall_contacts)} contact]"
 
 
 def mask_observation(obs: Any, masked: np.ndarray, group: str = "policy_pc") -> Any:
@@ -481,7 +506,7 @@ def run_protocol(
     torch.manual_seed(int(settings.seed))
     kind = getattr(policy, "kind", "unknown")
     notes = ([note] if note else []) + protocol_notes(kind, mask_step)
-    name = settings.setting_name or setting_name(kind, mask_step)
+    name = settings.setting_name or setting_name(kind, mask_step) + falls_suffix(settings.fall_contacts)
     sampler = QuotaSampler(schedule, n, base.stairs, settings.zone_margin_m)
     env = Go2StairsEnv(cfg, tile_sampler=sampler)
     stats = BlindStats(n, env.reference_grid[:, 0] >= settings.ahead_min_m, sampler)

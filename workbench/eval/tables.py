@@ -176,9 +176,15 @@ def missing_row(setting: str, task: str, note: str, cells: Sequence[str] = GROUP
                           stumble_ci_hi_pct=nan, stumble_steps=0, total_steps=0, note=note, missing=True)
 
 
+def paper_setting(setting: str) -> str:
+    """The paper's name of a row: a row judged on other fall contacts (a ``[falls: ...]`` suffix) is compared with
+    the paper's row of the same setting."""
+    return setting.split(" [falls:")[0]
+
+
 def paper_row(setting: str, task: str) -> dict[str, float] | None:
     """The paper's numbers for a setting on a task (success % per group and ``stumble`` %), or None."""
-    return PAPER_TABLES.get(task, {}).get(setting)
+    return PAPER_TABLES.get(task, {}).get(paper_setting(setting))
 
 
 # --- formatting ---------------------------------------------------------------------------------------------
@@ -226,7 +232,8 @@ def markdown_table(rows: Sequence[SettingSummary], task: str, *, with_paper: boo
         if with_paper:
             p = paper_row(row.setting, task)
             if p is not None:
-                lines.append("| " + " | ".join([f"{row.setting} (paper)"] + [_fmt(p.get(c, math.nan)) for c in cells]
+                lines.append("| " + " | ".join([f"{paper_setting(row.setting)} (paper)"]
+                                               + [_fmt(p.get(c, math.nan)) for c in cells]
                                                + [_fmt(p["stumble"], 2)]) + " |")
     lines.append("")
     counts = [f"{row.setting}: " + ", ".join(f"{c} {row.cells[c].n}" for c in cells) + f" (total {row.n_total})"
