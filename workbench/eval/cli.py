@@ -107,9 +107,7 @@ class _Job:
 
     def settings(self, task: str, mask: bool = False, mask_from: int | None = None, name: str | None = None,
                  episodes: int | None = None):
-        from workbench.eval.protocol import EvalSettings
-
-        from workbench.eval.protocol import falls_suffix
+        from workbench.eval.protocol import EvalSettings, falls_suffix
 
         a = self.a
         falls = self.fall_contacts
