@@ -534,6 +534,17 @@ def test_cli_probes_and_sweep(tmp_path, capsys):
     assert next(out.glob("sweep_*.png")).stat().st_size > 1000
 
 
+def test_cli_sweep_names_a_teacher_by_its_kind(tmp_path):
+    """A sweep of a policy that is not Baseline E has one setting, named after its kind (not 'Baseline A')."""
+    from workbench.eval import cli as eval_cli
+
+    ck = make_checkpoint(tmp_path / "runs" / "t", kind="teacher", episode_length_s=0.3)
+    out = tmp_path / "out"
+    assert eval_cli.run(_args(checkpoint=str(ck), sweep=True, episodes=4, envs=2, out=str(out))) == 0
+    rows = list(csv.DictReader(io.StringIO(next(out.glob("sweep_*.csv")).read_text())))
+    assert rows and {r["setting"] for r in rows} == {"Teacher (privileged)"}
+
+
 def test_probe_recorder_ground_truth_matches_next_step_features():
     """HiddenRecorder's targets are next_step_features at the base x of each recorded observation."""
     from workbench.eval.probe_run import HiddenRecorder

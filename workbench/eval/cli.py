@@ -237,14 +237,15 @@ def _run_table(job: _Job) -> None:
 
 def _run_sweep(job: _Job) -> None:
     """Step-height sweep of the policy (both cloud settings for Baseline E) and Baseline A if given."""
+    from workbench.eval.protocol import setting_name
     from workbench.eval.sweep import run_sweep, write_sweep
 
     a, ckpt, policy = job.a, job.ckpt, job.policy
     setups: list[tuple[Any, Path, bool, str]] = []
     if policy.kind == "baseline-e":
         setups += [(policy, ckpt, False, "Baseline E (normal)"), (policy, ckpt, True, "Baseline E (blind PC)")]
-    else:
-        setups.append((policy, ckpt, False, "Baseline A"))
+    else:  # Baseline A or the teacher: one setting, named by its kind
+        setups.append((policy, ckpt, False, setting_name(policy.kind, None)))
     if job.baseline_a is not None and policy.kind == "baseline-e":
         setups.append((job.baseline_a[1], job.baseline_a[0], False, "Baseline A"))
     for task in job.tasks:

@@ -227,10 +227,11 @@ def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> LoadedPolic
 
 
 def untrained_policy(kind: str, obs_dims: dict[str, int] | None = None, num_actions: int = NUM_ACTIONS) -> LoadedPolicy:
-    """A freshly initialised actor of the given kind (``"baseline-e"`` | ``"baseline-a"``), for the UI fallback."""
-    from workbench.policy.configs import baseline_a_train_cfg, baseline_e_train_cfg
+    """A freshly initialised actor of the given kind (``"baseline-e"`` | ``"baseline-a"`` | ``"teacher"``), for the
+    UI fallback, the untrained-network control and tests."""
+    from workbench.policy.configs import baseline_a_train_cfg, baseline_e_train_cfg, teacher_train_cfg
 
-    builders = {"baseline-e": baseline_e_train_cfg, "baseline-a": baseline_a_train_cfg}
+    builders = {"baseline-e": baseline_e_train_cfg, "baseline-a": baseline_a_train_cfg, "teacher": teacher_train_cfg}
     if kind not in builders:
         raise ValueError(f"Unknown policy kind '{kind}', expected one of {sorted(builders)}.")
     train_cfg = builders[kind]()
