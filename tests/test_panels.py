@@ -120,7 +120,8 @@ def test_sim_snapshot_resets_the_totals_when_the_stairs_change_and_the_panel_pri
     assert f"this setting {k}/{n} successful" in summary and "last: **" in summary and "need 1.5" in summary
     run(sim, SetStairs("stair-ascend", 0.12, 0.3, 8))
     snap = sim.bridge.snapshot()
-    assert "no episode finished yet" in episode.summary_markdown(snap)
+    summary = episode.summary_markdown(snap)
+    assert "no episode finished yet on this setting" in summary and "last, not in this setting's totals: **" in summary
     assert snap.totals.episodes == 0 and snap.totals.setting.step_height_m == pytest.approx(0.12)
     assert snap.totals_history[0].episodes == n and snap.totals_history[0].setting.step_height_m == pytest.approx(0.05)
     assert "no episode finished yet" in episode.metrics_markdown(snap)
@@ -299,6 +300,40 @@ def test_stairs_sliders_offer_only_combinations_that_fit(sim, server):
         t_max = stairs.slider_maxima(lim, 0.15, n)[0]
         terrain.validate(cfg, "stair-ascend", 0.1, t_max, n)
         assert stairs.slider_maxima(lim, t_max, 1)[1] >= n
+
+
+def test_stairs_controls_follow_a_tile_changed_elsewhere_but_not_during_an_edit_or_a_replay(sim, server):
+    """Another client or a script changes the live tile through the bridge: the sliders move to it (they used to keep
+    their old values while the info line named the new tile). Not while this panel's own edit is unanswered, and
+    not during a replay, whose tile is the recording's."""
+    run(sim, SetStairs("stair-ascend", 0.05, 0.30, 8))
+    panel = stairs.build(server, sim.bridge)
+    panel.update(sim.bridge.snapshot())
+    run(sim, SetStairs("stair-descend", 0.12, 0.25, 6, group="custom"))  # from elsewhere
+    snap = sim.bridge.snapshot()
+    panel.update(snap)
+    assert (panel.task.value, panel.height.value, panel.tread.value, panel.steps.value) == \
+        ("stair-descend", pytest.approx(0.12), pytest.approx(0.25), 6)
+    assert panel.info.content.startswith("Live tile: **stair-descend**, 6 × 12.0 cm")
+    assert sim.bridge.drain() == [], "following the tile sends no edit"
+    run(sim, SetStairs("stair-descend", 0.10, 0.25, 6, group="medium"))
+    panel.update(sim.bridge.snapshot())
+    assert panel.preset.value == "medium" and panel.height.value == pytest.approx(0.10)
+
+    other = terrain.make_stairs(sim.cfg.stairs, "stair-ascend", 0.15, np.random.default_rng(0))
+    panel.height.value = 0.08  # this panel's edit, not yet applied by the sim thread
+    live = sim.bridge.snapshot()
+    panel.update(dataclasses.replace(live, tile=other, tile_version=live.tile_version + 1))
+    assert panel.height.value == pytest.approx(0.08), "an edit in flight is not overwritten"
+    sim.tick()  # the edit lands
+    panel.update(sim.bridge.snapshot())
+    assert panel.height.value == pytest.approx(0.08) and sim.bridge.snapshot().tile.step_height_m == pytest.approx(0.08)
+
+    live = sim.bridge.snapshot()
+    replay_snap = dataclasses.replace(live, replay=object(), tile=other, tile_version=live.tile_version + 1)
+    panel.update(replay_snap)
+    assert panel.height.value == pytest.approx(0.08) and panel.task.value == "stair-descend", "controls keep the live tile"
+    assert panel.info.content.startswith("Replayed tile: **stair-ascend**")
 
 
 def test_typed_number_verdicts():

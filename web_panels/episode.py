@@ -45,14 +45,14 @@ def summary_markdown(snap: Snapshot) -> str:
     if e.task != "flat":
         need = f"+{e.h_target_m:.2f}" if e.task == "stair-ascend" else f"−{e.h_target_m:.2f}"
         line1.append(f"Δz {e.delta_z_m:+.2f} m ({_flag(e.height_ok)}, need {need})")
-    oc = snap.last_outcome
+    oc, t = snap.last_outcome, snap.totals
+    counted = t is not None and t.episodes > 0
     line2 = []
-    if oc is not None:
-        end = _ending(oc)
-        line2.append(f"last: {'**success**' if oc['success'] else '**failure**'} ({end})")
-    t = snap.totals
-    line2.append(f"this setting {t.successes}/{t.episodes} successful" if t is not None and t.episodes
-                 else "no episode finished yet")
+    if oc is not None:  # before this setting's first episode, the last one ran under another (or spanned a change)
+        when = "last" if counted else "last, not in this setting's totals"
+        line2.append(f"{when}: {'**success**' if oc['success'] else '**failure**'} ({_ending(oc)})")
+    line2.append(f"this setting {t.successes}/{t.episodes} successful" if counted
+                 else "no episode finished yet on this setting")
     line2.append("paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s")
     return " · ".join(line1) + "  \n" + " · ".join(line2)
 

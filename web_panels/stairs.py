@@ -1,8 +1,12 @@
 """Stairs panel: task, difficulty preset, step height / tread / number of steps, and whether an edit restarts the
 episode. Every change sends one ``SetStairs`` with the whole parameter set; the simulation thread validates it
-(``TerrainError`` -> notification, tile unchanged, sliders put back to the live tile)."""
+(``TerrainError`` -> notification, tile unchanged, sliders put back to the live tile). The controls follow the live
+tile when something else changes it (another browser, a script through the bridge); during a replay they keep the
+live tile and the info line names the replayed one."""
 
 from __future__ import annotations
+
+import threading
 
 import viser
 
@@ -61,15 +65,28 @@ class StairsPanel:
         self._syncing = False
         self._revert = False
         self._tile_version = snap.tile_version
+        self._pending = 0
+        """Edits sent and not yet answered: while any is, the controls are not moved to the live tile (a drag
+        would jump back to an older value). Changed under ``_lock`` (answers arrive in the sim thread)."""
+        self._lock = threading.Lock()
+        self._controls_version = snap.tile_version
+        """The tile version the controls were last checked against."""
+
+        def done(fut) -> None:
+            with self._lock:
+                self._pending -= 1
+                self._revert = self._revert or fut.exception() is not None
 
         def send(event: viser.GuiEvent, group: str | None = None) -> None:
             if self._syncing:
                 return
             g = group if group is not None else (self.preset.value if self._preset_matches() else CUSTOM)
+            with self._lock:
+                self._pending += 1
             fut = bridge.submit(SetStairs(self.task.value, float(self.height.value), float(self.tread.value),
                                           int(self.steps.value), group=g, reset=bool(self.reset.value),
                                           client_id=event.client_id))
-            fut.add_done_callback(lambda f: setattr(self, "_revert", f.exception() is not None))
+            fut.add_done_callback(done)
 
         @self.preset.on_update
         def _(event: viser.GuiEvent) -> None:
@@ -108,6 +125,18 @@ class StairsPanel:
         finally:
             self._syncing = False
 
+    def show(self, tile, group: str) -> None:
+        """Put the controls on ``tile`` (a ``StairGeometry``) without sending an edit."""
+        values = ((self.task, tile.task), (self.height, round(tile.step_height_m, 3)), (self.tread, tile.tread_m),
+                  (self.steps, int(tile.num_steps)),
+                  (self.preset, group if group in PRESETS and abs(PRESETS[group] - tile.step_height_m) < 1e-6
+                   else CUSTOM))
+        tread_max, steps_max = slider_maxima(self._limits, tile.tread_m, int(tile.num_steps))
+        self.tread.max, self.steps.max = max(tread_max, tile.tread_m), max(steps_max, int(tile.num_steps))
+        for handle, value in values:
+            if handle.value != value:
+                self._set_quietly(handle, value)
+
     def _limit(self) -> None:
         """Offer only (tread, steps) pairs that fit: each slider's maximum follows the other's value."""
         tread_max, steps_max = slider_maxima(self._limits, float(self.tread.value), int(self.steps.value))
@@ -122,19 +151,21 @@ class StairsPanel:
         if lim != self._limits:  # a checkpoint brought other stairs settings
             self._limits = lim
             self._limit()
-        if self._revert:  # the last edit was refused: show the live tile again
+        replaying = snap.replay is not None  # the snapshot's tile is the recording's, not the one these edit
+        if self._revert and not replaying:  # the last edit was refused: show the live tile again
             self._revert = False
-            self._set_quietly(self.task, t.task)
-            self._set_quietly(self.height, round(t.step_height_m, 3))
-            self._set_quietly(self.tread, t.tread_m)
-            self._set_quietly(self.steps, int(t.num_steps))
-            self._limit()
+            self.show(t, snap.tile_group)
+        elif self._pending <= 0 and not replaying and snap.tile_version != self._controls_version:
+            self.show(t, snap.tile_group)  # the tile changed elsewhere (another client, the API): follow it
+        if not replaying and self._pending <= 0:
+            self._controls_version = snap.tile_version
         if snap.tile_version != self._tile_version or not self.info.content:
             self._tile_version = snap.tile_version
+            what = "Replayed tile" if replaying else "Live tile"
             if t.task == "flat" or t.step_height_m <= 0:
-                text = f"Live tile: **flat** ({t.tile_length_m:.0f} × {t.tile_width_m:.0f} m)"
+                text = f"{what}: **flat** ({t.tile_length_m:.0f} × {t.tile_width_m:.0f} m)"
             else:
-                text = (f"Live tile: **{t.task}**, {t.num_steps} × {100 * t.step_height_m:.1f} cm steps, "
+                text = (f"{what}: **{t.task}**, {t.num_steps} × {100 * t.step_height_m:.1f} cm steps, "
                         f"tread {100 * t.tread_m:.0f} cm, total rise **{t.total_height_m:.2f} m** "
                         f"(H_target {snap.episode.height_fraction * t.total_height_m:.2f} m), "
                         f"group `{snap.tile_group}`")
