@@ -121,7 +121,7 @@ def test_sim_snapshot_resets_the_totals_when_the_stairs_change_and_the_panel_pri
     run(sim, SetStairs("stair-ascend", 0.12, 0.3, 8))
     snap = sim.bridge.snapshot()
     summary = episode.summary_markdown(snap)
-    assert "no episode finished yet on this setting" in summary and "last, not in this setting's totals: **" in summary
+    assert "none finished on this setting yet" in summary and "last (earlier setting): **" in summary
     assert snap.totals.episodes == 0 and snap.totals.setting.step_height_m == pytest.approx(0.12)
     assert snap.totals_history[0].episodes == n and snap.totals_history[0].setting.step_height_m == pytest.approx(0.05)
     assert "no episode finished yet" in episode.metrics_markdown(snap)

@@ -48,11 +48,11 @@ def summary_markdown(snap: Snapshot) -> str:
     oc, t = snap.last_outcome, snap.totals
     counted = t is not None and t.episodes > 0
     line2 = []
-    if oc is not None:  # before this setting's first episode, the last one ran under another (or spanned a change)
-        when = "last" if counted else "last, not in this setting's totals"
+    if oc is not None:  # before this setting's first counted episode, the last one began under an earlier setting
+        when = "last" if counted else "last (earlier setting)"
         line2.append(f"{when}: {'**success**' if oc['success'] else '**failure**'} ({_ending(oc)})")
     line2.append(f"this setting {t.successes}/{t.episodes} successful" if counted
-                 else "no episode finished yet on this setting")
+                 else "none finished on this setting yet")
     line2.append("paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s")
     return " · ".join(line1) + "  \n" + " · ".join(line2)
 
