@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+import viser
 
 from workbench.policy.loading import untrained_policy, write_config
 from workbench.server import catalog
@@ -382,6 +383,21 @@ def test_evaluation_button_shows_the_table(workbench, monkeypatch):
     assert "Baseline E (normal)" in panel.table.content
     assert calls == [("baseline-e", "stair-descend", 8, 2, {"mask_pc": True})]
     assert wb.sim.policy is not None and wb.sim.alive
+    while wb.sim.evaluation.current().running:
+        time.sleep(0.05)
+    panel.trunk_falls.value = True  # the panel's trunk-only box reaches the protocol as fall contacts
+    panel.task.value, panel.episodes.value, panel.envs.value, panel.blind.value = "stair-ascend", 8, 2, False
+    for cb in list(panel.run._impl.update_cb):  # what viser does on a click
+        cb(viser.GuiEvent(client_id=None, client=None, target=panel.run))
+    deadline = time.time() + 10
+    while len(calls) < 2 and time.time() < deadline:
+        time.sleep(0.05)
+    assert calls[1] == ("baseline-e", "stair-ascend", 8, 2, {"mask_pc": False, "fall_contacts": ("base",)})
+    with pytest.raises(ValueError, match="fall contacts must be some of"):
+        while wb.sim.evaluation.current().running:
+            time.sleep(0.05)
+        wb.bridge.submit(RunEvaluation("stair-ascend", 8, 2, fall_contacts=("tail",))).result(timeout=10)
+    assert wb.sim.alive
 
 
 def test_default_checkpoint_follows_the_default_file_and_falls_back_to_the_last_baseline_e(tmp_path, capsys):

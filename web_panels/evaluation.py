@@ -17,6 +17,10 @@ class EvaluationPanel:
                                        hint="Split evenly over flat, tiny, medium and hard tiles.")
         self.envs = gui.add_slider("Parallel envs", min=1, max=16, step=1, initial_value=8)
         self.blind = gui.add_checkbox("Blind PC (mask the cloud)", initial_value=False)
+        self.trunk_falls = gui.add_checkbox(
+            "Falls: trunk contact only", initial_value=False,
+            hint="Off: the paper's protocol as trained here (trunk or thigh touching the terrain is a fall). On: only "
+                 "the trunk, as Isaac Lab's base_contact termination; rows are marked [falls: base contact].")
         self.run = gui.add_button("Run evaluation", icon=viser.Icon.CHART_BAR)
         self.table = gui.add_markdown("_No evaluation yet._")
         self._version = -1
@@ -24,7 +28,8 @@ class EvaluationPanel:
         @self.run.on_click
         def _(event: viser.GuiEvent) -> None:
             bridge.submit(RunEvaluation(self.task.value, int(self.episodes.value), int(self.envs.value),
-                                        bool(self.blind.value), client_id=event.client_id))
+                                        bool(self.blind.value), ("base",) if self.trunk_falls.value else None,
+                                        client_id=event.client_id))
 
         bridge.add_view(self.update, hz=2.0, name="evaluation")
 

@@ -122,6 +122,9 @@ class RunEvaluation(Command):
     episodes: int = 40
     envs: int = 8
     masked: bool = False
+    fall_contacts: tuple[str, ...] | None = None
+    """Bodies whose terrain contact is a fall (``("base",)``: the trunk only, Isaac Lab's ``base_contact``); None:
+    the policy's training config (trunk and thighs)."""
 
 
 @dataclass(frozen=True)

@@ -97,7 +97,7 @@ def _stop_training(loop, cmd: StopTraining) -> bool:
 
 def _run_evaluation(loop, cmd: RunEvaluation) -> bool:
     loop.evaluation.start(copy.deepcopy(loop.policy), cmd.task, cmd.episodes, cmd.envs, cmd.masked,
-                          loop.policy_info.label)
+                          loop.policy_info.label, fall_contacts=cmd.fall_contacts)
     return True
 
 

@@ -93,19 +93,23 @@ class EvalJob:
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
 
-    def start(self, policy: Any, task: str, episodes: int, envs: int, masked: bool, label: str = "") -> None:
+    def start(self, policy: Any, task: str, episodes: int, envs: int, masked: bool, label: str = "",
+              fall_contacts: tuple[str, ...] | None = None) -> None:
+        """``fall_contacts``: judge falls on these bodies' terrain contacts (None: the policy's training config)."""
         if self._thread is not None and self._thread.is_alive():
             raise ValueError("an evaluation is already running")
         try:
-            from workbench.eval.protocol import quick_eval
+            from workbench.eval.protocol import check_fall_contacts, quick_eval
         except Exception as exc:  # missing or broken evaluation package: say so, keep serving
             raise ValueError(f"evaluation is not available (workbench.eval.protocol.quick_eval: {exc})") from exc
+        extra = {} if fall_contacts is None else {"fall_contacts": check_fall_contacts(fall_contacts)}
         with self._lock:
             self.status = EvalStatus(running=True, task=task, policy_label=label, version=self.status.version + 1)
 
         def run() -> None:
             try:
-                result = quick_eval(policy, task, episodes=int(episodes), envs=int(envs), seed=0, mask_pc=bool(masked))
+                result = quick_eval(policy, task, episodes=int(episodes), envs=int(envs), seed=0, mask_pc=bool(masked),
+                                    **extra)
                 md, err = result.to_markdown(), None
             except Exception as exc:  # noqa: BLE001
                 md, err = None, f"{type(exc).__name__}: {exc}"
