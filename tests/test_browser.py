@@ -349,7 +349,12 @@ def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(s
     assert wait_for(lambda: (r := wb.bridge.snapshot().recorder).recording or r.last_path, 30), "recording started"
     assert wait_for(lambda: (r := wb.bridge.snapshot().recorder).steps >= 30 or r.last_path, 60)
     if wb.bridge.snapshot().recorder.recording:  # the same button, relabelled (a slow page may not show it yet)
-        page.get_by_role("button", name=re.compile(r"^\W*(Record|Stop and save)$")).dispatch_event("click")
+        # the click means what the label sent to the page said: wait for "Stop and save" to be sent (if the episode
+        # ends meanwhile, the recording saves itself and the label goes back to "Record": nothing to click)
+        wait_for(lambda: wb.panels["replay"].record.label == "Stop and save" or wb.bridge.snapshot().recorder.last_path,
+                 30)
+        if not wb.bridge.snapshot().recorder.last_path:
+            page.get_by_role("button", name=re.compile(r"^\W*(Record|Stop and save)$")).dispatch_event("click")
     path = wait_for(lambda: wb.bridge.snapshot().recorder.last_path, 30)
     assert path and path.startswith(str(wb.runs_root / "recordings"))
     rec = load_recording(path)

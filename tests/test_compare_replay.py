@@ -194,6 +194,27 @@ def test_a_reset_during_a_recording_writes_what_was_recorded(sim):
     run(sim, sim.bridge.submit(Pause(True)))
 
 
+def test_a_stop_just_after_the_episode_saved_the_recording_returns_it_and_a_second_start_keeps_counting(sim):
+    run(sim, sim.bridge.submit(StartRecording()))
+    ticks(sim, 10)
+    run(sim, sim.bridge.submit(StartRecording()))  # a double click on "Record"
+    ticks(sim, 1)
+    assert sim.bridge.snapshot().recorder.steps >= 11, "the second Start must not restart the count"
+    run(sim, sim.bridge.submit(Reset()))  # the episode ends: the recording saves itself
+    ticks(sim, 2)
+    saved = sim.recorder.last_path
+    assert not sim.recorder.recording and saved
+    # the user's "Stop and save", sent before the page showed the recording had ended: the same recording, not an error
+    assert run(sim, sim.bridge.submit(StopRecording())) == saved
+    assert not sim.recorder.recording
+    run(sim, sim.bridge.submit(StartRecording()))
+    ticks(sim, 3)
+    assert run(sim, sim.bridge.submit(StopRecording())) != saved
+    with pytest.raises(ValueError, match="no recording is running"):  # a Stop after a Stop that saved: nothing to do
+        run(sim, sim.bridge.submit(StopRecording()))
+    run(sim, sim.bridge.submit(Pause(True)))
+
+
 def test_export_mp4_runs_in_a_subprocess_and_writes_frames_opencv_reads(sim):
     import cv2
 

@@ -445,3 +445,31 @@ def test_no_panel_repeats_a_judge_threshold_or_range():
         text = p.read_text()
         for copy in ("1.5 m", "80 %", "0.8 *", "height_fraction =", "progress_min_m ="):
             assert copy not in text, f"{p.name} repeats {copy!r}"
+
+
+def test_record_button_means_what_its_label_said_not_what_the_sim_does_when_the_click_lands(sim, server):
+    """The CI race of session 9: the episode ended (and saved its recording) just before a click on "Stop and save"
+    landed; the button, reading the sim's state, started a new recording, and the replay that followed was refused."""
+    from web_panels import replay
+    from workbench.server.bridge import StartRecording, StopRecording
+
+    panel = replay.build(server, sim.bridge)
+    sim.bridge.drain()
+
+    def click() -> type:
+        for cb in list(panel.record._impl.update_cb):
+            cb(viser.GuiEvent(client_id=None, client=None, target=panel.record))
+        (cmd,) = [type(c) for c, _ in sim.bridge.drain()]
+        return cmd
+
+    snap = sim.bridge.snapshot()
+    rec_on = dataclasses.replace(snap, recorder=dataclasses.replace(snap.recorder, recording=True, steps=40))
+    rec_off = dataclasses.replace(snap, recorder=dataclasses.replace(snap.recorder, recording=False, steps=0))
+    panel.update(rec_off)
+    assert panel.record.label == "Record" and click() is StartRecording
+    panel.update(rec_on)
+    assert panel.record.label == "Stop and save" and click() is StopRecording
+    panel.update(rec_off)  # the episode ended: the label goes back, and a click on its way is still a Stop
+    assert panel.record.label == "Record" and click() is StopRecording
+    panel._stop_label_gone_s -= replay.CLICK_LATENCY_S  # a moment later, a click on "Record" starts one
+    assert click() is StartRecording

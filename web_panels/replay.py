@@ -8,6 +8,7 @@ hidden-state panels draw it as they draw live), and the live sim waits until *Le
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import viser
@@ -26,6 +27,9 @@ from workbench.server.bridge import (
 )
 
 NONE = "(no recordings yet)"
+STOP_LABEL = "Stop and save"
+CLICK_LATENCY_S = 1.0
+"""How long after a relabel a click may still have been aimed at the old label (page round trip and a human's reaction)."""
 
 
 class ReplayPanel:
@@ -54,14 +58,19 @@ class ReplayPanel:
         self.replay_info = gui.add_markdown("")
         self._playing = False
         self._open = False
+        self._stop_label_gone_s = -float("inf")
+        """When the button last went from "Stop and save" back to "Record" (time.monotonic, s)."""
 
         def submit(cmd) -> None:
             bridge.submit(cmd)
 
         @self.record.on_click
         def _(event: viser.GuiEvent) -> None:
-            rec = bridge.snapshot().recorder
-            submit((StopRecording if rec.recording else StartRecording)(client_id=event.client_id))
+            # What the button said (the label last sent to the page), not the sim's state when the click arrives: an
+            # episode that ends just before a click on "Stop and save" has saved the recording, and the click must not
+            # start a new one. A click within CLICK_LATENCY_S of the label going back to "Record" was aimed at the old label.
+            stop = self.record.label == STOP_LABEL or time.monotonic() - self._stop_label_gone_s < CLICK_LATENCY_S
+            submit((StopRecording if stop else StartRecording)(client_id=event.client_id))
 
         @self.open.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -103,8 +112,10 @@ class ReplayPanel:
 
     def update(self, snap: Snapshot) -> None:
         rec = snap.recorder
-        label = "Stop and save" if rec.recording else "Record"
+        label = STOP_LABEL if rec.recording else "Record"
         if self.record.label != label:
+            if self.record.label == STOP_LABEL:
+                self._stop_label_gone_s = time.monotonic()
             self.record.label = label
         words = [f"**Recording**: {rec.steps} steps so far" if rec.recording else f"Recordings go to `{rec.folder}`."]
         if rec.last_path:

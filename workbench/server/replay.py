@@ -97,6 +97,8 @@ class Recorder:
         self._since_start = 0
         """Steps taken since the recording started (a reset before any step does not end it)."""
         self.last_path: str | None = None
+        self._ended_with_episode = False
+        """The last recording stopped itself when its episode ended or was reset (a Stop that arrives after it saves that path)."""
         self.exports: list[tuple[Path, subprocess.Popen | None, str]] = []
         self._new_episode(None)
 
@@ -113,6 +115,7 @@ class Recorder:
         if env.episode_state(0).steps == 0 or len(self.rows) >= int(env.max_episode_length) + 1:
             if self.recording and self._since_start:  # a reset by hand during a recording: keep what was recorded
                 self._save(loop, ended=False)
+                self._ended_with_episode = True
             self._new_episode(loop)
         h = loop.policy.hidden_state()
         hv = h[-1, 0].float().numpy() if h is not None else None
@@ -136,15 +139,22 @@ class Recorder:
         self._since_start += 1
         if done and self.recording:
             self._save(loop, ended=True)
+            self._ended_with_episode = True
 
     # --- commands (sim thread) ---
     def start(self) -> bool:
-        """From the running episode's first step (an episode about to start: from its first step)."""
-        self.recording, self._since_start = True, 0
+        """From the running episode's first step (an episode about to start: from its first step). A second Start while
+        one runs keeps that recording going (a double click must not restart its step count)."""
+        if not self.recording:
+            self.recording, self._since_start, self._ended_with_episode = True, 0, False
         return True
 
     def stop(self, loop: Any) -> str:
+        """Save the running recording; its path. A Stop that arrives just after the episode ended (and so saved the
+        recording) is the same request, already done: that path."""
         if not self.recording:
+            if self._ended_with_episode and self.last_path is not None:
+                return self.last_path
             raise ValueError("no recording is running")
         if not len(self.rows):
             self.recording = False
