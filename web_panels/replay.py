@@ -29,7 +29,7 @@ from workbench.server.bridge import (
 NONE = "(no recordings yet)"
 STOP_LABEL = "Stop and save"
 CLICK_LATENCY_S = 1.0
-"""How long after a relabel a click may still have been aimed at the old label (page round trip and a human's reaction)."""
+"""How long after a relabel a click may still have been aimed at the old label (s; page round trip and reaction)."""
 
 
 class ReplayPanel:
@@ -68,7 +68,8 @@ class ReplayPanel:
         def _(event: viser.GuiEvent) -> None:
             # What the button said (the label last sent to the page), not the sim's state when the click arrives: an
             # episode that ends just before a click on "Stop and save" has saved the recording, and the click must not
-            # start a new one. A click within CLICK_LATENCY_S of the label going back to "Record" was aimed at the old label.
+            # start a new one. A click within CLICK_LATENCY_S of the label going back to "Record" was aimed at the old
+            # label.
             stop = self.record.label == STOP_LABEL or time.monotonic() - self._stop_label_gone_s < CLICK_LATENCY_S
             submit((StopRecording if stop else StartRecording)(client_id=event.client_id))
 
