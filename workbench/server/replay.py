@@ -98,7 +98,7 @@ class Recorder:
         """Steps taken since the recording started (a reset before any step does not end it)."""
         self.last_path: str | None = None
         self._ended_with_episode = False
-        """The last recording stopped itself when its episode ended or was reset (a later Stop answers with its path)."""
+        """The last recording stopped itself when its episode ended or was reset (a later Stop gets its path)."""
         self.exports: list[tuple[Path, subprocess.Popen | None, str]] = []
         self._new_episode(None)
 
