@@ -118,6 +118,9 @@ CAPTURE_DRAWN_JS = """(names) => {
   // The record is taken right after the viewer's own animation-frame callback (message handling, pose appliers,
   // render), from the matrices the render used; reading between frames instead would also see property changes
   // that React committed after the render.
+  // Frames in which a node's pose was not yet applied are not recorded: viser's client parks a node's pose while
+  // the node mounts ("waitForMakeObject") and applies it in the frame after, so a new tab's first frame draws every
+  // node (robot bodies and hit markers alike) at its parent's origin. That is the mount, not drift.
   window.__drawnNames = names;
   if (window.__drawnHooked) return true;
   window.__drawnHooked = true;
@@ -134,11 +137,21 @@ CAPTURE_DRAWN_JS = """(names) => {
       hits: objs.map((o) => o.position.clone().set(0, 0, 0).applyMatrix4(o.matrixWorld).applyMatrix4(inv).toArray()),
     };
   };
+  const posed = () => {
+    const refs = window.__viserMutable.nodeRefFromName, poses = window.__viserMutable.nodePoseData;
+    const nm = window.__drawnNames;
+    return [nm.base, ...nm.markers].every(
+      (n) => refs[n] && poses[n] && poses[n].poseUpdateState !== 'waitForMakeObject');
+  };
   const raf = window.requestAnimationFrame.bind(window);
   let seen = -1;
   window.requestAnimationFrame = (cb) => raf((t) => {
+    const ready = posed();  // mounted, and its pose applied before or by this frame's callback
     cb(t);
-    if (info.render.frame !== seen) { seen = info.render.frame; try { capture(); } catch (e) {} }
+    if (info.render.frame !== seen) {
+      seen = info.render.frame;
+      if (ready && posed()) { try { capture(); } catch (e) {} }
+    }
   });
   return true;
 }"""

@@ -15,6 +15,9 @@ sees its cloud in, so one pose update of the base moves all of it:
   browser frame old.
 * the field-of-view solid and the blind wedge: rigid in the sensor frame, children of a sensor frame attached to
   the base, at no per-frame cost.
+
+A new tab's first frame (and the frame after a marker rebuild) draws the new nodes at their parent's origin: viser's
+client mounts a node first and applies its pose in the frame after. That is one frame of mounting, not drift.
 """
 
 from __future__ import annotations
