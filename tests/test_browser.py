@@ -137,11 +137,13 @@ CAPTURE_DRAWN_JS = """(names) => {
       hits: objs.map((o) => o.position.clone().set(0, 0, 0).applyMatrix4(o.matrixWorld).applyMatrix4(inv).toArray()),
     };
   };
-  const posed = () => {
-    const refs = window.__viserMutable.nodeRefFromName, poses = window.__viserMutable.nodePoseData;
-    const nm = window.__drawnNames;
-    return [nm.base, ...nm.markers].every(
-      (n) => refs[n] && poses[n] && poses[n].poseUpdateState !== 'waitForMakeObject');
+  const posed = () => {  // never throws: it runs around the viewer's own frame callback
+    try {
+      const refs = window.__viserMutable.nodeRefFromName, poses = window.__viserMutable.nodePoseData;
+      const nm = window.__drawnNames;
+      return [nm.base, ...nm.markers].every(
+        (n) => refs[n] && poses[n] && poses[n].poseUpdateState !== 'waitForMakeObject');
+    } catch (e) { return false; }
   };
   const raf = window.requestAnimationFrame.bind(window);
   let seen = -1;
