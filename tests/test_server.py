@@ -393,9 +393,9 @@ def test_evaluation_button_shows_the_table(workbench, monkeypatch):
     while len(calls) < 2 and time.time() < deadline:
         time.sleep(0.05)
     assert calls[1] == ("baseline-e", "stair-ascend", 8, 2, {"mask_pc": False, "fall_contacts": ("base",)})
+    while wb.sim.evaluation.current().running:
+        time.sleep(0.05)
     with pytest.raises(ValueError, match="fall contacts must be some of"):
-        while wb.sim.evaluation.current().running:
-            time.sleep(0.05)
         wb.bridge.submit(RunEvaluation("stair-ascend", 8, 2, fall_contacts=("tail",))).result(timeout=10)
     assert wb.sim.alive
 

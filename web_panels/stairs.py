@@ -23,6 +23,11 @@ def preset_hint(groups: dict[str, tuple[float, float]]) -> str:
     return ", ".join(f"{g} {lo:.2f}-{hi:.2f} m" for g, (lo, hi) in groups.items() if hi > 0)
 
 
+def preset_matches(group: str, step_height_m: float) -> bool:
+    """Whether ``group`` is a preset whose step height is ``step_height_m``."""
+    return group in PRESETS and abs(PRESETS[group] - step_height_m) < 1e-6
+
+
 def slider_maxima(limits: StairLimits, tread_m: float, num_steps: int) -> tuple[float, int]:
     """(tread max m, number-of-steps max) to offer given the other slider's value: every pair the two sliders then
     allow fits the tile (``terrain.stairs.max_num_steps``, sent by the simulation side as ``StairLimits``)."""
@@ -115,8 +120,7 @@ class StairsPanel:
         bridge.add_view(self.update, hz=4.0, name="stairs")
 
     def _preset_matches(self) -> bool:
-        p = self.preset.value
-        return p in PRESETS and abs(PRESETS[p] - float(self.height.value)) < 1e-6
+        return preset_matches(self.preset.value, float(self.height.value))
 
     def _set_quietly(self, handle, value) -> None:
         self._syncing = True
@@ -129,17 +133,20 @@ class StairsPanel:
         """Put the controls on ``tile`` (a ``StairGeometry``) without sending an edit."""
         values = ((self.task, tile.task), (self.height, round(tile.step_height_m, 3)), (self.tread, tile.tread_m),
                   (self.steps, int(tile.num_steps)),
-                  (self.preset, group if group in PRESETS and abs(PRESETS[group] - tile.step_height_m) < 1e-6
-                   else CUSTOM))
-        tread_max, steps_max = slider_maxima(self._limits, tile.tread_m, int(tile.num_steps))
-        self.tread.max, self.steps.max = max(tread_max, tile.tread_m), max(steps_max, int(tile.num_steps))
+                  (self.preset, group if preset_matches(group, tile.step_height_m) else CUSTOM))
+        self._limit((tile.tread_m, int(tile.num_steps)))  # before the values, so the sliders can hold them
         for handle, value in values:
             if handle.value != value:
                 self._set_quietly(handle, value)
 
-    def _limit(self) -> None:
-        """Offer only (tread, steps) pairs that fit: each slider's maximum follows the other's value."""
-        tread_max, steps_max = slider_maxima(self._limits, float(self.tread.value), int(self.steps.value))
+    def _limit(self, shown: tuple[float, int] | None = None) -> None:
+        """Offer only (tread, steps) pairs that fit: each slider's maximum follows the other's value. ``shown``: the
+        (tread m, steps) of a tile about to be shown instead of the sliders' values; the maxima then hold them."""
+        if shown is None:
+            tread_max, steps_max = slider_maxima(self._limits, float(self.tread.value), int(self.steps.value))
+        else:
+            tread_max, steps_max = slider_maxima(self._limits, *shown)
+            tread_max, steps_max = max(tread_max, shown[0]), max(steps_max, shown[1])
         if self.tread.max != tread_max:
             self.tread.max = tread_max
         if self.steps.max != steps_max:
