@@ -213,9 +213,10 @@ def _train_levers() -> list[tuple[str, dict]]:
     return levers
 
 
-def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
+def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0) -> dict:
     """One env of ``n`` envs and one runner: median collection / inference / update seconds per iteration, and the
-    bare env stepping time of the same number of steps."""
+    bare env stepping time of the same number of steps. ``update_threads`` as ``--update-threads`` (0: the trainer's
+    automatic choice, ``workbench.train.threads``); ``threads`` in the result lists the counts it used."""
     import contextlib
     import io
 
@@ -223,7 +224,8 @@ def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
 
     from workbench.sim.env import Go2StairsEnv
     from workbench.train.request import TrainRequest
-    from workbench.train.run import WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg, with_torch_threads
+    from workbench.train.run import WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg
+    from workbench.train.threads import UpdateThreads
 
     torch.set_num_threads(TrainRequest().torch_threads)
     env = Go2StairsEnv(default_env_cfg(TrainRequest(envs=n, max_level=3)))
@@ -233,7 +235,9 @@ def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks at construction
         runner = runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
     alg = runner.alg
-    run_update = with_torch_threads(alg.update, TrainRequest().update_threads)  # as the trainer runs it
+    chooser = UpdateThreads(fixed=update_threads or None)
+    run_update = chooser.wrap(alg.update)  # as the trainer runs it
+    used = []
     T = runner.cfg["num_steps_per_env"]
     obs = env.get_observations()
     collect, update, infer = [], [], []
@@ -251,6 +255,7 @@ def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
         t1 = time.perf_counter()
         run_update()
         t2 = time.perf_counter()
+        used.append(chooser.last.threads)
         if it:  # the first iteration warms up allocators
             collect.append(t1 - t0)
             update.append(t2 - t1)
@@ -267,7 +272,7 @@ def _measure_train(n: int, train_cfg: dict, iters: int) -> dict:
     env.close()
     c, u = float(np.median(collect)), float(np.median(update))
     return {"steps": n * T, "collect": c, "update": u, "infer": float(np.median(infer)), "bare": bare,
-            "overhead": 1.0 - bare / (c + u)}
+            "overhead": 1.0 - bare / (c + u), "threads": used}
 
 
 def bench_train(quick: bool = False) -> int:
@@ -317,24 +322,67 @@ def _bench_routes(iters: int) -> None:
               f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
 
 
-def _bench_loaded(iters: int) -> None:
-    """Baseline E's iteration at N = 64 with one busy process beside it (what a run launched from the Training
-    panel meets: the workbench's simulation thread), under this process's ``OMP_WAIT_POLICY``."""
-    import subprocess
-    import sys
+class _Load:
+    """A load beside the benchmark: nothing, one busy process, or ``go2-workbench serve`` with one headless client
+    (what a run launched from the Training panel meets: the workbench's simulation thread and its scene pushes)."""
 
+    def __init__(self, kind: str):
+        self.kind, self.procs = kind, []
+
+    def __enter__(self) -> "_Load":
+        import subprocess
+        import sys
+
+        if self.kind == "busy":
+            self.procs.append(subprocess.Popen([sys.executable, "-c", "while True: pass"]))
+        elif self.kind == "serve":
+            port = _free_port()
+            self.procs.append(subprocess.Popen([sys.executable, "-m", "workbench.cli", "serve", "--port", str(port)],
+                                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            client = ("import time, sys\nfrom workbench.server.wsclient import HeadlessClient\n"
+                      "for _ in range(120):\n    try:\n        c = HeadlessClient(%d); break\n"
+                      "    except OSError: time.sleep(0.5)\nwhile True: time.sleep(1)" % port)
+            self.procs.append(subprocess.Popen([sys.executable, "-c", client]))
+            time.sleep(15.0)  # the server loads its checkpoint and the client connects
+        time.sleep(0.5)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for p in self.procs:
+            p.kill()
+            p.wait()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _bench_loaded(iters: int) -> None:
+    """The default recipe (N = 64), the teacher and the distillation (N = 128) quiet, beside one busy process and
+    beside ``serve`` with one client; the update's threads chosen as the trainer chooses them, and fixed at 2 for
+    comparison. Targets: beside one busy process the update takes at most 2x its quiet time; beside ``serve`` the
+    run keeps at least half of its quiet env-steps/s."""
+    from workbench.policy.configs import distill_train_cfg, teacher_train_cfg
     from workbench.train.run import train_cfg_for
 
-    policy = os.environ.get("OMP_WAIT_POLICY", "(unset: libgomp spins)")
-    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
-    try:
-        time.sleep(0.5)
-        m = _measure_train(64, train_cfg_for("baseline-e"), iters)
-    finally:
-        busy.kill()
-        busy.wait()
-    print(f"loaded, N = 64, one busy process beside it, OMP_WAIT_POLICY={policy}: collect {m['collect']:.2f} s/it, "
-          f"update {m['update']:.2f} s/it, {m['steps'] / (m['collect'] + m['update']):,.0f} steps/s")
+    print(f"loaded, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset: libgomp spins)')}: update s/it and "
+          "total steps/s; the update threads each iteration used")
+    routes = (("default (Baseline E PPO), N = 64", 64, train_cfg_for("baseline-e")),
+              ("teacher PPO, N = 128", 128, teacher_train_cfg()),
+              ("distill, N = 128", 128, distill_train_cfg(teacher_train_cfg())))
+    print(f"{'':<36} {'load':<8} {'threads':<10} {'update s/it':>12} {'total steps/s':>14}  used")
+    for name, n, cfg in routes:
+        for load in ("quiet", "busy", "serve"):
+            for threads in (0, 2):
+                with _Load(load):
+                    m = _measure_train(n, cfg, iters, update_threads=threads)
+                label = "auto" if threads == 0 else f"fixed {threads}"
+                print(f"{name:<36} {load:<8} {label:<10} {m['update']:>12.2f} "
+                      f"{m['steps'] / (m['collect'] + m['update']):>14,.0f}  {m['threads']}")
 
 
 def bench_eval(quick: bool = False) -> int:

@@ -52,8 +52,9 @@ class TrainRequest:
     min_level: int = field(default=0, metadata=_opt("lowest terrain level (1 = a staircase on every tile)"))
     sim_threads: int = field(default=2, metadata=_opt("MuJoCo batch threads"))
     torch_threads: int = field(default=1, metadata=_opt("torch threads while collecting rollouts"))
-    update_threads: int = field(default=2, metadata=_opt(
-        "torch threads during the PPO update, when the simulation is idle (1.65x faster than 1 on 2 cores)"))
+    update_threads: int = field(default=0, metadata=_opt(
+        "torch threads during the learner update; 0 (default): chosen every iteration from the cores other processes "
+        "leave free and the measured update times (workbench.train.threads), logged in events.jsonl"))
     init_blend: float | None = field(default=None, metadata=_opt(
         "PC blend the run starts with; default 0 for PPO (reference clouds only until the encoder's LiDAR features "
         "match, the paper's curriculum), 1 for distillation (the LiDAR cloud the student is deployed with: the "
@@ -107,8 +108,10 @@ class TrainRequest:
                 raise ValueError(f"--{name.replace('_', '-')} must be in [{lo}, {hi}], got {getattr(self, name)}")
         if self.min_level > self.max_level:
             raise ValueError(f"--min-level {self.min_level} is above --max-level {self.max_level}")
-        if self.save_every < 1 or self.sim_threads < 1 or self.torch_threads < 1 or self.update_threads < 1:
-            raise ValueError("--save-every, --sim-threads, --torch-threads and --update-threads must be >= 1")
+        if self.save_every < 1 or self.sim_threads < 1 or self.torch_threads < 1:
+            raise ValueError("--save-every, --sim-threads and --torch-threads must be >= 1")
+        if self.update_threads < 0:
+            raise ValueError(f"--update-threads must be >= 0 (0: automatic), got {self.update_threads}")
         check_recipe(self.recipe, self.policy, new_run=not (self.resume or self.init_from))
         if not 0.0 <= self.init_blend <= 1.0:
             raise ValueError(f"--init-blend must be in [0, 1], got {self.init_blend}")

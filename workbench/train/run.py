@@ -44,6 +44,7 @@ from workbench.policy.loading import write_config  # noqa: E402
 from workbench.sim.env import Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 from workbench.train.request import TrainRequest  # noqa: E402,F401 (re-exported: what the trainer runs)
+from workbench.train.threads import UpdateThreads  # noqa: E402
 from workbench.utils.hardware import bf16_is_fast  # noqa: E402
 
 PROGRESS_PREFIX = "@@PROGRESS "
@@ -344,7 +345,8 @@ class Trainer:
         self.runner = runner_class(self.env, copy.deepcopy(self.train_cfg), log_dir=str(self.run_dir),
                                    device=args.device)
         self.runner.state_provider = self.state
-        self.runner.alg.update = with_torch_threads(self.runner.alg.update, args.update_threads)
+        self.update_threads = UpdateThreads(fixed=args.update_threads or None)
+        self.runner.alg.update = self.update_threads.wrap(self.runner.alg.update)
         self.env_steps = 0
         self.wall_s = 0.0
 
@@ -459,6 +461,8 @@ class Trainer:
             "terrain_level": self.terrain.mean_level(), "vx_range": [self.command.vx_min, self.command.vx_max],
             "steps_per_s": n_steps / max(it_time, 1e-9), "collect_s": kw["collect_time"], "learn_s": kw["learn_time"],
             "env_steps": self.env_steps, "wall_s": self.wall_s, "unstable": self.env.num_unstable,
+            "sim_threads": self.env_cfg.sim.num_threads, "collect_threads": self.args.torch_threads,
+            **(self.update_threads.last.as_event() if self.update_threads.last else {}),
         }
         self._emit(event)
         if self._stop or (self.run_dir / "STOP").exists():

@@ -1,0 +1,115 @@
+"""The learner update's thread chooser (``workbench.train.threads``): never more threads than free cores, the fastest
+measured count among those that fit, re-measured now and then; the trainer logs the choice; learning does not depend
+on it."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from workbench.train.run import Trainer
+from workbench.train.request import TrainRequest
+from workbench.train.threads import CpuMeter, UpdateThreads
+
+
+class FakeMeter(CpuMeter):
+    """Reports a set number of cores busy with other processes."""
+
+    def __init__(self, cores: int, others: float):
+        super().__init__(cores=cores)
+        self.others = others
+
+    def read(self) -> float:
+        return self.others
+
+
+def _run(chooser: UpdateThreads, times: dict[int, float], calls: int) -> list[int]:
+    used = []
+    for _ in range(calls):
+        choice = chooser.choose()
+        chooser.record(choice, times[choice.threads])
+        used.append(choice.threads)
+    return used
+
+
+def test_quiet_machine_measures_both_then_keeps_the_faster():
+    chooser = UpdateThreads(meter=FakeMeter(cores=2, others=0.1), remeasure_every=10)
+    used = _run(chooser, {1: 0.8, 2: 0.5}, 12)
+    assert used[:2] == [2, 1] and used[2:10] == [2] * 8
+    assert used[10:] == [2, 1]  # the slower count is measured again 10 updates after its last measurement
+    assert "fastest measured" in chooser.choose().reason
+
+
+def test_busy_machine_never_uses_more_threads_than_free_cores():
+    chooser = UpdateThreads(meter=FakeMeter(cores=2, others=1.0))
+    assert set(_run(chooser, {1: 0.9, 2: 0.1}, 25)) == {1}  # even if 2 threads once measured faster
+    assert "exceed the free cores" in chooser.choose().reason
+
+
+def test_when_two_threads_are_measured_slower_the_chooser_drops_them():
+    chooser = UpdateThreads(meter=FakeMeter(cores=2, others=0.0))
+    used = _run(chooser, {1: 0.8, 2: 1.7}, 9)
+    assert used[2:] == [1] * 7
+
+
+def test_fixed_count_is_kept_and_said():
+    chooser = UpdateThreads(fixed=2, meter=FakeMeter(cores=2, others=1.5))
+    assert set(_run(chooser, {1: 0.1, 2: 5.0}, 5)) == {2}
+    assert "fixed" in chooser.choose().reason
+
+
+def test_meter_counts_another_process_not_this_one():
+    import subprocess
+    import sys
+    import time
+
+    meter = CpuMeter()
+    if meter.read() is None:
+        pytest.skip("no /proc/stat on this platform")
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        meter.read()
+        time.sleep(1.0)
+        others = meter.read()
+    finally:
+        busy.kill()
+        busy.wait()
+    start = time.perf_counter()
+    while time.perf_counter() - start < 1.0:  # this process busy: not counted
+        pass
+    mine = meter.read()
+    assert others >= 0.6
+    assert mine <= others - 0.3
+
+
+def _losses(tmp_path, threads: int) -> list[dict]:
+    run = tmp_path / f"t{threads}"
+    torch.manual_seed(0)
+    Trainer(TrainRequest(policy="baseline-e", envs=4, iterations=2, run_dir=str(run), save_every=1, sim_threads=1,
+                         quiet=True, update_threads=threads)).train()
+    events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
+    its = [e for e in events if "losses" in e]
+    assert all(e["update_threads"] == threads and "fixed" in e["update_threads_reason"] for e in its)
+    return [e["losses"] for e in its]
+
+
+def test_same_seed_same_losses_whatever_the_update_threads(tmp_path):
+    one, two = _losses(tmp_path, 1), _losses(tmp_path, 2)
+    for a, b in zip(one, two):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k] == pytest.approx(b[k], rel=1e-3, abs=1e-5), k
+
+
+def test_automatic_choice_is_logged_per_iteration(tmp_path):
+    run = tmp_path / "auto"
+    Trainer(TrainRequest(policy="baseline-a", envs=4, iterations=3, run_dir=str(run), save_every=1, sim_threads=1,
+                         quiet=True)).train()
+    its = [e for e in map(json.loads, (run / "events.jsonl").read_text().splitlines()) if "losses" in e]
+    assert len(its) == 3
+    for e in its:
+        assert e["update_threads"] >= 1 and e["update_s"] > 0 and e["update_threads_reason"]
+        assert e["sim_threads"] == 1 and e["collect_threads"] == 1

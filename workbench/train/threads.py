@@ -1,0 +1,147 @@
+"""Torch threads for the learner update, chosen each iteration from the cores other processes leave free and from
+the update's measured time at each thread count.
+
+Why: on a shared machine a multi-threaded update waits at every small op's barrier for a thread that is not
+scheduled. Measured on 2 cores (Baseline E, N = 64): 2 threads took 0.49 s/it alone and 1.76 s beside one busy
+process; 1 thread 0.79 s and 0.86 s. So the chooser never uses more threads than there are free cores, and among the
+counts that fit it keeps the one measured fastest, re-measuring the others now and then (the load changes).
+
+``CpuMeter`` reads the machine's busy time (``/proc/stat``) and this process's (``os.times``, children included) between
+two calls; ``others = machine - own`` is what the rest of the machine used. ``UpdateThreads`` wraps the update.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+
+import torch
+
+
+def _machine_busy_s() -> tuple[float, float] | None:
+    """(busy seconds, total seconds) summed over all cores since boot, or None where /proc/stat is missing."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()[1:]
+    except OSError:
+        return None
+    ticks = [float(v) for v in fields[:8]]  # user nice system idle iowait irq softirq steal
+    hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    idle = ticks[3] + ticks[4]
+    return (sum(ticks) - idle) / hz, sum(ticks) / hz
+
+
+def _own_busy_s() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+@dataclass
+class CpuMeter:
+    """Cores used by other processes between successive ``read()`` calls."""
+
+    cores: int = field(default_factory=lambda: os.cpu_count() or 1)
+    _last: tuple[float, float, float] | None = None
+
+    first_window_s: float = 0.25
+    """The first call samples this long (there is no previous call to measure from)."""
+
+    def read(self) -> float | None:
+        """Average number of cores other processes kept busy since the previous call (the first call: over
+        ``first_window_s``); None where the machine's counters are unavailable."""
+        if self._last is None:
+            self._sample()
+            time.sleep(self.first_window_s)
+        return self._sample()
+
+    def _sample(self) -> float | None:
+        machine = _machine_busy_s()
+        if machine is None:
+            return None
+        now = (machine[0], machine[1], _own_busy_s())
+        last, self._last = self._last, now
+        if last is None or now[1] <= last[1]:
+            return None
+        wall_core_s = now[1] - last[1]  # core-seconds that elapsed on all cores
+        others_s = (now[0] - last[0]) - (now[2] - last[2])
+        return max(0.0, others_s) * self.cores / wall_core_s
+
+
+@dataclass
+class ThreadChoice:
+    """What the chooser decided for one update, logged per iteration (``events.jsonl``, the Training panel)."""
+
+    threads: int
+    others_busy_cores: float | None
+    """Cores other processes used during the previous iteration (None: not measured)."""
+    reason: str
+    seconds: float | None = None
+    """Wall time the update took with ``threads``."""
+
+    def as_event(self) -> dict:
+        return {"update_threads": self.threads, "others_busy_cores": self.others_busy_cores,
+                "update_threads_reason": self.reason, "update_s": self.seconds}
+
+
+class UpdateThreads:
+    """Chooses the torch thread count of each update.
+
+    ``fixed``: always that many threads (the ``--update-threads N`` option). ``None``: automatic: candidates
+    1..``max_threads``; a count above ``cores - others_busy`` (rounded to the nearest core) is not used; among the rest
+    the count with the lowest recent time wins; a count not measured in the last ``remeasure_every`` updates is tried
+    once when it fits.
+    """
+
+    def __init__(self, fixed: int | None = None, max_threads: int | None = None, remeasure_every: int = 10,
+                 meter: CpuMeter | None = None) -> None:
+        self.fixed = fixed
+        self.meter = meter or CpuMeter()
+        cores = self.meter.cores
+        self.candidates = tuple(range(1, max(1, min(max_threads or cores, cores)) + 1))
+        self.remeasure_every = remeasure_every
+        self.seconds: dict[int, float] = {}
+        """Last measured update time (s) per thread count."""
+        self.measured_at: dict[int, int] = {}
+        self.calls = 0
+        self.last: ThreadChoice | None = None
+
+    def choose(self) -> ThreadChoice:
+        others = self.meter.read()
+        if self.fixed is not None:
+            return ThreadChoice(self.fixed, others, "fixed by --update-threads")
+        free = self.meter.cores - (others or 0.0)
+        fits = [n for n in self.candidates if n <= max(1.0, free + 0.25)]
+        stale = [n for n in fits if self.calls - self.measured_at.get(n, -10**9) >= self.remeasure_every]
+        if stale:
+            n = max(stale) if not self.seconds else min(stale, key=lambda k: self.seconds.get(k, 0.0))
+            return ThreadChoice(n, others, f"measuring {n} (free cores {free:.1f})")
+        best = min(fits, key=lambda k: self.seconds[k])
+        why = (f"fastest measured ({best}: {self.seconds[best]:.2f} s" +
+               "".join(f", {k}: {self.seconds[k]:.2f} s" for k in fits if k != best) + f"; free cores {free:.1f})")
+        if len(fits) < len(self.candidates):
+            why += f"; {len(self.candidates) - len(fits)} more would exceed the free cores"
+        return ThreadChoice(best, others, why)
+
+    def record(self, choice: ThreadChoice, seconds: float) -> None:
+        choice.seconds = seconds
+        self.seconds[choice.threads] = seconds
+        self.measured_at[choice.threads] = self.calls
+        self.calls += 1
+        self.last = choice
+
+    def wrap(self, fn):
+        """``fn`` run with the chosen thread count (restored afterwards), timed and recorded."""
+
+        def run(*args, **kwargs):
+            choice = self.choose()
+            previous = torch.get_num_threads()
+            torch.set_num_threads(choice.threads)
+            start = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.record(choice, time.perf_counter() - start)
+                torch.set_num_threads(previous)
+
+        return run
