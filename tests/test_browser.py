@@ -26,6 +26,7 @@ import pytest
 import torch
 from playwright.sync_api import sync_playwright
 
+from workbench import paths
 from workbench.policy.loading import untrained_policy, write_config
 from workbench.server import catalog
 from workbench.app import Workbench
@@ -176,7 +177,7 @@ def test_browser_lidar_hits_sit_where_the_drawn_robot_s_lidar_hits_the_terrain(s
     where the server's LiDAR, mounted on the robot as the browser draws it, hits the terrain. Hits drawn as a world
     point cloud (the old overlay) trailed the robot by a browser frame: tens of centimetres here."""
     wb = served[0]
-    walker = catalog.default_checkpoint()  # a policy that walks, so the robot moves between browser frames
+    walker = paths.default_checkpoint()  # a policy that walks, so the robot moves between browser frames
     assert walker is not None, "no shipped checkpoint"
     wb.bridge.submit(LoadCheckpoint(str(walker))).result(timeout=60)
     wb.bridge.submit(Reset()).result(timeout=10)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
+from workbench import paths
 from workbench.policy.loading import load_policy
 from workbench.record import load_recording
-from workbench.server import catalog
 from workbench.server.bridge import Bridge, Pause, Reset, SetMask
 from workbench.server.compare import DIVERGE_M, SetGhost, divergence_step
 from workbench.server.replay import (
@@ -41,7 +41,7 @@ def run(sim: SimLoop, fut, ticks: int = 3):
 
 @pytest.fixture(scope="module")
 def ckpt():
-    path = catalog.default_checkpoint()
+    path = paths.default_checkpoint()
     assert path is not None, "the shipped default checkpoint is needed"
     return path
 
@@ -242,3 +242,65 @@ def test_export_mp4_runs_in_a_subprocess_and_writes_frames_opencv_reads(sim):
     rec = load_recording(path)
     assert rec.n_steps == 23, "the episode from its first step (3 steps before Record was pressed)"
     assert frames == len(frame_rows(rec.n_steps, 25)) == 12
+
+
+# --- issue 22: one outcome, one wording ------------------------------------------------------------------------
+@pytest.fixture()
+def short_sim(ckpt, tmp_path):
+    """The default policy with 0.4 s episodes (20 steps): episodes end by time-out within a few ticks."""
+    from workbench.policy.loading import policy_env_cfg
+
+    pol = load_policy(ckpt)
+    cfg = policy_env_cfg(pol)
+    cfg.sim.episode_length_s = 0.4
+    loop = SimLoop(Bridge(), pol, env_cfg=cfg, realtime=False, runs_root=tmp_path / "runs")
+    loop.tick()
+    yield loop
+    loop.stop()
+
+
+def test_replay_and_compare_word_the_robots_outcome_as_the_episode_panel_and_the_judge_do(short_sim):
+    """Issue 22, items 1-2: the replay read "policy: ?" for the main robot, the compare panel "Robot (solid): ended"
+    and "Previous episode: robot ended" for an episode the Episode panel called "success (tile edge)". Every panel
+    now shows the episode judge's words for the same outcome (``outcomes.describe``)."""
+    import viser
+
+    from web_panels import compare, episode, replay as replay_panel
+    from workbench.mdp import outcomes
+
+    sim = short_sim
+    run(sim, sim.bridge.submit(SetGhost("masked", mask_from_step=5)))
+    run(sim, sim.bridge.submit(StartRecording()))
+    for _ in range(200):
+        sim.tick()
+        if sim.episodes_done >= 1 and not sim.recorder.recording:
+            break
+    oc = sim.last_outcome
+    assert oc is not None and sim.recorder.last_path, "the episode ended and the recording saved itself"
+    words = outcomes.describe(oc)
+    assert oc["label"] == words and words.split(" (")[0] in ("success", "failure") and "(" in words
+    ticks(sim, 2)  # the ghost starts the next episode with robot 0 and keeps the pair it just finished
+    snap = sim.bridge.snapshot()
+    assert f"**{oc['verdict']}** ({oc['ending']})" in episode.summary_markdown(snap)
+    said = compare.summary(snap.ghost, snap, sim.dt)
+    assert f"Previous episode: robot **{words}**" in said and "ended" not in said.replace("ended there", "")
+
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        panel = replay_panel.build(server, sim.bridge)
+        run(sim, sim.bridge.submit(OpenReplay(sim.recorder.last_path)))
+        snap = sim.bridge.snapshot()
+        panel.update(snap)
+        assert f"policy: {words}" in panel.replay_info.content and "?" not in panel.replay_info.content
+        ghost = snap.replay.outcomes[1]
+        assert f"· {snap.replay.robots[1]}: {ghost['label']}" in panel.replay_info.content
+        assert ghost["label"] in ("running", outcomes.describe(ghost))
+        lab = compare.summary(snap.ghost, snap, sim.dt)
+        assert f"Robot (solid): **{words}**" in lab
+    finally:
+        server.stop()
+    # a recording written before the live outcome carried its words reads the same
+    from workbench.server.replay import worded
+
+    bare = {k: v for k, v in oc.items() if k not in ("label", "verdict", "ending", "ended")}
+    assert worded(bare)["label"] == words

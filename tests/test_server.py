@@ -400,19 +400,6 @@ def test_evaluation_button_shows_the_table(workbench, monkeypatch):
     assert wb.sim.alive
 
 
-def test_default_checkpoint_follows_the_default_file_and_falls_back_to_the_last_baseline_e(tmp_path, capsys):
-    for name, kind in (("a-policy", "baseline-a"), ("e-first", "baseline-e"), ("e-second", "baseline-e")):
-        (tmp_path / name).mkdir()
-        (tmp_path / name / "config.json").write_text(json.dumps({"kind": kind}))
-        (tmp_path / name / "model_3.pt").write_bytes(b"")
-    assert catalog.default_checkpoint(tmp_path).parent.name == "e-second"  # no DEFAULT file: the last Baseline E
-    (tmp_path / catalog.DEFAULT_FILE).write_text("e-first\n")
-    assert catalog.default_checkpoint(tmp_path).parent.name == "e-first"
-    (tmp_path / catalog.DEFAULT_FILE).write_text("gone")
-    assert catalog.default_checkpoint(tmp_path).parent.name == "e-second"
-    assert "names 'gone'" in capsys.readouterr().out
-
-
 def test_every_command_type_has_a_handler_with_a_notice_title():
     """The dispatch table (``workbench.server.commands.HANDLERS``) covers every command the bridge defines; a
     sub-type finds its base's handler; an unknown command is refused by name."""

@@ -292,7 +292,7 @@ def test_reward_table_reports_terms_per_second_and_flags_levels_where_standing_p
     out = tmp_path / "table.md"
     assert cli_main(["rewards", "--levels", "0", "--seconds", "0.5", "--envs", "2", "--out", str(out)]) == 0
     assert out.read_text().startswith("Reward per second")
-    assert "teacher-stairs" in out.read_text(), "with no walker named, the shipped teacher walks"
+    assert "checkpoints/teacher/" in out.read_text(), "with no walker named, the shipped teacher walks"
     assert cli_main(["rewards", "--scripted", "--levels", "0", "--seconds", "0.5", "--envs", "2", "--out",
                      str(out)]) == 0
     assert "scripted open-loop trot" in out.read_text()

@@ -26,6 +26,7 @@ import torch
 import viser
 
 from workbench.policy.loading import LoadedPolicy, load_policy, untrained_policy
+from workbench import paths
 from workbench.server import catalog
 from workbench.server.bridge import Bridge
 from workbench.server.sim_loop import SimLoop
@@ -183,14 +184,14 @@ def resolve_policy(checkpoint: str | None) -> LoadedPolicy:
     """The policy ``serve`` starts with: the given checkpoint, else the shipped default, else untrained."""
     if checkpoint is not None:
         return load_policy(checkpoint)  # CheckpointError (a RuntimeError) -> the CLI prints it and exits 2
-    default = catalog.default_checkpoint()
+    default = paths.default_checkpoint()
     if default is not None:
         try:
             return load_policy(default)
         except Exception as exc:  # noqa: BLE001 (a broken shipped file should not stop the workbench from starting)
             print(f"go2-workbench serve: shipped checkpoint {default} not usable ({exc}); using an untrained policy")
     else:
-        print(f"go2-workbench serve: no checkpoint in {catalog.SHIPPED_DIR}; running an UNTRAINED policy "
+        print(f"go2-workbench serve: no checkpoint in {paths.SHIPPED_DIR}; running an UNTRAINED policy "
               "(random weights) until you load or train one")
     return untrained_policy("baseline-e")
 

@@ -78,7 +78,7 @@ def _run_train(a: argparse.Namespace) -> int:
 def _add_rewards(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("rewards", help="reward per second of each term, standing vs walking, on each terrain level")
     p.add_argument("--checkpoint", default=None,
-                   help="the walker (default: the shipped teacher, checkpoints/teacher-stairs; its env settings are used)")
+                   help="the walker (default: the shipped teacher, checkpoints/teacher; its env settings are used)")
     p.add_argument("--scripted", action="store_true", help="walk with the scripted open-loop trot instead")
     p.add_argument("--levels", default=None, help="comma-separated levels (default: all)")
     p.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per level and behaviour")

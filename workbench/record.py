@@ -155,7 +155,7 @@ def resolve_checkpoint_arg(path: str | None, what: str) -> Path:
     from workbench.eval.protocol import resolve_checkpoint
 
     if path is None:
-        from workbench.server.catalog import SHIPPED_DIR, default_checkpoint
+        from workbench.paths import SHIPPED_DIR, default_checkpoint
 
         found = default_checkpoint()
         if found is None:
@@ -163,7 +163,11 @@ def resolve_checkpoint_arg(path: str | None, what: str) -> Path:
         return found
     p = resolve_checkpoint(path)
     if not p.is_file():
-        raise ValueError(f"{what} '{path}' does not exist (expected a model_<iteration>.pt file or its run folder)")
+        from workbench.paths import old_checkpoint_name_hint
+
+        hint = old_checkpoint_name_hint(path)
+        raise ValueError(f"{what} '{path}' does not exist "
+                         + (f"({hint})" if hint else "(expected a model_<iteration>.pt file or its run folder)"))
     return p
 
 

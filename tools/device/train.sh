@@ -3,7 +3,7 @@
 #   bash tools/device/train.sh SECONDS [teacher|distill]
 # teacher: continue the privileged teacher (runs/teacher-v4, with its optimiser state) on all terrain levels with
 #          many envs, the PPO update on the GPU, MuJoCo on every core;
-# distill: distil Baseline E from the newest teacher under runs/ (or checkpoints/teacher-stairs) into a student
+# distill: distil Baseline E from the newest teacher under runs/ (or checkpoints/teacher) into a student
 #          that starts from the shipped default.
 # Each run is stopped by SIGINT after SECONDS (the trainer saves a checkpoint on it); the run's newest checkpoint,
 # config.json, events.jsonl and README come back under $OUT/<run>/. Variables: ENVS (default 1024), DEVICE
@@ -37,7 +37,7 @@ case "$what" in
   distill)
     run="runs/distill-gpu-$stamp"
     teacher="$(ls -d runs/teacher-gpu-* 2>/dev/null | sort | tail -1)"
-    teacher="$( [ -n "$teacher" ] && newest "$teacher" || newest checkpoints/teacher-stairs )"
+    teacher="$( [ -n "$teacher" ] && newest "$teacher" || newest checkpoints/teacher )"
     student="$(newest "checkpoints/$(cat checkpoints/DEFAULT)")"
     cmd=(distill --teacher "$teacher" --init-from "$student" --run-dir "$run" "${common[@]}" --algo learning_rate=3e-4);;
   *) echo "train.sh: unknown run '$what' (teacher or distill)"; exit 2;;

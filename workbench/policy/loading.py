@@ -22,6 +22,7 @@ from rsl_rl.utils import resolve_class
 
 from workbench.config import EnvCfg, env_cfg_from_dict
 from workbench.mdp.observations import DEFAULT_OBS_DIMS
+from workbench.paths import old_checkpoint_name_hint
 from workbench.policy.configs import policy_model_cfg, policy_model_key
 
 CONFIG_NAME = "config.json"
@@ -193,7 +194,8 @@ def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> LoadedPolic
     """Rebuild the actor from ``config.json`` and load ``actor_state_dict`` from an rsl-rl checkpoint."""
     checkpoint = Path(checkpoint_path)
     if not checkpoint.is_file():
-        raise CheckpointError(f"Checkpoint file '{checkpoint}' does not exist.")
+        hint = old_checkpoint_name_hint(checkpoint)
+        raise CheckpointError(f"Checkpoint file '{checkpoint}' does not exist" + (f": {hint}." if hint else "."))
     config_path = checkpoint.parent / CONFIG_NAME
     config = _read_config(config_path, checkpoint)
     train_cfg = config["train_cfg"]

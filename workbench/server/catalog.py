@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -41,38 +40,6 @@ def scan(roots: tuple[Path, ...]) -> list[Path]:
             seen.add(key)
             out.append(p)
     return out
-
-
-def _kind(ckpt: Path) -> str | None:
-    try:
-        return json.loads((ckpt.parent / "config.json").read_text()).get("kind")
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
-DEFAULT_FILE = "DEFAULT"
-"""A text file in the shipped folder naming the sub-folder ``serve`` starts with (one line, e.g. ``baseline-e-x``)."""
-
-
-def default_checkpoint(shipped: Path = SHIPPED_DIR) -> Path | None:
-    """The shipped checkpoint to run when none is given.
-
-    The newest checkpoint of the folder named in ``shipped/DEFAULT`` if that file names a folder holding one; else
-    (no such file, or it names nothing usable, which is reported) the last Baseline E checkpoint, else the last of
-    any kind.
-    """
-    found = scan((shipped,))
-    if not found:
-        return None
-    marker = shipped / DEFAULT_FILE
-    if marker.is_file():
-        name = marker.read_text().strip()
-        chosen = [p for p in found if p.parent.name == name]
-        if chosen:
-            return chosen[-1]
-        print(f"go2-workbench: {marker} names {name!r}, which holds no checkpoint; picking the last Baseline E one")
-    e = [p for p in found if _kind(p) == "baseline-e"]
-    return (e or found)[-1]
 
 
 def list_recordings(folder: Path) -> list[Path]:
