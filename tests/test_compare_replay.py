@@ -283,7 +283,7 @@ def test_replay_and_compare_word_the_robots_outcome_as_the_episode_panel_and_the
     snap = sim.bridge.snapshot()
     assert f"**{oc['verdict']}** ({oc['ending']})" in episode.summary_markdown(snap)
     said = compare.summary(snap.ghost, snap, sim.dt)
-    assert f"Previous episode: robot **{words}**" in said and "ended" not in said.replace("ended there", "")
+    assert f"Previous episode: robot **{words}**" in said and "**ended**" not in said
 
     server = viser.ViserServer(port=0, verbose=False)
     try:

@@ -132,6 +132,32 @@ def test_sim_snapshot_resets_the_totals_when_the_stairs_change_and_the_panel_pri
     run(sim, SetMask(False))
 
 
+def _outcome(**kw) -> dict:
+    """One finished episode as the sim loop reports it (``episode_rows.outcome_dict`` of an ``EpisodeOutcome``)."""
+    from workbench.episode_rows import outcome_dict
+    from workbench.mdp.outcomes import EpisodeOutcome
+
+    row = dict(task="stair-ascend", group="tiny", step_height_m=0.05, time_out=False, reached_tile_edge=True,
+               fell=False, progress_m=3.1, progress_ok=True, delta_z_m=0.4, h_target_m=0.32, success=True,
+               stumble_steps=0, steps=700, unstable=False, fall_cause="")
+    row.update(kw)
+    return outcome_dict(EpisodeOutcome(**{k: np.array([v]) for k, v in row.items()}), 0)
+
+
+def test_episode_panel_words_the_outcome_as_the_judge_and_explains_the_tile_edge(sim, server):
+    """Issue 22 ("success (tile edge)" unexplained): the Episode panel shows the judge's words for the last outcome,
+    and its criteria table says what reaching the tile edge means (an end judged like a time-out)."""
+    panel = episode.build(server, sim.bridge)
+    snap = dataclasses.replace(sim.bridge.snapshot(), last_outcome=_outcome())
+    panel.update(snap)
+    assert "**success** (reached the tile edge)" in panel.summary.content
+    assert "*reached the tile edge*: the base left its tile" in panel.metrics.content
+    assert "judged like a time-out" in panel.metrics.content
+    fell = _outcome(fell=True, success=False, reached_tile_edge=False, fall_cause="base contact")
+    assert fell["label"] == "failure (fell: base contact)"
+    assert "**failure** (fell: base contact)" in episode.summary_markdown(dataclasses.replace(snap, last_outcome=fell))
+
+
 # --- 3. training and hidden-state plots -------------------------------------------------------------------------
 def _history(n: int = 12) -> tuple[dict, ...]:
     out = []

@@ -38,6 +38,7 @@ def trail_segments(points: np.ndarray, lift_m: float = 0.0) -> np.ndarray:
 
 
 def outcome_words(oc: dict | None, running: str = "running") -> str:
+    """An outcome in the episode judge's words (its ``label``, set by the server: 'success (time-out)'), bold."""
     if oc is None:
         return running
     label = oc.get("label", "ended")

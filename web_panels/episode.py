@@ -13,8 +13,9 @@ def _flag(ok: bool) -> str:
     return "**ok**" if ok else "not yet"
 
 
-def metrics_markdown(snap: Snapshot) -> str:
-    """The running episode and the last finished one, as a compact markdown table."""
+def metrics_markdown(snap: Snapshot, notes: dict[str, str] | None = None) -> str:
+    """The running episode and the last finished one, as a compact markdown table; ``notes``: what each ending
+    means (``bridge.static["ending_notes"]``), printed under it."""
     e = snap.episode
     rows = [("Episode", f"{e.time_s:.1f} s, `{e.task}`, {e.stumble_steps} stumble steps")]
     rows.append(("Progress", f"{e.progress_m:.2f} m: {_flag(e.progress_ok)} (need {e.progress_min_m:g} m)"))
@@ -26,14 +27,18 @@ def metrics_markdown(snap: Snapshot) -> str:
                                        f"{100 * e.height_fraction:g} % of the rise)"))
     oc = snap.last_outcome
     if oc is not None:
-        end = _ending(oc)
-        verdict = "**success**" if oc["success"] else "**failure**"
-        rows.append(("Last episode", (f"{verdict} ({end}), {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
+        rows.append(("Last episode", (f"{_worded(oc)}, {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
                                       f"{oc['stumble_steps']} stumbles")))
     rows.append(("This setting", _totals_cell(snap.totals)))
     rate = "paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s"
     rows.append(("Sim", f"{rate}, {snap.sim_step_ms:.1f} ms/step"))
-    return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
+    table = "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
+    return table + ("\n\n" + endings_markdown(notes) if notes else "")
+
+
+def endings_markdown(notes: dict[str, str]) -> str:
+    """What each way of ending an episode means (the judge's ``ENDING_NOTES``, from the static info)."""
+    return "How an episode ends: " + "; ".join(f"*{k}*: {v}" for k, v in notes.items()) + "."
 
 
 def summary_markdown(snap: Snapshot) -> str:
@@ -50,18 +55,17 @@ def summary_markdown(snap: Snapshot) -> str:
     line2 = []
     if oc is not None:  # before this setting's first counted episode, the last one began under an earlier setting
         when = "last" if counted else "last (earlier setting)"
-        line2.append(f"{when}: {'**success**' if oc['success'] else '**failure**'} ({_ending(oc)})")
+        line2.append(f"{when}: {_worded(oc)}")
     line2.append(f"this setting {t.successes}/{t.episodes} successful" if counted
                  else "none finished on this setting yet")
     line2.append("paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s")
     return " · ".join(line1) + "  \n" + " · ".join(line2)
 
 
-def _ending(oc: dict) -> str:
-    """How a finished episode ended: 'fell: base contact', 'tile edge' or 'time-out'."""
-    if oc["fell"]:
-        return f"fell: {oc['fall_cause']}" if oc.get("fall_cause") else "fell"
-    return "tile edge" if oc["reached_tile_edge"] else "time-out"
+def _worded(oc: dict) -> str:
+    """A finished episode in the episode judge's words (``verdict``, ``ending``: set by the server), verdict bold:
+    '**success** (reached the tile edge)'."""
+    return f"**{oc['verdict']}** ({oc['ending']})"
 
 
 def _totals_cell(t) -> str:
@@ -151,7 +155,7 @@ class EpisodePanel:
         text = summary_markdown(snap)
         if text != self.summary.content:
             self.summary.content = text
-        text = metrics_markdown(snap)
+        text = metrics_markdown(snap, self.bridge.static.get("ending_notes"))
         if text != self.metrics.content:
             self.metrics.content = text
         text = history_markdown(snap)

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from workbench.mdp import outcomes
+
 RECORDING_FORMAT = "go2-workbench-recording"
 RECORDING_VERSION = 1
 
@@ -85,9 +87,13 @@ def freeze_inactive(arrays: dict[str, np.ndarray]) -> None:
 
 
 def outcome_dict(oc: Any, j: int) -> dict[str, Any]:
-    """Row ``j`` of the env's ``EpisodeOutcome`` as plain JSON values, with a one-word ``label``."""
-    d = {k: (v[j].item() if hasattr(v[j], "item") else str(v[j])) for k, v in dataclasses.asdict(oc).items()}
-    d["label"] = "success" if d["success"] else ("fell" if d["fell"] else "failed")
+    """Row ``j`` of the env's ``EpisodeOutcome`` as plain JSON values, with the episode judge's words for it
+    (``workbench.mdp.outcomes``): ``verdict`` (success | failure), ``ending`` (time-out | reached the tile edge |
+    fell: <cause>) and ``label``, the two together ('success (reached the tile edge)')."""
+    d = {k: (v[j].item() if hasattr(v[j], "item") else str(v[j])) for k, v in dataclasses.asdict(oc).items()
+         if v is not None}
+    d.setdefault("fall_cause", "")
+    d["verdict"], d["ending"], d["label"] = outcomes.verdict(d), outcomes.ending(d), outcomes.describe(d)
     d["ended"] = True
     return d
 

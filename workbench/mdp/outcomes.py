@@ -78,3 +78,35 @@ class EpisodeOutcome:
     unstable: np.ndarray        # (M,) bool: ended because the simulation diverged
     fall_cause: np.ndarray | None = None
     """(M,) str: ``terminations.fall_causes`` of a fall ('unstable simulation' for a divergence), '' otherwise."""
+
+
+# --- the words for a finished episode (every panel, the recordings and ``go2-workbench record`` use these) ---------
+TILE_EDGE = "reached the tile edge"
+TIME_OUT = "time-out"
+ENDING_NOTES: dict[str, str] = {
+    TIME_OUT: "the episode ran its full length",
+    TILE_EDGE: "the base left its tile (past the far end of the stairs, or off a side) before the time limit; the "
+               "episode ends there and is judged like a time-out: a success if it did not fall and made the progress "
+               "and height",
+    "fell": "a fall ends the episode: always a failure",
+}
+"""What each way of ending an episode means (equations (1)-(3): a success must end by time-out or at the tile edge)."""
+
+
+def ending(oc: dict) -> str:
+    """How a finished episode (an ``EpisodeOutcome`` row as a dict) ended: 'fell: <cause>' (or 'fell'),
+    'reached the tile edge' or 'time-out'."""
+    if bool(oc.get("fell")):
+        return f"fell: {oc['fall_cause']}" if oc.get("fall_cause") else "fell"
+    return TILE_EDGE if bool(oc.get("reached_tile_edge")) else TIME_OUT
+
+
+def verdict(oc: dict) -> str:
+    """'success' or 'failure' of a finished episode."""
+    return "success" if bool(oc.get("success")) else "failure"
+
+
+def describe(oc: dict) -> str:
+    """The one wording of a finished episode's outcome, e.g. 'success (reached the tile edge)', 'failure (fell: base
+    contact)', 'failure (time-out)'."""
+    return f"{verdict(oc)} ({ending(oc)})"

@@ -123,8 +123,9 @@ class Recorder:
         return (env.pose(0), scan.points_world[0].copy(), scan.hit[0].copy(), hv,
                 bool(env.mask_pc))
 
-    def commit(self, loop: Any, row: tuple, reward: Any, done: bool) -> None:
-        """Robot 0's step is done: append the row pair; if the episode ended and a recording runs, write it."""
+    def commit(self, loop: Any, row: tuple, reward: Any, done: bool, outcome: dict | None = None) -> None:
+        """Robot 0's step is done: append the row pair; if the episode ended (``outcome``: how, in the judge's words)
+        and a recording runs, write it."""
         q, hits, hit, hv, masked = row
         qs, hs, hts, rs, hids, ms, acts = [q], [hits], [hit], [float(reward[0])], [hv], [masked], [True]
         if self.n_robots == 2:
@@ -138,7 +139,7 @@ class Recorder:
         self.probe.append((loop.trails.probe_pred.latest(), loop.trails.probe_true.latest()))  # (K,) each
         self._since_start += 1
         if done and self.recording:
-            self._save(loop, ended=True)
+            self._save(loop, ended=True, outcome=outcome)
             self._ended_with_episode = True
 
     # --- commands (sim thread) ---
@@ -161,7 +162,8 @@ class Recorder:
             raise ValueError("nothing recorded yet: the episode has not taken a step")
         return self._save(loop, ended=False)
 
-    def _save(self, loop: Any, ended: bool) -> str:
+    def _save(self, loop: Any, ended: bool, outcome: dict | None = None) -> str:
+        """Write the recording; ``ended``: robot 0's episode ended at its last row, with ``outcome``."""
         from workbench.record import Recording, save_recording
 
         self.recording = False
@@ -183,7 +185,7 @@ class Recorder:
         info = loop.policy_info
         robot0 = {"label": "policy", "checkpoint": info.path, "kind": info.kind,
                   "mask_step": _first(arrays["masked"][0]),
-                  "outcome": loop.last_outcome if ended and loop.last_outcome else dict(RUNNING)}
+                  "outcome": outcome if ended and outcome else dict(RUNNING)}
         robots = [robot0]
         if arrays["reward"].shape[0] == 2:
             g = loop.ghost
@@ -246,6 +248,15 @@ class Recorder:
     def status(self) -> RecorderStatus:
         return RecorderStatus(recording=self.recording, steps=len(self.rows), last_path=self.last_path,
                               folder=str(self.folder), exports=tuple((str(p), s) for p, _, s in self.exports))
+
+
+def worded(oc: dict) -> dict:
+    """A recorded outcome with the episode judge's words (``label``, ``verdict``, ``ending``): recordings written
+    before the live robot's outcome carried them hold only the judge's fields."""
+    if "success" not in oc or "label" in oc and "verdict" in oc:
+        return oc
+    return {**oc, "verdict": outcomes.verdict(oc), "ending": outcomes.ending(oc), "label": outcomes.describe(oc),
+            "ended": True}
 
 
 def _first(mask: np.ndarray) -> int | None:
@@ -351,7 +362,7 @@ class Replayer:
         rec = self.rec
         return ReplayStatus(path=self.path, step=self.t, n_steps=rec.n_steps, playing=self.playing,
                             time_s=float(rec.time_s[self.t]), robots=tuple(r["label"] for r in rec.meta["robots"]),
-                            outcomes=tuple(rec.outcome(i) for i in range(rec.n_robots)))
+                            outcomes=tuple(worded(rec.outcome(i)) for i in range(rec.n_robots)))
 
     def overlay(self, snap: Snapshot) -> Snapshot:
         """The live snapshot with everything drawn from the recording at step ``t``."""
@@ -402,7 +413,7 @@ class Replayer:
             ghost = GhostView(
                 label=rec.meta["robots"][1]["label"], mode="replay", body_pos=gp, body_quat=gq,
                 base_pos=rec.base_pos_m[1, t].astype(np.float64), active=bool(rec.active[1, t]), waiting=False,
-                masked=bool(rec.masked[1, t]), outcome=rec.outcome(1) if rec.outcome(1).get("ended") else None,
+                masked=bool(rec.masked[1, t]), outcome=worded(rec.outcome(1)) if rec.outcome(1).get("ended") else None,
                 last_pair=(None, None), episode_step=t, trail_robot=rec.base_pos_m[0, : t + 1].astype(np.float64),
                 trail_ghost=rec.base_pos_m[1, : t + 1].astype(np.float64),
                 divergence_step=div if div is not None and div <= t else None,

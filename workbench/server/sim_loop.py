@@ -26,6 +26,8 @@ import numpy as np
 import torch
 
 from workbench.config import DIFFICULTY_GROUPS, TASKS, EnvCfg
+from workbench.episode_rows import outcome_dict
+from workbench.mdp import outcomes
 from workbench.eval.probe_run import REGRESSION_TARGETS as PROBE_TARGETS
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, policy_env_cfg, untrained_policy
 from workbench.server import active_policy, replay
@@ -87,16 +89,6 @@ def observation_settings(cfg: EnvCfg) -> tuple:
     """The parts of an env config that change what a policy sees or what its actions mean."""
     return (cfg.lidar, cfg.reference, cfg.action, cfg.sim.physics_dt_s, cfg.sim.decimation, cfg.obs.noise,
             cfg.command.heading_stiffness, cfg.sim.xml_path)
-
-
-def _outcome_dict(oc, j: int = 0) -> dict:
-    keys = ("task", "group", "step_height_m", "time_out", "reached_tile_edge", "fell", "progress_m", "progress_ok",
-            "delta_z_m", "h_target_m", "success", "stumble_steps", "steps", "unstable")
-    out = {"fall_cause": str(oc.fall_cause[j]) if oc.fall_cause is not None else ""}
-    for k in keys:
-        v = getattr(oc, k)[j]
-        out[k] = v.item() if hasattr(v, "item") else v
-    return out
 
 
 class SimLoop:
@@ -161,6 +153,7 @@ class SimLoop:
             base_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(self.env.idx.base_body_id)),
             lidar_drawing=lidar_drawing(cfg.lidar, model.site_quat[site]), tasks=TASKS,
             difficulty_groups=dict(DIFFICULTY_GROUPS), unit_box=unit_box(), ghost_diverge_m=DIVERGE_M,
+            ending_notes=dict(outcomes.ENDING_NOTES),
         )
 
     # --- tiles ---------------------------------------------------------------------------------------------
@@ -244,14 +237,16 @@ class SimLoop:
                        num_steps=int(g.num_steps), masked=bool(self.env.mask_pc),
                        command_vx_mps=round(float(self.env.forward_command()[0]), 6))
 
-    def _episode_ended(self, oc) -> None:
+    def _episode_ended(self, oc) -> dict | None:
+        """Count the episode that just ended; its outcome with the judge's words (None: the env gave none)."""
         if oc is None:
             self.tally.episode_started()
-            return
-        self.last_outcome = _outcome_dict(oc)
+            return None
+        self.last_outcome = outcome_dict(oc, 0)  # with the judge's words (label: 'success (time-out)')
         self.episodes_done += 1
         self.successes += int(bool(self.last_outcome["success"]))
         self.tally.episode_ended(bool(self.last_outcome["success"]), bool(self.last_outcome["fell"]))
+        return self.last_outcome
 
     # --- stepping ------------------------------------------------------------------------------------------
     def step_once(self) -> None:
@@ -271,10 +266,11 @@ class SimLoop:
         a = self.active
         self.trails.record(self.step_count, masked, vel_true, policy, a.projector, a.probes, a.probe_names,
                            self.geom, x_before, env.episode_state(0).heading_rad)
-        self.recorder.commit(self, row, reward, bool(dones.any()))
-        if bool(dones.any()):
+        done, outcome = bool(dones.any()), None
+        if done:
             policy.reset_envs(dones)
-            self._episode_ended(extras.get("outcomes"))
+            outcome = self._episode_ended(extras.get("outcomes"))
+        self.recorder.commit(self, row, reward, done, outcome)  # a recording that ends here keeps this outcome
         self.meter.stepped(time.perf_counter() - t0)
 
     # --- snapshot ------------------------------------------------------------------------------------------
