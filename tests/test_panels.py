@@ -105,6 +105,29 @@ def test_episode_tally_counts_per_setting_resets_on_change_and_keeps_five_earlie
     assert len(t.history()) == tally_mod.HISTORY_LEN
 
 
+def test_totals_per_setting_continue_when_a_setting_comes_back():
+    """Issue 22, item 3: 12 cm unmasked read "13/15 successful", then "0/1" after mask on and off again. A setting's
+    totals are its own across visits; the history lists the other settings, most recently left first."""
+    tally_mod = _new("workbench.server.tally")
+    plain, masked = _setting(step_height_m=0.12), _setting(step_height_m=0.12, masked=True)
+    t = tally_mod.EpisodeTally(plain)
+    for k in range(15):
+        t.episode_ended(k < 13, k == 14)
+    assert (t.current().episodes, t.current().successes, t.current().falls) == (15, 13, 1)
+    t.observe(masked)
+    t.episode_ended(True, False)  # began unmasked: counted for neither
+    t.episode_ended(False, True)
+    assert (t.current().episodes, t.current().spanning) == (1, 1)
+    t.observe(plain)
+    assert (t.current().episodes, t.current().successes, t.current().falls) == (15, 13, 1), "the first visit's"
+    t.episode_ended(True, False)  # began masked: not counted
+    t.episode_ended(True, False)
+    assert (t.current().episodes, t.current().successes, t.current().spanning) == (16, 14, 1)
+    assert [h.setting for h in t.history()] == [masked]
+    t.observe(masked)
+    assert (t.current().episodes, t.current().falls) == (1, 1) and [h.setting for h in t.history()] == [plain]
+
+
 def test_sim_snapshot_resets_the_totals_when_the_stairs_change_and_the_panel_prints_them(sim, server):
     run(sim, LoadCheckpoint(None, kind="baseline-e"))
     run(sim, Reset())  # an episode begun under the previous policy would not count

@@ -272,7 +272,7 @@ class Snapshot:
     sim_step_ms: float
     """Mean wall time of one control step (policy + physics + sensors), ms."""
     totals: SettingTotals | None = None
-    """Finished episodes under the current setting (policy, task, stairs, mask, command); reset when it changes."""
+    """Finished episodes under the current setting (policy, task, stairs, mask, command), across its visits."""
     totals_history: tuple[SettingTotals, ...] = ()
     """The last few earlier settings' totals, newest first."""
     episode_start_step: int = 0

@@ -1,6 +1,7 @@
 """Episode totals per setting: the Episode panel's "k/n successful" counts only episodes that ran entirely under
-one setting (policy × task × stairs × mask × speed command), starts again from zero when the setting changes, and
-keeps the totals of the last few settings for a small history table.
+one setting (policy × task × stairs × mask × speed command). Totals are kept per setting across visits: leaving a
+setting and coming back to it continues its counts (12 cm unmasked, then masked, then unmasked again adds to the
+first visit's). The settings left most recently are listed in a small history table.
 
 Pure bookkeeping (no MuJoCo, no viser): the simulation thread tells it the current setting every step and each
 episode's start and end; the snapshot carries ``current()`` and ``history()``.
@@ -13,6 +14,8 @@ from dataclasses import dataclass
 
 HISTORY_LEN = 5
 """Settings kept in the history table (newest first), besides the current one."""
+KEPT_SETTINGS = 200
+"""Settings whose totals are remembered (the least recently used are forgotten beyond this)."""
 
 
 @dataclass(frozen=True)
@@ -53,24 +56,37 @@ class SettingTotals:
 
 
 class EpisodeTally:
-    """Running totals of the current setting plus the last ``history_len`` settings that had finished episodes."""
+    """Running totals of every setting seen (the current one and up to ``KEPT_SETTINGS`` earlier ones); the history
+    lists the last ``history_len`` earlier settings that had finished episodes."""
 
-    def __init__(self, setting: Setting, history_len: int = HISTORY_LEN):
+    def __init__(self, setting: Setting, history_len: int = HISTORY_LEN, kept: int = KEPT_SETTINGS):
         self.history_len = int(history_len)
-        self._current = SettingTotals(setting)
-        self._history: list[SettingTotals] = []
+        self.kept = max(int(kept), self.history_len + 1)
+        self._totals: dict[Setting, SettingTotals] = {setting: SettingTotals(setting)}
+        """Totals per setting, least recently left first (the current one last)."""
+        self._setting = setting
         self._episode_clean = True
         """Whether the running episode began under the current setting."""
 
+    @property
+    def _current(self) -> SettingTotals:
+        return self._totals[self._setting]
+
+    @_current.setter
+    def _current(self, totals: SettingTotals) -> None:
+        self._totals[self._setting] = totals
+
     def observe(self, setting: Setting) -> bool:
-        """Call with the setting in force (every step is fine). On a change the current totals go to the history
-        (if any episode finished under them) and counting starts from zero; returns whether it changed."""
-        if setting == self._current.setting:
+        """Call with the setting in force (every step is fine). On a change the running episode no longer counts
+        and counting goes on under the new setting: from its earlier totals if it was seen before, else from zero;
+        returns whether it changed."""
+        if setting == self._setting:
             return False
-        if self._current.episodes or self._current.spanning:
-            self._history.insert(0, self._current)
-            del self._history[self.history_len:]
-        self._current = SettingTotals(setting)
+        self._totals[self._setting] = self._totals.pop(self._setting)  # most recently left: to the end
+        self._totals[setting] = self._totals.pop(setting, None) or SettingTotals(setting)
+        while len(self._totals) > self.kept:
+            del self._totals[next(iter(self._totals))]
+        self._setting = setting
         self._episode_clean = False
         return True
 
@@ -92,5 +108,6 @@ class EpisodeTally:
         return self._current
 
     def history(self) -> tuple[SettingTotals, ...]:
-        """Earlier settings, newest first (at most ``history_len``)."""
-        return tuple(self._history)
+        """Earlier settings with finished episodes, most recently left first (at most ``history_len``)."""
+        earlier = [t for s, t in reversed(self._totals.items()) if s != self._setting and (t.episodes or t.spanning)]
+        return tuple(earlier[: self.history_len])
