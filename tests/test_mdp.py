@@ -78,3 +78,25 @@ def test_fall_causes_name_the_first_condition_met():
     s = _state(5, fall_contacts=contacts, fall_contact=contacts.any(1), base_height_m=height, gravity_b=gravity)
     assert fall_causes(s, cfg).tolist() == ["", "FL_thigh contact", "base too low", "tipped over", "base contact"]
     assert (fall_causes(s, cfg) != "").tolist() == fell(s, cfg).tolist()
+
+
+def test_swing_target_follows_the_terrain_ahead_with_a_look_ahead():
+    """With ``foot_lift_lookahead_m`` a foot before a 22 cm riser earns in full only above 22 cm + margin; on flat
+    ground (no rise ahead) the target stays ``foot_clearance_target_m``."""
+    cfg = RewardCfg(foot_lift_lookahead_m=0.3, foot_lift_margin_m=0.05)
+    before_riser = _swing(0.12, 1.0, n_swing=4)
+    before_riser.foot_rise_ahead_m = np.full((1, 4), 0.22)
+    flat = _swing(0.12, 1.0, n_swing=4)
+    flat.foot_rise_ahead_m = np.zeros((1, 4))
+    full = 4 * np.tanh(cfg.foot_clearance_speed_gain * 1.0)
+    np.testing.assert_allclose(rewards.foot_lift(flat, cfg), full)
+    np.testing.assert_allclose(rewards.foot_lift(before_riser, cfg), full * 0.12 / 0.27)
+    before_riser.foot_clearance_m[:] = 0.30
+    np.testing.assert_allclose(rewards.foot_lift(before_riser, cfg), full)
+    np.testing.assert_allclose(rewards.foot_lift(before_riser, RewardCfg()), full)  # no look-ahead: capped at 8 cm
+
+
+def test_penalised_contacts_count_with_the_calves():
+    s = _state(n=2, penalised_contacts=np.array([[True, False, True], [False, False, False]]))
+    s.calf_contact[0, 0] = True
+    np.testing.assert_allclose(rewards.undesired_contacts(s, RewardCfg()), [3.0, 0.0])

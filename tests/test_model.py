@@ -106,11 +106,14 @@ def test_model_compiles_with_expected_dimensions(model):
 
 
 def test_options_are_the_chosen_contact_settings(model):
-    """Pyramidal cone (cheap) with the description's impratio 100 (at 1 the feet slip: see the stance-slip test)."""
+    """The Go2 description's contacts: elliptic cone, impratio 100 (at 1 the feet slip: see the stance-slip test),
+    foot spheres condim 6."""
     assert model.opt.timestep == pytest.approx(0.005)
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    assert model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
     assert model.opt.impratio == pytest.approx(100.0)
+    feet = [model.geom(f).id for f in ("FR_foot", "FL_foot", "RR_foot", "RL_foot")]
+    assert (model.geom_condim[feet] == 6).all()
 
 
 def test_body_tree_matches_facts(model):
@@ -182,10 +185,10 @@ def test_masses_and_inertias_equal_facts(model):
         assert _same_rotation(b.iquat, iquat), name
 
 
-def test_exactly_23_collision_primitives_with_cheap_condims(model):
+def test_exactly_23_collision_primitives_feet_condim_6_others_frictionless(model):
     colliding = [g for g in range(model.ngeom) if model.geom_contype[g] or model.geom_conaffinity[g]]
     assert len(colliding) == 23
-    feet = [g for g in colliding if model.geom_condim[g] == 3]
+    feet = [g for g in colliding if model.geom_condim[g] == 6]
     assert sorted(model.geom(g).name for g in feet) == sorted(f"{leg}_foot" for leg in LEGS)
     assert all(model.geom_condim[g] == 1 for g in colliding if g not in feet)
     for g in colliding:
@@ -330,13 +333,14 @@ def test_scripted_trot_in_place_neither_sinks_slides_nor_falls():
         min_up = min(min_up, data.xmat[model.body("base").id][8])  # z of the trunk's up-vector
     drift = np.linalg.norm(data.qpos[:2] - xy0)
     assert min_height > 0.18, min_height
-    assert min_dist > -0.015, f"foot penetration {min_dist * 1000:.1f} mm"
-    assert drift < 0.3, drift
+    # The foot's soft "rubber" solimp (width 22 mm, as the description) lets a trotting foot sink up to about 16 mm.
+    assert min_dist > -0.020, f"foot penetration {min_dist * 1000:.1f} mm"
+    assert drift < 0.4, drift  # an open-loop trot walks off a little: 0.31 m in this run with the description's contacts
     assert min_up > 0.8, min_up
 
 
 def test_stance_slip_is_small_with_the_shipped_contacts_and_large_at_impratio_1():
-    """The shipped contact settings hold a loaded foot (issue: impratio 1 let the soft feet creep in stance)."""
+    """The default contacts (the description's) hold a loaded foot; at impratio 1 the soft feet creep in stance."""
     from workbench.config import EnvCfg
     from workbench.sim.slip import stance_slip
 
@@ -363,13 +367,19 @@ def test_contact_overrides_reach_the_compiled_model_and_bad_values_are_refused()
     cfg = EnvCfg()
     geom = make_stairs(cfg.stairs, "stair-ascend", 0.1, np.random.default_rng(0))
     model, idx = compile_model(cfg, geom)
+    assert cfg.sim.contacts == "description"
+    assert model.opt.impratio == 100 and model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert (model.geom_condim[idx.foot_geom_ids] == 6).all()
+    cfg.sim.contacts = "pyramidal"
+    model, idx = compile_model(cfg, geom)
     assert model.opt.impratio == 100 and model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
     assert (model.geom_condim[idx.foot_geom_ids] == 3).all()
-    cfg.sim.contact_cone, cfg.sim.contact_impratio, cfg.sim.foot_condim = "elliptic", 10.0, 6
+    cfg.sim.contact_cone, cfg.sim.contact_impratio, cfg.sim.foot_condim = "elliptic", 10.0, 4  # on top of the name
     model, idx = compile_model(cfg, geom)
     assert model.opt.impratio == 10 and model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
-    assert (model.geom_condim[idx.foot_geom_ids] == 6).all()
-    for field, bad in (("contact_cone", "round"), ("contact_impratio", 0.5), ("foot_condim", 5)):
+    assert (model.geom_condim[idx.foot_geom_ids] == 4).all()
+    for field, bad in (("contacts", "sticky"), ("contact_cone", "round"), ("contact_impratio", 0.5),
+                       ("foot_condim", 5)):
         cfg = EnvCfg()
         setattr(cfg.sim, field, bad)
         with pytest.raises(ValueError, match=field):

@@ -138,13 +138,12 @@ def _print_sim_rows(rows: list[tuple[int, int, float, float, float]]) -> None:
               f"[target <= 1.3x]; 1->2 thread scaling {two[3] / one[3]:.2f}x [target >= 1.8x]")
 
 
-CONTACT_VARIANTS: tuple[tuple[str, dict], ...] = (
-    ("shipped MJCF: pyramidal, impratio 100, foot condim 3", {}),
-    ("before: pyramidal, impratio 1, foot condim 3", {"contact_impratio": 1.0}),
-    ("pyramidal, impratio 100, foot condim 6", {"foot_condim": 6}),
-    ("description: elliptic, impratio 100, foot condim 6", {"contact_cone": "elliptic", "foot_condim": 6}),
-)
-"""Contact settings ``bench sim`` compares (``SimCfg`` overrides of the shipped MJCF)."""
+def _contact_label(name: str) -> str:
+    from workbench.config import CONTACT_SETTINGS, SimCfg
+
+    m = CONTACT_SETTINGS[name]
+    default = " (default)" if name == SimCfg().contacts else ""
+    return f"{name}{default}: {m['cone']}, impratio {m['impratio']:g}, foot condim {m['foot_condim']}"
 
 
 def _bench_contacts(quick: bool) -> None:
@@ -159,17 +158,17 @@ def _bench_contacts(quick: bool) -> None:
     print(f"stance slip under a scripted 2 Hz trot (16 envs, {seconds:.1f} s), env speed at N=64, 2 threads, "
           "on 10 cm stairs:")
     print(f"{'contact setting':<54} {'flat med/p90 cm/s':>18} {'stairs 10 cm med/p90':>21} {'env ctrl-steps/s':>17}")
+    from workbench.config import CONTACT_SETTINGS
+
     rng = np.random.default_rng(0)
-    for name, overrides in CONTACT_VARIANTS:
+    for name in CONTACT_SETTINGS:
         cfg = EnvCfg()
         cfg.sim.num_threads = 1
-        for key, value in overrides.items():
-            setattr(cfg.sim, key, value)
+        cfg.sim.contacts = name
         flat = stance_slip(cfg, "flat", 0.0, seconds=seconds)
         stairs = stance_slip(cfg, "stair-ascend", 0.10, seconds=seconds)
         ecfg = EnvCfg(num_envs=64, task="stair-ascend", difficulty="medium")
-        for key, value in overrides.items():
-            setattr(ecfg.sim, key, value)
+        ecfg.sim.contacts = name
         env = Go2StairsEnv(ecfg)
         reps = 10 if quick else 30
         acts = torch.from_numpy(rng.uniform(-1, 1, (reps, 64, 12)).astype(np.float32))
@@ -179,7 +178,7 @@ def _bench_contacts(quick: bool) -> None:
             env.step(acts[k])
         speed = 64 * reps / (time.perf_counter() - t)
         env.close()
-        print(f"{name:<54} {100 * flat.median_mps:>8.1f} / {100 * flat.p90_mps:<8.1f} "
+        print(f"{_contact_label(name):<54} {100 * flat.median_mps:>8.1f} / {100 * flat.p90_mps:<8.1f} "
               f"{100 * stairs.median_mps:>10.1f} / {100 * stairs.p90_mps:<8.1f} {speed:>17,.0f}")
 
 

@@ -1,4 +1,4 @@
-"""``go2-workbench``: serve | train | distill | eval | rewards | bench {sim,train,serve,eval} | screenshot | record.
+"""``go2-workbench``: serve | train | distill | reproduce | eval | rewards | bench | screenshot | record.
 
 Imports are deferred to each subcommand so that ``--help`` is instant and a missing optional piece
 (e.g. no OpenGL for ``screenshot``) only affects the command that needs it.
@@ -73,6 +73,23 @@ def _run_train(a: argparse.Namespace) -> int:
     path = train(request_from_args(a))
     print(f"checkpoint: {path}")
     return 0
+
+
+def _add_reproduce(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reproduce", help="rebuild a shipped checkpoint from scratch: its recipe.json's train / distill "
+                                         "stages, resumable stage by stage (workbench.train.reproduce)")
+    p.add_argument("name", nargs="?", default=None, help="shipped checkpoint (--list shows them) or a recipe file")
+    p.add_argument("--scale", type=float, default=1.0, help="multiply every stage's iterations (at least 1 each)")
+    p.add_argument("--envs", type=int, default=None, help="every stage's env count instead of the recipe's")
+    p.add_argument("--out", default=None, help="where the stages run (default runs/reproduce/<name>/<stage>/)")
+    p.add_argument("--list", action="store_true", help="list the shipped checkpoints with a recipe and their stages")
+    p.add_argument("--dry-run", action="store_true", help="print each stage's command (and which are done)")
+
+
+def _run_reproduce(a: argparse.Namespace) -> int:
+    from workbench.train.reproduce import main as reproduce
+
+    return reproduce(a.name, scale=a.scale, out=a.out, envs=a.envs, list_=a.list, dry_run=a.dry_run)
 
 
 def _add_rewards(sub: argparse._SubParsersAction) -> None:
@@ -203,6 +220,10 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fall-contacts", default=None, metavar="BODY,...",
                    help="judge falls on these bodies' terrain contacts instead of the training config's (trunk and "
                         "thighs): 'base' is Isaac Lab's base_contact termination")
+    p.add_argument("--contacts", default=None, metavar="NAME",
+                   help="judge under this named contact model instead of the one the policy trained with: "
+                        "description (the Go2 description's: elliptic, impratio 100, foot condim 6; the default), "
+                        "pyramidal, pyramidal-impratio1, elliptic-condim3 (workbench.config.CONTACT_SETTINGS)")
     p.add_argument("--device", default="cpu", help="torch device of the policy: cpu or cuda")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -233,12 +254,12 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = argparse.ArgumentParser(prog="go2-workbench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
-    for add in (_add_serve, _add_train, _add_distill, _add_eval, _add_rewards, _add_bench, _add_screenshot,
-                _add_record):
+    for add in (_add_serve, _add_train, _add_distill, _add_reproduce, _add_eval, _add_rewards, _add_bench,
+                _add_screenshot, _add_record):
         add(sub)
     a = parser.parse_args(argv)
     run = {"serve": _run_serve, "train": _run_train, "distill": _run_train, "eval": _run_eval, "rewards": _run_rewards, "bench": _run_bench,
-           "screenshot": _run_screenshot, "record": _run_record}[a.cmd]
+           "screenshot": _run_screenshot, "record": _run_record, "reproduce": _run_reproduce}[a.cmd]
     try:
         return int(run(a) or 0)
     except KeyboardInterrupt:

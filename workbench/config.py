@@ -34,6 +34,25 @@ DEFAULT_JOINT_POS: tuple[float, ...] = (
 
 TASKS: tuple[str, ...] = ("stair-ascend", "stair-descend", "flat")
 
+JUDGE_FALL_CONTACTS: tuple[str, ...] = ("base",) + THIGH_BODIES
+"""The evaluation's fall criterion: a terrain contact of the trunk or head (both on ``base``) or of a thigh fails an
+episode. Every evaluation, the browser's Episode panel and ``record`` judge with it, whatever a policy trained with."""
+
+HEAD_GEOMS: tuple[str, ...] = ("head_collision", "head_sphere_collision")
+"""The head's two collision shapes (on the ``base`` body, ahead of and below the trunk box ``base_collision``)."""
+
+CONTACT_SETTINGS: dict[str, dict[str, Any]] = {
+    "description": {"cone": "elliptic", "impratio": 100.0, "foot_condim": 6},
+    "pyramidal": {"cone": "pyramidal", "impratio": 100.0, "foot_condim": 3},
+    "pyramidal-impratio1": {"cone": "pyramidal", "impratio": 1.0, "foot_condim": 3},
+    "elliptic-condim3": {"cone": "elliptic", "impratio": 100.0, "foot_condim": 3},
+}
+"""Named contact models (``SimCfg.contacts``, ``eval --contacts``). ``description``: the Go2 description's (MuJoCo
+Menagerie: elliptic friction cone, impratio 100, foot spheres condim 6), the default. ``pyramidal``: the cheaper
+pyramidal cone with foot condim 3, on which feet creep (about 19 mm in 2 s of standing, against 1.5 mm); the
+policies shipped before the description's contacts became the default trained on it. ``pyramidal-impratio1``:
+MuJoCo's default impratio, with which the soft feet slip in stance. ``elliptic-condim3``: the cone alone."""
+
 # The paper's difficulty groups: step-height ranges in metres (§III-A).
 DIFFICULTY_GROUPS: dict[str, tuple[float, float]] = {
     "flat": (0.0, 0.0),
@@ -80,14 +99,26 @@ class SimCfg:
     """Threads of the ``mujoco.batch.Batch`` pool (simulation and ray casting run in C on them)."""
     episode_length_s: float = 20.0
     xml_path: str = str(GO2_XML)
+    contacts: str = "description"
+    """Named contact model (``CONTACT_SETTINGS``): friction cone, impratio and foot condim. ``go2-workbench bench sim``
+    measures the stance slip and speed of each; ``eval --contacts NAME`` judges a policy under another."""
     contact_cone: str | None = None
-    """Friction cone override, "pyramidal" or "elliptic"; ``None`` keeps the MJCF's (pyramidal). For comparing contact
-    settings (``go2-workbench bench sim`` measures stance slip and speed of each); training uses the MJCF's."""
+    """Friction cone override, "pyramidal" or "elliptic", on top of ``contacts``; ``None`` keeps the setting's."""
     contact_impratio: float | None = None
-    """Frictional-to-normal impedance ratio override; ``None`` keeps the MJCF's (100, as the Go2 description: at 1 the
-    soft feet slip in stance)."""
+    """Frictional-to-normal impedance ratio override on top of ``contacts``; ``None`` keeps the setting's."""
     foot_condim: int | None = None
-    """Foot contact dimensionality override (3 sliding, 4 + torsional, 6 + rolling); ``None`` keeps the MJCF's (3)."""
+    """Foot contact dimensionality override (3 sliding, 4 + torsional, 6 + rolling); ``None`` keeps the setting's."""
+
+    def contact_model(self) -> dict[str, Any]:
+        """The resolved cone / impratio / foot condim; ``ValueError`` for an unknown setting name."""
+        if self.contacts not in CONTACT_SETTINGS:
+            raise ValueError(f"sim.contacts must be one of {list(CONTACT_SETTINGS)}, got {self.contacts!r}")
+        model = dict(CONTACT_SETTINGS[self.contacts])
+        for key, value in (("cone", self.contact_cone), ("impratio", self.contact_impratio),
+                           ("foot_condim", self.foot_condim)):
+            if value is not None:
+                model[key] = value
+        return model
 
 
 @dataclass
@@ -208,11 +239,20 @@ class RewardCfg:
     """``foot_lift`` pays only during the first this-many seconds of a swing: a foot held up (a three-legged gait)
     stops earning, so the bonus pays for steps, not for a raised leg carried along by the body."""
     foot_clearance_target_m: float = 0.08
+    """Swing height (m above the terrain under the foot) at which ``foot_lift`` pays in full; with
+    ``foot_lift_lookahead_m`` it is the least target."""
+    foot_lift_lookahead_m: float = 0.0
+    """0: the target is ``foot_clearance_target_m``. > 0: the target follows the terrain ahead: the highest rise of the
+    terrain within this distance ahead of the foot (along the robot's heading) plus ``foot_lift_margin_m``, at least
+    ``foot_clearance_target_m`` (the published recipes target 10 cm or more above the terrain; a bonus that saturates
+    at 8 cm pays nothing for the height a 20 cm riser needs)."""
+    foot_lift_margin_m: float = 0.05
     foot_clearance_speed_gain: float = 4.0
     """tanh gain on the foot's horizontal speed (1/(m/s)): a foot moving at >= 0.5 m/s counts (almost) fully, so
     the bonus does not pay for walking faster than commanded."""
     undesired_contacts: float = -1.0
-    """Calf (shin) contacts with the terrain: allowed, but discouraged."""
+    """Per second per touching part: calf (shin) contacts with the terrain, and those of
+    ``TerminationCfg.penalised_contacts`` (head, thighs when training soft): allowed, but discouraged."""
     flat_orientation: float = -0.5
     termination: float = 0.0
     """Paid once per fall. 0, as the published Go2 stair recipes (they penalise shin contacts instead): a fall already
@@ -227,8 +267,20 @@ class TerminationCfg:
     """Fall if the base is lower than this above the terrain under it."""
     max_tilt_rad: float = 1.0
     """Fall if the body z-axis tilts more than this from vertical."""
-    fall_contact_bodies: tuple[str, ...] = ("base",) + THIGH_BODIES
-    """Trunk/head (both on ``base``) or thigh contact with the terrain is a fall."""
+    fall_contact_bodies: tuple[str, ...] = JUDGE_FALL_CONTACTS
+    """Bodies or collision geoms whose terrain contact ends an episode as a fall. Default: the judge's (trunk/head,
+    both on ``base``, or a thigh). Training soft (``SOFT_CONTACTS``) ends it on the trunk box ``base_collision`` only."""
+    penalised_contacts: tuple[str, ...] = ()
+    """Bodies or collision geoms whose terrain contact costs ``RewardCfg.undesired_contacts`` instead of ending the
+    episode (the head's shapes and the thighs when training soft)."""
+
+
+SOFT_CONTACTS: dict[str, tuple[str, ...]] = {
+    "fall_contact_bodies": ("base_collision",),
+    "penalised_contacts": HEAD_GEOMS + THIGH_BODIES,
+}
+"""Train soft, judge strict: during training a head or thigh contact costs a penalty and the trunk box still ends the
+episode (as the published Go2 stair recipes); evaluation keeps ``JUDGE_FALL_CONTACTS``."""
 
 
 @dataclass
@@ -290,6 +342,13 @@ class EnvCfg:
     curriculum: TerrainCurriculumCfg = field(default_factory=lambda: TerrainCurriculumCfg(enabled=False))
     pc_blend: float = 1.0
     """Probability that an env's episode feeds the LiDAR cloud (else the reference) to ``policy_pc``."""
+
+
+def judged(cfg: EnvCfg) -> EnvCfg:
+    """``cfg`` set to end episodes as the judge does (``JUDGE_FALL_CONTACTS``), whatever a policy trained with: the
+    evaluation, ``record`` and the browser's Episode panel all use it. Returns ``cfg``."""
+    cfg.termination.fall_contact_bodies = JUDGE_FALL_CONTACTS
+    return cfg
 
 
 def _from_dict(cls: type, data: dict[str, Any]) -> Any:

@@ -3,11 +3,10 @@
   (/work/shared/notes/go2-facts.md). No meshes: every visual and collision shape is a primitive.
 
   Physics (bodies, masses, CoMs, principal inertias, joints, motor limits, the 23 collision
-  primitives) follows the facts exactly. Deliberate deviations, all for simulation speed:
-    * timestep 0.005 s, implicitfast, pyramidal cone (cheap contact solve) with impratio 100 as in the description: at impratio 1
-      the soft feet slip (see the stance-slip line of `go2-workbench bench sim`);
-    * foot spheres use condim 3 instead of the description's condim 6 (no torsional/rolling
-      friction; about 2x cheaper contact solve, no visible effect on walking);
+  primitives) follows the facts exactly. Contacts are the description's: elliptic friction cone, impratio 100, foot
+  spheres condim 6 (the env sets them from SimCfg.contacts, which names cheaper settings too; `go2-workbench bench sim`
+  measures each). Deliberate deviations, for simulation speed:
+    * timestep 0.005 s, implicitfast;
     * collision filtering: robot geoms are contype 2 / conaffinity 1, so robot parts never collide
       with each other; terrain uses contype 1 / conaffinity 2.
   Actuators are position servos (kp 25, kv 0.5) clipped to the motor torque limits, so ctrl is the
@@ -19,7 +18,7 @@
 <mujoco model="go2">
   <compiler angle="radian" autolimits="true"/>
 
-  <option timestep="0.005" integrator="implicitfast" cone="pyramidal" impratio="100"/>
+  <option timestep="0.005" integrator="implicitfast" cone="elliptic" impratio="100"/>
 
   <statistic center="0 0 0.3" extent="1"/>
 
@@ -59,9 +58,8 @@
         <geom group="3" contype="2" conaffinity="1" condim="1" friction="0.6 0.005 0.0001"
               density="0" rgba="0.8 0.3 0.3 0.5"/>
         <default class="foot">
-          <!-- The description uses condim 6 (torsional + rolling friction) on the feet; condim 3 is
-               a deliberate speed choice. Soft "rubber" solimp and priority 1 as in the description. -->
-          <geom type="sphere" size="0.022" pos="-0.002 0 -0.213" condim="3" priority="1"
+          <!-- As the description: condim 6 (torsional + rolling friction), soft "rubber" solimp, priority 1. -->
+          <geom type="sphere" size="0.022" pos="-0.002 0 -0.213" condim="6" priority="1"
                 friction="0.8 0.02 0.01" solimp="0.015 1 0.022 0.5 2"/>
         </default>
       </default>

@@ -107,14 +107,22 @@ class _Job:
 
     def settings(self, task: str, mask: bool = False, mask_from: int | None = None, name: str | None = None,
                  episodes: int | None = None):
-        from workbench.eval.protocol import EvalSettings, falls_suffix
+        from workbench.eval.protocol import EvalSettings, contacts_suffix, falls_suffix
 
         a = self.a
-        falls = self.fall_contacts
+        falls, contacts = self.fall_contacts, getattr(a, "contacts", None)
+        suffix = falls_suffix(falls) + contacts_suffix(contacts)
         return EvalSettings(task=task, episodes=self.episodes if episodes is None else episodes, envs=a.envs,
                             seed=a.seed, mask_pc=mask, mask_from_step=mask_from, sim_threads=self.sim_threads,
-                            progress=self.progress, setting_name=None if name is None else name + falls_suffix(falls),
-                            fall_contacts=falls)
+                            progress=self.progress, setting_name=None if name is None else name + suffix,
+                            fall_contacts=falls, contacts=contacts)
+
+    @property
+    def variant(self) -> str:
+        """File-name suffix of a judgement other than the default (other fall contacts, other contact model)."""
+        contacts = getattr(self.a, "contacts", None)
+        return (("" if self.fall_contacts is None else f"_falls-{'-'.join(self.fall_contacts)}")
+                + ("" if contacts is None else f"_contacts-{contacts}"))
 
     @property
     def fall_contacts(self) -> tuple[str, ...] | None:
@@ -140,6 +148,10 @@ def _check(a: argparse.Namespace) -> None:
         from workbench.eval.protocol import check_fall_contacts
 
         check_fall_contacts([b.strip() for b in a.fall_contacts.split(",") if b.strip()])
+    if getattr(a, "contacts", None) is not None:
+        from workbench.eval.protocol import check_contacts
+
+        check_contacts(a.contacts)
 
 
 def _job(a: argparse.Namespace) -> _Job:
@@ -221,8 +233,7 @@ def _run_table(job: _Job) -> None:
                                                        task))
         rows_all += rows
     md = "\n".join(md_parts)
-    stem = f"tables_{ckpt.stem}_seed{a.seed}" + ("" if job.fall_contacts is None else
-                                                 f"_falls-{'-'.join(job.fall_contacts)}")
+    stem = f"tables_{ckpt.stem}_seed{a.seed}{job.variant}"
     tables.write_text(job.out / f"{stem}.md", md)
     tables.write_csv(job.out / f"{stem}.csv", tables.long_rows(rows_all, with_paper=True))
     tables.write_json(job.out / f"{stem}.json", {
@@ -256,7 +267,7 @@ def _run_sweep(job: _Job) -> None:
                 _say(f"note: {n_}")
             _report(res)
             results.append(res)
-        paths = write_sweep(results, job.out, f"sweep_{ckpt.stem}_{task}_seed{a.seed}")
+        paths = write_sweep(results, job.out, f"sweep_{ckpt.stem}_{task}_seed{a.seed}{job.variant}")
         _say(f"wrote {paths['csv']}, {paths['png']}")
 
 

@@ -36,7 +36,8 @@ from typing import Any, Protocol, Sequence
 import numpy as np
 import torch
 
-from workbench.config import DIFFICULTY_GROUPS, THIGH_BODIES, EnvCfg, StairsCfg, env_cfg_from_dict
+from workbench.config import (CONTACT_SETTINGS, DIFFICULTY_GROUPS, THIGH_BODIES, EnvCfg, StairsCfg, env_cfg_from_dict,
+                              judged)
 from workbench.eval import tables
 from workbench.paths import list_checkpoints
 from workbench.policy.loading import policy_env_cfg
@@ -181,9 +182,11 @@ class EvalSettings:
     setting_name: str | None = None
     """Row name in the table; default from the policy kind and the masking."""
     fall_contacts: tuple[str, ...] | None = None
-    """Bodies whose terrain contact is a fall. None: the policy's training config (trunk and thighs, this project's
-    default); ``("base",)``: the trunk only, as Isaac Lab's Go2 ``base_contact`` termination, which the paper's
-    Isaac Lab setup most likely used. Low base and tipping over are falls either way."""
+    """Bodies whose terrain contact is a fall. None: the judge's (``config.JUDGE_FALL_CONTACTS``: trunk/head and
+    thighs), whatever the policy trained with; ``("base",)``: the trunk only, as Isaac Lab's Go2 ``base_contact``
+    termination, which the paper's Isaac Lab setup most likely used. Low base and tipping over are falls either way."""
+    contacts: str | None = None
+    """Named contact model (``config.CONTACT_SETTINGS``) to judge under. None: the one the policy trained with."""
 
     def mask_step(self) -> int | None:
         """First masked control step of an episode (None: no masking)."""
@@ -384,11 +387,28 @@ def eval_env_cfg(base: EnvCfg, settings: EvalSettings, n_envs: int) -> tuple[Env
     cfg.obs.noise = overrides["obs.noise"]
     cfg.randomization.enabled = False
     cfg.sim.num_threads = max(1, int(settings.sim_threads))
+    judged(cfg)
     if settings.fall_contacts is not None:
         bodies = check_fall_contacts(settings.fall_contacts)
         cfg.termination.fall_contact_bodies = bodies
         overrides["termination.fall_contact_bodies"] = list(bodies)
+    if settings.contacts is not None:
+        cfg.sim.contacts = check_contacts(settings.contacts)
+        cfg.sim.contact_cone = cfg.sim.contact_impratio = cfg.sim.foot_condim = None
+        overrides["sim.contacts"] = settings.contacts
     return cfg, overrides
+
+
+def check_contacts(name: str) -> str:
+    """``name`` if it is a named contact model, else ``ValueError`` naming them."""
+    if name not in CONTACT_SETTINGS:
+        raise ValueError(f"--contacts must be one of {list(CONTACT_SETTINGS)}, got {name!r}")
+    return name
+
+
+def contacts_suffix(contacts: str | None) -> str:
+    """Row-name suffix of an evaluation under another contact model."""
+    return "" if contacts is None else f" [contacts: {contacts}]"
 
 
 FALL_CONTACT_CHOICES: tuple[str, ...] = ("base",) + THIGH_BODIES
@@ -506,7 +526,7 @@ def run_protocol(
     torch.manual_seed(int(settings.seed))
     kind = getattr(policy, "kind", "unknown")
     notes = ([note] if note else []) + protocol_notes(kind, mask_step)
-    name = settings.setting_name or setting_name(kind, mask_step) + falls_suffix(settings.fall_contacts)
+    name = settings.setting_name or setting_name(kind, mask_step) + falls_suffix(settings.fall_contacts) + contacts_suffix(settings.contacts)
     sampler = QuotaSampler(schedule, n, base.stairs, settings.zone_margin_m)
     env = Go2StairsEnv(cfg, tile_sampler=sampler)
     stats = BlindStats(n, env.reference_grid[:, 0] >= settings.ahead_min_m, sampler)

@@ -79,14 +79,26 @@ def foot_lift(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     moving swing foot, so unlike the bare penalty it does not make standing still the cheapest gait. Clearance is
     measured above the terrain under the foot, so a foot over a riser must be above the *next* tread to count fully.
     """
-    lift = np.clip(s.foot_clearance_m / cfg.foot_clearance_target_m, 0.0, 1.0)
+    target = lift_target_m(s, cfg)
+    lift = np.clip(s.foot_clearance_m / target, 0.0, 1.0)
     swing = ~s.foot_contact & (s.air_time_s <= cfg.foot_lift_max_air_time_s)
     return np.sum(lift * _moving_swing(s, cfg, swing), axis=1)
 
 
+def lift_target_m(s: MdpState, cfg: RewardCfg) -> np.ndarray | float:
+    """The swing height ``foot_lift`` pays for in full: ``foot_clearance_target_m``, or with a look-ahead the terrain's
+    rise ahead of each foot plus the margin, whichever is higher ((N, 4) then)."""
+    if cfg.foot_lift_lookahead_m <= 0.0 or s.foot_rise_ahead_m is None:
+        return cfg.foot_clearance_target_m
+    return np.maximum(cfg.foot_clearance_target_m, s.foot_rise_ahead_m + cfg.foot_lift_margin_m)
+
+
 def undesired_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:
-    """Count calf (shin) contacts with the terrain."""
-    return np.sum(s.calf_contact, axis=1).astype(np.float64)
+    """Count the terrain contacts of the calves (shins) and of ``TerminationCfg.penalised_contacts``."""
+    count = np.sum(s.calf_contact, axis=1).astype(np.float64)
+    if s.penalised_contacts is not None and s.penalised_contacts.shape[1]:
+        count += np.sum(s.penalised_contacts, axis=1)
+    return count
 
 
 def flat_orientation(s: MdpState, cfg: RewardCfg) -> np.ndarray:

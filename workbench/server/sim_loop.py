@@ -25,12 +25,13 @@ import mujoco
 import numpy as np
 import torch
 
-from workbench.config import DIFFICULTY_GROUPS, TASKS, EnvCfg
+from workbench.config import DIFFICULTY_GROUPS, TASKS, EnvCfg, judged
 from workbench.episode_rows import outcome_dict
 from workbench.mdp import outcomes
-from workbench.eval.probe_run import REGRESSION_TARGETS as PROBE_TARGETS
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, policy_env_cfg, untrained_policy
 from workbench.server import active_policy, replay
+from workbench.server.analysis import LIVE_TARGETS as PROBE_TARGETS
+from workbench.server.analysis import TARGET_RANGES, TRUTH_NOTES
 from workbench.server.active_policy import ActivePolicy, reads_point_cloud  # noqa: F401 (re-exported)
 from workbench.server.bridge import (
     Bridge,
@@ -73,7 +74,8 @@ def stair_limits(cfg, grid_m: tuple[float, float, float] = TREAD_GRID_M) -> Stai
 
 
 def server_env_cfg(base: EnvCfg | None = None) -> EnvCfg:
-    """One env, one MuJoCo thread, no curriculum, the LiDAR cloud, the paper's 0.5 m/s evaluation command."""
+    """One env, one MuJoCo thread, no curriculum, the LiDAR cloud, the paper's 0.5 m/s evaluation command, falls as
+    the judge sees them."""
     cfg = copy.deepcopy(base) if base is not None else EnvCfg()
     cfg.num_envs = 1
     cfg.sim.num_threads = 1
@@ -82,7 +84,7 @@ def server_env_cfg(base: EnvCfg | None = None) -> EnvCfg:
     cfg.obs.mask_pc = False
     cfg.randomization.enabled = False
     cfg.command.fixed_vx_mps = 0.5
-    return cfg
+    return judged(cfg)
 
 
 def observation_settings(cfg: EnvCfg) -> tuple:
@@ -153,7 +155,8 @@ class SimLoop:
             base_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(self.env.idx.base_body_id)),
             lidar_drawing=lidar_drawing(cfg.lidar, model.site_quat[site]), tasks=TASKS,
             difficulty_groups=dict(DIFFICULTY_GROUPS), unit_box=unit_box(), ghost_diverge_m=DIVERGE_M,
-            ending_notes=dict(outcomes.ENDING_NOTES),
+            ending_notes=dict(outcomes.ENDING_NOTES), probe_ranges=dict(TARGET_RANGES),
+            probe_truth_notes=dict(TRUTH_NOTES),
         )
 
     # --- tiles ---------------------------------------------------------------------------------------------
@@ -306,6 +309,7 @@ class SimLoop:
             trail_steps=tr.steps.ordered(), trail_xy=trail_xy, trail_masked=tr.masked.ordered(),
             vel_est=tr.vel_est.ordered(), vel_true=tr.vel_true.ordered(),
             probe_pred=tr.probe_pred.ordered(), probe_true=tr.probe_true.ordered(), probe_targets=PROBE_TARGETS,
+            probe_masked_fit=tr.probe_masked_fit.ordered(),
             mask_events=tuple(self.mask_events), training=self.training.status,
             evaluation=self.evaluation.current(), sim_steps_per_s=self.meter.steps_per_s if not self.paused else 0.0,
             sim_step_ms=self.meter.step_ms, totals=self.tally.current(), totals_history=self.tally.history(),

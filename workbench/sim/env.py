@@ -273,11 +273,20 @@ class Go2StairsEnv(VecEnv):
         self.air_time = np.where(contact, 0.0, self.air_time + self.dt)
         foot_pos = sd[:, self._foot_pos_cols].reshape(-1, 4, 3)
         foot_vel = sd[:, self._foot_vel_cols].reshape(-1, 4, 2)
-        # One batched height lookup: column 0 under the base, columns 1..4 under the feet.
-        xs = np.concatenate([base_pos[:, 0:1], foot_pos[..., 0]], axis=1)
-        ys = np.concatenate([base_pos[:, 1:2], foot_pos[..., 1]], axis=1)
-        heights = stair_rays.heights_under(self._tile_params, xs, ys)
+        # One batched height lookup: column 0 under the base, columns 1..4 under the feet, then (with the swing
+        # target's look-ahead) three points ahead of each foot along the heading.
+        xs = [base_pos[:, 0:1], foot_pos[..., 0]]
+        ys = [base_pos[:, 1:2], foot_pos[..., 1]]
+        ahead = self.cfg.reward.foot_lift_lookahead_m
+        if ahead > 0.0:
+            for frac in (1 / 3, 2 / 3, 1.0):
+                xs.append(foot_pos[..., 0] + frac * ahead * np.cos(yaw)[:, None])
+                ys.append(foot_pos[..., 1] + frac * ahead * np.sin(yaw)[:, None])
+        heights = stair_rays.heights_under(self._tile_params, np.concatenate(xs, axis=1), np.concatenate(ys, axis=1))
         ground = heights[:, 0]
+        rise = None
+        if ahead > 0.0:
+            rise = np.clip(heights[:, 5:].reshape(-1, 3, 4).max(axis=1) - heights[:, 1:5], 0.0, None)
         command = self._command(yaw)
         fall_contacts = sd[:, self.idx.fall_found_adr] > 0
         self._pose = (base_pos, rot, lin_vel_b, yaw, command)  # reused by _observe if no env resets this step
@@ -287,11 +296,12 @@ class Go2StairsEnv(VecEnv):
             torques=self._actuator_force.copy(), action=act, last_action=self.last_action,
             command=command, foot_contact=contact, foot_force_w=foot_force, first_contact=first,
             last_air_time_s=last_air, air_time_s=self.air_time.copy(),
-            foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:],
+            foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:5], foot_rise_ahead_m=rise,
             foot_speed_xy=np.sqrt(np.sum(foot_vel * foot_vel, axis=2)),
             calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
             fall_contact=fall_contacts.any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt, fall_contacts=fall_contacts,
+            penalised_contacts=sd[:, self.idx.penalised_found_adr] > 0,
         )
 
     def _command(self, yaw: np.ndarray) -> np.ndarray:

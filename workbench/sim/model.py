@@ -49,6 +49,8 @@ class ModelIndex:
     """sensordata addresses of contact counts whose non-zero value is a fall."""
     calf_found_adr: np.ndarray
     """(8,) contact counts of the calf cylinders, leg-major (FR upper, FR lower, FL upper, ...)."""
+    penalised_found_adr: np.ndarray
+    """contact counts of ``TerminationCfg.penalised_contacts`` (each touching part costs ``undesired_contacts``)."""
     default_qpos: np.ndarray
     """(19,) the 'home' keyframe."""
 
@@ -113,8 +115,17 @@ def _add_sensors(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
     for geom in CALF_GEOMS:
         spec.add_sensor(name=f"{geom}_contact", type=contact, objtype=geom_t, objname=geom,
                         reftype=body_t, refname="world", intprm=[found, 3, 1])
-    for body in cfg.termination.fall_contact_bodies:
-        spec.add_sensor(name=f"{body}_contact", type=contact, objtype=body_t, objname=body,
+    term = cfg.termination
+    for name in dict.fromkeys(term.fall_contact_bodies + term.penalised_contacts):
+        if spec.geom(name) is not None:
+            objtype = geom_t
+        elif spec.body(name) is not None:
+            objtype = body_t
+        else:
+            raise AssetError(f"termination: the robot description has no body or geom {name!r}")
+        if name in CALF_GEOMS:
+            continue  # has its sensor already
+        spec.add_sensor(name=f"{name}_contact", type=contact, objtype=objtype, objname=name,
                         reftype=body_t, refname="world", intprm=[found, 3, 1])
 
 
@@ -122,21 +133,18 @@ CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCon
 
 
 def _apply_contact_overrides(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
-    """``SimCfg.contact_cone`` / ``contact_impratio`` / ``foot_condim``, where set, replace the MJCF's values."""
-    sim = cfg.sim
-    if sim.contact_cone is not None:
-        if sim.contact_cone not in CONES:
-            raise ValueError(f"sim.contact_cone must be one of {list(CONES)}, got {sim.contact_cone!r}")
-        spec.option.cone = CONES[sim.contact_cone]
-    if sim.contact_impratio is not None:
-        if not sim.contact_impratio >= 1.0:
-            raise ValueError(f"sim.contact_impratio must be >= 1, got {sim.contact_impratio}")
-        spec.option.impratio = float(sim.contact_impratio)
-    if sim.foot_condim is not None:
-        if sim.foot_condim not in (1, 3, 4, 6):
-            raise ValueError(f"sim.foot_condim must be 1, 3, 4 or 6, got {sim.foot_condim}")
-        for foot in FOOT_NAMES:
-            spec.geom(foot).condim = int(sim.foot_condim)
+    """The contact model ``SimCfg.contact_model()`` resolves (named setting + overrides) replaces the MJCF's."""
+    model = cfg.sim.contact_model()
+    if model["cone"] not in CONES:
+        raise ValueError(f"sim.contact_cone must be one of {list(CONES)}, got {model['cone']!r}")
+    spec.option.cone = CONES[model["cone"]]
+    if not model["impratio"] >= 1.0:
+        raise ValueError(f"sim.contact_impratio must be >= 1, got {model['impratio']}")
+    spec.option.impratio = float(model["impratio"])
+    if model["foot_condim"] not in (1, 3, 4, 6):
+        raise ValueError(f"sim.foot_condim must be 1, 3, 4 or 6, got {model['foot_condim']}")
+    for foot in FOOT_NAMES:
+        spec.geom(foot).condim = int(model["foot_condim"])
 
 
 def build_spec(cfg: EnvCfg, geom: StairGeometry) -> mujoco.MjSpec:
@@ -190,6 +198,7 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
         foot_radius_m=float(model.geom_size[foot_ids[0], 0]),
         fall_found_adr=np.array([sadr(f"{b}_contact") for b in cfg.termination.fall_contact_bodies]),
         calf_found_adr=np.array([sadr(f"{g}_contact") for g in CALF_GEOMS]),
+        penalised_found_adr=np.array([sadr(f"{g}_contact") for g in cfg.termination.penalised_contacts], dtype=int),
         default_qpos=model.key_qpos[key].copy(),
     )
 

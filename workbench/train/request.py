@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
-from workbench.config import TerrainCurriculumCfg
+from workbench.config import CONTACT_SETTINGS, TerrainCurriculumCfg
 from workbench.policy.configs import RECIPES, TRAIN_CFGS, check_recipe
 
 
@@ -74,6 +74,13 @@ class TrainRequest:
     overrides: tuple[str, ...] = field(default=(), metadata=_opt(
         "override a numeric env setting of a new run (repeatable), e.g. --set command.heading_stiffness=1",
         flag="--set", metavar="SECTION.FIELD=VALUE"))
+    contacts: str | None = field(default=None, metadata=_opt(
+        "named contact model of a new run (workbench.config.CONTACT_SETTINGS; default: the parent's with --init-from, "
+        "else 'description', the Go2 description's elliptic cone, impratio 100, foot condim 6)",
+        choices=tuple(CONTACT_SETTINGS)))
+    soft_contacts: bool = field(default=False, metadata=_opt(
+        "train soft: head and thigh contacts with the terrain cost the undesired_contacts penalty instead of ending "
+        "the episode; the trunk box still ends it (evaluation always judges strict)"))
     symmetry: bool = field(default=False, metadata=_opt(
         "left-right symmetry augmentation (mirrored mini-batches, workbench.mdp.symmetry) for an MLP policy "
         "(teacher, baseline-a)"))
@@ -113,11 +120,14 @@ class TrainRequest:
         if self.update_threads < 0:
             raise ValueError(f"--update-threads must be >= 0 (0: automatic), got {self.update_threads}")
         check_recipe(self.recipe, self.policy, new_run=not (self.resume or self.init_from))
+        if self.contacts is not None and self.contacts not in CONTACT_SETTINGS:
+            raise ValueError(f"--contacts must be one of {list(CONTACT_SETTINGS)}, got {self.contacts!r}")
         if not 0.0 <= self.init_blend <= 1.0:
             raise ValueError(f"--init-blend must be in [0, 1], got {self.init_blend}")
         if self.resume:
             for flag, given in (("--reward/--set", self.overrides), ("--algo", self.algo_overrides),
-                                ("--symmetry", self.symmetry)):
+                                ("--symmetry", self.symmetry), ("--contacts", self.contacts),
+                                ("--soft-contacts", self.soft_contacts)):
                 if given:
                     raise ValueError(f"{flag} cannot change a resumed run (its settings are in its config.json); "
                                      "use --init-from to start a new run from its checkpoint")

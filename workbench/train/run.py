@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from rsl_rl.runners import DistillationRunner, OnPolicyRunner  # noqa: E402
 
-from workbench.config import EnvCfg, TerrainCurriculumCfg, env_cfg_from_dict  # noqa: E402
+from workbench.config import SOFT_CONTACTS, EnvCfg, TerrainCurriculumCfg, env_cfg_from_dict  # noqa: E402
 from workbench.policy.configs import (  # noqa: E402
     apply_fast_recipe,
     TRAIN_CFGS,
@@ -286,6 +286,12 @@ def resolve_run(args: TrainRequest) -> RunSetup:
         apply_algo_overrides(setup.train_cfg["algorithm"], args.algo_overrides)
     if args.symmetry:
         enable_symmetry(setup.train_cfg)
+    if args.contacts is not None:
+        sim = setup.env_cfg.sim
+        sim.contacts, sim.contact_cone, sim.contact_impratio, sim.foot_condim = args.contacts, None, None, None
+    if args.soft_contacts:
+        for key, value in SOFT_CONTACTS.items():
+            setattr(setup.env_cfg.termination, key, value)
     setup.train_cfg["save_interval"] = args.save_every
     return setup
 

@@ -1,0 +1,96 @@
+"""Contact models and contact rules: the description's contacts by default, named alternatives, training soft
+(head/thigh contacts penalised, the trunk box ends the episode) and judging strict (evaluation, record, the browser)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.config import (CONTACT_SETTINGS, HEAD_GEOMS, JUDGE_FALL_CONTACTS, SOFT_CONTACTS, THIGH_BODIES, EnvCfg,
+                              RewardCfg)
+from workbench.mdp import rewards
+from workbench.sim.model import AssetError, compile_model
+from workbench.terrain.stairs import make_stairs
+
+
+def _soft_cfg() -> EnvCfg:
+    cfg = EnvCfg(num_envs=2)
+    cfg.sim.num_threads = 1
+    for key, value in SOFT_CONTACTS.items():
+        setattr(cfg.termination, key, value)
+    return cfg
+
+
+def test_soft_training_ends_on_the_trunk_box_and_senses_head_and_thighs():
+    cfg = _soft_cfg()
+    geom = make_stairs(cfg.stairs, "stair-ascend", 0.1, np.random.default_rng(0))
+    model, idx = compile_model(cfg, geom)
+    assert len(idx.fall_found_adr) == 1 and len(idx.penalised_found_adr) == len(HEAD_GEOMS) + len(THIGH_BODIES)
+    names = {model.sensor(k).name for k in range(model.nsensor)}
+    assert {"base_collision_contact", "head_sphere_collision_contact", "FR_thigh_contact"} <= names
+
+
+def test_an_unknown_contact_part_is_a_clear_error():
+    cfg = EnvCfg()
+    cfg.termination.penalised_contacts = ("nose",)
+    geom = make_stairs(cfg.stairs, "stair-ascend", 0.1, np.random.default_rng(0))
+    with pytest.raises(AssetError, match="nose"):
+        compile_model(cfg, geom)
+
+
+def test_a_head_resting_on_the_floor_is_penalised_when_soft_and_a_fall_when_judged():
+    """The robot spawned nose-down with its head sphere on the floor: soft training pays the contact penalty and goes
+    on; the judge's settings end the episode as a fall on ``base``."""
+    from workbench.sim.env import Go2StairsEnv
+
+    def settle(cfg):
+        cfg.task, cfg.difficulty = "flat", "flat"
+        env = Go2StairsEnv(cfg)
+        env.reset()
+        qpos = env.pose(0)
+        pitch = 0.9  # rad, nose down
+        qpos[3:7] = [np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0]
+        qpos[2] = 0.27
+        env.set_pose(0, qpos)
+        import torch
+        _, _, dones, extras = env.step(torch.zeros(cfg.num_envs, 12))
+        return env, dones, extras
+
+    soft = _soft_cfg()
+    soft.termination.max_tilt_rad = 1.5  # this test is about contacts, not the tilt limit
+    env, dones, _ = settle(soft)
+    state = env.last_state
+    assert state.penalised_contacts[0].any(), "the head should touch the floor in this pose"
+    assert not bool(dones[0])
+    assert rewards.undesired_contacts(state, RewardCfg())[0] >= 1
+    env.close()
+
+    strict = EnvCfg(num_envs=2)
+    strict.sim.num_threads = 1
+    strict.termination.max_tilt_rad = 1.5
+    env, dones, _ = settle(strict)
+    assert bool(dones[0])
+    env.close()
+
+
+def test_evaluation_judges_strict_whatever_the_policy_trained_with():
+    from workbench.eval.protocol import EvalSettings, eval_env_cfg
+
+    cfg, _ = eval_env_cfg(_soft_cfg(), EvalSettings(task="stair-ascend"), 4)
+    assert cfg.termination.fall_contact_bodies == JUDGE_FALL_CONTACTS
+    cfg, over = eval_env_cfg(_soft_cfg(), EvalSettings(task="stair-ascend", contacts="pyramidal"), 4)
+    assert cfg.sim.contacts == "pyramidal" and over["sim.contacts"] == "pyramidal"
+    with pytest.raises(ValueError, match="--contacts"):
+        eval_env_cfg(_soft_cfg(), EvalSettings(task="stair-ascend", contacts="sticky"), 4)
+
+
+def test_the_browser_judges_strict():
+    from workbench.server.sim_loop import server_env_cfg
+
+    assert server_env_cfg(_soft_cfg()).termination.fall_contact_bodies == JUDGE_FALL_CONTACTS
+
+
+def test_named_settings_resolve_and_the_default_is_the_description():
+    assert EnvCfg().sim.contacts == "description"
+    assert EnvCfg().sim.contact_model() == CONTACT_SETTINGS["description"] == {"cone": "elliptic", "impratio": 100.0,
+                                                                               "foot_condim": 6}
