@@ -271,14 +271,17 @@ def test_live_probe_readout_is_the_probes_on_the_live_hidden_state_against_the_t
     h = sim.policy.hidden_state()[-1, 0].numpy().astype(np.float64)
     truth = terrain.next_step_features(sim.geom, np.array([x_obs]), np.array([1.0]))
     got = {r.target: r for r in panel.readouts}
-    assert set(got) == set(w)
+    assert set(got) == set(w) | {"on_stairs"}
+    ranges = sim.bridge.static["probe_ranges"]
     for t in w:
-        assert got[t].predicted == pytest.approx(float(h @ w[t] + b[t]), abs=1e-6), t
+        lo_hi = ranges.get(t, (-np.inf, np.inf))  # a read-out outside the truth's range is shown at the limit
+        assert got[t].predicted == pytest.approx(float(np.clip(h @ w[t] + b[t], *lo_hi)), abs=1e-6), t
+        assert got[t].raw == pytest.approx(float(h @ w[t] + b[t]), abs=1e-6), t
         assert got[t].true == pytest.approx(float(truth[t][0]), abs=1e-9), t
         plot = panel.probes[t].data
         k = snap.probe_targets.index(t)
         H = sim.trails.hidden.ordered()[-len(plot[0]):]
-        np.testing.assert_allclose(plot[1], H @ w[t] + b[t], atol=1e-6)  # the whole plotted trail
+        np.testing.assert_allclose(plot[1], np.clip(H @ w[t] + b[t], *lo_hi), atol=1e-6)  # the whole plotted trail
         err = np.abs(plot[1] - plot[2])
         on = int(np.flatnonzero(np.isfinite(plot[4]))[-1])
         assert plot[3][on] == 1.0 and plot[3][on - 1] == 0.0 and got[t].mask_start_s == pytest.approx(plot[0][on])
@@ -497,8 +500,9 @@ def test_no_panel_repeats_a_judge_threshold_or_range():
 
 
 def test_record_button_means_what_its_label_said_not_what_the_sim_does_when_the_click_lands(sim, server):
-    """The CI race of session 9: the episode ended (and saved its recording) just before a click on "Stop and save"
-    landed; the button, reading the sim's state, started a new recording, and the replay that followed was refused."""
+    """A click on "Stop and save" that lands just after the episode ended (and saved its recording) still sends
+    Stop, not a new Start, while the label has been back to "Record" for less than the click latency; later, a click
+    on "Record" starts a recording."""
     from web_panels import replay
     from workbench.server.bridge import StartRecording, StopRecording
 
