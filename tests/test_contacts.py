@@ -62,7 +62,7 @@ def test_a_head_resting_on_the_floor_is_penalised_when_soft_and_a_fall_when_judg
     state = env.last_state
     assert state.penalised_contacts[0].any(), "the head should touch the floor in this pose"
     assert not bool(dones[0])
-    assert rewards.undesired_contacts(state, RewardCfg())[0] >= 1
+    assert rewards.body_contacts(state, RewardCfg())[0] >= 1
     env.close()
 
     strict = EnvCfg(num_envs=2)

@@ -96,7 +96,9 @@ def test_swing_target_follows_the_terrain_ahead_with_a_look_ahead():
     np.testing.assert_allclose(rewards.foot_lift(before_riser, RewardCfg()), full)  # no look-ahead: capped at 8 cm
 
 
-def test_penalised_contacts_count_with_the_calves():
+def test_penalised_contacts_are_counted_apart_from_the_calves():
     s = _state(n=2, penalised_contacts=np.array([[True, False, True], [False, False, False]]))
     s.calf_contact[0, 0] = True
-    np.testing.assert_allclose(rewards.undesired_contacts(s, RewardCfg()), [3.0, 0.0])
+    np.testing.assert_allclose(rewards.body_contacts(s, RewardCfg()), [2.0, 0.0])
+    np.testing.assert_allclose(rewards.undesired_contacts(s, RewardCfg()), [1.0, 0.0])
+    assert rewards.body_contacts(_state(n=2), RewardCfg()).tolist() == [0.0, 0.0]

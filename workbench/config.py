@@ -251,8 +251,11 @@ class RewardCfg:
     """tanh gain on the foot's horizontal speed (1/(m/s)): a foot moving at >= 0.5 m/s counts (almost) fully, so
     the bonus does not pay for walking faster than commanded."""
     undesired_contacts: float = -1.0
-    """Per second per touching part: calf (shin) contacts with the terrain, and those of
-    ``TerminationCfg.penalised_contacts`` (head, thighs when training soft): allowed, but discouraged."""
+    """Calf (shin) contacts with the terrain: allowed, but discouraged."""
+    body_contacts: float = -5.0
+    """Per second per touching part of ``TerminationCfg.penalised_contacts`` (head, thighs when training soft): 0.2 s
+    of a head on a riser costs as much as a fall's income lost, yet the episode goes on and teaches what comes next.
+    Nothing is charged where nothing is penalised (the default, strict termination)."""
     flat_orientation: float = -0.5
     termination: float = 0.0
     """Paid once per fall. 0, as the published Go2 stair recipes (they penalise shin contacts instead): a fall already
@@ -271,8 +274,8 @@ class TerminationCfg:
     """Bodies or collision geoms whose terrain contact ends an episode as a fall. Default: the judge's (trunk/head,
     both on ``base``, or a thigh). Training soft (``SOFT_CONTACTS``) ends it on the trunk box ``base_collision`` only."""
     penalised_contacts: tuple[str, ...] = ()
-    """Bodies or collision geoms whose terrain contact costs ``RewardCfg.undesired_contacts`` instead of ending the
-    episode (the head's shapes and the thighs when training soft)."""
+    """Bodies or collision geoms whose terrain contact costs ``RewardCfg.body_contacts`` instead of ending the episode
+    (the head's shapes and the thighs when training soft)."""
 
 
 SOFT_CONTACTS: dict[str, tuple[str, ...]] = {

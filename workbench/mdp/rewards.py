@@ -94,11 +94,15 @@ def lift_target_m(s: MdpState, cfg: RewardCfg) -> np.ndarray | float:
 
 
 def undesired_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:
-    """Count the terrain contacts of the calves (shins) and of ``TerminationCfg.penalised_contacts``."""
-    count = np.sum(s.calf_contact, axis=1).astype(np.float64)
-    if s.penalised_contacts is not None and s.penalised_contacts.shape[1]:
-        count += np.sum(s.penalised_contacts, axis=1)
-    return count
+    """Count calf (shin) contacts with the terrain."""
+    return np.sum(s.calf_contact, axis=1).astype(np.float64)
+
+
+def body_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Count the terrain contacts of ``TerminationCfg.penalised_contacts`` (the head, the thighs when training soft)."""
+    if s.penalised_contacts is None:
+        return np.zeros(len(s.base_pos_w))
+    return np.sum(s.penalised_contacts, axis=1).astype(np.float64)
 
 
 def flat_orientation(s: MdpState, cfg: RewardCfg) -> np.ndarray:
@@ -123,6 +127,7 @@ TERMS = {
     "foot_clearance": foot_clearance,
     "foot_lift": foot_lift,
     "undesired_contacts": undesired_contacts,
+    "body_contacts": body_contacts,
     "flat_orientation": flat_orientation,
     "stumble": stumble,
 }

@@ -50,7 +50,7 @@ class ModelIndex:
     calf_found_adr: np.ndarray
     """(8,) contact counts of the calf cylinders, leg-major (FR upper, FR lower, FL upper, ...)."""
     penalised_found_adr: np.ndarray
-    """contact counts of ``TerminationCfg.penalised_contacts`` (each touching part costs ``undesired_contacts``)."""
+    """contact counts of ``TerminationCfg.penalised_contacts`` (each touching part costs ``RewardCfg.body_contacts``)."""
     default_qpos: np.ndarray
     """(19,) the 'home' keyframe."""
 

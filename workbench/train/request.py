@@ -79,7 +79,7 @@ class TrainRequest:
         "else 'description', the Go2 description's elliptic cone, impratio 100, foot condim 6)",
         choices=tuple(CONTACT_SETTINGS)))
     soft_contacts: bool = field(default=False, metadata=_opt(
-        "train soft: head and thigh contacts with the terrain cost the undesired_contacts penalty instead of ending "
+        "train soft: head and thigh contacts with the terrain cost the body_contacts penalty instead of ending "
         "the episode; the trunk box still ends it (evaluation always judges strict)"))
     symmetry: bool = field(default=False, metadata=_opt(
         "left-right symmetry augmentation (mirrored mini-batches, workbench.mdp.symmetry) for an MLP policy "
