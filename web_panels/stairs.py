@@ -37,22 +37,36 @@ def slider_maxima(limits: StairLimits, tread_m: float, num_steps: int) -> tuple[
 class StairsPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         self.bridge = bridge
-        st = bridge.static
-        cfg = st["stairs_cfg"]
         snap = bridge.snapshot()
-        tile = snap.tile
         gui = server.gui
-        self.task = gui.add_dropdown("Task", options=list(st["tasks"]), initial_value=tile.task,
+        self._add_task_and_preset(gui, snap)
+        self._add_size_sliders(gui, snap.tile)
+        self.reset = gui.add_checkbox("Reset robot on change", initial_value=False,
+                                      hint="Off: the robot keeps walking while the stairs change under it.")
+        self.info = gui.add_markdown("")
+        self._init_edit_state(snap)
+        self._wire_callbacks()
+        bridge.add_view(self.update, hz=4.0, name="stairs")
+
+    def _add_task_and_preset(self, gui, snap: Snapshot) -> None:
+        """The task dropdown and the difficulty preset (``custom`` when the live height is no preset's)."""
+        st = self.bridge.static
+        self.task = gui.add_dropdown("Task", options=list(st["tasks"]), initial_value=snap.tile.task,
                                      hint="Ascend, descend or flat ground; changing it restarts the episode.")
         hint = preset_hint(st["difficulty_groups"])
         self.preset = gui.add_dropdown("Difficulty preset", options=[CUSTOM] + list(PRESETS),
                                        initial_value=snap.tile_group if snap.tile_group in PRESETS else CUSTOM,
                                        hint=f"Sets the step height to the middle of a group: {hint}.")
+
+    def _add_size_sliders(self, gui, tile) -> None:
+        """Step height, tread and number of steps, each a slider with a typed entry; the tread and count sliders
+        offer only what fits the tile (``slider_maxima``)."""
+        cfg = self.bridge.static["stairs_cfg"]
+        lim: StairLimits = self.bridge.static["stair_limits"]
+        self._limits = lim
         self.height = gui.add_slider("Step height (m)", min=0.0, max=float(cfg.max_step_height_m), step=0.005,
                                      initial_value=round(tile.step_height_m, 3))
         self.height_entry = TypedEntry(gui, self.height, "Step height, typed (m)", "m")
-        lim: StairLimits = st["stair_limits"]
-        self._limits = lim
         tread_max, steps_max = slider_maxima(lim, tile.tread_m, tile.num_steps)
         self.tread = gui.add_slider("Tread depth (m)", min=lim.tread_min_m, max=tread_max, step=lim.tread_step_m,
                                     initial_value=tile.tread_m,
@@ -64,9 +78,8 @@ class StairsPanel:
         self.steps_entry = TypedEntry(gui, self.steps, "Number of steps, typed")
         self.entries = (self.height_entry, self.tread_entry, self.steps_entry)
         hide_slider_boxes(gui, (self.height, self.tread, self.steps))
-        self.reset = gui.add_checkbox("Reset robot on change", initial_value=False,
-                                      hint="Off: the robot keeps walking while the stairs change under it.")
-        self.info = gui.add_markdown("")
+
+    def _init_edit_state(self, snap: Snapshot) -> None:
         self._syncing = False
         self._revert = False
         self._tile_version = snap.tile_version
@@ -77,47 +90,44 @@ class StairsPanel:
         self._controls_version = snap.tile_version
         """The tile version the controls were last checked against."""
 
-        def done(fut) -> None:
-            with self._lock:
-                self._pending -= 1
-                self._revert = self._revert or fut.exception() is not None
+    def _wire_callbacks(self) -> None:
+        self.preset.on_update(self._on_preset)
+        self.height.on_update(self._on_height)
+        self.tread.on_update(self._on_tread_or_steps)
+        self.steps.on_update(self._on_tread_or_steps)
+        self.task.on_update(self._send)
 
-        def send(event: viser.GuiEvent, group: str | None = None) -> None:
-            if self._syncing:
-                return
-            g = group if group is not None else (self.preset.value if self._preset_matches() else CUSTOM)
-            with self._lock:
-                self._pending += 1
-            fut = bridge.submit(SetStairs(self.task.value, float(self.height.value), float(self.tread.value),
-                                          int(self.steps.value), group=g, reset=bool(self.reset.value),
-                                          client_id=event.client_id))
-            fut.add_done_callback(done)
+    def _edit_answered(self, fut) -> None:
+        with self._lock:
+            self._pending -= 1
+            self._revert = self._revert or fut.exception() is not None
 
-        @self.preset.on_update
-        def _(event: viser.GuiEvent) -> None:
-            if self._syncing or self.preset.value == CUSTOM:
-                return
-            self._syncing = True
-            try:
-                self.height.value = PRESETS[self.preset.value]
-            finally:
-                self._syncing = False
-            send(event, self.preset.value)
+    def _send(self, event: viser.GuiEvent, group: str | None = None) -> None:
+        """One ``SetStairs`` with the whole parameter set (none while the panel itself moves a control)."""
+        if self._syncing:
+            return
+        g = group if group is not None else (self.preset.value if self._preset_matches() else CUSTOM)
+        with self._lock:
+            self._pending += 1
+        fut = self.bridge.submit(SetStairs(self.task.value, float(self.height.value), float(self.tread.value),
+                                           int(self.steps.value), group=g, reset=bool(self.reset.value),
+                                           client_id=event.client_id))
+        fut.add_done_callback(self._edit_answered)
 
-        @self.height.on_update
-        def _(event: viser.GuiEvent) -> None:
-            if not self._syncing and not self._preset_matches():
-                self._set_quietly(self.preset, CUSTOM)
-            send(event)
+    def _on_preset(self, event: viser.GuiEvent) -> None:
+        if self._syncing or self.preset.value == CUSTOM:
+            return
+        self._set_quietly(self.height, PRESETS[self.preset.value])
+        self._send(event, self.preset.value)
 
-        @self.tread.on_update
-        @self.steps.on_update
-        def _(event: viser.GuiEvent) -> None:
-            self._limit()
-            send(event)
+    def _on_height(self, event: viser.GuiEvent) -> None:
+        if not self._syncing and not self._preset_matches():
+            self._set_quietly(self.preset, CUSTOM)
+        self._send(event)
 
-        self.task.on_update(send)
-        bridge.add_view(self.update, hz=4.0, name="stairs")
+    def _on_tread_or_steps(self, event: viser.GuiEvent) -> None:
+        self._limit()
+        self._send(event)
 
     def _preset_matches(self) -> bool:
         return preset_matches(self.preset.value, float(self.height.value))
