@@ -58,7 +58,7 @@ def baseline_e_train_cfg(cpu_tuned: bool = True) -> dict:
 
     Args:
         cpu_tuned: ``True`` (default) gives the settings tuned for a 2-core CPU, where the PPO update of the
-            recurrent actor dominates the iteration time (README, "Speed"); ``False`` gives rsl-rl's stock update
+            recurrent actor dominates the iteration time (NOTES.md, "Speed"); ``False`` gives rsl-rl's stock update
             (5 epochs x 4 mini-batches) and a 64-wide per-point MLP, for a GPU machine. The network shape the paper
             fixes (64-d z_pc, 256-d GRU, 12 actions) is the same in both.
     """
@@ -93,7 +93,7 @@ def baseline_e_train_cfg(cpu_tuned: bool = True) -> dict:
             "cloud_group": "policy_pc",
             "num_points": 96,
             # Per-point MLP 3 -> 32 -> 64: the paper fixes only the 64-d output; width 32 gave ~1.5x the update
-            # throughput of 64 on 1 thread (README, "Speed"). 64 on a GPU machine.
+            # throughput of 64 on 1 thread (NOTES.md, "Speed"). 64 on a GPU machine.
             "pointnet_hidden_dim": 32 if cpu_tuned else 64,
             "point_feature_dim": 64,
             "rnn_type": "gru",

@@ -57,7 +57,7 @@ class TrainProcess:
         request = dataclasses.replace(request, run_dir=str(run_dir), quiet=True)
         cmd = [sys.executable, "-m", "workbench.cli", *request.to_argv()]
         # OMP_WAIT_POLICY=PASSIVE: the child shares the cores with the workbench's simulation thread, and spinning
-        # OpenMP workers made its update several times slower under load (see README, bench train).
+        # OpenMP workers made its update several times slower under load (see NOTES.md, "Speed").
         env = dict(os.environ, PYTHONUNBUFFERED="1", GIT_PYTHON_REFRESH="quiet")
         env.setdefault("OMP_WAIT_POLICY", "PASSIVE")
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,

@@ -65,7 +65,7 @@ class TrainRequest:
         "weight of the LiDAR->reference feature-alignment loss (0 = the paper's bare recipe)"))
     recipe: str = field(default="default", metadata=_opt(
         "update recipe of a new Baseline E run: fast = 1 epoch x 2 mini-batches, bf16 autocast, critic 256-128-64, "
-        "fusion MLP 128 (about 1.8x the env-steps/s on 2 cores; see README)", choices=RECIPES))
+        "fusion MLP 128 (about 1.8x the env-steps/s on 2 cores; see NOTES.md)", choices=RECIPES))
     device: str = field(default="cpu", metadata=_opt(
         "torch device of the learner: cpu or cuda (the simulation stays on the CPU threads)"))
     reward_table: bool = field(default=False, metadata=_opt(
