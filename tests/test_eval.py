@@ -591,3 +591,30 @@ def test_one_trained_env_config_reader_for_the_server_eval_and_record():
     with pytest.raises(CheckpointError, match="not a valid env config"):
         policy_env_cfg(SimpleNamespace(cfg={"env_cfg": {"sim": {"no_such_field": 1}}}, path="x.pt"))
     assert not hasattr(sim_loop, "policy_env_cfg") or sim_loop.policy_env_cfg is policy_env_cfg
+
+
+def test_probes_npz_carries_the_masked_cloud_refit_the_workbench_shows(tmp_path, capsys):
+    """Issue 22, item 9 (a tiny fit): `eval --probes` saves, beside the visible-cloud probes, the probes refitted on
+    hidden states recorded after the cloud was masked, with their held-out scores; the workbench's reader applies the
+    refit to masked states and the visible fit otherwise (the classifier as a probability)."""
+    from workbench.eval import cli as eval_cli
+    from workbench.server.analysis import Probes
+
+    ck = make_checkpoint(tmp_path / "runs" / "e", episode_length_s=0.4)
+    assert eval_cli.run(_args(checkpoint=str(ck), probes=True, probe_episodes=8, envs=3, mask_from_step=5,
+                              out=str(tmp_path / "out"))) == 0
+    capsys.readouterr()
+    pz = np.load(ck.parent / "probes.npz")
+    for t in ("next_step_height_m", "dist_to_edge_m", "on_stairs"):
+        assert pz[f"{t}_masked_w"].shape == (256,) and f"{t}_masked_b" in pz.files, t
+    assert "next_step_height_m_masked_test_r2" in pz.files and int(pz["mask_from_step"]) == 5
+    probes = Probes.load(ck.parent / "probes.npz", 256)
+    assert probes.targets == ("dist_to_edge_m", "next_step_height_m", "on_stairs")
+    assert probes.masked_targets == probes.targets
+    h = np.random.default_rng(0).uniform(-1, 1, 256)
+    for t in ("next_step_height_m", "dist_to_edge_m"):
+        assert probes.predict(t, h) == pytest.approx(float(h @ pz[f"{t}_w"] + pz[f"{t}_b"]), rel=1e-5)
+        assert probes.predict(t, h, masked=True) == pytest.approx(float(h @ pz[f"{t}_masked_w"]
+                                                                        + pz[f"{t}_masked_b"]), rel=1e-5)
+    z = float(h @ pz["on_stairs_masked_w"] + pz["on_stairs_masked_b"])
+    assert probes.predict("on_stairs", h, masked=True) == pytest.approx(1 / (1 + np.exp(-z)), rel=1e-5)

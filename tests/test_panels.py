@@ -294,6 +294,165 @@ def test_live_probe_readout_is_the_probes_on_the_live_hidden_state_against_the_t
     run(sim, SetMask(False), ticks=1)
 
 
+def _probed_checkpoint(folder, seed: int = 0, masked_fit: bool = True, **bias):
+    """An untrained Baseline E checkpoint with probes.npz in the layout `eval --probes` writes (visible fits, and the
+    masked-cloud refits unless ``masked_fit`` is False); returns (path, {fit: (w, b)})."""
+    ckpt = folder / "model_3.pt"
+    folder.mkdir(parents=True)
+    torch.manual_seed(seed)
+    pol = untrained_policy("baseline-e")
+    write_config(folder, pol.cfg["train_cfg"], pol.obs_dims, kind="baseline-e")
+    torch.save({"actor_state_dict": pol.actor.state_dict(), "iter": 3}, ckpt)
+    rng = np.random.default_rng(seed + 5)
+    fits = {}
+    for t, b in (("next_step_height_m", 0.04), ("dist_to_edge_m", 0.7), ("on_stairs", 0.0)):
+        fits[t] = (rng.normal(size=256) * 0.02, bias.get(t, b))
+        if masked_fit:
+            fits[t + "_masked"] = (rng.normal(size=256) * 0.02, bias.get(t, b) + 0.1)
+    np.savez(folder / "probes.npz", targets=np.array(["next_step_height_m", "dist_to_edge_m", "on_stairs"]),
+             kinds=np.array(["ridge", "ridge", "logistic"]), **{f"{f}_w": w for f, (w, _) in fits.items()},
+             **{f"{f}_b": np.array(b) for f, (_, b) in fits.items()}, next_step_height_m_test_r2=np.array(0.93),
+             next_step_height_m_masked_test_r2=np.array(0.904), on_stairs_test_accuracy=np.array(0.97))
+    return ckpt, fits
+
+
+def _sigmoid(z):
+    return 1.0 / (1.0 + np.exp(-z))
+
+
+def test_the_gru_tab_shows_every_probe_the_checkpoint_panel_announces(sim, server, tmp_path):
+    """Issue 22, item 4: the panel announced "shipped PCA and 3 probes" while the GRU tab showed 2 (the on-stairs
+    classifier never appeared). Now the tab reads out each probe it counts, the classifier as a probability."""
+    import re
+
+    from web_panels import checkpoints
+
+    ckpt, fits = _probed_checkpoint(tmp_path / "run4", masked_fit=False)
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, SetStairs("stair-ascend", 0.08, 0.3, 8, reset=True))
+    cp = checkpoints.build(server, sim.bridge)
+    gru = hidden_state.build(server, sim.bridge)
+    for _ in range(12):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    cp.update(snap)
+    gru.update(snap)
+    n = int(re.search(r"(\d+) probes?", cp.info.content).group(1))
+    shown = [r.target for r in gru.readouts]
+    assert n == len(shown) == 3 and "on_stairs" in shown, (cp.info.content, shown)
+    assert all(gru.probes[t].visible for t in shown)
+    for name in ("next-step height", "distance to the step edge", "on the stairs"):
+        assert f"| {name} |" in gru.readout.content
+    h = sim.policy.hidden_state()[-1, 0].numpy().astype(np.float64)
+    w, b = fits["on_stairs"]
+    on = next(r for r in gru.readouts if r.target == "on_stairs")
+    assert on.predicted == pytest.approx(float(_sigmoid(h @ w + b)), abs=1e-6) and on.true in (0.0, 1.0)
+
+
+def test_edge_distance_read_out_stays_in_range_and_says_where_the_truth_is_capped(sim, server, tmp_path):
+    """Issue 22, item 7: the truth of the distance to the step edge is capped at 2 m (landings, before the stairs)
+    without saying so, and the probe predicted "-1.23 m". The read-out and its plot stay within the truth's range
+    (the probe's own value is shown beside, marked out of range) and a capped truth says so."""
+    ckpt, fits = _probed_checkpoint(tmp_path / "run7", masked_fit=False, dist_to_edge_m=-1.5)
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, SetStairs("stair-ascend", 0.08, 0.3, 8, reset=True))
+    panel = hidden_state.build(server, sim.bridge)
+    for _ in range(12):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    panel.update(snap)
+    lo, hi = sim.bridge.static["probe_ranges"]["dist_to_edge_m"]
+    assert (lo, hi) == (0.0, terrain.EDGE_DIST_CAP_M)
+    d = next(r for r in panel.readouts if r.target == "dist_to_edge_m")
+    assert d.raw < 0 and d.predicted == 0.0 and d.clipped
+    plot = panel.probes["dist_to_edge_m"].data
+    assert plot[1].min() >= 0.0 and plot[2].max() <= hi
+    text = panel.readout.content
+    assert "**0.00 m** (probe -" in text and "out of range" in text
+    assert "shown, and plotted, at the range's limit" in text
+    assert d.true_capped == (d.true >= hi) and ("(capped)" in text) == d.true_capped
+    run(sim, SetStairs("flat", 0.0, 0.3, 8, reset=True))  # no edge ahead: the truth reads its cap
+    for _ in range(4):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    d = next(r for r in panel.readouts if r.target == "dist_to_edge_m")
+    text = panel.readout.content
+    assert d.true == hi and d.true_capped
+    assert "2.00 m (capped)" in text and "capped at 2.00 m: with no edge ahead within that" in text
+
+
+def test_masked_cloud_read_out_is_the_masked_fit_probe_and_the_panel_says_which(sim, server, tmp_path):
+    """Issue 22, item 9: after masking, the live read-out applied the probes fitted on visible-cloud states (R² -3.8
+    to -9 on masked states in `eval --probes`). While the cloud is masked the panel now shows the probe refitted on
+    masked-cloud states and says which fit it shows; without such a refit it says the read-out does not apply."""
+    ckpt, fits = _probed_checkpoint(tmp_path / "run9")
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, SetStairs("stair-ascend", 0.08, 0.3, 8, reset=True))
+    panel = hidden_state.build(server, sim.bridge)
+    assert sim.bridge.snapshot().policy.probes_masked == ("dist_to_edge_m", "next_step_height_m", "on_stairs")
+    for _ in range(10):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    h = sim.policy.hidden_state()[-1, 0].numpy().astype(np.float64)
+    r = next(r for r in panel.readouts if r.target == "next_step_height_m")
+    w, b = fits["next_step_height_m"]
+    assert not r.masked_fit and r.predicted == pytest.approx(float(h @ w + b), abs=1e-6)
+    assert "fitted on visible-cloud states, held-out R² 0.93" in panel.readout.content
+    run(sim, SetMask(True), ticks=1)
+    for _ in range(10):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    panel.update(snap)
+    h = sim.policy.hidden_state()[-1, 0].numpy().astype(np.float64)
+    got = {r.target: r for r in panel.readouts}
+    for t in ("next_step_height_m", "dist_to_edge_m"):
+        w, b = fits[t + "_masked"]
+        lo_hi = sim.bridge.static["probe_ranges"].get(t, (-np.inf, np.inf))
+        assert got[t].masked_fit and got[t].predicted == pytest.approx(float(np.clip(h @ w + b, *lo_hi)), abs=1e-6)
+    w, b = fits["on_stairs_masked"]
+    assert got["on_stairs"].predicted == pytest.approx(float(_sigmoid(h @ w + b)), abs=1e-6)
+    text = panel.readout.content
+    assert "refitted on masked-cloud states, held-out R² 0.90" in text
+    # the plotted trail switches fit where the mask took effect
+    assert snap.probe_masked_fit is not None and snap.probe_masked_fit[-1] and not snap.probe_masked_fit[-12]
+    run(sim, SetMask(False), ticks=1)
+
+    ckpt, _ = _probed_checkpoint(tmp_path / "run9b", masked_fit=False)
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, SetMask(True), ticks=1)
+    for _ in range(5):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    assert not any(r.masked_fit for r in panel.readouts)
+    assert "no masked-cloud refit" in panel.readout.content and "has no probe refitted on masked-cloud states" \
+        in panel.readout.content
+    run(sim, SetMask(False), ticks=1)
+
+
+def test_mask_change_is_told_in_episode_time(sim, server):
+    """Issue 22, item 6: the GRU tab said "mask on at step 82466" (the server's step counter). It now gives the
+    episode's time, the same clock as the plots and the read-out's "Cloud masked at"."""
+    run(sim, LoadCheckpoint(None, kind="baseline-e"))
+    run(sim, Reset())
+    panel = hidden_state.build(server, sim.bridge)
+    for _ in range(30):
+        sim.tick()
+    run(sim, SetMask(True), ticks=1)
+    for _ in range(5):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    panel.update(snap)
+    keep, t = hidden_state.episode_time(snap, sim.dt)
+    first = t[np.flatnonzero(snap.trail_masked[keep])[0]]
+    assert f"mask on at t = {first:.2f} s of this episode" in panel.info.content, panel.info.content
+    assert f"step {snap.mask_events[-1][0]}" not in panel.info.content
+    run(sim, Reset())
+    sim.tick()
+    panel.update(sim.bridge.snapshot())
+    assert "mask on since before this episode" in panel.info.content
+    run(sim, SetMask(False), ticks=1)
+
+
 def test_lidar_hits_are_base_frame_markers_that_compose_with_the_base_pose_to_the_world_hits(sim, server):
     """Issue 12, the overlay that never lies: every hit is a marker node under the robot's base node, in the base
     frame, so the base pose the scene sends composes with it to the world hit point; markers move by pose

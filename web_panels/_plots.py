@@ -44,11 +44,18 @@ def scales(mask: bool = False) -> dict:
     return sc
 
 
-def axes(mask: bool = False) -> tuple:
-    ax = [up.Axis(), up.Axis()]
+def axes(x_label: str, y_label: str, mask: bool = False) -> tuple:
+    """The x and y axes, each named on the plot (not only in the legend), plus the hidden 0/1 'masked' axis."""
+    ax = [up.Axis(label=x_label, labelSize=18), up.Axis(label=y_label, labelSize=18)]
     if mask:
         ax.append(up.Axis(scale="mask", show=False))
     return tuple(ax)
+
+
+def legend() -> up.Legend:
+    """A legend of the series' names and colours, without uPlot's live values (which read "--" until the pointer is
+    over the plot)."""
+    return up.Legend(show=True, live=False)
 
 
 def finite(a: np.ndarray) -> np.ndarray:

@@ -13,6 +13,11 @@ from workbench.server.bridge import Bridge, LoadCheckpoint, Snapshot
 UNTRAINED = {"untrained baseline-e (random weights)": "baseline-e", "untrained baseline-a (random weights)": "baseline-a"}
 
 
+def shown_probes(policy, targets: tuple[str, ...]) -> list[str]:
+    """The live read-out's targets (``Snapshot.probe_targets``) that the policy's probes.npz has a probe for."""
+    return [t for t in targets if any(t in q for q in policy.probes)]
+
+
 class CheckpointsPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         self.bridge = bridge
@@ -71,11 +76,14 @@ class CheckpointsPanel:
             if p.untrained:
                 lines[0] = (f"**UNTRAINED {p.kind}** (random weights): it will not walk. Pick a checkpoint above or "
                             "train one (*Train* tab).")
-            extras = []  # what came with it (the GRU state tab names the probes)
+            extras = []  # what came with it: the probes the GRU state tab reads out (it names them)
             if p.pca_source == "file":
                 extras.append("PCA")
-            if p.probes:
-                extras.append(f"{len(p.probes)} probe{'s' if len(p.probes) != 1 else ''}")
+            shown = shown_probes(p, snap.probe_targets)
+            if shown:
+                refit = " (also refitted on masked-cloud states)" if any(
+                    any(t in q for q in p.probes_masked) for t in shown) else ""
+                extras.append(f"{len(shown)} probe{'s' if len(shown) != 1 else ''}{refit}, in the GRU state tab")
             if extras and not p.untrained:
                 lines[0] += " · shipped " + " and ".join(extras)
             self.info.content = "  \n".join(lines)

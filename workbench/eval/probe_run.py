@@ -36,6 +36,9 @@ CLASS_TARGET = "on_stairs"
 SINCE_MASK_EDGES = (0, 10, 25, 50, 100, 200, 400, 1001)
 """Bins of control steps since masking (20 ms each): 0.2 s, 0.5 s, 1 s, 2 s, 4 s, 8 s, rest of the episode."""
 MAX_LOGISTIC_SAMPLES = 20000
+MASKED_SUFFIX = "_masked"
+"""``probes.npz`` keys ``<target>_masked_w`` / ``_b``: the probe refitted on hidden states recorded after the cloud
+was masked (the one that reads what the GRU carries once the cloud is gone; the UI shows it while masked)."""
 
 
 class HiddenRecorder(StepObserver):
@@ -208,8 +211,10 @@ def analyse(vis: dict[str, np.ndarray], masked: dict[str, np.ndarray], mask_from
         r2_ctrl = _fit_regression(HC, y, ep, tr, te, seed)[3] if has_ctrl else math.nan
         predM = P.predict(HM, w, b)
         refit_r2 = ctrl_refit_r2 = math.nan
-        if can_refit:
-            refit_r2 = _fit_regression(HM, yM, masked["episode"], after & mtr, after & mte, seed)[3]
+        if can_refit:  # the probe the UI shows while the cloud is masked: fitted on masked states after the mask
+            wm, bm, alpha_m, refit_r2 = _fit_regression(HM, yM, masked["episode"], after & mtr, after & mte, seed)
+            weights[f"{t}{MASKED_SUFFIX}_w"], weights[f"{t}{MASKED_SUFFIX}_b"] = wm.astype(np.float32), np.float32(bm)
+            weights[f"{t}{MASKED_SUFFIX}_alpha"] = alpha_m
             if HMC is not None:
                 ctrl_refit_r2 = _fit_regression(HMC, yM, masked["episode"], after & mtr, after & mte, seed)[3]
         scores[t] = {"visible": r2_vis, "control": r2_ctrl, "masked_before": P.r2(yM[~after], predM[~after]),
@@ -228,7 +233,9 @@ def analyse(vis: dict[str, np.ndarray], masked: dict[str, np.ndarray], mask_from
     predM = P.predict(HM, w, b) > 0
     refit = ctrl_refit = math.nan
     if (after & mtr).any() and (after & mte).any():
-        refit = _fit_class(HM, yM, after & mtr, after & mte)[2]
+        wm, bm, refit = _fit_class(HM, yM, after & mtr, after & mte)[:3]
+        weights[f"{CLASS_TARGET}{MASKED_SUFFIX}_w"] = wm.astype(np.float32)
+        weights[f"{CLASS_TARGET}{MASKED_SUFFIX}_b"] = np.float32(bm)
         if HMC is not None:
             ctrl_refit = _fit_class(HMC, yM, after & mtr, after & mte)[2]
     scores[CLASS_TARGET] = {"visible": acc, "visible_balanced": bacc, "control": c_acc, "control_balanced": c_bacc,
@@ -247,18 +254,26 @@ def analyse(vis: dict[str, np.ndarray], masked: dict[str, np.ndarray], mask_from
 
 
 def save_probe_files(report: ProbeReport, save_dir: str | Path, checkpoint: str | Path | None) -> dict[str, Path]:
-    """``probes.npz`` (weights, for ``z_rnn @ w + b``) and ``hidden_pca.npz`` (mean, components, variances)."""
+    """``probes.npz`` (weights, for ``z_rnn @ w + b``: the visible-cloud fits ``<target>_w`` / ``_b`` and the
+    masked-cloud refits ``<target>_masked_w`` / ``_b``, with their held-out scores) and ``hidden_pca.npz`` (mean,
+    components, variances)."""
     d = Path(save_dir)
     d.mkdir(parents=True, exist_ok=True)
     sha = file_sha256(checkpoint) if checkpoint and Path(checkpoint).is_file() else ""
     meta = {"checkpoint": np.array(str(checkpoint or "")), "checkpoint_sha256": np.array(sha),
             "task": np.array(report.task), "seed": np.array(report.seed)}
     probes_path = d / "probes.npz"
+    masked_fit = {f"{t}{MASKED_SUFFIX}_test_r2": np.array(report.scores[t]["masked_refit"]) for t in REGRESSION_TARGETS
+                  if f"{t}{MASKED_SUFFIX}_w" in report.weights}
+    if f"{CLASS_TARGET}{MASKED_SUFFIX}_w" in report.weights:
+        acc = report.scores[CLASS_TARGET]["masked_refit"]
+        masked_fit[f"{CLASS_TARGET}{MASKED_SUFFIX}_test_accuracy"] = np.array(acc)
     np.savez(probes_path, targets=np.array([*REGRESSION_TARGETS, CLASS_TARGET]),
              kinds=np.array(["ridge", "ridge", "logistic"]),
              **{k: np.asarray(v) for k, v in report.weights.items()},
              **{f"{t}_test_r2": np.array(report.scores[t]["visible"]) for t in REGRESSION_TARGETS},
-             on_stairs_test_accuracy=np.array(report.scores[CLASS_TARGET]["visible"]), **meta)
+             on_stairs_test_accuracy=np.array(report.scores[CLASS_TARGET]["visible"]), **masked_fit,
+             mask_from_step=np.array(report.mask_from_step), **meta)
     pca_path = d / "hidden_pca.npz"
     np.savez(pca_path, **{k: np.asarray(v, dtype=np.float32) for k, v in report.pca.items()}, **meta)
     return {"probes": probes_path, "pca": pca_path}

@@ -12,10 +12,10 @@ from typing import Callable
 
 import torch
 
-from workbench.eval.probe_run import REGRESSION_TARGETS as PROBE_TARGETS
 from workbench.policy.configs import policy_model_cfg
 from workbench.policy.loading import CheckpointError, LoadedPolicy
 from workbench.server import analysis
+from workbench.server.analysis import LIVE_TARGETS as PROBE_TARGETS
 from workbench.server.bridge import PolicyInfo
 from workbench.server.catalog import label_of
 
@@ -78,6 +78,8 @@ def prepare(policy: LoadedPolicy, obs, num_actions: int, version: int,
         recurrent=policy.is_recurrent, version=version,
         pca_source="none" if projector is None else projector.source,
         probes=probes.targets if probes else (), reads_cloud=reads_point_cloud(policy),
+        probes_masked=probes.masked_targets if probes else (),
+        probe_scores=tuple(sorted(probes.scores.items())) if probes else (),
     )
     return ActivePolicy(policy=policy, info=info, projector=projector, probes=probes,
                         probe_names=tuple((probes.target_like(t) if probes else None) for t in PROBE_TARGETS))

@@ -6,7 +6,8 @@ Both are optional files saved beside a checkpoint by the evaluation tools:
     so the trail does not flip).
   * ``probes.npz``: linear read-outs ``y = h @ w + b`` per target. Accepted key layouts (first match wins):
     ``{t}_w``/``{t}_b``, ``{t}_coef``/``{t}_intercept``, ``w_{t}``/``b_{t}``, or ``targets`` (names) with
-    ``W`` (k, 256) / ``b`` (k,). The panel plots the target whose name contains ``next_step_height``.
+    ``W`` (k, 256) / ``b`` (k,). Keys ``<target>_masked_w`` / ``_b`` are the refits on masked-cloud states, which
+    the panel shows while the cloud is masked. The panel plots each of ``LIVE_TARGETS`` the file has a probe for.
 """
 
 from __future__ import annotations
@@ -15,10 +16,22 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.eval.probe_run import CLASS_TARGET, MASKED_SUFFIX, REGRESSION_TARGETS
+from workbench.terrain.stairs import EDGE_DIST_CAP_M
 from workbench.utils.pca import fit_pca, project_pca
 
 PCA_FILE = "hidden_pca.npz"
 PROBES_FILE = "probes.npz"
+LIVE_TARGETS = (*REGRESSION_TARGETS, CLASS_TARGET)
+"""What the live read-out follows, one column each (``Snapshot.probe_targets``): next-step height (m), distance to
+the step edge (m), on the stairs (probability; truth 0/1)."""
+TARGET_RANGES: dict[str, tuple[float, float]] = {"dist_to_edge_m": (0.0, EDGE_DIST_CAP_M), CLASS_TARGET: (0.0, 1.0)}
+"""The values a target's truth can take; a probe's read-out outside them is shown at the limit, and marked."""
+TRUTH_NOTES: dict[str, str] = {
+    "dist_to_edge_m": f"the truth is capped at {EDGE_DIST_CAP_M:.2f} m: with no edge ahead within that (a landing, the "
+                      f"top platform, flat ground) it reads {EDGE_DIST_CAP_M:.2f} m",
+}
+"""Where a target's truth is not the plain quantity (for the panel)."""
 
 
 class PcaFileError(ValueError):
@@ -103,30 +116,61 @@ def _probe_pairs(z: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarray, float]
 
 
 class Probes:
-    """Linear probes on the hidden state, read from probes.npz."""
+    """Linear probes on the hidden state, read from probes.npz: the fits on visible-cloud states (``weights``) and,
+    where the file has them (``eval --probes`` since issue 22), the refits on masked-cloud states (``masked``), shown
+    while the cloud is masked. A logistic probe (``kinds``: the on-stairs classifier) reads a probability."""
 
-    def __init__(self, weights: dict[str, tuple[np.ndarray, float]]):
+    def __init__(self, weights: dict[str, tuple[np.ndarray, float]],
+                 masked: dict[str, tuple[np.ndarray, float]] | None = None, kinds: dict[str, str] | None = None,
+                 scores: dict[str, float] | None = None):
         self.weights = weights
+        self.masked = dict(masked or {})
+        self.kinds = {t: (kinds or {}).get(t) or ("logistic" if t == CLASS_TARGET else "ridge") for t in weights}
+        self.scores = dict(scores or {})
+        """Held-out scores saved with the fits: ``<target>`` (visible fit) and ``<target>_masked`` (masked refit);
+        R² for a regression, accuracy for the classifier."""
 
     @classmethod
     def load(cls, path: str | Path, dim: int) -> Probes:
         with np.load(path, allow_pickle=False) as z:
-            pairs = _probe_pairs({k: z[k] for k in z.files})
-        pairs = {t: wb for t, wb in pairs.items() if wb[0].shape == (dim,)}
-        if not pairs:
+            data = {k: z[k] for k in z.files}
+        pairs = {t: wb for t, wb in _probe_pairs(data).items() if wb[0].shape == (dim,)}
+        masked = {t[: -len(MASKED_SUFFIX)]: wb for t, wb in pairs.items() if t.endswith(MASKED_SUFFIX)}
+        visible = {t: wb for t, wb in pairs.items() if not t.endswith(MASKED_SUFFIX)}
+        if not visible:
             raise ValueError(f"'{path}' holds no linear probe of width {dim} in a known key layout")
-        return cls(pairs)
+        kinds = {}
+        if "targets" in data and "kinds" in data and np.size(data["targets"]) == np.size(data["kinds"]):
+            kinds = {str(t): str(k) for t, k in zip(np.ravel(data["targets"]), np.ravel(data["kinds"]))}
+        scores = {}
+        for t in visible:
+            for fit, suffix in ((t, ""), (t + MASKED_SUFFIX, MASKED_SUFFIX)):
+                for key in (f"{t}{suffix}_test_r2", f"{t}{suffix}_test_accuracy"):
+                    if key in data and np.size(data[key]) == 1 and np.isfinite(float(data[key])):
+                        scores[fit] = float(data[key])
+        return cls(visible, {t: wb for t, wb in masked.items() if t in visible}, kinds, scores)
 
     @property
     def targets(self) -> tuple[str, ...]:
         return tuple(sorted(self.weights))
 
+    @property
+    def masked_targets(self) -> tuple[str, ...]:
+        """Targets with a masked-cloud refit."""
+        return tuple(sorted(self.masked))
+
     def target_like(self, fragment: str) -> str | None:
         return next((t for t in self.targets if fragment in t), None)
 
-    def predict(self, target: str, h: np.ndarray) -> float:
-        w, b = self.weights[target]
-        return float(h @ w + b)
+    def has_masked_fit(self, target: str) -> bool:
+        return target in self.masked
+
+    def predict(self, target: str, h: np.ndarray, masked: bool = False) -> float:
+        """The probe on ``h``: the masked-cloud refit if ``masked`` and the file has one, else the visible-cloud fit;
+        a probability for a logistic probe."""
+        w, b = self.masked[target] if masked and target in self.masked else self.weights[target]
+        z = float(h @ w + b)
+        return float(0.5 * (1.0 + np.tanh(0.5 * z))) if self.kinds.get(target) == "logistic" else z
 
 
 def read_beside(checkpoint: str | Path | None, dim: int) -> tuple[dict | None, Probes | None, list[str]]:

@@ -175,6 +175,11 @@ class PolicyInfo:
     reads_cloud: bool = True
     """Whether the policy's input includes the LiDAR cloud (``policy_pc``): Baseline E yes; Baseline A (proprioception
     only) and the teacher (its cloud is the reference one, inside the privileged group) no, so masking changes nothing."""
+    probes_masked: tuple[str, ...] = ()
+    """Probe targets that probes.npz also has refitted on masked-cloud states (shown while the cloud is masked)."""
+    probe_scores: tuple[tuple[str, float], ...] = ()
+    """(fit, held-out score) saved with the probes: fit ``<target>`` (visible cloud) or ``<target>_masked``; R² for a
+    regression, accuracy for the on-stairs classifier."""
 
 
 @dataclass(frozen=True)
@@ -285,6 +290,9 @@ class Snapshot:
     """``replay.ReplayStatus`` while a recording is replayed (the robot, overlays and trails are the recording's)."""
     probe_targets: tuple[str, ...] = ()
     """Names of the ``probe_pred`` / ``probe_true`` columns (``terrain.stairs.next_step_features`` keys)."""
+    probe_masked_fit: np.ndarray | None = None
+    """(T,) bool beside ``probe_pred``: the row was read by the probes refitted on masked-cloud states (None: all by the
+    visible-cloud fits)."""
 
     def in_body_frame(self, points_world: np.ndarray, body: str) -> np.ndarray:
         """(P, 3) world points -> the frame of body ``body`` at its pose in this snapshot (the pose the scene draws

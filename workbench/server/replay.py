@@ -104,7 +104,9 @@ class Recorder:
 
     def _new_episode(self, loop: Any) -> None:
         self.rows = RowLog()
-        self.probe: list[tuple[float, float]] = []
+        self.probe: list[tuple[np.ndarray, np.ndarray]] = []
+        self.probe_fit: list[bool] = []
+        """Per row: the read-out came from the probes refitted on masked-cloud states."""
         self.n_robots = 2 if loop is not None and loop.ghost.on and not loop.ghost.waiting else 1
         self.ghost_desc = _ghost_desc(loop.ghost) if self.n_robots == 2 else None
 
@@ -137,6 +139,7 @@ class Recorder:
         self.rows.append(np.stack(qs), np.stack(hs), np.stack(hts), np.array(rs), hids, np.array(ms),
                          np.array(acts))
         self.probe.append((loop.trails.probe_pred.latest(), loop.trails.probe_true.latest()))  # (K,) each
+        self.probe_fit.append(bool(loop.trails.probe_masked_fit.latest()))
         self._since_start += 1
         if done and self.recording:
             self._save(loop, ended=True, outcome=outcome)
@@ -182,6 +185,9 @@ class Recorder:
         if self.probe[:n]:
             pp[:, 0] = np.array(self.probe[:n], np.float32).reshape(n, 2, k).transpose(1, 0, 2)
         metrics["probe_pred"], metrics["probe_true"] = pp[0], pp[1]
+        fit = np.zeros((arrays["reward"].shape[0], n), np.float32)
+        fit[0, : len(self.probe_fit[:n])] = self.probe_fit[:n]
+        metrics["probe_masked_fit"] = fit  # 1: that row's read-out is the masked-cloud refit
         info = loop.policy_info
         robot0 = {"label": "policy", "checkpoint": info.path, "kind": info.kind,
                   "mask_step": _first(arrays["masked"][0]),
@@ -390,9 +396,11 @@ class Replayer:
             steps_xy = steps
         nan3 = np.full((len(steps_xy), 3), np.nan)
         k = len(snap.probe_targets)
-        probe = (m["probe_pred"][0, : t + 1], m["probe_true"][0, : t + 1]) \
-            if "probe_pred" in m and m["probe_pred"].ndim == 3 and m["probe_pred"].shape[2] == k and len(steps_xy) \
-            else (np.full((len(steps_xy), k), np.nan),) * 2
+        probe = (np.full((len(steps_xy), k), np.nan), np.full((len(steps_xy), k), np.nan))
+        if "probe_pred" in m and m["probe_pred"].ndim == 3 and m["probe_pred"].shape[2] <= k and len(steps_xy):
+            kr = m["probe_pred"].shape[2]  # older recordings lack the later columns (the on-stairs classifier)
+            probe[0][:, :kr], probe[1][:, :kr] = m["probe_pred"][0, : t + 1], m["probe_true"][0, : t + 1]
+        fit = m["probe_masked_fit"][0, : len(steps_xy)] > 0.5 if "probe_masked_fit" in m else None
         metrics = m if "progress_m" in m else path_metrics(rec.base_pos_m, self.geom)
         progress, dz = float(metrics["progress_m"][0, t]), float(metrics["delta_z_m"][0, t])
         oc = self.cfg.outcome
@@ -429,6 +437,7 @@ class Replayer:
             sim_time_s=float(rec.time_s[t]), episode=episode, trail_steps=steps_xy, trail_xy=xy if len(steps_xy) else
             np.zeros((0, 2)), trail_masked=rec.masked[0, : len(steps_xy)].copy(), vel_est=nan3, vel_true=nan3,
             probe_pred=np.asarray(probe[0], np.float64), probe_true=np.asarray(probe[1], np.float64),
+            probe_masked_fit=fit,
             mask_events=(), episode_start_step=-1, sim_steps_per_s=0.0, ghost=ghost, replay=self.status())
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.eval.probe_run import REGRESSION_TARGETS as PROBE_TARGETS
+from workbench.server.analysis import LIVE_TARGETS as PROBE_TARGETS
 from workbench.terrain.stairs import StairGeometry, next_step_features
 
 
@@ -45,7 +45,8 @@ class Ring:
 class Trails:
     """Per control step: the step number, whether the cloud was masked, the GRU state, the velocity estimate and
     its truth (m/s, base frame), and the hidden-state probes' read-outs and truths (one column per
-    ``PROBE_TARGETS`` entry; NaN where the policy has no probe for a target)."""
+    ``PROBE_TARGETS`` entry; NaN where the policy has no probe for a target), and whether the read-out came from the
+    probes refitted on masked-cloud states (``probe_masked_fit``: while masked, where the file has them)."""
 
     def __init__(self, capacity: int, hidden_dim: int = 0):
         self.capacity = capacity
@@ -57,6 +58,7 @@ class Trails:
         self.vel_true = Ring(capacity, 3)
         self.probe_pred = Ring(capacity, len(PROBE_TARGETS))
         self.probe_true = Ring(capacity, len(PROBE_TARGETS))
+        self.probe_masked_fit = Ring(capacity, (), bool, False)
 
     def record(self, step: int, masked: bool, vel_true: np.ndarray, policy, projector, probes, probe_names,
                geom: StairGeometry, base_x_m: float, heading_rad: float) -> None:
@@ -75,5 +77,6 @@ class Trails:
         projector.observe(hv)
         sign = np.sign(np.cos(heading_rad)) or 1.0
         feats = next_step_features(geom, np.array([base_x_m]), np.array([sign]))
-        self.probe_true.push([feats[t][0] for t in PROBE_TARGETS])
-        self.probe_pred.push([probes.predict(t, hv) if t else np.nan for t in probe_names])
+        self.probe_true.push([float(feats[t][0]) for t in PROBE_TARGETS])
+        self.probe_pred.push([probes.predict(t, hv, masked=masked) if t else np.nan for t in probe_names])
+        self.probe_masked_fit.push(bool(masked and any(t and probes.has_masked_fit(t) for t in probe_names)))

@@ -175,17 +175,23 @@ def height_at(geom: StairGeometry, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.where(np.abs(y) <= geom.stair_width_m / 2, h, 0.0)
 
 
+EDGE_DIST_CAP_M = 2.0
+"""``next_step_features``' distance to the next edge is capped here: beyond it, or with no edge ahead (a landing, the
+top platform, a flat tile), the truth reads this value."""
+
+
 def next_step_features(geom: StairGeometry, x: np.ndarray, heading_sign: np.ndarray) -> dict[str, np.ndarray]:
     """Ground truth the policy is never told: for base x positions and walking direction (+1 / -1).
 
     Returns ``next_step_height_m`` (signed rise of the next edge ahead, 0 if none), ``dist_to_edge_m``
-    (horizontal distance to that edge, capped at 2 m) and ``on_stairs`` (bool: within the stair run).
+    (horizontal distance to that edge, capped at ``EDGE_DIST_CAP_M``) and ``on_stairs`` (bool: within the stair run).
     """
+    cap = EDGE_DIST_CAP_M
     x = np.asarray(x, dtype=np.float64)
     s = np.asarray(heading_sign, dtype=np.float64)
     if geom.task == "flat" or geom.step_height_m <= 0.0:
         z = np.zeros_like(x)
-        return {"next_step_height_m": z, "dist_to_edge_m": np.full_like(x, 2.0), "on_stairs": z.astype(bool)}
+        return {"next_step_height_m": z, "dist_to_edge_m": np.full_like(x, cap), "on_stairs": z.astype(bool)}
     edges = geom.stairs_start_x_m + geom.tread_m * np.arange(geom.num_steps)  # risers
     ahead = (edges[None, :] - x[:, None]) * s[:, None]
     ahead = np.where(ahead > 0, ahead, np.inf)
@@ -195,6 +201,6 @@ def next_step_features(geom: StairGeometry, x: np.ndarray, heading_sign: np.ndar
     rise = geom.step_height_m * s
     return {
         "next_step_height_m": np.where(has, rise, 0.0),
-        "dist_to_edge_m": np.where(has, np.minimum(dist, 2.0), 2.0),
+        "dist_to_edge_m": np.where(has, np.minimum(dist, cap), cap),
         "on_stairs": (x > geom.stairs_start_x_m) & (x < geom.stairs_end_x_m),
     }
