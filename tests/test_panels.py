@@ -181,6 +181,49 @@ def test_episode_panel_words_the_outcome_as_the_judge_and_explains_the_tile_edge
     assert "**failure** (fell: base contact)" in episode.summary_markdown(dataclasses.replace(snap, last_outcome=fell))
 
 
+def test_stairs_rebuilt_mid_episode_leave_it_unjudged_until_a_reset(server):
+    """Issue 22, item 5: a step height changed mid-episode without "Reset robot on change" left the robot on the
+    rebuilt stairs and the live line reported a climb it never made. The episode is now not judged (no progress or
+    Δz against the new tile), its end counts nowhere (the ghost's neither), and a reset judges again."""
+    from workbench.config import EnvCfg
+    from workbench.server.bridge import SetGhost
+
+    cfg = EnvCfg()
+    cfg.sim.episode_length_s = 0.6
+    loop = SimLoop(Bridge(), untrained_policy("baseline-e"), env_cfg=cfg, realtime=False)
+    try:
+        run(loop, SetGhost("masked", mask_from_step=5))
+        for _ in range(5):
+            loop.tick()
+        assert loop.bridge.snapshot().episode.judged
+        run(loop, SetStairs("stair-ascend", 0.12, 0.3, 8))  # no reset: the robot stays where it is
+        snap = loop.bridge.snapshot()
+        e = snap.episode
+        assert not e.judged and "stairs changed" in e.not_judged_why
+        summary, table = episode.summary_markdown(snap), episode.metrics_markdown(snap)
+        assert "**not judged**" in summary and "Δz" not in summary and "progress" not in summary
+        assert "not judged" in table and "| Δz |" not in table and "| Progress |" not in table
+        done, before = loop.episodes_done, loop.tally.current()
+        for _ in range(60):
+            loop.tick()
+            if loop.episodes_done > done:
+                break
+        oc = loop.last_outcome
+        assert loop.episodes_done == done + 1 and oc["verdict"] == "not judged" and not oc["success"]
+        assert "**not judged** (the stairs changed during it)" in episode.summary_markdown(loop.bridge.snapshot())
+        t = loop.tally.current()
+        assert t.episodes == before.episodes and t.spanning == before.spanning + 1, "counted nowhere"
+        assert loop.successes == 0
+        loop.tick()  # the ghost started the next episode with robot 0, its outcome of the last one kept
+        g = loop.bridge.snapshot().ghost
+        assert g.last_pair[0]["verdict"] == g.last_pair[1]["verdict"] == "not judged"
+        assert loop.bridge.snapshot().episode.judged, "the next episode starts on the new tile: judged"
+        run(loop, SetStairs("stair-ascend", 0.05, 0.3, 8, reset=True))
+        assert loop.bridge.snapshot().episode.judged
+    finally:
+        loop.stop()
+
+
 # --- 3. training and hidden-state plots -------------------------------------------------------------------------
 def _history(n: int = 12) -> tuple[dict, ...]:
     out = []

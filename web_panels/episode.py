@@ -18,13 +18,17 @@ def metrics_markdown(snap: Snapshot, notes: dict[str, str] | None = None) -> str
     means (``bridge.static["ending_notes"]``), printed under it."""
     e = snap.episode
     rows = [("Episode", f"{e.time_s:.1f} s, `{e.task}`, {e.stumble_steps} stumble steps")]
-    rows.append(("Progress", f"{e.progress_m:.2f} m: {_flag(e.progress_ok)} (need {e.progress_min_m:g} m)"))
-    if e.task == "flat":
-        rows.append(("Δz", f"{e.delta_z_m:+.2f} m (flat: no height condition)"))
+    if not e.judged:
+        rows.append(("Judge", f"**not judged**: {e.not_judged_why}; it counts nowhere, and progress and Δz are not "
+                              "measured against the new tile. *Reset* starts an episode on it."))
     else:
-        need = f"+{e.h_target_m:.2f}" if e.task == "stair-ascend" else f"−{e.h_target_m:.2f}"
-        rows.append(("Δz", f"{e.delta_z_m:+.2f} m: {_flag(e.height_ok)} (need {need} m, "
-                                       f"{100 * e.height_fraction:g} % of the rise)"))
+        rows.append(("Progress", f"{e.progress_m:.2f} m: {_flag(e.progress_ok)} (need {e.progress_min_m:g} m)"))
+        if e.task == "flat":
+            rows.append(("Δz", f"{e.delta_z_m:+.2f} m (flat: no height condition)"))
+        else:
+            need = f"+{e.h_target_m:.2f}" if e.task == "stair-ascend" else f"−{e.h_target_m:.2f}"
+            rows.append(("Δz", f"{e.delta_z_m:+.2f} m: {_flag(e.height_ok)} (need {need} m, "
+                               f"{100 * e.height_fraction:g} % of the rise)"))
     oc = snap.last_outcome
     if oc is not None:
         rows.append(("Last episode", (f"{_worded(oc)}, {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
@@ -45,9 +49,12 @@ def summary_markdown(snap: Snapshot) -> str:
     """Two lines that stay in sight: the running episode against the criteria, then the last outcome, this
     setting's totals and the sim rate (the table in *Criteria and totals* has the same figures in full)."""
     e = snap.episode
-    line1 = [f"**{e.time_s:.1f} s** `{e.task}`",
-             f"progress {e.progress_m:.2f} m ({_flag(e.progress_ok)}, need {e.progress_min_m:g})"]
-    if e.task != "flat":
+    line1 = [f"**{e.time_s:.1f} s** `{e.task}`"]
+    if not e.judged:
+        line1.append(f"**not judged**: {e.not_judged_why}, so it will not count (*Reset* starts one on these stairs)")
+    else:
+        line1.append(f"progress {e.progress_m:.2f} m ({_flag(e.progress_ok)}, need {e.progress_min_m:g})")
+    if e.judged and e.task != "flat":
         need = f"+{e.h_target_m:.2f}" if e.task == "stair-ascend" else f"−{e.h_target_m:.2f}"
         line1.append(f"Δz {e.delta_z_m:+.2f} m ({_flag(e.height_ok)}, need {need})")
     oc, t = snap.last_outcome, snap.totals
@@ -65,7 +72,7 @@ def summary_markdown(snap: Snapshot) -> str:
 def _worded(oc: dict) -> str:
     """A finished episode in the episode judge's words (``verdict``, ``ending``: set by the server), verdict bold:
     '**success** (reached the tile edge)'."""
-    return f"**{oc['verdict']}** ({oc['ending']})"
+    return f"**{oc['verdict']}** ({oc.get('not_judged_why') or oc['ending']})"
 
 
 def _totals_cell(t) -> str:

@@ -110,3 +110,15 @@ def describe(oc: dict) -> str:
     """The one wording of a finished episode's outcome, e.g. 'success (reached the tile edge)', 'failure (fell: base
     contact)', 'failure (time-out)'."""
     return f"{verdict(oc)} ({ending(oc)})"
+
+
+STAIRS_CHANGED = "the stairs changed during it"
+"""Why an episode is not judged: its tile was rebuilt under the robot mid-episode (the judge's spawn height, progress
+and H_target belong to the old tile)."""
+
+
+def set_aside(oc: dict, why: str = STAIRS_CHANGED) -> dict:
+    """A finished episode's outcome that is not judged (``why``): verdict 'not judged', never a success, not counted
+    in any totals; the judge's fields stay for reference."""
+    return {**oc, "judged": False, "success": False, "verdict": "not judged", "not_judged_why": why,
+            "label": f"not judged ({why})"}

@@ -158,6 +158,10 @@ class EpisodeMetrics:
     """The thresholds the judge used (``OutcomeCfg``): progress_ok needs this distance from spawn, m..."""
     height_fraction: float
     """...and H_target is this fraction of the tile's stair height."""
+    judged: bool = True
+    """False while the running episode cannot be judged: ``not_judged_why`` (its stairs were rebuilt mid-episode);
+    the progress and height figures then refer to another tile than the one it started on."""
+    not_judged_why: str = ""
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from workbench.episode_rows import outcome_dict, start_like
+from workbench.mdp import outcomes
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy
 from workbench.server.bridge import GHOST_MODES, SetGhost  # noqa: F401 (the ghost command: one of the bridge's types)
 
@@ -156,6 +157,7 @@ class GhostRunner:
         self._body = None
         self._seen_tile = -1
         self._episodes_at_sync = 0
+        self._episode_geom = None
 
     def _follow(self, loop: Any) -> None:
         """Keep up with robot 0's env: a rebuilt env or a new policy (masked mode) means a fresh ghost env / copy
@@ -189,6 +191,7 @@ class GhostRunner:
         self._n, self.ep_step = 0, 0
         self.waiting, self.active, self.outcome = False, True, None
         self.div_step, self.div_pos = None, None
+        self._episode_geom = loop.geom  # rebuilt stairs under a running episode leave it unjudged, as robot 0's
         self._trail[:] = np.nan
         self._hidden = [h for h in self._hidden if h[0] > loop.step_count - self.trail_len]
 
@@ -237,6 +240,8 @@ class GhostRunner:
         if bool(dones[0]):
             oc = extras.get("outcomes")
             self.outcome = outcome_dict(oc, 0) if oc is not None else {"label": "ended", "ended": True}
+            if oc is not None and loop.geom is not self._episode_geom:
+                self.outcome = outcomes.set_aside(self.outcome)
             self.active = False  # hold the pose of the step before the end (the env has respawned it)
         else:
             self._body = (*env.body_poses(0, loop.body_ids), env.base_position(0))

@@ -134,6 +134,8 @@ class SimLoop:
         self.active: ActivePolicy
         self._install(policy if policy is not None else untrained_policy("baseline-e"))
         self.tally = EpisodeTally(self._setting())
+        self._episode_geom = self.geom
+        """The tile the running episode started on: rebuilt stairs under a running episode leave it unjudged."""
         self._publish()
 
     def _build_env(self, cfg: EnvCfg) -> None:
@@ -165,14 +167,15 @@ class SimLoop:
         return [(self.geom, self.group) for _ in ids]
 
     def set_stairs(self, cmd: SetStairs) -> StairGeometry:
-        """The tile of ``cmd`` (``TerrainError`` names a bad parameter); a new task also resets the episode."""
+        """The tile of ``cmd`` (``TerrainError`` names a bad parameter); a new task also resets the episode. Without a
+        reset the robot walks on over the rebuilt stairs, but that episode is no longer judged (``episode_judged``)."""
         geom = make_stairs(self.cfg.stairs, cmd.task, float(cmd.step_height_m), self.rng, tread_m=float(cmd.tread_m),
                            num_steps=int(cmd.num_steps))
         task_changed = geom.task != self.geom.task
         self.geom, self.group = geom, cmd.group
         self.tile_version += 1
-        if cmd.reset or task_changed:  # a new task means a new spawn point and heading
-            self.reset_episode()
+        if cmd.reset or task_changed or self.env.episode_state(0).steps == 0:
+            self.reset_episode()  # a new task means a new spawn point and heading; an episode not begun starts here
         else:
             self.env.set_tiles(np.array([0]), [(geom, cmd.group)])
             self.env.refresh_observation()  # re-cast the LiDAR on the new geometry
@@ -231,6 +234,12 @@ class SimLoop:
         self.trails = Trails(self.trail_len, self.active.hidden_dim)
         self.tally.observe(self._setting())
         self.tally.episode_started()
+        self._episode_geom = self.geom
+
+    @property
+    def episode_judged(self) -> bool:
+        """Whether the running episode runs on the tile it started on (else it is not judged, nor counted)."""
+        return self.geom is self._episode_geom
 
     def _setting(self) -> Setting:
         """What the running episode's outcome depends on (the episode totals are kept per setting)."""
@@ -242,13 +251,15 @@ class SimLoop:
 
     def _episode_ended(self, oc) -> dict | None:
         """Count the episode that just ended; its outcome with the judge's words (None: the env gave none)."""
+        judged, self._episode_geom = self.episode_judged, self.geom  # the next episode starts on the current tile
         if oc is None:
             self.tally.episode_started()
             return None
-        self.last_outcome = outcome_dict(oc, 0)  # with the judge's words (label: 'success (time-out)')
+        out = outcome_dict(oc, 0)  # with the judge's words (label: 'success (time-out)')
+        self.last_outcome = out if judged else outcomes.set_aside(out)  # stairs rebuilt under it: not judged
         self.episodes_done += 1
         self.successes += int(bool(self.last_outcome["success"]))
-        self.tally.episode_ended(bool(self.last_outcome["success"]), bool(self.last_outcome["fell"]))
+        self.tally.episode_ended(bool(self.last_outcome["success"]), bool(self.last_outcome["fell"]), counted=judged)
         return self.last_outcome
 
     # --- stepping ------------------------------------------------------------------------------------------
@@ -284,6 +295,7 @@ class SimLoop:
             progress_ok=bool(j.progress_ok[0]), delta_z_m=float(j.delta_z_m[0]), h_target_m=float(j.h_target_m[0]),
             height_ok=bool(j.height_ok[0]), stumble_steps=ep.stumble_steps, fell=False,
             success_if_ended=bool(j.success[0]), progress_min_m=oc.progress_min_m, height_fraction=oc.height_fraction,
+            judged=self.episode_judged, not_judged_why="" if self.episode_judged else outcomes.STAIRS_CHANGED,
         )
 
     def _publish(self) -> None:

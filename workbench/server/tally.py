@@ -94,10 +94,11 @@ class EpisodeTally:
         """A new episode begins (reset, or the automatic restart after an episode ended)."""
         self._episode_clean = True
 
-    def episode_ended(self, success: bool, fell: bool) -> None:
-        """The running episode finished with this outcome; a new one begins right after."""
+    def episode_ended(self, success: bool, fell: bool, counted: bool = True) -> None:
+        """The running episode finished with this outcome (``counted`` False: it is not judged, e.g. its stairs were
+        rebuilt under it; counted like one that spanned two settings); a new one begins right after."""
         c = self._current
-        if self._episode_clean:
+        if self._episode_clean and counted:
             self._current = dataclasses.replace(c, episodes=c.episodes + 1, successes=c.successes + int(bool(success)),
                                                 falls=c.falls + int(bool(fell)))
         else:
