@@ -275,6 +275,10 @@ def _eager_steps(actor, steps: int):
 
 
 def test_jit_export_matches_eager(tmp_path):
+    from workbench.policy.export import torchscript_missing
+
+    if torchscript_missing():
+        pytest.skip(torchscript_missing())  # only with a torch newer than the tested set (tools/test.sh --latest)
     actor = make_actor()
     prime_normalizer(actor)
     obs_list, eager = _eager_steps(actor, 6)
@@ -431,7 +435,9 @@ def test_runner_smoke_two_iterations_then_save_and_load(kind, tmp_path):
     write_config(tmp_path, runner.cfg, OBS_DIMS)
     policy = load_policy(ckpt)
     assert policy.kind == kind
-    if kind == "baseline-e":  # the runner's own exporter must pick up the PointNet+GRU+aux graph
+    from workbench.policy.export import torchscript_missing
+
+    if kind == "baseline-e" and torchscript_missing() is None:  # the runner's own exporter picks up our graph
         runner.export_policy_to_jit(str(tmp_path / "export"))
         jit_policy = torch.jit.load(str(tmp_path / "export" / "policy.pt"))
         one = DummyStairEnv(num_envs=1, seed=4).get_observations()

@@ -234,6 +234,48 @@ def _run_eval(a: argparse.Namespace) -> int:
     return eval_cli.run(a)
 
 
+def _add_export(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="write a checkpoint's policy for a robot-side runtime (ONNX, torch.export, "
+                                      "TorchScript where torch has it), each checked against the eager policy")
+    p.add_argument("--checkpoint", default=None, help="model_<it>.pt or its folder (default: the shipped default)")
+    p.add_argument("--out", default=None, help="output folder (default: export/ beside the checkpoint)")
+    p.add_argument("--formats", default="onnx,torch-export,torchscript",
+                   help="comma-separated: onnx (policy.onnx, the file to deploy), torch-export (policy.pt2), "
+                        "torchscript (policy.pt; skipped where torch has no TorchScript)")
+    p.add_argument("--steps", type=int, default=8, help="episode steps each export is checked on")
+
+
+def _run_export(a: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from workbench.eval.protocol import resolve_checkpoint
+    from workbench.paths import default_checkpoint
+    from workbench.policy.export import export_policy, episode_observations
+    from workbench.policy.loading import load_policy, policy_env_cfg
+
+    if a.steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {a.steps}")
+    ckpt = resolve_checkpoint(a.checkpoint) if a.checkpoint else default_checkpoint()
+    if ckpt is None:
+        raise FileNotFoundError("no --checkpoint given and no shipped default checkpoint found")
+    policy = load_policy(ckpt)
+    env_cfg = policy_env_cfg(policy)
+    if env_cfg is None:
+        raise ValueError(f"{ckpt}: no env config beside the checkpoint to check the export on")
+    out = Path(a.out) if a.out else Path(ckpt).parent / "export"
+    formats = tuple(f.strip() for f in a.formats.split(",") if f.strip())
+    results = export_policy(policy, episode_observations(policy, env_cfg, steps=a.steps), out, formats)
+    for r in results:
+        if r.skipped:
+            print(f"{r.format}: skipped: {r.skipped}")
+        else:
+            print(f"{r.format}: {r.path} (inputs {r.inputs}, outputs {r.outputs}; max |exported - eager| "
+                  f"{r.max_abs_diff:.2g} over {a.steps} steps)")
+    print(f"wrote {out / 'export.json'}; deploy {out / 'policy.onnx'}" if "onnx" in formats else
+          f"wrote {out / 'export.json'}")
+    return 0
+
+
 def _add_serve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="start the web workbench (viser)")
     p.add_argument("--checkpoint", default=None, help="policy to run (default: the shipped checkpoint)")
@@ -255,11 +297,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="go2-workbench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
     for add in (_add_serve, _add_train, _add_distill, _add_reproduce, _add_eval, _add_rewards, _add_bench,
-                _add_screenshot, _add_record):
+                _add_screenshot, _add_record, _add_export):
         add(sub)
     a = parser.parse_args(argv)
     run = {"serve": _run_serve, "train": _run_train, "distill": _run_train, "eval": _run_eval, "rewards": _run_rewards, "bench": _run_bench,
-           "screenshot": _run_screenshot, "record": _run_record, "reproduce": _run_reproduce}[a.cmd]
+           "screenshot": _run_screenshot, "record": _run_record, "reproduce": _run_reproduce,
+           "export": _run_export}[a.cmd]
     try:
         return int(run(a) or 0)
     except KeyboardInterrupt:
