@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
 import copy
 import json
 import sys
 
 import pytest
 
+from workbench.cli import _add_request_options, request_from_args
 from workbench.cli import main as cli_main
 from workbench.paths import SHIPPED_DIR, list_checkpoints
 from workbench.train import reproduce
@@ -85,13 +87,20 @@ def test_shipped_recipe_ends_at_the_shipped_checkpoint_with_its_config(name):
     config = json.loads((folder / "config.json").read_text())
     args = config["args"]
     assert last.policy == config["kind"]
-    request = reproduce._request(last.command, reproduce._option_argv(last.options, {k: "x" for k in last.refs}))
+    request = reproduce.request_for(last.command, last.options, last.iterations)
     for key in ("envs", "save_every", "recipe", "seed", "max_level", "min_level", "init_blend", "symmetry"):
         assert getattr(request, key) == args[key], key
     assert list(request.overrides) == args["overrides"] and list(request.algo_overrides) == args["algo_overrides"]
     assert bool(request.teacher) == bool(args["teacher"])
     for stage in recipe.stages:
         assert not any("/" in str(v) for v in stage.options.values())
+        # The runner's request is the one the CLI parses from the stage's command line.
+        paths = {k: f"{v}.pt" for k, v in stage.refs.items()}
+        parser = argparse.ArgumentParser()
+        _add_request_options(parser, stage.command)
+        argv = [*reproduce._option_argv(stage.options, paths), "--iterations", str(stage.iterations)]
+        assert request_from_args(parser.parse_args(argv)) == reproduce.request_for(stage.command, stage.options,
+                                                                                    stage.iterations, paths)
 
 
 def test_dry_run_prints_the_commands_and_runs_nothing(tmp_path, capsys):

@@ -16,8 +16,9 @@ each a ``train`` or ``distill`` command of the CLI with its options and its iter
 ``model_<iterations - 1>.pt``. ``init-from`` and ``teacher`` name an earlier stage, and the stage starts from that
 stage's last checkpoint, or from its ``model_<IT>.pt`` with ``STAGE@IT``: a stage that another one starts from
 part-way runs to that checkpoint, then ``--resume``s to its end. ``iterations``, ``resume``, ``run-dir`` and ``quiet``
-are the runner's. A recipe is checked when it is loaded (``load_recipe``): each stage is parsed by the CLI's own
-parser and checked by ``TrainRequest.validate``, references by the stages' order and kinds.
+are the runner's. A recipe is checked when it is loaded (``load_recipe``): option names and value types against the
+command's CLI options (``TrainRequest``'s fields), each stage's request by ``TrainRequest.validate``, references by
+the stages' order and kinds.
 
 ``run_recipe`` runs the stages into ``<out>/<stage>/`` (default ``runs/reproduce/<name>/``), each in a child process
 (``python -m workbench.cli train|distill ...``, so this process's torch and MuJoCo threads stay untouched) whose output
@@ -29,7 +30,6 @@ multiplies every iteration count (at least 1) and ``--envs N`` replaces every st
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -178,18 +178,26 @@ def _option_argv(options: dict, paths: dict[str, str]) -> list[str]:
     return out
 
 
-class _RaisingParser(argparse.ArgumentParser):
-    def error(self, message: str):
-        raise ValueError(message)
+def request_for(command: str, options: dict, iterations: int, paths: dict[str, str] | None = None):
+    """The ``TrainRequest`` that ``go2-workbench <command> <options> --iterations N`` runs (what the CLI's
+    ``request_from_args`` makes of it), with the references replaced by ``paths`` (default: an existing file standing
+    in for each, as ``TrainRequest.validate`` only checks that the file is there)."""
+    from workbench.train.request import TrainRequest
 
-
-def _request(command: str, argv: list[str]):
-    """The ``TrainRequest`` that ``go2-workbench <command> <argv>`` runs (parsed by the CLI's own parser)."""
-    from workbench.cli import _add_request_options, request_from_args
-
-    parser = _RaisingParser(prog=f"go2-workbench {command}", add_help=False)
-    _add_request_options(parser, command)
-    return request_from_args(parser.parse_args(argv))
+    fields = _option_fields(command)
+    given: dict[str, typing.Any] = {"iterations": iterations}
+    rewards, sets = [], []
+    for key, value in options.items():
+        if key in REFERENCE_OPTIONS:
+            value = (paths or {}).get(key, __file__)
+        f = fields[key]
+        if f is None:
+            rewards += [f"reward.{item}" for item in value]
+        elif f.name == "overrides":
+            sets += value
+        else:
+            given[f.name] = tuple(value) if isinstance(value, list) else value
+    return TrainRequest(**given, overrides=tuple(rewards + sets))
 
 
 def _parse_ref(where: str, key: str, value, earlier: dict[str, Stage], names: list[str]) -> StageRef:
@@ -271,11 +279,8 @@ def parse_recipe(data, source: str | Path = "recipe", name: str | None = None) -
             else:
                 checked[key] = _checked_value(where, key, fields[key], value)
         policy = _stage_policy(where, command, checked, refs, earlier)
-        # The CLI's parser and TrainRequest.validate judge the options; the stages' checkpoints do not exist yet, so
-        # an existing file stands in for each (validate only checks that the file is there).
-        argv = [*_option_argv(checked, {k: __file__ for k in refs}), "--iterations", str(iterations)]
         try:
-            _request(command, argv).validate()
+            request_for(command, checked, iterations).validate()
         except (ValueError, FileNotFoundError) as exc:
             raise RecipeError(f"{where}: {exc}") from None
         stage_notes = raw.get("notes", "")
@@ -545,7 +550,8 @@ def run_recipe(recipe: Recipe, out: str | Path | None = None, scale: float = 1.0
     for step in steps:
         stage = step.stage
         part = f", to iteration {step.target} of {step.total}" if step.target < step.total else ""
-        label = f"[{step.number}/{n}] {stage.name} ({stage.command}, {step.total} iterations{part})"
+        its = f"{step.total} iteration{'s' * (step.total != 1)}"
+        label = f"[{step.number}/{n}] {stage.name} ({stage.command}, {its}{part})"
         state = "resume" if stage.name in planned else step_state(step)
         if state == "done":
             echo(f"{label}: done, skipped ({step.checkpoint if step.checkpoint.is_file() else step.final})")
