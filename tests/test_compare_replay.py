@@ -304,3 +304,25 @@ def test_replay_and_compare_word_the_robots_outcome_as_the_episode_panel_and_the
 
     bare = {k: v for k, v in oc.items() if k not in ("label", "verdict", "ending", "ended")}
     assert worded(bare)["label"] == words
+
+
+def test_replay_and_export_are_offered_only_with_a_recording(sim):
+    """Issue 22 ("Also"): Replay and Export MP4 looked clickable beside "(no recordings yet)". They, and the list,
+    are disabled until a recording exists, and enabled once one is saved."""
+    import viser
+
+    from web_panels import replay as replay_panel
+
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        panel = replay_panel.build(server, sim.bridge)
+        assert panel.pick.options == (replay_panel.NONE,)
+        assert panel.open.disabled and panel.export.disabled and panel.pick.disabled
+        run(sim, sim.bridge.submit(StartRecording()))
+        ticks(sim, 5)
+        path = run(sim, sim.bridge.submit(StopRecording()))
+        panel.rescan(sim.bridge.snapshot())
+        assert panel.pick.value == path.rsplit("/", 1)[-1]
+        assert not (panel.open.disabled or panel.export.disabled or panel.pick.disabled)
+    finally:
+        server.stop()

@@ -242,13 +242,38 @@ def test_training_plots_do_not_back_fill_and_each_loss_fills_its_plot(sim, serve
                                                        total_iterations=20, history=_history(), version=99))
     panel.update(snap)
     x, y = panel.p_reward.data
-    assert x[0] == 6 and np.isfinite(y).all() and y[0] == pytest.approx(-0.4), "starts at the first finished episode"
-    assert panel.p_len.data[0][0] == 6
+    assert x[0] == 7 and np.isfinite(y).all() and y[0] == pytest.approx(-0.4), "starts at the first finished episode"
+    assert panel.p_len.data[0][0] == 7, "x counts iterations done: logged iteration 6 is the 7th"
     losses = panel.p_loss.data[1:]
     for name, series in zip(training.LOSSES, losses):
         assert np.nanmax(np.abs(series)) == pytest.approx(1.0), name
         assert np.ptp(series) > 0.2 or name == "aux_vel", f"{name} is flattened"
     assert "pc_align 3.2e+03" in panel.loss_note.content
+
+
+def test_training_plots_end_where_the_status_counts_name_their_axes_and_explain_pc_align(sim, server):
+    """Issue 22 ("Also"): the loss plot ended at iteration 2 while the text said "iteration 3/3"; axes were named only
+    in legends that read "--"; empty plots showed 0-100 placeholder axes; pc_align's 1.79e+04 beside losses of
+    0.03-0.21 read as a diverging run."""
+    panel = training.build(server, sim.bridge)
+    assert not any(p.visible for p in panel.plots) and panel.waiting.visible, "nothing to plot yet: no plot"
+    hist = tuple({"iteration": i, "reward": -1.0 + i, "episode_length": 40.0 + i, "pc_blend": 0.0, "terrain_level": 1.0,
+                  "losses": {"value": 0.21 - 0.05 * i, "surrogate": 0.03, "aux_vel": 0.05, "pc_align": 1.79e4 - i}}
+                 for i in range(3))
+    snap = dataclasses.replace(sim.bridge.snapshot(),
+                               training=TrainingStatus(running=False, run_dir="runs/x", iteration=2,
+                                                       total_iterations=3, history=hist, version=97,
+                                                       done_checkpoint="runs/x/model_3.pt"))
+    panel.update(snap)
+    assert "iteration 3/3" in panel.status.content
+    for plot in panel.plots:
+        assert plot.visible and plot.data[0][-1] == 3, "the plots end at the iteration the status counts"
+        x_axis, y_axis = plot.axes[:2]
+        assert x_axis["label"] == "iterations done" and y_axis["label"], "both axes named on the plot"
+        assert plot.legend["live"] is False, "no '--' live values in the legend"
+    assert not panel.waiting.visible
+    note = panel.loss_note.content
+    assert "pc_align 1.79e+04" in note and "not a diverging run" in note and "variance" in note
 
 
 def test_training_status_says_where_the_iteration_time_goes(sim, server):
@@ -470,6 +495,24 @@ def test_masked_cloud_read_out_is_the_masked_fit_probe_and_the_panel_says_which(
     assert "no masked-cloud refit" in panel.readout.content and "has no probe refitted on masked-cloud states" \
         in panel.readout.content
     run(sim, SetMask(False), ticks=1)
+
+
+def test_gru_tab_plots_wait_for_data_and_name_their_axes(sim, server):
+    """Issue 22 ("Also"): empty plots showed 0-100 placeholder axes and the axes were named only in legends that read
+    "--". The GRU tab's plots stay hidden until the episode has steps to plot, then show with both axes named."""
+    run(sim, LoadCheckpoint(None, kind="baseline-e"))
+    run(sim, Reset())
+    panel = hidden_state.build(server, sim.bridge)
+    panel.update(sim.bridge.snapshot())
+    assert not panel.vel.visible and panel.waiting.visible
+    for _ in range(5):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    assert panel.vel.visible and not panel.waiting.visible
+    for plot in (panel.vel, *panel.probes.values()):
+        assert [a.get("label") for a in plot.axes[:2]][0] == "episode time (s)" and plot.axes[1]["label"]
+        assert plot.legend["live"] is False
+    assert panel.vel.axes[1]["label"] == "velocity (m/s)"
 
 
 def test_mask_change_is_told_in_episode_time(sim, server):

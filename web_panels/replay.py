@@ -45,7 +45,8 @@ class ReplayPanel:
         self.record_info = gui.add_markdown(f"Recordings go to `{self.folder}`.")
         self.pick = gui.add_dropdown("Recording", options=self._scan() or [NONE])
         self.open = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY,
-                                   hint="Pause the live sim and show the recording step by step.")
+                                   hint="Pause the live sim and show the recording step by step (needs a recording: "
+                                        "press Record first).")
         self.export = gui.add_button("Export MP4", icon=viser.Icon.MOVIE,
                                      hint="OSMesa frames at 640 x 480, 25 frames/s, written beside the .npz "
                                           "(in the background).")
@@ -56,6 +57,7 @@ class ReplayPanel:
         self.leave = gui.add_button("Leave replay", icon=viser.Icon.PLAYER_STOP, disabled=True,
                                     hint="Back to the live sim, as it was.")
         self.replay_info = gui.add_markdown("")
+        self._offer()
         self._playing = False
         self._open = False
         self._stop_label_gone_s = -float("inf")
@@ -102,6 +104,13 @@ class ReplayPanel:
         self.files = {p.name: str(p) for p in self.bridge.recordings(self.folder)}
         return list(self.files)
 
+    def _offer(self) -> None:
+        """Replay and Export (and the list) are usable only with a recording to act on."""
+        none = not self.files
+        for h in (self.pick, self.open, self.export):
+            if h.disabled != none:
+                h.disabled = none
+
     def rescan(self, snap: Snapshot) -> None:
         options = self._scan() or [NONE]
         if tuple(options) != tuple(self.pick.options):
@@ -110,6 +119,7 @@ class ReplayPanel:
             last = snap.recorder.last_path
             if last is not None and Path(last).name in self.files and current in (NONE, None):
                 self.pick.value = Path(last).name
+        self._offer()
 
     def update(self, snap: Snapshot) -> None:
         rec = snap.recorder

@@ -15,6 +15,14 @@ from workbench.server.bridge import Bridge, Snapshot, StartTraining, StopTrainin
 LOSSES = ("value", "surrogate", "aux_vel", "pc_align")
 PLOT_ASPECT = 2.8
 """Width / height of each training plot: four of them fit the tab without scrolling at 900 px."""
+X_LABEL = "iterations done"
+"""The plots' x: iterations completed (the logged iteration index + 1), as the status line counts them and as the
+checkpoint of a run of N iterations is named (``model_<N>.pt``)."""
+PC_ALIGN_NOTE = ("*pc_align* is the LiDAR cloud's PointNet features' squared distance to the reference cloud's, "
+                 "divided by the reference features' variance within the batch (about 1: unrelated features, "
+                 "0: identical). Early in a run the reference features hardly vary, so the ratio reads in the "
+                 "hundreds or thousands: a large value is not a diverging run; its trend is what tells.")
+"""What the alignment loss measures (``ppo_aux.ExtraLossMixin.alignment_loss``) and why its size misleads."""
 
 
 def _col(history: tuple[dict, ...], key: str, sub: str | None = None) -> np.ndarray:
@@ -31,11 +39,11 @@ def _two_points(*cols: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 def plot_data(history: tuple[dict, ...]) -> dict[str, tuple[np.ndarray, ...]]:
-    """What each training plot shows, x = training iteration. Reward and length start at the first iteration with
+    """What each training plot shows, x = iterations done. Reward and length start at the first iteration with
     a finished episode (nothing is back-filled); each loss is divided by its largest |value| so a big one
     (``pc_align`` runs to thousands) does not flatten the others; ``loss_scales`` are those divisors (NaN: a loss
     the run does not log)."""
-    it = np.array([float(e["iteration"]) for e in history], np.float64)
+    it = np.array([float(e["iteration"]) + 1.0 for e in history], np.float64)  # iterations done
     out = {"reward": _plots.finite_rows(it, _col(history, "reward")),
            "length": _plots.finite_rows(it, _col(history, "episode_length"))}
     losses, scales = [], []
@@ -107,16 +115,20 @@ class TrainingPanel:
         self.progress = gui.add_progress_bar(0.0, animated=False)
         self.status = gui.add_markdown("_No training run started from this server._")
         x = (np.zeros(2),)
-        self.p_reward = gui.add_uplot(x * 2, _plots.series(("mean return",), "iteration"), title="Reward",
-                                      scales=_plots.scales(), aspect=PLOT_ASPECT)
-        self.p_len = gui.add_uplot(x * 2, _plots.series(("mean length (steps)",), "iteration"),
-                                   title="Episode length", scales=_plots.scales(), aspect=PLOT_ASPECT)
-        self.p_loss = gui.add_uplot(x * (1 + len(LOSSES)), _plots.series(LOSSES, "iteration"),
-                                    title="Losses, each ÷ its largest |value| (below)", scales=_plots.scales(),
-                                    aspect=PLOT_ASPECT)
+        self.waiting = gui.add_markdown("_The plots appear with the run's first iteration._")
+        # Hidden until a run logs an iteration: an empty uPlot shows made-up 0-100 axes.
+        common = dict(scales=_plots.scales(), legend=_plots.legend(), aspect=PLOT_ASPECT, visible=False)
+        self.p_reward = gui.add_uplot(x * 2, _plots.series(("mean return",), X_LABEL), title="Reward",
+                                      axes=_plots.axes(X_LABEL, "mean episode return"), **common)
+        self.p_len = gui.add_uplot(x * 2, _plots.series(("mean length (steps)",), X_LABEL),
+                                   title="Episode length", axes=_plots.axes(X_LABEL, "control steps"), **common)
+        self.p_loss = gui.add_uplot(x * (1 + len(LOSSES)), _plots.series(LOSSES, X_LABEL),
+                                    title="Losses, each ÷ its largest |value| (below)",
+                                    axes=_plots.axes(X_LABEL, "loss ÷ largest |loss|"), **common)
         self.loss_note = gui.add_markdown("")
-        self.p_curr = gui.add_uplot(x * 3, _plots.series(("PC blend", "terrain level / 9"), "iteration"),
-                                    title="Curricula", scales=_plots.scales(), aspect=PLOT_ASPECT)
+        self.p_curr = gui.add_uplot(x * 3, _plots.series(("PC blend", "terrain level / 9"), X_LABEL),
+                                    title="Curricula", axes=_plots.axes(X_LABEL, "fraction of the maximum"), **common)
+        self.plots = (self.p_reward, self.p_len, self.p_loss, self.p_curr)
         self._version = -1
 
         @self.launch.on_click
@@ -165,14 +177,26 @@ class TrainingPanel:
         if t.error:
             lines.append(f"**Error:**\n\n```\n{t.error}\n```")
         self.status.content = "  \n".join(lines) if lines else self.status.content
+        self.waiting.visible = not t.history
         if t.history:
             d = plot_data(t.history)
             for plot, key in ((self.p_reward, "reward"), (self.p_len, "length"), (self.p_loss, "losses"),
                               (self.p_curr, "curricula")):
                 if len(d[key][0]):
                     plot.data = _two_points(*d[key])
-            self.loss_note.content = "Loss scales (largest |value|): " + ", ".join(
-                f"{k} {s:.3g}" if np.isfinite(s) else f"{k} not logged" for k, s in zip(LOSSES, d["loss_scales"]))
+                if plot.visible != bool(len(d[key][0])):
+                    plot.visible = bool(len(d[key][0]))  # reward and length wait for a finished episode
+            self.loss_note.content = loss_note(d["loss_scales"])
+        else:
+            for plot in self.plots:
+                plot.visible = False
+
+
+def loss_note(scales: tuple[float, ...]) -> str:
+    """The divisors of the loss plot, and what pc_align measures when the run logs it."""
+    text = "Loss scales (largest |value|): " + ", ".join(
+        f"{k} {s:.3g}" if np.isfinite(s) else f"{k} not logged" for k, s in zip(LOSSES, scales)) + "."
+    return text + ("  \n" + PC_ALIGN_NOTE if np.isfinite(scales[LOSSES.index("pc_align")]) else "")
 
 
 def build(server: viser.ViserServer, bridge: Bridge) -> TrainingPanel:
