@@ -211,6 +211,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline-a", default=None, help="Baseline A checkpoint for --table")
     p.add_argument("--sweep", action="store_true", help="step-height sweep (0.02..0.25 m) instead of the groups")
     p.add_argument("--probes", action="store_true", help="fit hidden-state probes and save them beside the checkpoint")
+    p.add_argument("--risers", action="store_true",
+                   help="what limits the climb: StairAscend in 1 cm riser bins (14-25 cm), the first shape to touch "
+                        "the terrain, trunk pitch and height at the first riser, front-foot swing apex")
     p.add_argument("--out", default=None,
                    help="output folder (default: eval/ beside a run's checkpoint, runs/eval/<name>/ for a shipped one)")
     p.add_argument("--overwrite", action="store_true",

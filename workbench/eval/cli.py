@@ -191,7 +191,8 @@ def _run(a: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     _check(a)
     job = _job(a)
-    modes = [mode for flag, mode in ((a.table, _run_table), (a.sweep, _run_sweep), (a.probes, _run_probes)) if flag]
+    modes = [mode for flag, mode in ((a.table, _run_table), (a.sweep, _run_sweep), (a.probes, _run_probes),
+                                     (getattr(a, "risers", False), _run_risers)) if flag]
     for mode in modes or [_run_single]:
         mode(job)
     return 0
@@ -269,6 +270,24 @@ def _run_sweep(job: _Job) -> None:
             results.append(res)
         paths = write_sweep(results, job.out, f"sweep_{ckpt.stem}_{task}_seed{a.seed}{job.variant}")
         _say(f"wrote {paths['csv']}, {paths['png']}")
+
+
+def _run_risers(job: _Job) -> None:
+    """What limits the climb per 1 cm riser bin (14-25 cm): first touching shape, pitch, height, front-foot apex."""
+    from workbench.config import EnvCfg
+    from workbench.eval.risers import riser_rows, run_risers, write_risers
+    from workbench.policy.loading import policy_env_cfg
+
+    a = job.a
+    res, tracks = run_risers(job.policy, job.settings("stair-ascend", episodes=a.episodes),
+                             policy_env_cfg(job.policy) or EnvCfg())
+    _report(res)
+    title = (f"StairAscend first riser, {job.ckpt} ({res.setting}), seed {a.seed}, {len(res.records)} episodes; "
+             "pitch nose-up > 0, heights above the lower tread")
+    paths = write_risers(riser_rows(res, tracks), job.out, f"risers_{job.ckpt.stem}_seed{a.seed}{job.variant}",
+                         title)
+    print(paths["md"].read_text())
+    _say(f"wrote {paths['md']}, {paths['csv']}")
 
 
 def _run_probes(job: _Job) -> None:
