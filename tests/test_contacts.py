@@ -94,3 +94,14 @@ def test_named_settings_resolve_and_the_default_is_the_description():
     assert EnvCfg().sim.contacts == "description"
     assert EnvCfg().sim.contact_model() == CONTACT_SETTINGS["description"] == {"cone": "elliptic", "impratio": 100.0,
                                                                                "foot_condim": 6}
+
+
+def test_a_config_written_before_named_contacts_keeps_the_pyramidal_cone_it_trained_with():
+    import dataclasses
+
+    from workbench.config import LEGACY_CONTACTS, env_cfg_from_dict
+
+    old = dataclasses.asdict(EnvCfg())
+    del old["sim"]["contacts"]
+    assert env_cfg_from_dict(old).sim.contacts == LEGACY_CONTACTS == "pyramidal"
+    assert env_cfg_from_dict(dataclasses.asdict(EnvCfg())).sim.contacts == "description"

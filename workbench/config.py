@@ -53,6 +53,9 @@ pyramidal cone with foot condim 3, on which feet creep (about 19 mm in 2 s of st
 policies shipped before the description's contacts became the default trained on it. ``pyramidal-impratio1``:
 MuJoCo's default impratio, with which the soft feet slip in stance. ``elliptic-condim3``: the cone alone."""
 
+LEGACY_CONTACTS = "pyramidal"
+"""The contacts of a run whose config predates ``SimCfg.contacts`` (the MJCF then had the pyramidal cone)."""
+
 # The paper's difficulty groups: step-height ranges in metres (§III-A).
 DIFFICULTY_GROUPS: dict[str, tuple[float, float]] = {
     "flat": (0.0, 0.0),
@@ -372,10 +375,15 @@ def _from_dict(cls: type, data: dict[str, Any]) -> Any:
 def env_cfg_from_dict(data: dict[str, Any]) -> EnvCfg:
     """Rebuild an ``EnvCfg`` from ``dataclasses.asdict`` output (as saved in a run's config.json).
 
-    A run records the absolute path of its MJCF. When that file is gone but the path is the shipped description of
+    A config without ``sim.contacts`` predates the named contact models; its run trained with the MJCF's contacts of the
+    time (``LEGACY_CONTACTS``), which it keeps. A run records the absolute path of its MJCF. When that file is gone but the path is the shipped description of
     another checkout (``.../assets/go2/go2.xml``, e.g. a checkpoint trained in a clone elsewhere), this checkout's
     copy is used.
     """
+    sim = data.get("sim")
+    if isinstance(sim, dict) and "contacts" not in sim:
+        # Written before contact models were named: its run used the MJCF's contacts of the time, the pyramidal cone.
+        data = {**data, "sim": {**sim, "contacts": LEGACY_CONTACTS}}
     cfg = _from_dict(EnvCfg, data)
     saved = Path(cfg.sim.xml_path)
     if not saved.is_file() and saved.parts[-3:] == GO2_XML.parts[-3:]:
