@@ -465,7 +465,8 @@ def test_masked_cloud_read_out_is_the_masked_fit_probe_and_the_panel_says_which(
     r = next(r for r in panel.readouts if r.target == "next_step_height_m")
     w, b = fits["next_step_height_m"]
     assert not r.masked_fit and r.predicted == pytest.approx(float(h @ w + b), abs=1e-6)
-    assert "fitted on visible-cloud states, held-out R² 0.93" in panel.readout.content
+    assert "fitted on visible-cloud states: next-step height (R² 0.93)" in panel.readout.content
+    assert "refitted" not in panel.readout.content
     run(sim, SetMask(True), ticks=1)
     for _ in range(10):
         sim.tick()
@@ -480,7 +481,8 @@ def test_masked_cloud_read_out_is_the_masked_fit_probe_and_the_panel_says_which(
     w, b = fits["on_stairs_masked"]
     assert got["on_stairs"].predicted == pytest.approx(float(_sigmoid(h @ w + b)), abs=1e-6)
     text = panel.readout.content
-    assert "refitted on masked-cloud states, held-out R² 0.90" in text
+    assert "**Probes shown** (held-out scores): refitted on masked-cloud states: next-step height (R² 0.90), " \
+        "distance to the step edge, on the stairs." in text
     # the plotted trail switches fit where the mask took effect
     assert snap.probe_masked_fit is not None and snap.probe_masked_fit[-1] and not snap.probe_masked_fit[-12]
     run(sim, SetMask(False), ticks=1)
@@ -492,8 +494,8 @@ def test_masked_cloud_read_out_is_the_masked_fit_probe_and_the_panel_says_which(
         sim.tick()
     panel.update(sim.bridge.snapshot())
     assert not any(r.masked_fit for r in panel.readouts)
-    assert "no masked-cloud refit" in panel.readout.content and "has no probe refitted on masked-cloud states" \
-        in panel.readout.content
+    assert "fitted on visible-cloud states: next-step height (R² 0.93)" in panel.readout.content
+    assert "has no probe refitted on masked-cloud states" in panel.readout.content
     run(sim, SetMask(False), ticks=1)
 
 

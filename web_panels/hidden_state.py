@@ -62,7 +62,7 @@ PROBE_PLOTS: dict[str, ProbeView] = {
     "next_step_height_m": ProbeView("Probe: next-step height", "next-step height", 100.0, "cm", "height (m)"),
     "dist_to_edge_m": ProbeView("Probe: distance to the step edge", "distance to the step edge", 1.0, "m",
                                 "distance (m)"),
-    "on_stairs": ProbeView("Probe: on the stairs (classifier)", "on the stairs", 100.0, "%", "probability (truth 0/1)",
+    "on_stairs": ProbeView("Probe: on the stairs (classifier)", "on the stairs", 100.0, "%", "probability",
                            classifier=True),
 }
 """Probe target (``Snapshot.probe_targets``) -> how it is shown."""
@@ -129,28 +129,40 @@ def _fmt(view: ProbeView, v: float) -> str:
     return f"{view.factor * v:.{0 if view.unit == '%' else 1 if view.unit == 'cm' else 2}f} {view.unit}"
 
 
-def _score(scores: dict[str, float], fit: str, classifier: bool) -> str:
-    s = scores.get(fit)
-    return "" if s is None else (f", held-out accuracy {s:.2f}" if classifier else f", held-out R² {s:.2f}")
+def fit_words(rows: list[ProbeReadout], masked_now: bool, policy=None) -> str:
+    """Which probes the read-out shows (fitted on visible-cloud states, or refitted on masked-cloud states) with the
+    held-out scores saved beside them."""
+    scores = dict(getattr(policy, "probe_scores", ()) or ())
+    refits = set(getattr(policy, "probes_masked", ()) or ())
+    parts = []
+    for fit, words in ((True, "refitted on masked-cloud states"), (False, "fitted on visible-cloud states")):
+        names = []
+        for r in (r for r in rows if r.masked_fit == fit):
+            view = PROBE_PLOTS.get(r.target, ProbeView(r.target, r.target, 1.0, "m", ""))
+            s = scores.get(r.target + ("_masked" if fit else ""))
+            names.append(view.name + ("" if s is None else
+                                      f" ({'accuracy' if view.classifier else 'R²'} {s:.2f})"))
+        if names:
+            parts.append(f"{words}: {', '.join(names)}")
+    text = "**Probes shown** (held-out scores): " + "; ".join(parts) + "."
+    if masked_now and any(not r.masked_fit and r.target not in refits for r in rows):
+        text += (" The cloud is masked but this checkpoint's `probes.npz` has no probe refitted on masked-cloud "
+                 "states for those: the visible-cloud fit does not read what the GRU carries once the cloud is gone "
+                 "(`go2-workbench eval --probes` fits both).")
+    return text
 
 
 def readout_markdown(rows: list[ProbeReadout], masked_now: bool, window_s: float = ERROR_WINDOW_S,
                      policy=None, truth_notes: dict[str, str] | None = None) -> str:
-    """The read-out table under the probe plots; ``policy`` (``PolicyInfo``): which fits the checkpoint's probes.npz
-    has and their saved scores; ``truth_notes``: where a truth is capped (the static info)."""
-    scores = dict(getattr(policy, "probe_scores", ()) or ())
-    refits = set(getattr(policy, "probes_masked", ()) or ())
-    lines = [f"| probe | fit shown | predicted | true | mean error, {window_s:g} s before the mask | "
-             f"last {window_s:g} s |", "|---|---|---|---|---|---|"]
+    """The read-out table under the probe plots, after a line saying which fit each probe shows; ``policy``
+    (``PolicyInfo``): which fits the checkpoint's probes.npz has and their saved scores; ``truth_notes``: where a
+    truth is capped (the static info)."""
+    lines = [fit_words(rows, masked_now, policy), "",
+             f"| probe | predicted | true | mean error, {window_s:g} s before the mask | last {window_s:g} s |",
+             "|---|---|---|---|---|"]
     notes = []
     for r in rows:
         view = PROBE_PLOTS.get(r.target, ProbeView(r.target, r.target, 1.0, "m", ""))
-        if r.masked_fit:
-            fit = f"refitted on masked-cloud states{_score(scores, r.target + '_masked', view.classifier)}"
-        else:
-            fit = f"fitted on visible-cloud states{_score(scores, r.target, view.classifier)}"
-            if masked_now and r.target not in refits:
-                fit += " (**no masked-cloud refit**: it does not read masked states)"
         pred = f"**{_fmt(view, r.predicted)}**"
         if r.clipped:
             pred += f" (probe {_fmt(view, r.raw)}: out of range)"
@@ -160,15 +172,11 @@ def readout_markdown(rows: list[ProbeReadout], masked_now: bool, window_s: float
             notes.append(f"*{view.name}*: {(truth_notes or {}).get(r.target, 'the truth is at its cap')}.")
         err = (lambda v: "–" if not math.isfinite(v) else f"{100 * v:.0f} % of steps misread") if view.classifier \
             else (lambda v: _fmt(view, v))
-        lines.append(f"| {view.name} | {fit} | {pred} | {true} | {err(r.err_before)} | {err(r.err_latest)} |")
+        lines.append(f"| {view.name} | {pred} | {true} | {err(r.err_before)} | {err(r.err_latest)} |")
     start = next((r.mask_start_s for r in rows if r.mask_start_s is not None), None)
     if start is not None:
         state = "masked" if masked_now else "fed again"
         lines.append(f"\nCloud masked at **t = {start:.2f} s** (red dot), now {state}.")
-    if masked_now and rows and not any(r.masked_fit for r in rows):
-        lines.append("\nThis checkpoint's `probes.npz` has no probe refitted on masked-cloud states: the read-out is "
-                     "the visible-cloud fit, which does not read what the GRU carries once the cloud is gone "
-                     "(`go2-workbench eval --probes` fits both).")
     if any(r.clipped for r in rows):
         lines.append("\nA probe's read-out outside its target's range is shown, and plotted, at the range's limit.")
     lines += [f"\n{n}" for n in dict.fromkeys(notes)]
