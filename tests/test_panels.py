@@ -293,6 +293,32 @@ def test_training_status_says_where_the_iteration_time_goes(sim, server):
     assert "60 % update" in panel.status.content and "0.3 of this machine's" in panel.status.content
 
 
+def test_training_offers_to_pause_or_slow_the_live_sim_and_says_what_each_costs(sim, server):
+    """Issue 20: while a run trains the panel says what the live simulation costs it and offers to pause or slow it;
+    the buttons enqueue the sim loop's own commands; the update's thread choice is shown."""
+    panel = training.build(server, sim.bridge)
+    idle = dataclasses.replace(sim.bridge.snapshot(), training=TrainingStatus(running=False, version=1))
+    panel.update(idle)
+    assert not panel.pause_sim.visible and not panel.sim_cost.visible
+    hist = tuple(dict(e, collect_s=0.6, learn_s=0.9, update_threads=1, others_busy_cores=1.1, sim_threads=2,
+                      update_threads_reason="fastest measured (1: 0.80 s; free cores 0.9)") for e in _history())
+    live = dataclasses.replace(sim.bridge.snapshot(), sim_steps_per_s=50.0, sim_step_ms=8.0, paused=False, speed=1.0,
+                               training=TrainingStatus(running=True, run_dir="runs/x", iteration=11,
+                                                       total_iterations=20, history=hist, version=2))
+    panel.update(live)
+    assert panel.pause_sim.visible and panel.slow_sim.visible
+    assert "uses 0.40 core(s)" in panel.sim_cost.content and "about 0.10" in panel.sim_cost.content
+    assert "Update on 1 torch thread(s)" in panel.status.content and "1.1 core(s)" in panel.status.content
+    sim.bridge.drain()
+    for button in (panel.pause_sim, panel.slow_sim):
+        for cb in list(button._impl.update_cb):
+            cb(viser.GuiEvent(client_id=None, client=None, target=button))
+    (pause, _), (slow, _) = sim.bridge.drain()
+    assert pause == training.Pause(True) and slow == training.SetSpeed(training.SLOW_SPEED)
+    panel.update(dataclasses.replace(live, paused=True))
+    assert not panel.pause_sim.visible and "paused" in panel.sim_cost.content
+
+
 def test_plot_helpers_keep_gaps_and_normalise():
     x, y = _plots.finite_rows(np.arange(5.0), np.array([np.nan, np.nan, 1.0, np.nan, 2.0]))
     assert x.tolist() == [2.0, 4.0] and y.tolist() == [1.0, 2.0]

@@ -10,7 +10,8 @@ import numpy as np
 import viser
 
 from web_panels import _plots
-from workbench.server.bridge import Bridge, Snapshot, StartTraining, StopTraining, TrainRequest, workbench_request
+from workbench.server.bridge import (Bridge, Pause, SetSpeed, Snapshot, StartTraining, StopTraining, TrainRequest,
+                                     workbench_request)
 
 LOSSES = ("value", "surrogate", "aux_vel", "pc_align")
 PLOT_ASPECT = 2.8
@@ -66,13 +67,45 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
+SLOW_SPEED = 0.25
+"""The live simulation's speed (x real time) the Training panel's "slow" button sets."""
+
+
+def sim_cores(sim_steps_per_s: float, sim_step_ms: float) -> float:
+    """Cores' worth the live simulation keeps busy: control steps per second x milliseconds per step."""
+    return max(sim_steps_per_s, 0.0) * max(sim_step_ms, 0.0) / 1e3
+
+
+def live_sim_choices(paused: bool, speed: float, sim_steps_per_s: float, sim_step_ms: float) -> str:
+    """What the live simulation costs the run now and after each button, in cores of this machine."""
+    if paused:
+        return "The live simulation is paused: it costs the run nothing. Resume it in the Stairs tab."
+    now = sim_cores(sim_steps_per_s, sim_step_ms)
+    slow = now * SLOW_SPEED / max(speed, 1e-6)
+    return (f"The live simulation at {speed:g}x real time uses {now:.2f} core(s) beside the run. "
+            f"Slowed to {SLOW_SPEED:g}x it would use about {min(slow, now):.2f}; paused, none (the scene stays on "
+            "screen, frozen). On a machine the run fills, each core it gets back is up to a core's worth of "
+            "env steps.")
+
+
+def thread_note(last: dict) -> str:
+    """The learner update's thread choice of the last iteration (``workbench.train.threads``), in words."""
+    n = last.get("update_threads")
+    if n is None:
+        return ""
+    others = last.get("others_busy_cores")
+    busy = "" if others is None else f"; other processes used {others:.1f} core(s)"
+    return (f"Update on {n} torch thread(s) ({last.get('update_threads_reason', '')}{busy}); "
+            f"simulation on {last.get('sim_threads', '?')} MuJoCo thread(s).")
+
+
 def rate_note(last: dict, cores: int, sim_steps_per_s: float, sim_step_ms: float) -> str:
     """Why the run goes at the rate it does, from its last progress event (``collect_s`` / ``learn_s`` per
     iteration) and the live simulation's load on the same cores (steps/s x ms per step)."""
     collect, learn = float(last.get("collect_s") or 0.0), float(last.get("learn_s") or 0.0)
     if collect + learn <= 0:
         return ""
-    sim_load = max(sim_steps_per_s, 0.0) * max(sim_step_ms, 0.0) / 1e3  # cores' worth the live sim keeps busy
+    sim_load = sim_cores(sim_steps_per_s, sim_step_ms)
     parts = [f"Per iteration: collecting {collect:.2f} s, PPO update {learn:.2f} s "
              f"({100 * learn / (collect + learn):.0f} % update)."]
     if sim_load >= 0.05:
@@ -114,6 +147,12 @@ class TrainingPanel:
         self.stop = gui.add_button("Stop training", icon=viser.Icon.PLAYER_STOP, color="red", disabled=True)
         self.progress = gui.add_progress_bar(0.0, animated=False)
         self.status = gui.add_markdown("_No training run started from this server._")
+        # While a run trains it shares the cores with the live simulation: offer to give them back.
+        self.sim_cost = gui.add_markdown("", visible=False)
+        self.pause_sim = gui.add_button("Pause the live simulation", icon=viser.Icon.PLAYER_PAUSE, visible=False,
+                                        hint="Frees the cores the live robot uses for the run.")
+        self.slow_sim = gui.add_button(f"Slow the live simulation to {SLOW_SPEED:g}x", visible=False,
+                                       hint="Keeps the robot moving at a fraction of the cost.")
         x = (np.zeros(2),)
         self.waiting = gui.add_markdown("_The plots appear with the run's first iteration._")
         # Hidden until a run logs an iteration: an empty uPlot shows made-up 0-100 axes.
@@ -136,6 +175,9 @@ class TrainingPanel:
             bridge.submit(StartTraining(self.request(), client_id=event.client_id))
 
         self.stop.on_click(lambda e: bridge.submit(StopTraining(client_id=e.client_id)))
+        self.pause_sim.on_click(lambda e: bridge.submit(Pause(True, client_id=e.client_id)))
+        self.slow_sim.on_click(lambda e: bridge.submit(SetSpeed(SLOW_SPEED, client_id=e.client_id)))
+        self._sim_key = None
         bridge.add_view(self.update, hz=2.0, name="training")
 
     def request(self) -> TrainRequest:
@@ -146,6 +188,7 @@ class TrainingPanel:
 
     def update(self, snap: Snapshot) -> None:
         t = snap.training
+        self._show_sim_cost(snap)
         if t.version == self._version:
             return
         self._version = t.version
@@ -172,6 +215,9 @@ class TrainingPanel:
                 note = rate_note(last, usable_cores(), snap.sim_steps_per_s, snap.sim_step_ms)
                 if note:
                     lines.append(f"_{note}_")
+            threads = thread_note(last)
+            if threads:
+                lines.append(f"_{threads}_")
         if t.done_checkpoint:
             lines.append(f"Last checkpoint: `{t.done_checkpoint}` (in the Checkpoint dropdown)")
         if t.error:
@@ -190,6 +236,20 @@ class TrainingPanel:
         else:
             for plot in self.plots:
                 plot.visible = False
+
+
+    def _show_sim_cost(self, snap: Snapshot) -> None:
+        """While a run trains: what the live simulation costs it, and the buttons that give the cores back."""
+        running = snap.training.running
+        text = live_sim_choices(snap.paused, snap.speed, snap.sim_steps_per_s, snap.sim_step_ms) if running else ""
+        key = (running, snap.paused, snap.speed, text)
+        if key == self._sim_key:
+            return
+        self._sim_key = key
+        self.sim_cost.visible = running
+        self.sim_cost.content = text
+        self.pause_sim.visible = running and not snap.paused
+        self.slow_sim.visible = running and not snap.paused and snap.speed > SLOW_SPEED
 
 
 def loss_note(scales: tuple[float, ...]) -> str:
