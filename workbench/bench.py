@@ -384,6 +384,83 @@ def _bench_loaded(iters: int) -> None:
                       f"{m['steps'] / (m['collect'] + m['update']):>14,.0f}  {m['threads']}")
 
 
+PROFILE_PARTS: tuple[tuple[str, str, str], ...] = (
+    ("physics (mujoco.batch, C threads)", "env.py", "_physics_step"),
+    ("state snapshot (contacts, heights, kinematics)", "env.py", "_snapshot"),
+    ("rewards", "rewards.py", "compute_rewards"),
+    ("observations (LiDAR, reference cloud, proprio)", "env.py", "_observe"),
+    ("episode ends: outcomes, curricula, resets", "env.py", "_reset_envs"),
+    ("policy inference (act)", "", "act"),
+    ("rollout storage (process_env_step)", "", "process_env_step"),
+)
+"""What ``bench profile`` splits a collection into: (label, file suffix, function name) of cProfile's cumulative
+times."""
+
+
+def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dict[str, float]]:
+    """Wall seconds of ``steps`` collection steps of ``n`` envs, and cumulative seconds per ``PROFILE_PARTS``."""
+    import contextlib
+    import cProfile
+    import io
+    import pstats
+
+    import torch
+
+    from workbench.sim.env import Go2StairsEnv
+    from workbench.train.request import TrainRequest
+    from workbench.train.run import WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg
+
+    torch.set_num_threads(TrainRequest().torch_threads)
+    env = Go2StairsEnv(default_env_cfg(TrainRequest(envs=n, max_level=9, init_max_level=9)))
+    runner_class = WorkbenchDistillRunner if "student" in train_cfg else WorkbenchRunner
+    with contextlib.redirect_stdout(io.StringIO()):
+        runner = runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
+    alg = runner.alg
+    obs = env.get_observations()
+
+    def collect(k: int):
+        nonlocal obs
+        with torch.inference_mode():
+            for _ in range(k):
+                if alg.storage.step >= alg.storage.num_transitions_per_env:
+                    alg.storage.clear()  # a new rollout (the update is not profiled here)
+                act = alg.act(obs)
+                obs, rew, done, extras = env.step(act)
+                alg.process_env_step(obs, rew, done, extras)
+
+    collect(4)  # warm-up
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    collect(steps)
+    prof.disable()
+    wall = time.perf_counter() - t0
+    env.close()
+    stats = pstats.Stats(prof)
+    parts = {}
+    for label, file_suffix, name in PROFILE_PARTS:
+        parts[label] = sum(v[3] for (f, _, fn), v in stats.stats.items()
+                           if fn == name and f.endswith(file_suffix) and ("rsl_rl" in f or file_suffix))
+    return wall, parts
+
+
+def bench_profile(quick: bool = False) -> int:
+    """Where a collection step goes, for the teacher's PPO and the distillation at N = 128 on all terrain levels
+    (cProfile, cumulative seconds; the profiler itself adds a little to the Python parts). Target (issue: collection
+    at most 1.5x the bare env's stepping): the parts other than the env's own shrink toward zero."""
+    from workbench.policy.configs import distill_train_cfg, teacher_train_cfg
+
+    _header("bench profile (collection)")
+    steps = 24 if quick else 96
+    teacher = teacher_train_cfg()
+    for name, cfg in (("teacher PPO", teacher), ("distillation", distill_train_cfg(teacher))):
+        wall, parts = _profile_collection(128, cfg, steps)
+        print(f"{name}, N = 128, {steps} steps: {wall:.2f} s wall, {128 * steps / wall:,.0f} env-steps/s")
+        for label, sec in parts.items():
+            print(f"  {label:<52} {sec:>7.2f} s {100 * sec / wall:>5.1f} %")
+    return 0
+
+
 def bench_eval(quick: bool = False) -> int:
     """Episodes per minute of the evaluation loop (``workbench.eval.protocol.run_protocol``).
 

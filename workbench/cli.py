@@ -185,7 +185,7 @@ def _run_record(a: argparse.Namespace) -> int:
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="speed benchmarks (not tests)")
-    p.add_argument("what", choices=["sim", "train", "serve", "eval"])
+    p.add_argument("what", choices=["sim", "train", "serve", "eval", "profile"])
     p.add_argument("--quick", action="store_true", help="shorter measurements")
 
 
