@@ -211,6 +211,8 @@ def test_stairs_rebuilt_mid_episode_leave_it_unjudged_until_a_reset(server):
         oc = loop.last_outcome
         assert loop.episodes_done == done + 1 and oc["verdict"] == "not judged" and not oc["success"]
         assert "**not judged** (the stairs changed during it)" in episode.summary_markdown(loop.bridge.snapshot())
+        last = episode.metrics_markdown(loop.bridge.snapshot()).split("| Last episode |")[1].split("\n")[0]
+        assert "Δz" not in last, "no climb reported for an episode not judged"
         t = loop.tally.current()
         assert t.episodes == before.episodes and t.spanning == before.spanning + 1, "counted nowhere"
         assert loop.successes == 0

@@ -31,8 +31,8 @@ def metrics_markdown(snap: Snapshot, notes: dict[str, str] | None = None) -> str
                                f"{100 * e.height_fraction:g} % of the rise)"))
     oc = snap.last_outcome
     if oc is not None:
-        rows.append(("Last episode", (f"{_worded(oc)}, {oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, "
-                                      f"{oc['stumble_steps']} stumbles")))
+        measured = f"{oc['progress_m']:.2f} m, Δz {oc['delta_z_m']:+.2f} m, " if oc.get("judged", True) else ""
+        rows.append(("Last episode", f"{_worded(oc)}, {measured}{oc['stumble_steps']} stumbles"))
     rows.append(("This setting", _totals_cell(snap.totals)))
     rate = "paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s"
     rows.append(("Sim", f"{rate}, {snap.sim_step_ms:.1f} ms/step"))

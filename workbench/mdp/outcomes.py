@@ -85,9 +85,8 @@ TILE_EDGE = "reached the tile edge"
 TIME_OUT = "time-out"
 ENDING_NOTES: dict[str, str] = {
     TIME_OUT: "the episode ran its full length",
-    TILE_EDGE: "the base left its tile (past the far end of the stairs, or off a side) before the time limit; the "
-               "episode ends there and is judged like a time-out: a success if it did not fall and made the progress "
-               "and height",
+    TILE_EDGE: "the base left its tile (past the stairs' far end, or off a side) before the time limit: the "
+               "episode ends there, judged like a time-out",
     "fell": "a fall ends the episode: always a failure",
 }
 """What each way of ending an episode means (equations (1)-(3): a success must end by time-out or at the tile edge)."""
