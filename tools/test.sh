@@ -16,7 +16,7 @@ if [ "$mode" = "locked" ]; then
   exit
 fi
 bash tools/setup.sh --test --latest
-.venv-latest/bin/pip freeze --exclude-editable | grep -v '^-e' > .venv-latest/freeze.txt
+.venv-latest/bin/pip freeze --all --exclude-editable | grep -v -e '^-e' -e '^pip==' > .venv-latest/freeze.txt
 echo "newest versions: $(grep -E '^(torch|mujoco|numpy|rsl-rl-lib|viser|onnx|onnxruntime)==' .venv-latest/freeze.txt | tr '\n' ' ')"
 .venv-latest/bin/python -m pytest "$@"
 if [ "$mode" = "relock" ]; then
