@@ -542,7 +542,7 @@ def test_gru_tab_plots_wait_for_data_and_name_their_axes(sim, server):
     for plot in (panel.vel, *panel.probes.values()):
         assert [a.get("label") for a in plot.axes[:2]][0] == "episode time (s)" and plot.axes[1]["label"]
         assert plot.legend["live"] is False
-    assert panel.vel.axes[1]["label"] == "velocity (m/s)"
+    assert panel.vel.axes[1]["label"] == "m/s"
 
 
 def test_mask_change_is_told_in_episode_time(sim, server):

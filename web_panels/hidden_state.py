@@ -209,7 +209,7 @@ class HiddenStatePanel:
         self.vel = gui.add_uplot(empty, _plots.series(("vx estimate", "vx true", "vz estimate", "vz true"),
                                                       "episode time (s)", mask=True, dashed=(1, 3)),
                                  title="Aux decoder: base velocity (m/s)", scales=_plots.scales(True),
-                                 axes=_plots.axes("episode time (s)", "velocity (m/s)", True), legend=_plots.legend(),
+                                 axes=_plots.axes("episode time (s)", "m/s", True), legend=_plots.legend(),
                                  aspect=PLOT_ASPECT, visible=False)
         self.probes = {
             target: gui.add_uplot((np.zeros(2),) * 5, _plots.series(("predicted", "true"), "episode time (s)",

@@ -158,15 +158,15 @@ class TrainingPanel:
         # Hidden until a run logs an iteration: an empty uPlot shows made-up 0-100 axes.
         common = dict(scales=_plots.scales(), legend=_plots.legend(), aspect=PLOT_ASPECT, visible=False)
         self.p_reward = gui.add_uplot(x * 2, _plots.series(("mean return",), X_LABEL), title="Reward",
-                                      axes=_plots.axes(X_LABEL, "mean episode return"), **common)
+                                      axes=_plots.axes(X_LABEL, "return"), **common)
         self.p_len = gui.add_uplot(x * 2, _plots.series(("mean length (steps)",), X_LABEL),
-                                   title="Episode length", axes=_plots.axes(X_LABEL, "control steps"), **common)
+                                   title="Episode length", axes=_plots.axes(X_LABEL, "steps"), **common)
         self.p_loss = gui.add_uplot(x * (1 + len(LOSSES)), _plots.series(LOSSES, X_LABEL),
                                     title="Losses, each ÷ its largest |value| (below)",
-                                    axes=_plots.axes(X_LABEL, "loss ÷ largest |loss|"), **common)
+                                    axes=_plots.axes(X_LABEL, "÷ largest"), **common)
         self.loss_note = gui.add_markdown("")
         self.p_curr = gui.add_uplot(x * 3, _plots.series(("PC blend", "terrain level / 9"), X_LABEL),
-                                    title="Curricula", axes=_plots.axes(X_LABEL, "fraction of the maximum"), **common)
+                                    title="Curricula", axes=_plots.axes(X_LABEL, "fraction"), **common)
         self.plots = (self.p_reward, self.p_len, self.p_loss, self.p_curr)
         self._version = -1
 
