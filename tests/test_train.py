@@ -293,6 +293,11 @@ def test_reward_table_reports_terms_per_second_and_flags_levels_where_standing_p
     assert cli_main(["rewards", "--levels", "0", "--seconds", "0.5", "--envs", "2", "--out", str(out)]) == 0
     assert out.read_text().startswith("Reward per second")
     assert "checkpoints/teacher/" in out.read_text(), "with no walker named, the shipped teacher walks"
+    # One flight of 22 cm risers instead of the levels.
+    rows = reward_table(EnvCfg(), levels=[0, 5], seconds=0.5, num_envs=2, step_height_m=0.22)
+    assert [(r.level, r.group, r.behaviour) for r in rows] == [(-1, "22 cm ascent", "standing"),
+                                                               (-1, "22 cm ascent", "walking")]
+    assert cli_main(["rewards", "--step-height", "0.5", "--seconds", "0.5"]) == 2  # taller than a tile holds
     assert cli_main(["rewards", "--scripted", "--levels", "0", "--seconds", "0.5", "--envs", "2", "--out",
                      str(out)]) == 0
     assert "scripted open-loop trot" in out.read_text()

@@ -98,7 +98,10 @@ def _add_rewards(sub: argparse._SubParsersAction) -> None:
                    help="the walker (default: the shipped teacher, checkpoints/teacher; its env settings are used)")
     p.add_argument("--scripted", action="store_true", help="walk with the scripted open-loop trot instead")
     p.add_argument("--levels", default=None, help="comma-separated levels (default: all)")
-    p.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per level and behaviour")
+    p.add_argument("--seconds", type=float, default=12.0,
+                   help="simulated seconds per level and behaviour (a walker reaches the first riser after ~3.6 s)")
+    p.add_argument("--step-height", type=float, default=None, metavar="M",
+                   help="instead of the levels: one ascent of risers this high (e.g. 0.22)")
     p.add_argument("--envs", type=int, default=8)
     p.add_argument("--out", default=None, help="also write the markdown table here")
 
@@ -121,7 +124,9 @@ def _run_rewards(a: argparse.Namespace) -> int:
         raise ValueError(f"--levels must lie in 0..{len(cfg.curriculum.levels) - 1}, got {levels}")
     if not (a.seconds > 0 and a.envs >= 1):
         raise ValueError("--seconds must be > 0 and --envs >= 1")
-    rows = reward_table(cfg, policy, levels, a.seconds, a.envs)
+    if a.step_height is not None and not 0.0 < a.step_height <= cfg.stairs.max_step_height_m:
+        raise ValueError(f"--step-height must be in (0, {cfg.stairs.max_step_height_m}] m, got {a.step_height}")
+    rows = reward_table(cfg, policy, levels, a.seconds, a.envs, step_height_m=a.step_height)
     text = format_table(rows, label)
     print(text)
     if a.out:

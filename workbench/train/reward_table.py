@@ -37,10 +37,13 @@ class RewardRow:
         return float(sum(self.per_term_per_s.values()))
 
 
-def _level_sampler(cfg: EnvCfg, level: int, rng: np.random.Generator):
+def _level_sampler(cfg: EnvCfg, level: int, rng: np.random.Generator, step_height_m: float | None = None):
     def sample(env, ids):
         out = []
         for _ in ids:
+            if step_height_m is not None:
+                out.append((make_stairs(cfg.stairs, "stair-ascend", step_height_m, rng), "custom"))
+                continue
             group, h = level_height(cfg.curriculum.levels, level, float(rng.random()))
             task = "flat" if group == "flat" else str(rng.choice(cfg.curriculum.tasks))
             out.append((make_stairs(cfg.stairs, task, h, rng), group))
@@ -49,15 +52,18 @@ def _level_sampler(cfg: EnvCfg, level: int, rng: np.random.Generator):
 
 
 def measure_level(cfg: EnvCfg, level: int, behaviour: str, policy=None, seconds: float = 6.0,
-                  num_envs: int = 8) -> RewardRow:
-    """Run ``behaviour`` ("standing" or "walking") for ``seconds`` on tiles of ``level``; return its row."""
+                  num_envs: int = 8, step_height_m: float | None = None) -> RewardRow:
+    """Run ``behaviour`` ("standing" or "walking") for ``seconds`` on tiles of ``level`` (or, with
+    ``step_height_m``, on ascents of exactly that riser; the row's level is then -1); return its row. The spawn is
+    1.8 m before the first riser: at 0.5 m/s a walker reaches it after about 3.6 s, so only a longer measurement
+    compares standing with climbing."""
     from workbench.sim.env import Go2StairsEnv
 
     cfg = dataclasses.replace(cfg, num_envs=num_envs, curriculum=dataclasses.replace(cfg.curriculum, enabled=False),
                               pc_blend=1.0)
     cfg.command = dataclasses.replace(cfg.command, fixed_vx_mps=0.5)
     rng = np.random.default_rng(level)
-    env = Go2StairsEnv(cfg, tile_sampler=_level_sampler(cfg, level, rng))
+    env = Go2StairsEnv(cfg, tile_sampler=_level_sampler(cfg, level, rng, step_height_m))
     sums: dict[str, float] = {}
     falls = episodes = 0
     steps = int(round(seconds / env.dt))
@@ -83,20 +89,24 @@ def measure_level(cfg: EnvCfg, level: int, behaviour: str, policy=None, seconds:
     finally:
         env.close()
     total_s = steps * env.dt * num_envs
-    group = cfg.curriculum.levels[level]
+    group = cfg.curriculum.levels[level] if step_height_m is None else f"{100 * step_height_m:.0f} cm ascent"
+    level = level if step_height_m is None else -1
     # Falls per episode, counting the episodes still running at the end as episodes.
     return RewardRow(level, group, behaviour, {k: v / total_s for k, v in sums.items()},
                      falls / max(episodes + num_envs, 1))
 
 
-def reward_table(cfg: EnvCfg, policy=None, levels: range | None = None, seconds: float = 6.0,
-                 num_envs: int = 8) -> list[RewardRow]:
-    """Standing and walking rows for each level (default: every level of the curriculum)."""
+def reward_table(cfg: EnvCfg, policy=None, levels: range | None = None, seconds: float = 12.0,
+                 num_envs: int = 8, step_height_m: float | None = None) -> list[RewardRow]:
+    """Standing and walking rows for each level (default: every level of the curriculum), or for one flight of
+    ``step_height_m`` risers (ascend)."""
     levels = levels if levels is not None else range(len(cfg.curriculum.levels))
+    if step_height_m is not None:
+        levels = [0]
     rows = []
     for level in levels:
         for behaviour in ("standing", "walking"):
-            rows.append(measure_level(cfg, level, behaviour, policy, seconds, num_envs))
+            rows.append(measure_level(cfg, level, behaviour, policy, seconds, num_envs, step_height_m))
     return rows
 
 

@@ -531,7 +531,7 @@ def write_reward_table(trainer: Trainer) -> Path:
     walker, label = choose_walker(args.init_from)  # the run's parent, else the shipped teacher, else the trot
     cfg = env_cfg_from_dict(dataclasses.asdict(trainer.env_cfg))  # this run's rewards, whoever walks
     cfg.sim.num_threads = 1
-    rows = reward_table(cfg, walker, seconds=4.0)
+    rows = reward_table(cfg, walker, seconds=12.0)  # long enough to reach the stairs (3.6 s away at 0.5 m/s)
     path = trainer.run_dir / "reward_table.md"
     atomic_write_text(path, format_table(rows, label))
     bad = standing_pays_more(rows)
