@@ -459,6 +459,7 @@ def test_edge_distance_read_out_stays_in_range_and_says_where_the_truth_is_cappe
     panel.update(snap)
     lo, hi = sim.bridge.static["probe_ranges"]["dist_to_edge_m"]
     assert (lo, hi) == (0.0, terrain.EDGE_DIST_CAP_M)
+    assert panel.probes["dist_to_edge_m"].title.endswith("(truth capped at 2 m)")
     d = next(r for r in panel.readouts if r.target == "dist_to_edge_m")
     assert d.raw < 0 and d.predicted == 0.0 and d.clipped
     plot = panel.probes["dist_to_edge_m"].data

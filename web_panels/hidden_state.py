@@ -211,10 +211,13 @@ class HiddenStatePanel:
                                  title="Aux decoder: base velocity (m/s)", scales=_plots.scales(True),
                                  axes=_plots.axes("episode time (s)", "m/s", True), legend=_plots.legend(),
                                  aspect=PLOT_ASPECT, visible=False)
+        ranges, capped = bridge.static.get("probe_ranges", {}), bridge.static.get("probe_truth_notes", {})
         self.probes = {
             target: gui.add_uplot((np.zeros(2),) * 5, _plots.series(("predicted", "true"), "episode time (s)",
                                                                    mask=True, dashed=(1,), onset=True),
-                                  title=view.title, scales=_plots.scales(True),
+                                  title=view.title + (f" (truth capped at {ranges[target][1]:g} {view.unit})"
+                                                      if target in capped and target in ranges else ""),
+                                  scales=_plots.scales(True),
                                   axes=_plots.axes("episode time (s)", view.y_label, True), legend=_plots.legend(),
                                   aspect=PLOT_ASPECT, visible=False)
             for target, view in PROBE_PLOTS.items()}
