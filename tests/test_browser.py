@@ -415,3 +415,41 @@ def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(s
     wb.bridge.submit(Pause(False)).result(timeout=10)
     page.get_by_role("button", name="Leave replay").dispatch_event("click")
     assert wait_for(lambda: wb.bridge.snapshot().replay is None and wb.sim.step_count > steps_live, 30), "live again"
+
+
+def test_browser_download_buttons_send_the_recording_and_the_traces_on_screen(served, page):
+    """Issue 22, take data home: 'Download .npz' saves the picked recording byte for byte through the browser's
+    download (viser's send_file_download), 'Download traces (CSV)' a CSV whose steps are the trails the server
+    published; 'Download MP4' stays disabled while no MP4 was exported beside the recording."""
+    wb = served[0]
+    from workbench.server.bridge import StartRecording, StopRecording
+
+    wb.bridge.submit(StartRecording()).result(timeout=10)
+    assert wait_for(lambda: wb.bridge.snapshot().recorder.steps >= 10 or wb.bridge.snapshot().recorder.last_path, 60)
+    if wb.bridge.snapshot().recorder.recording:
+        wb.bridge.submit(StopRecording()).result(timeout=10)
+    path = wait_for(lambda: wb.bridge.snapshot().recorder.last_path, 30)
+    panel = wb.panels["downloads"]
+    assert wait_for(lambda: panel.pick.value == Path(path).name, 30), (panel.pick.value, path)
+    _open_lab_folder(page)
+    button = page.get_by_role("button", name="Download .npz")
+    button.evaluate("e => e.scrollIntoView({block: 'center'})")
+    assert wait_for(lambda: not button.is_disabled(), 30)
+    assert page.get_by_role("button", name="Download MP4").is_disabled(), "no MP4 exported yet"
+    with page.expect_download(timeout=120_000) as dl:
+        button.dispatch_event("click")
+    got = Path(dl.value.path())
+    assert dl.value.suggested_filename == Path(path).name and got.read_bytes() == Path(path).read_bytes()
+    with page.expect_download(timeout=120_000) as dl:
+        page.get_by_role("button", name="Download traces (CSV)").dispatch_event("click")
+    text = Path(dl.value.path()).read_text()
+    header, *rows = text.strip().splitlines()
+    assert header.startswith("global_step,episode_time_s,masked,vel_est_x_mps")
+    assert panel.last is not None and panel.last.content.decode() == text, "the file is the one the server built"
+    assert len(rows) >= 2 and all(int(r.split(",")[0]) > 0 for r in rows)
+    time.sleep(1.0)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.set_viewport_size({"width": 1400, "height": 900})
+    time.sleep(1.0)
+    page.get_by_role("button", name="Download .npz").evaluate("e => e.scrollIntoView({block: 'center'})")
+    page.screenshot(path=str(ARTIFACTS / "browser_downloads.png"), timeout=90_000)

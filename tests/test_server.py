@@ -382,6 +382,7 @@ def test_evaluation_button_shows_the_table(workbench, monkeypatch):
         time.sleep(0.1)
     assert "Baseline E (normal)" in panel.table.content
     assert calls == [("baseline-e", "stair-descend", 8, 2, {"mask_pc": True})]
+    assert panel.download.disabled, "a result that cannot write tables offers no download"
     assert wb.sim.policy is not None and wb.sim.alive
     while wb.sim.evaluation.current().running:
         time.sleep(0.05)
@@ -421,3 +422,88 @@ def test_every_command_type_has_a_handler_with_a_notice_title():
     assert handler_for(Reset2()) is HANDLERS[bridge_mod.Reset]
     with pytest.raises(ValueError, match="unknown command Command"):
         handler_for(bridge_mod.Command())
+
+
+# --- take data home (issue 22): downloads ----------------------------------------------------------------------
+def _download(loop: SimLoop, **kw):
+    from workbench.server.bridge import Download
+
+    fut = loop.bridge.submit(Download(**kw))
+    for _ in range(3):
+        loop.tick()
+        if fut.done():
+            break
+    return fut.result(timeout=1)
+
+
+def test_downloads_send_the_recording_its_mp4_the_traces_and_the_eval_tables_as_eval_writes_them(tmp_path):
+    """Issue 22, take data home: the .npz is the file recorded, the MP4 is refused (saying what to do) until one is
+    exported, a path outside the recordings folder is refused, the traces CSV holds the snapshot's trails row by row,
+    and the quick eval's zip holds the four files ``EvalResult.write`` writes, under the stem ``go2-workbench eval``
+    names them by."""
+    import csv
+    import io
+    import zipfile
+
+    from workbench.eval import cli as eval_cli
+    from workbench.server.bridge import StartRecording, StopRecording
+
+    ckpt = write_checkpoint(tmp_path / "ckpts" / "good")
+    bridge = Bridge()
+    loop = SimLoop(bridge, None, realtime=False, runs_root=tmp_path / "runs")
+    try:
+        run(loop, bridge.submit(LoadCheckpoint(str(ckpt))))
+        with pytest.raises(ValueError, match="no evaluation to download yet"):
+            _download(loop, what="eval")
+        with pytest.raises(ValueError, match="no recording chosen"):
+            _download(loop, what="recording", path=None)
+        run(loop, bridge.submit(StartRecording()))
+        for _ in range(20):
+            loop.tick()
+        path = run(loop, bridge.submit(StopRecording())).result(timeout=1)
+        f = _download(loop, what="recording", path=path)
+        assert f.filename == Path(path).name and f.content == Path(path).read_bytes()
+        with pytest.raises(ValueError, match="press Export MP4 first"):
+            _download(loop, what="mp4", path=path)
+        Path(path).with_suffix(".mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42 stand-in")
+        f = _download(loop, what="mp4", path=path)
+        assert f.filename.endswith(".mp4") and f.content.endswith(b"stand-in")
+        outside = tmp_path / "elsewhere.npz"
+        outside.write_bytes(Path(path).read_bytes())
+        with pytest.raises(ValueError, match="not a recording of this workbench"):
+            _download(loop, what="recording", path=str(outside))
+        with pytest.raises(ValueError, match="unknown download"):
+            _download(loop, what="everything")
+        assert loop.bridge.pop_notifications()[-1].title == "Download refused"
+
+        snap = bridge.snapshot()  # what the screen shows when the click arrives
+        f = _download(loop, what="traces")
+        assert f.filename == f"traces-good-model-3-stair-ascend-5cm-step{snap.trail_steps[-1]}.csv"
+        rows = list(csv.DictReader(io.StringIO(f.content.decode())))
+        assert f.filename.endswith(".csv") and len(rows) == len(snap.trail_steps) > 10
+        assert [int(r["global_step"]) for r in rows] == list(snap.trail_steps)
+        np.testing.assert_allclose([float(r["vel_true_x_mps"]) for r in rows], snap.vel_true[:, 0], rtol=1e-5,
+                                   atol=1e-6)
+        np.testing.assert_allclose([float(r["episode_time_s"]) for r in rows],
+                                   (snap.trail_steps - snap.episode_start_step) * loop.dt, atol=1e-9)
+        assert {f"probe_true_{t}" for t in snap.probe_targets} <= set(rows[0])
+
+        run(loop, bridge.submit(RunEvaluation("stair-ascend", 4, 4)))
+        deadline = time.time() + 240
+        while loop.evaluation.current().running and time.time() < deadline:
+            time.sleep(0.2)
+        ev = loop.evaluation.current()
+        assert ev.markdown and ev.stem
+        res = loop.evaluation.result
+        assert ev.stem == f"{ckpt.stem}_stair-ascend_{eval_cli._slug(res.setting)}_seed0" and res.checkpoint == str(ckpt)
+        f = _download(loop, what="eval")
+        assert f.filename == f"{ev.stem}.zip"
+        want = res.write(tmp_path / "cli", ev.stem)
+        with zipfile.ZipFile(io.BytesIO(f.content)) as z:
+            assert sorted(z.namelist()) == sorted(f"{ev.stem}/{p.name}" for p in want.values())
+            for p in want.values():
+                assert z.read(f"{ev.stem}/{p.name}") == p.read_bytes(), p.name
+            js = json.loads(z.read(f"{ev.stem}/{ev.stem}.json"))
+        assert js["checkpoint_sha256"] and js["episodes"] == 4 and len(js["episode_records"]) == 4
+    finally:
+        loop.stop()

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import viser
 
-from workbench.server.bridge import Bridge, RunEvaluation, Snapshot
+from web_panels.downloads import fetch_and_send, size_words
+from workbench.server.bridge import Bridge, Download, RunEvaluation, Snapshot
 
 
 class EvaluationPanel:
@@ -23,6 +24,13 @@ class EvaluationPanel:
                  "the trunk, as Isaac Lab's base_contact termination; rows are marked [falls: base contact].")
         self.run = gui.add_button("Run evaluation", icon=viser.Icon.CHART_BAR)
         self.table = gui.add_markdown("_No evaluation yet._")
+        self.download = gui.add_button("Download tables (.zip)", icon=viser.Icon.FILE_ZIP, disabled=True,
+                                       hint="The tables as go2-workbench eval writes them: <stem>.md, <stem>.csv (long "
+                                            "format), <stem>.json (settings, summary, every episode) and "
+                                            "<stem>_episodes.csv.")
+        self.download_info = gui.add_markdown("")
+        self.last = None
+        """The last file sent (tests)."""
         self._version = -1
 
         @self.run.on_click
@@ -31,11 +39,21 @@ class EvaluationPanel:
                                         bool(self.blind.value), ("base",) if self.trunk_falls.value else None,
                                         client_id=event.client_id))
 
+        @self.download.on_click
+        def _(event: viser.GuiEvent) -> None:
+            f = fetch_and_send(bridge, Download("eval", client_id=event.client_id), event.client)
+            if f is not None:
+                self.last = f
+                self.download_info.content = f"Sent `{f.filename}` ({size_words(len(f.content))}): {f.note}"
+
         bridge.add_view(self.update, hz=2.0, name="evaluation")
 
     def update(self, snap: Snapshot) -> None:
         ev = snap.evaluation
         self.run.disabled = ev.running
+        off = ev.running or ev.stem is None
+        if self.download.disabled != off:
+            self.download.disabled = off
         if ev.version == self._version:
             return
         self._version = ev.version

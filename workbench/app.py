@@ -94,8 +94,8 @@ class Workbench:
 
     # --- GUI -----------------------------------------------------------------------------------------------
     def _build_gui(self) -> None:
-        from web_panels import checkpoints, compare, episode, evaluation, hidden_state, lidar, replay, scene, stairs, \
-            training
+        from web_panels import checkpoints, compare, downloads, episode, evaluation, hidden_state, lidar, replay, scene, \
+            stairs, training
 
         server, bridge = self.server, self.bridge
         server.gui.configure_theme(show_share_button=False, control_width="large", brand_color=(38, 112, 196))
@@ -120,6 +120,8 @@ class Workbench:
             self.panels["compare"] = compare.build(server, bridge)
         with lab_box, server.gui.add_folder("Record and replay"):
             self.panels["replay"] = replay.build(server, bridge)
+        with lab_box, server.gui.add_folder("Download (take data home)"):
+            self.panels["downloads"] = downloads.build(server, bridge)
         for name, tab, mod in (("stairs", t_stairs, stairs), ("lidar", t_lidar, lidar),
                                ("hidden_state", t_hidden, hidden_state), ("evaluation", t_eval, evaluation),
                                ("training", t_train, training)):

@@ -127,6 +127,28 @@ class RunEvaluation(Command):
     the policy's training config (trunk and thighs)."""
 
 
+DOWNLOAD_KINDS = ("recording", "mp4", "eval", "traces")
+
+
+@dataclass(frozen=True)
+class Download(Command):
+    """A file for the tab that asked (``workbench.server.downloads``): ``what`` = 'recording' (the .npz ``path``), 'mp4'
+    (the MP4 exported beside ``path``), 'eval' (the last quick evaluation's tables, zipped) or 'traces' (the traces on
+    screen, CSV). The future's result is a ``FileDownload``."""
+
+    what: str
+    path: str | None = None
+
+
+@dataclass(frozen=True)
+class FileDownload:
+    """A file to send to a browser tab (``ClientHandle.send_file_download``)."""
+
+    filename: str
+    content: bytes
+    note: str = ""
+
+
 @dataclass(frozen=True)
 class RenderFrame(Command):
     """MuJoCo offscreen render of the current state (needs an OpenGL backend, e.g. ``MUJOCO_GL=osmesa``)."""
@@ -234,6 +256,8 @@ class EvalStatus:
     markdown: str | None = None
     error: str | None = None
     version: int = 0
+    stem: str | None = None
+    """The name ``go2-workbench eval`` would write the finished result's tables under (None: nothing to download)."""
 
 
 @dataclass(frozen=True)
@@ -425,6 +449,14 @@ class Bridge:
     def recordings(folder: Path) -> list[Path]:
         """The recordings (``.npz``) in ``folder``, newest first (``catalog.list_recordings``)."""
         return catalog.list_recordings(folder)
+
+    @staticmethod
+    def mp4_of(recording: str | Path | None) -> Path | None:
+        """The MP4 exported beside a recording, if there is one."""
+        if not recording:
+            return None
+        out = Path(recording).with_suffix(".mp4")
+        return out if out.is_file() else None
 
     def submit(self, command: Command) -> Future:
         """Queue a command for the simulation thread; the future resolves once it has been applied."""

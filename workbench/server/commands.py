@@ -12,9 +12,10 @@ import copy
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from workbench.server import replay
+from workbench.server import downloads, replay
 from workbench.server.bridge import (
     Command,
+    Download,
     LoadCheckpoint,
     Pause,
     RenderFrame,
@@ -97,7 +98,7 @@ def _stop_training(loop, cmd: StopTraining) -> bool:
 
 def _run_evaluation(loop, cmd: RunEvaluation) -> bool:
     loop.evaluation.start(copy.deepcopy(loop.policy), cmd.task, cmd.episodes, cmd.envs, cmd.masked,
-                          loop.policy_info.label, fall_contacts=cmd.fall_contacts)
+                          loop.policy_info.label, fall_contacts=cmd.fall_contacts, checkpoint=loop.policy_info.path)
     return True
 
 
@@ -115,6 +116,7 @@ HANDLERS: dict[type, Handler] = {
     RunEvaluation: Handler(_run_evaluation, "Evaluation not started"),
     RenderFrame: Handler(lambda loop, cmd: loop.render(cmd.width, cmd.height), "Render failed"),
     SetGhost: Handler(lambda loop, cmd: loop.ghost.apply(loop, cmd), "Ghost not changed"),
+    Download: Handler(downloads.handle, "Download refused"),
     **{t: Handler(fn, title) for t, (fn, title) in replay.HANDLERS.items()},
 }
 

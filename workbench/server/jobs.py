@@ -90,12 +90,15 @@ class EvalJob:
     def __init__(self, notify: Callable[..., None]):
         self.notify = notify
         self.status = EvalStatus()
+        self.result: Any = None
+        """The last finished evaluation's ``EvalResult`` (its tables are downloadable); None before one finished."""
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
 
     def start(self, policy: Any, task: str, episodes: int, envs: int, masked: bool, label: str = "",
-              fall_contacts: tuple[str, ...] | None = None) -> None:
-        """``fall_contacts``: judge falls on these bodies' terrain contacts (None: the policy's training config)."""
+              fall_contacts: tuple[str, ...] | None = None, checkpoint: str | None = None) -> None:
+        """``fall_contacts``: judge falls on these bodies' terrain contacts (None: the policy's training config);
+        ``checkpoint``: the policy's file (named, with its sha256, in the tables as ``go2-workbench eval`` does)."""
         if self._thread is not None and self._thread.is_alive():
             raise ValueError("an evaluation is already running")
         try:
@@ -110,14 +113,23 @@ class EvalJob:
             try:
                 result = quick_eval(policy, task, episodes=int(episodes), envs=int(envs), seed=0, mask_pc=bool(masked),
                                     **extra)
-                md, err = result.to_markdown(), None
+                if checkpoint and hasattr(result, "records"):
+                    from workbench.eval.protocol import file_sha256
+
+                    result.checkpoint, result.checkpoint_sha256 = str(checkpoint), file_sha256(checkpoint)
+                md, err, stem = result.to_markdown(), None, None
+                if hasattr(result, "write"):
+                    from workbench.server.downloads import eval_stem
+
+                    stem = eval_stem(result)
             except Exception as exc:  # noqa: BLE001
-                md, err = None, f"{type(exc).__name__}: {exc}"
+                md, err, stem, result = None, f"{type(exc).__name__}: {exc}", None, None
                 traceback.print_exc()
                 self.notify("Evaluation failed", err, "red")
             with self._lock:
+                self.result = result if stem is not None else None
                 self.status = EvalStatus(running=False, task=task, policy_label=label, markdown=md, error=err,
-                                         version=self.status.version + 1)
+                                         version=self.status.version + 1, stem=stem)
 
         self._thread = threading.Thread(target=run, name="quick-eval", daemon=True)
         self._thread.start()
