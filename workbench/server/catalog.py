@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 from workbench.paths import PROJECT_ROOT, SHIPPED_DIR
-from workbench.train.process import find_checkpoints
+from workbench.paths import find_checkpoints
 
 
 def default_roots() -> tuple[Path, ...]:

@@ -22,6 +22,7 @@ import dataclasses
 from pathlib import Path
 
 from workbench.train.request import TrainRequest
+from workbench.paths import find_checkpoints  # noqa: F401 (re-exported for the catalog and tests)
 from workbench.train.run import PROGRESS_PREFIX, list_checkpoints
 
 
@@ -115,14 +116,3 @@ class TrainProcess:
     def checkpoints(self) -> list[Path]:
         return list_checkpoints(self.run_dir)
 
-
-def find_checkpoints(*roots: str | Path) -> list[Path]:
-    """Every checkpoint under the given folders (shipped ``checkpoints/`` and ``runs/``), newest run last."""
-    found: list[Path] = []
-    for root in roots:
-        root = Path(root)
-        if not root.is_dir():
-            continue
-        for cfg in sorted(root.rglob("config.json")):
-            found.extend(list_checkpoints(cfg.parent))
-    return found
