@@ -802,3 +802,58 @@ def test_record_button_means_what_its_label_said_not_what_the_sim_does_when_the_
     assert panel.record.label == "Record" and click() is StopRecording
     panel._stop_label_gone_s -= replay.CLICK_LATENCY_S  # a moment later, a click on "Record" starts one
     assert click() is StartRecording
+
+
+# --- why it fails, live (issue 22) ------------------------------------------------------------------------------
+def test_live_diagnostics_show_the_training_reward_terms_feet_and_joints_of_the_sim_step(sim, server):
+    """The reward plot's series are the env's weighted terms of each step (``last_reward_parts``: the terms and weights
+    training uses), the episode sums add up every step since the reset, the joint targets are what the env set as
+    actuator targets, torques are shown against the actuators' force range; the traces CSV carries the same columns."""
+    from web_panels import diagnostics
+    from workbench.mdp import rewards
+    from workbench.server import downloads
+
+    run(sim, LoadCheckpoint(None, kind="baseline-e"))
+    run(sim, Reset())  # the tick that resets also takes the new episode's first step
+    env = sim.env
+    sums = {k: float(v[0]) for k, v in env.last_reward_parts.items()}
+    for _ in range(40):
+        sim.tick()
+        for k, v in env.last_reward_parts.items():
+            sums[k] = sums.get(k, 0.0) + float(v[0])
+    snap = sim.bridge.snapshot()
+    d = snap.diagnostics
+    assert d.reward_terms == tuple(env.last_reward_parts)
+    assert d.reward_weights == tuple(getattr(env.cfg.reward, n) if n in rewards.TERMS else env.cfg.reward.termination
+                                     for n in d.reward_terms)
+    np.testing.assert_allclose(d.reward[-1], [env.last_reward_parts[n][0] for n in d.reward_terms])
+    assert len(d.reward) == len(snap.trail_steps) and d.episode_steps == 41 == env.episode_state(0).steps
+    np.testing.assert_allclose(d.episode_sums, [sums[n] for n in d.reward_terms], rtol=1e-9, atol=1e-12)
+    s = env.last_state
+    np.testing.assert_allclose(d.joint_target_rad[-1], env._ctrl[0])
+    np.testing.assert_allclose(d.torque_nm[-1], s.torques[0])
+    np.testing.assert_allclose(d.torque_limit_nm, env.model.actuator_forcerange[:, 1])
+    np.testing.assert_array_equal(d.foot_contact[-1], s.foot_contact[0])
+    np.testing.assert_allclose(d.swing_height_m[-1], s.foot_clearance_m[0])
+
+    panel = diagnostics.build(server, sim.bridge)
+    panel.update(snap)
+    assert not panel.reward.visible, "off until 'Plot live' is ticked"
+    panel.live.value = True
+    panel.leg.value = "RL"
+    panel.update(snap)
+    assert panel.reward.visible and panel.torque.visible
+    keep = snap.trail_steps > snap.episode_start_step
+    t, *ys = panel.shown["reward"]
+    np.testing.assert_allclose(t, (snap.trail_steps[keep] - snap.episode_start_step) * sim.dt)
+    np.testing.assert_allclose(np.stack(ys, 1), d.reward[keep])
+    k = d.joint_names.index("RL_calf")
+    np.testing.assert_allclose(panel.shown["torque"][3], d.torque_nm[keep, k] / d.torque_limit_nm[k])
+    np.testing.assert_allclose(panel.shown["track"][5:7], [d.joint_pos_rad[keep, k], d.joint_target_rad[keep, k]])
+    biggest = d.reward_terms[int(np.argmax(np.abs(d.episode_sums)))]
+    first_row = panel.reward_text.content.splitlines()[2]
+    assert first_row.startswith(f"| {biggest} |") and f"{d.episode_sums[d.reward_terms.index(biggest)]:+.3f}" in first_row
+    assert "**RL leg**" in panel.joint_text.content and "| 45.43 |" in panel.joint_text.content
+    cols = downloads.trace_columns(snap, sim.dt)
+    np.testing.assert_allclose(cols["reward_track_lin_vel_xy"], d.reward[:, d.reward_terms.index("track_lin_vel_xy")])
+    np.testing.assert_allclose(cols["RL_calf_target_rad"], d.joint_target_rad[:, k])

@@ -94,8 +94,8 @@ class Workbench:
 
     # --- GUI -----------------------------------------------------------------------------------------------
     def _build_gui(self) -> None:
-        from web_panels import checkpoints, compare, downloads, episode, evaluation, hidden_state, lidar, replay, scene, \
-            stairs, training
+        from web_panels import checkpoints, compare, diagnostics, downloads, episode, evaluation, hidden_state, lidar, \
+            replay, scene, stairs, training
 
         server, bridge = self.server, self.bridge
         server.gui.configure_theme(show_share_button=False, control_width="large", brand_color=(38, 112, 196))
@@ -118,6 +118,9 @@ class Workbench:
             self.panels["episode"] = episode.build(server, bridge)
         with lab_box, server.gui.add_folder("Ghost (side by side)"):
             self.panels["compare"] = compare.build(server, bridge)
+        # In the lab folder (closed at start): one more top-level folder pushed the tab row below 60 % of 900 px.
+        with lab_box, server.gui.add_folder("Why it fails: rewards · feet · joints"):
+            self.panels["diagnostics"] = diagnostics.build(server, bridge)
         with lab_box, server.gui.add_folder("Record and replay"):
             self.panels["replay"] = replay.build(server, bridge)
         with lab_box, server.gui.add_folder("Download (take data home)"):

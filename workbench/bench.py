@@ -528,15 +528,19 @@ def bench_serve(quick: bool = False) -> int:
         wb = Workbench(policy, port=0, checkpoint_roots=(), runs_root=Path(tmp) / "runs").start()
         clients: list[HeadlessClient] = []
         try:
-            # The last row runs a ghost (the same policy, its cloud masked from step 50) beside robot 0.
-            for k, ghost in ((0, False), (1, False), (3, False), (1, True)):
-                if ghost:
+            # The last rows run a ghost (the same policy, its cloud masked from step 50) beside robot 0, then also
+            # the live reward / feet / joint plots ("Why it fails", 'Plot live' ticked).
+            for k, ghost, plots in ((0, False, False), (1, False, False), (3, False, False), (1, True, False),
+                                    (1, True, True)):
+                if ghost and not wb.sim.ghost.on:
                     wb.bridge.submit(SetGhost("masked", mask_from_step=50)).result(timeout=30)
+                wb.panels["diagnostics"].live.value = plots
                 while len(clients) > k:
                     clients.pop().close()
                 while len(clients) < k:
                     clients.append(HeadlessClient(wb.port))
-                rows.append(_serve_row(wb, clients, dur, f"{k}{' + ghost' if ghost else ''}"))
+                rows.append(_serve_row(wb, clients, dur, f"{k}{' + ghost' if ghost else ''}"
+                                                         f"{' + plots' if plots else ''}"))
         finally:
             for c in clients:
                 c.close()
@@ -592,10 +596,10 @@ def _serve_row(wb, clients: list, dur: float, label: str) -> tuple:
 
 def _print_serve_rows(rows: list[tuple], dur: float) -> None:
     print(f"served, paced to real time, {dur:.0f} s per row (frame = every due view inside one atomic block):")
-    print(f"{'clients':>11} {'sim steps/s':>11} {'frames/s':>9} {'poses+points ms':>15} {'frame ms':>9} "
+    print(f"{'clients':>19} {'sim steps/s':>11} {'frames/s':>9} {'poses+points ms':>15} {'frame ms':>9} "
           f"{'CPU cores':>9} {'KiB/s/client':>12} {'step ms':>8}")
     for k, sps, fps, push, fms, cores, kbs, step_ms in rows:
-        print(f"{k:>11} {sps:>11.1f} {fps:>9.1f} {push:>15.2f} {fms:>9.2f} {cores:>9.2f} {kbs:>12.0f} {step_ms:>8.2f}")
+        print(f"{k:>19} {sps:>11.1f} {fps:>9.1f} {push:>15.2f} {fms:>9.2f} {cores:>9.2f} {kbs:>12.0f} {step_ms:>8.2f}")
     ok = all(fps >= 30 and cores < 1.0 for _, _, fps, _, _, cores, _, _ in rows)
     print(f"target >= 30 frames/s with < 1 core, Baseline E in the loop (and with a ghost): "
           f"{'met' if ok else 'NOT met'} "

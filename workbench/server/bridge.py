@@ -261,6 +261,49 @@ class EvalStatus:
 
 
 @dataclass(frozen=True)
+class LiveDiagnostics:
+    """Why the running episode goes as it does, per control step of the trails (rows line up with ``trail_steps``):
+    the reward terms as training weighs them (``env.last_reward_parts``: each term x its weight x dt, the termination
+    penalty included), the feet and the joints. Filled on the sim thread from the env's last ``MdpState``."""
+
+    reward_terms: tuple[str, ...]
+    reward_weights: tuple[float, ...]
+    """Each term's ``RewardCfg`` weight (per second; ``termination``: the penalty per terminating step)."""
+    reward: np.ndarray             # (T, K) weighted reward of each term at each step
+    episode_sums: tuple[float, ...]
+    """(K,) each term summed over the running episode so far (all its steps, not only the trail's)."""
+    episode_steps: int
+    last_episode_sums: tuple[float, ...] | None
+    """(K,) the same for the last episode that ended (None before one ended)."""
+    foot_names: tuple[str, ...]    # FR, FL, RR, RL
+    foot_contact: np.ndarray       # (T, 4) bool: the foot touches the terrain
+    swing_height_m: np.ndarray     # (T, 4) foot sole above the terrain under it, m
+    swing_target_m: float
+    """The swing height the foot-clearance / foot-lift terms pay for (``RewardCfg.foot_clearance_target_m``)."""
+    joint_names: tuple[str, ...]   # Unitree order FR, FL, RR, RL x (hip, thigh, calf)
+    torque_nm: np.ndarray          # (T, 12) actuator torque, N m
+    torque_limit_nm: np.ndarray    # (12,) the actuators' force range (symmetric), N m
+    joint_pos_rad: np.ndarray      # (T, 12)
+    joint_target_rad: np.ndarray   # (T, 12) the position targets the policy's action set (default + scale x action)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """(T,) columns for the traces CSV, units in the names."""
+        cols: dict[str, np.ndarray] = {}
+        for k, name in enumerate(self.reward_terms):
+            cols[f"reward_{name}"] = self.reward[:, k]
+        if len(self.reward_terms):
+            cols["reward_total"] = self.reward.sum(axis=1)
+        for k, foot in enumerate(self.foot_names):
+            cols[f"{foot}_contact"] = self.foot_contact[:, k].astype(np.int8)
+            cols[f"{foot}_swing_height_m"] = self.swing_height_m[:, k]
+        for k, joint in enumerate(self.joint_names):
+            cols[f"{joint}_torque_nm"] = self.torque_nm[:, k]
+            cols[f"{joint}_pos_rad"] = self.joint_pos_rad[:, k]
+            cols[f"{joint}_target_rad"] = self.joint_target_rad[:, k]
+        return cols
+
+
+@dataclass(frozen=True)
 class Snapshot:
     """Everything the panels draw, for one published frame. Arrays are private copies; world frame, metres."""
 
@@ -321,6 +364,8 @@ class Snapshot:
     probe_masked_fit: np.ndarray | None = None
     """(T,) bool beside ``probe_pred``: the row was read by the probes refitted on masked-cloud states (None: all by the
     visible-cloud fits)."""
+    diagnostics: LiveDiagnostics | None = None
+    """Reward terms, feet and joints over the trail (None during a replay: the recording has none)."""
 
     def in_body_frame(self, points_world: np.ndarray, body: str) -> np.ndarray:
         """(P, 3) world points -> the frame of body ``body`` at its pose in this snapshot (the pose the scene draws

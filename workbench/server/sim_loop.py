@@ -45,6 +45,7 @@ from workbench.server.bridge import (
 )
 from workbench.server.commands import SPEED_RANGE, handler_for
 from workbench.server.compare import DIVERGE_M, GhostRunner
+from workbench.server.diagnostics import DiagnosticsTrail
 from workbench.server.jobs import EvalJob, TrainingJob
 from workbench.server.pacing import Pacer, RateMeter
 from workbench.server.scene_convert import body_meshes, lidar_drawing, unit_box
@@ -200,6 +201,14 @@ class SimLoop:
         self.active = active_policy.prepare(policy, self.env.get_observations(), self.env.num_actions, version,
                                             self.bridge.notify)
         self.trails = Trails(self.trail_len, self.active.hidden_dim)
+        self._reset_diagnostics()
+
+    def _reset_diagnostics(self) -> None:
+        """New diagnostics rows beside new trails (the last ended episode's reward sums stay, for the same terms)."""
+        old = getattr(self, "diag", None)
+        self.diag = DiagnosticsTrail(self.trail_len, self.env)
+        if old is not None and old.terms == self.diag.terms:
+            self.diag.last_sums = old.last_sums
 
     def load(self, cmd: LoadCheckpoint) -> str:
         """Load and install ``cmd``'s checkpoint (or an untrained policy); on failure the running one stays."""
@@ -232,6 +241,7 @@ class SimLoop:
         self.env.reset()
         self.policy.reset(1)
         self.trails = Trails(self.trail_len, self.active.hidden_dim)
+        self._reset_diagnostics()
         self.tally.observe(self._setting())
         self.tally.episode_started()
         self._episode_geom = self.geom
@@ -281,6 +291,7 @@ class SimLoop:
         self.trails.record(self.step_count, masked, vel_true, policy, a.projector, a.probes, a.probe_names,
                            self.geom, x_before, env.episode_state(0).heading_rad)
         done, outcome = bool(dones.any()), None
+        self.diag.record(env, done)
         if done:
             policy.reset_envs(dones)
             outcome = self._episode_ended(extras.get("outcomes"))
@@ -327,6 +338,7 @@ class SimLoop:
             sim_step_ms=self.meter.step_ms, totals=self.tally.current(), totals_history=self.tally.history(),
             episode_start_step=self.step_count - env.episode_state(0).steps,
             ghost=self.ghost.view(self), recorder=self.recorder.status(),
+            diagnostics=None if self.replayer.active else self.diag.view(),
         )
         if self.replayer.active:
             snap = self.replayer.overlay(snap)
