@@ -404,6 +404,7 @@ def test_probe_analysis_and_files_on_synthetic_recordings(tmp_path):
     assert s["dist_to_edge_m"]["masked_before"] > 0.9 and s["dist_to_edge_m"]["masked_after"] < 0.1
     assert s["next_step_height_m"]["masked_refit"] < 0.2
     assert "Persistence" in rep.to_markdown() and "Untrained control, masked (refit)" in rep.to_markdown()
+    assert "| next step's height (m) | R² |" in rep.to_markdown() and "next_step_height_m" not in rep.to_markdown()
     saved = PR.save_probe_files(rep, tmp_path, None)
     pz = np.load(saved["probes"])
     assert pz["next_step_height_m_w"].shape == (256,) and "on_stairs_b" in pz.files

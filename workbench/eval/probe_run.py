@@ -33,6 +33,9 @@ from workbench.terrain.stairs import next_step_features
 
 REGRESSION_TARGETS = ("next_step_height_m", "dist_to_edge_m")
 CLASS_TARGET = "on_stairs"
+TARGET_WORDS = {"next_step_height_m": "next step's height (m)", "dist_to_edge_m": "distance to the step edge (m)",
+                "on_stairs": "on the stairs"}
+"""How the report names each target (the files keep the keys)."""
 SINCE_MASK_EDGES = (0, 10, 25, 50, 100, 200, 400, 1001)
 """Bins of control steps since masking (20 ms each): 0.2 s, 0.5 s, 1 s, 2 s, 4 s, 8 s, rest of the episode."""
 MAX_LOGISTIC_SAMPLES = 20000
@@ -139,18 +142,19 @@ class ProbeReport:
                  "| Target | Metric | Cloud visible | Untrained control | Masked (visible-fit probe) | "
                  "Masked (refit) | Untrained control, masked (refit) |", "|---|---|---|---|---|---|---|"]
         for t in REGRESSION_TARGETS:
-            lines.append(f"| {t} | R² | {f(s[t]['visible'])} | {f(s[t]['control'])} | "
+            lines.append(f"| {TARGET_WORDS[t]} | R² | {f(s[t]['visible'])} | {f(s[t]['control'])} | "
                          f"{f(s[t]['masked_after'])} | {f(s[t]['masked_refit'])} | "
                          f"{f(s[t].get('control_masked_refit'))} |")
         c = s[CLASS_TARGET]
-        lines.append(f"| {CLASS_TARGET} | accuracy (balanced) | {f(c['visible'])} ({f(c['visible_balanced'])}) | "
+        lines.append(f"| {TARGET_WORDS[CLASS_TARGET]} | accuracy (balanced) | {f(c['visible'])} ({f(c['visible_balanced'])}) | "
                      f"{f(c['control'])} ({f(c['control_balanced'])}) | {f(c['masked_after'])} "
                      f"({f(c['masked_after_balanced'])}) | {f(c['masked_refit'])} | "
                      f"{f(c.get('control_masked_refit'))} |")
-        lines.append(f"| {CLASS_TARGET} | majority-class accuracy | {f(c['majority'])} | | | | |")
+        lines.append(f"| {TARGET_WORDS[CLASS_TARGET]} | majority-class accuracy | {f(c['majority'])} | | | | |")
         lines += ["", "**Persistence after masking** (R² of the visible-fit probe vs time since masking; the visible "
                   "run at the same episode steps for reference)", "",
-                  "| Since masking (s) | " + " | ".join(f"{t} masked | {t} visible" for t in REGRESSION_TARGETS)
+                  "| Since masking (s) | " + " | ".join(f"{TARGET_WORDS[t]}, masked | {TARGET_WORDS[t]}, visible"
+                                                      for t in REGRESSION_TARGETS)
                   + " | samples |", "|---|" + "---|---|" * len(REGRESSION_TARGETS) + "---|"]
         t0 = REGRESSION_TARGETS[0]
         for i, b in enumerate(self.persistence[t0]):
