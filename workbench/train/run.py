@@ -163,20 +163,6 @@ def atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def with_torch_threads(fn, threads: int):
-    """Wrap ``fn`` so it runs with ``threads`` torch threads and restores the previous count afterwards."""
-
-    def run(*args, **kwargs):
-        previous = torch.get_num_threads()
-        torch.set_num_threads(threads)
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            torch.set_num_threads(previous)
-
-    return run
-
-
 class _AtomicSave:
     """Runner mix-in: checkpoints are written atomically and carry the curricula (via ``infos``)."""
 
