@@ -857,3 +857,29 @@ def test_live_diagnostics_show_the_training_reward_terms_feet_and_joints_of_the_
     cols = downloads.trace_columns(snap, sim.dt)
     np.testing.assert_allclose(cols["reward_track_lin_vel_xy"], d.reward[:, d.reward_terms.index("track_lin_vel_xy")])
     np.testing.assert_allclose(cols["RL_calf_target_rad"], d.joint_target_rad[:, k])
+
+
+def test_training_panel_gives_the_tensorboard_command_of_the_run_and_of_the_loaded_checkpoint(sim, server, tmp_path):
+    """Issue 22: the Training panel names the command that opens the run's TensorBoard logs (rsl-rl's event files in
+    the run folder), and the loaded checkpoint's run when its folder has logs."""
+    panel = training.build(server, sim.bridge)
+    run_dir = tmp_path / "runs" / "baseline-e-1"
+    run_dir.mkdir(parents=True)
+    snap = dataclasses.replace(sim.bridge.snapshot(), training=TrainingStatus(
+        running=True, run_dir=str(run_dir), iteration=0, total_iterations=3, version=501))
+    panel.update(snap)
+    text = panel.tensorboard.content
+    assert f"`tensorboard --logdir {run_dir}` (its event files appear" in text
+    assert f"`tensorboard --logdir {run_dir.parent}`" in text and "localhost:6006" in text
+    (run_dir / "events.out.tfevents.1.host.0").write_bytes(b"")
+    panel.update(dataclasses.replace(snap, training=dataclasses.replace(snap.training, iteration=1, version=502)))
+    assert f"`tensorboard --logdir {run_dir}`  \n" in panel.tensorboard.content, "no 'appear' note once logs exist"
+    other = tmp_path / "old_run"
+    other.mkdir()
+    (other / "events.out.tfevents.2.host.0").write_bytes(b"")
+    idle = dataclasses.replace(sim.bridge.snapshot(), training=TrainingStatus(version=503),
+                               policy=dataclasses.replace(snap.policy, path=str(other / "model_5.pt")))
+    panel.update(idle)
+    assert panel.tensorboard.content.startswith(f"The loaded checkpoint's run: `tensorboard --logdir {other}`")
+    panel.update(dataclasses.replace(idle, policy=dataclasses.replace(snap.policy, path=None), frame=idle.frame + 1))
+    assert panel.tensorboard.content == "", "nothing to open: no run, no logs beside the checkpoint"

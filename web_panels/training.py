@@ -5,6 +5,7 @@ checkpoints land in a run folder the checkpoint dropdown scans; a crash shows it
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import viser
@@ -122,6 +123,7 @@ def rate_note(last: dict, cores: int, sim_steps_per_s: float, sim_step_ms: float
 class TrainingPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         gui = server.gui
+        self.bridge = bridge
         start = workbench_request()
         # The settings of the next run in a folder of their own: collapse it to watch a run's four plots unscrolled.
         with gui.add_folder("New run"):
@@ -147,6 +149,8 @@ class TrainingPanel:
         self.stop = gui.add_button("Stop training", icon=viser.Icon.PLAYER_STOP, color="red", disabled=True)
         self.progress = gui.add_progress_bar(0.0, animated=False)
         self.status = gui.add_markdown("_No training run started from this server._")
+        self.tensorboard = gui.add_markdown("")
+        self._tb_key = None
         # While a run trains it shares the cores with the live simulation: offer to give them back.
         self.sim_cost = gui.add_markdown("", visible=False)
         self.pause_sim = gui.add_button("Pause the live simulation", icon=viser.Icon.PLAYER_PAUSE, visible=False,
@@ -186,9 +190,29 @@ class TrainingPanel:
                                  iterations=int(self.iterations.value), max_level=int(self.level.value),
                                  recipe=self.recipe.value, teacher=self.teacher.value.strip() or None)
 
+    def tensorboard_text(self, snap: Snapshot) -> str:
+        """The command that opens the run's TensorBoard logs (rsl-rl writes them into the run folder)."""
+        t, lines = snap.training, []
+        if t.run_dir:
+            logs = self.bridge.tensorboard_dir(t.run_dir)
+            lines.append(f"TensorBoard: `tensorboard --logdir {t.run_dir}`"
+                         + ("" if logs else " (its event files appear with the run's first iteration)"))
+            parent = str(Path(t.run_dir).parent)
+            lines.append(f"All runs side by side: `tensorboard --logdir {parent}`")
+        ckpt = self.bridge.tensorboard_dir(snap.policy.path)
+        if ckpt is not None and (not t.run_dir or Path(t.run_dir).resolve() != ckpt.resolve()):
+            lines.append(f"The loaded checkpoint's run: `tensorboard --logdir {ckpt}`")
+        return "  \n".join(lines) + ("  \nthen open http://localhost:6006/" if lines else "")
+
     def update(self, snap: Snapshot) -> None:
         t = snap.training
         self._show_sim_cost(snap)
+        key = (t.run_dir, t.iteration, snap.policy.path)
+        if key != self._tb_key:
+            self._tb_key = key
+            text = self.tensorboard_text(snap)
+            if self.tensorboard.content != text:
+                self.tensorboard.content = text
         if t.version == self._version:
             return
         self._version = t.version

@@ -496,6 +496,16 @@ class Bridge:
         return catalog.list_recordings(folder)
 
     @staticmethod
+    def tensorboard_dir(path: str | Path | None) -> Path | None:
+        """The run folder of ``path`` (a checkpoint file or a run folder) if it holds TensorBoard event files (rsl-rl's
+        ``events.out.tfevents.*``), else None."""
+        if not path:
+            return None
+        p = Path(path)
+        folder = p if p.is_dir() else p.parent
+        return folder if folder.is_dir() and any(folder.glob("events.out.tfevents.*")) else None
+
+    @staticmethod
     def mp4_of(recording: str | Path | None) -> Path | None:
         """The MP4 exported beside a recording, if there is one."""
         if not recording:
