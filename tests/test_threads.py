@@ -113,3 +113,12 @@ def test_automatic_choice_is_logged_per_iteration(tmp_path):
     for e in its:
         assert e["update_threads"] >= 1 and e["update_s"] > 0 and e["update_threads_reason"]
         assert e["sim_threads"] == 1 and e["collect_threads"] == 1
+
+
+def test_half_a_core_busy_elsewhere_two_threads_are_measured_and_kept_only_if_faster():
+    """Free cores are rounded to the nearest: with half a core used elsewhere, two threads are tried, and the
+    measurement decides."""
+    chooser = UpdateThreads(meter=FakeMeter(cores=2, others=0.5))
+    assert _run(chooser, {1: 0.8, 2: 1.2}, 6)[2:] == [1] * 4
+    chooser = UpdateThreads(meter=FakeMeter(cores=2, others=0.5))
+    assert _run(chooser, {1: 0.8, 2: 0.6}, 6)[2:] == [2] * 4

@@ -111,7 +111,7 @@ class UpdateThreads:
         if self.fixed is not None:
             return ThreadChoice(self.fixed, others, "fixed by --update-threads")
         free = self.meter.cores - (others or 0.0)
-        fits = [n for n in self.candidates if n <= max(1.0, free + 0.25)]
+        fits = [n for n in self.candidates if n <= max(1.0, free + 0.5)]  # free cores rounded to the nearest
         stale = [n for n in fits if self.calls - self.measured_at.get(n, -10**9) >= self.remeasure_every]
         if stale:
             n = max(stale) if not self.seconds else min(stale, key=lambda k: self.seconds.get(k, 0.0))
