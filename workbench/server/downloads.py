@@ -46,7 +46,8 @@ def eval_zip(result: Any) -> FileDownload:
         with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
             for p in paths.values():
                 z.write(p, f"{stem}/{Path(p).name}")
-    return FileDownload(f"{stem}.zip", buf.getvalue(), note=", ".join(Path(p).name for p in paths.values()))
+    suffixes = ", ".join(Path(p).name.removeprefix(stem) for p in paths.values())
+    return FileDownload(f"{stem}.zip", buf.getvalue(), note=f"{len(paths)} files, <stem>{{{suffixes}}}")
 
 
 def _in_folder(path: str | None, folder: Path) -> Path:
