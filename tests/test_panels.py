@@ -835,6 +835,9 @@ def test_live_diagnostics_show_the_training_reward_terms_feet_and_joints_of_the_
     np.testing.assert_allclose(d.torque_limit_nm, env.model.actuator_forcerange[:, 1])
     np.testing.assert_array_equal(d.foot_contact[-1], s.foot_contact[0])
     np.testing.assert_allclose(d.swing_height_m[-1], s.foot_clearance_m[0])
+    from workbench.mdp.rewards import lift_target_m
+
+    np.testing.assert_allclose(d.swing_target_m[-1], np.max(lift_target_m(s, env.cfg.reward)))
 
     panel = diagnostics.build(server, sim.bridge)
     panel.update(snap)

@@ -93,7 +93,7 @@ class DiagnosticsPanel:
                                     axes=_plots.axes(t, "reward / step"), legend=_plots.legend(), aspect=ASPECT,
                                     visible=False)
         self.reward_text = gui.add_markdown("")
-        self.swing = gui.add_uplot((np.zeros(2),) * 6, _series(LEGS + ("target",), t, dashed=(4,)),
+        self.swing = gui.add_uplot((np.zeros(2),) * 6, _series(LEGS + ("target (highest foot)",), t, dashed=(4,)),
                                    title="Swing height above the terrain (m)", scales=_plots.scales(),
                                    axes=_plots.axes(t, "m"), legend=_plots.legend(), aspect=ASPECT, visible=False)
         self.gait = gui.add_uplot((np.zeros(2),) * 5, _series(tuple(f"{leg} (y={4 - i})" for i, leg in enumerate(LEGS)),
@@ -150,7 +150,8 @@ class DiagnosticsPanel:
             self.reward.series = _series(d.reward_terms, "episode time (s)")
         self.shown["reward"] = (t, *(_plots.finite(r[:, k]) for k in range(r.shape[1])))
         sw = d.swing_height_m[keep]
-        self.shown["swing"] = (t, *(_plots.finite(sw[:, k]) for k in range(4)), np.full(len(t), d.swing_target_m))
+        self.shown["swing"] = (t, *(_plots.finite(sw[:, k]) for k in range(4)), 
+                              _plots.finite(d.swing_target_m[keep]))
         c = d.foot_contact[keep]
         self.shown["gait"] = (t, *((4 - k) + 0.6 * c[:, k] for k in range(4)))
         leg = str(self.leg.value)

@@ -278,8 +278,9 @@ class LiveDiagnostics:
     foot_names: tuple[str, ...]    # FR, FL, RR, RL
     foot_contact: np.ndarray       # (T, 4) bool: the foot touches the terrain
     swing_height_m: np.ndarray     # (T, 4) foot sole above the terrain under it, m
-    swing_target_m: float
-    """The swing height the foot-clearance / foot-lift terms pay for (``RewardCfg.foot_clearance_target_m``)."""
+    swing_target_m: np.ndarray     # (T,) m
+    """The swing height the foot-lift term pays for in full, per step: ``RewardCfg.foot_clearance_target_m``, or with
+    the target's look-ahead the highest of the four feet's targets (``rewards.lift_target_m``)."""
     joint_names: tuple[str, ...]   # Unitree order FR, FL, RR, RL x (hip, thigh, calf)
     torque_nm: np.ndarray          # (T, 12) actuator torque, N m
     torque_limit_nm: np.ndarray    # (12,) the actuators' force range (symmetric), N m

@@ -31,12 +31,12 @@ class DiagnosticsTrail:
     def __init__(self, capacity: int, env) -> None:
         self.terms, self.weights = reward_terms(env.cfg.reward)
         k = len(self.terms)
-        self._cols = np.cumsum([0, k, 4, 4, 12, 12, 12])
+        self._cols = np.cumsum([0, k, 4, 4, 12, 12, 12, 1])
         self.ring = Ring(capacity, int(self._cols[-1]))
         self.limit = np.abs(np.asarray(env.model.actuator_forcerange, np.float64)).max(axis=1)
         self.default_q = np.asarray(env.default_joint_pos, np.float64)
         self.scale = float(env.cfg.action.scale)
-        self.swing_target_m = float(env.cfg.reward.foot_clearance_target_m)
+        self.reward_cfg = env.cfg.reward
         self.sums = np.zeros(k)
         self.steps = 0
         self.last_sums: np.ndarray | None = None
@@ -47,8 +47,9 @@ class DiagnosticsTrail:
             return
         r = np.array([float(parts[n][0]) if n in parts else 0.0 for n in self.terms])
         target = self.default_q + self.scale * s.action[0]
+        swing_target = np.max(rewards.lift_target_m(s, self.reward_cfg) * np.ones((1, 4)), axis=1)[:1]
         row = np.concatenate([r, s.foot_contact[0].astype(np.float64), s.foot_clearance_m[0], s.torques[0],
-                              s.joint_pos[0], target])
+                              s.joint_pos[0], target, swing_target])
         self.ring.push(row)
         self.sums += np.nan_to_num(r)
         self.steps += 1
@@ -66,6 +67,6 @@ class DiagnosticsTrail:
             episode_sums=tuple(float(v) for v in self.sums), episode_steps=self.steps,
             last_episode_sums=None if self.last_sums is None else tuple(float(v) for v in self.last_sums),
             foot_names=FEET, foot_contact=a[:, c[1]:c[2]] > 0.5, swing_height_m=a[:, c[2]:c[3]],
-            swing_target_m=self.swing_target_m, joint_names=JOINTS, torque_nm=a[:, c[3]:c[4]],
+            swing_target_m=a[:, c[6]], joint_names=JOINTS, torque_nm=a[:, c[3]:c[4]],
             torque_limit_nm=self.limit.copy(), joint_pos_rad=a[:, c[4]:c[5]], joint_target_rad=a[:, c[5]:c[6]],
         )
