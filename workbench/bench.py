@@ -377,8 +377,8 @@ def _bench_loaded(iters: int) -> None:
     for name, n, cfg in routes:
         for load in ("quiet", "busy", "serve"):
             for threads in (0, 2):
-                with _Load(load):
-                    m = _measure_train(n, cfg, iters, update_threads=threads)
+                with _Load(load):  # 6 iterations: the automatic choice measures both counts in its first two
+                    m = _measure_train(n, cfg, max(iters, 6), update_threads=threads)
                 label = "auto" if threads == 0 else f"fixed {threads}"
                 print(f"{name:<36} {load:<8} {label:<10} {m['update']:>12.2f} "
                       f"{m['steps'] / (m['collect'] + m['update']):>14,.0f}  {m['threads']}")
