@@ -102,3 +102,14 @@ def test_penalised_contacts_are_counted_apart_from_the_calves():
     np.testing.assert_allclose(rewards.body_contacts(s, RewardCfg()), [2.0, 0.0])
     np.testing.assert_allclose(rewards.undesired_contacts(s, RewardCfg()), [1.0, 0.0])
     assert rewards.body_contacts(_state(n=2), RewardCfg()).tolist() == [0.0, 0.0]
+
+
+def test_heading_error_costs_facing_away_not_standing_square_on():
+    cfg = RewardCfg(heading_error=-1.0)
+    square = _state(n=2, heading_error_rad=np.array([0.0, 0.0]))
+    away = _state(n=2, heading_error_rad=np.array([np.pi / 2, -0.3]))
+    np.testing.assert_allclose(rewards.heading_error(square, cfg), [0.0, 0.0])
+    np.testing.assert_allclose(rewards.heading_error(away, cfg), [np.pi**2 / 4, 0.09])
+    _, parts = rewards.compute_rewards(away, cfg, np.zeros(2, bool))
+    np.testing.assert_allclose(parts["heading_error"], -1.0 * 0.02 * np.array([np.pi**2 / 4, 0.09]))
+    assert "heading_error" not in rewards.compute_rewards(away, RewardCfg(), np.zeros(2, bool))[1]

@@ -259,6 +259,10 @@ class RewardCfg:
     """Per second per touching part of ``TerminationCfg.penalised_contacts`` (head, thighs when training soft): 0.2 s
     of a head on a riser costs as much as a fall's income lost, yet the episode goes on and teaches what comes next.
     Nothing is charged where nothing is penalised (the default, strict termination)."""
+    heading_error: float = 0.0
+    """Per second per rad² of heading error (``rewards.heading_error``). 0 (default) leaves heading to the yaw-rate
+    tracking term; with that term at 0.25 a fine-tuned teacher learnt to turn off the stairs and walk to the tile's side
+    edge (a body-frame velocity is tracked whatever the direction), so a run that lowers it sets this (-1)."""
     flat_orientation: float = -0.5
     termination: float = 0.0
     """Paid once per fall. 0, as the published Go2 stair recipes (they penalise shin contacts instead): a fall already

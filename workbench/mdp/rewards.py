@@ -105,6 +105,15 @@ def body_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return np.sum(s.penalised_contacts, axis=1).astype(np.float64)
 
 
+def heading_error(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise facing away from the tile's walking direction: squared heading error (rad²). The velocity terms track
+    the command in the body frame, so without it a robot that turns off the stairs and walks away earns the same
+    tracking as one that climbs; a robot that stands facing the stairs pays nothing."""
+    if s.heading_error_rad is None:
+        return np.zeros(len(s.base_pos_w))
+    return s.heading_error_rad ** 2
+
+
 def flat_orientation(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     """Penalise body tilt (gravity off the body z-axis)."""
     return np.sum(s.gravity_b[:, :2] ** 2, axis=1)
@@ -128,6 +137,7 @@ TERMS = {
     "foot_lift": foot_lift,
     "undesired_contacts": undesired_contacts,
     "body_contacts": body_contacts,
+    "heading_error": heading_error,
     "flat_orientation": flat_orientation,
     "stumble": stumble,
 }

@@ -36,5 +36,6 @@ class MdpState:
     stumble: np.ndarray             # (N,) bool: any foot stumbles (see terminations.stumbles)
     dt_s: float                     # policy step
     fall_contacts: np.ndarray | None = None  # (N, B) bool: each of TerminationCfg.fall_contact_bodies touches terrain
+    heading_error_rad: np.ndarray | None = None  # (N,) the tile's walking direction minus the base's yaw, wrapped
     foot_rise_ahead_m: np.ndarray | None = None  # (N, 4) m: highest terrain rise within RewardCfg.foot_lift_lookahead_m
     penalised_contacts: np.ndarray | None = None  # (N, P) bool: each of TerminationCfg.penalised_contacts touches it

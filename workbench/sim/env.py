@@ -297,6 +297,7 @@ class Go2StairsEnv(VecEnv):
             command=command, foot_contact=contact, foot_force_w=foot_force, first_contact=first,
             last_air_time_s=last_air, air_time_s=self.air_time.copy(),
             foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:5], foot_rise_ahead_m=rise,
+            heading_error_rad=wrap_angle(self.heading - yaw),
             foot_speed_xy=np.sqrt(np.sum(foot_vel * foot_vel, axis=2)),
             calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
             fall_contact=fall_contacts.any(axis=1), base_height_m=base_pos[:, 2] - ground,
