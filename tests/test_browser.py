@@ -453,3 +453,36 @@ def test_browser_download_buttons_send_the_recording_and_the_traces_on_screen(se
     time.sleep(1.0)
     page.get_by_role("button", name="Download .npz").evaluate("e => e.scrollIntoView({block: 'center'})")
     page.screenshot(path=str(ARTIFACTS / "browser_downloads.png"), timeout=90_000)
+
+
+def test_browser_eval_tab_compares_two_checkpoints_on_the_same_episodes(served, page):
+    """Issue 22, two checkpoints one table: in the Eval tab, 'Compare with' picks the second checkpoint from the
+    Checkpoint dropdown's list; the table shown is the two runs' records paired by episode index, on one schedule."""
+    wb = served[0]
+    page.set_viewport_size({"width": 1400, "height": 900})
+    page.get_by_role("tab", name="Eval").click()
+    label = "untrained baseline-a (random weights)"
+    page.get_by_role("combobox", name="Compare with").dispatch_event("click")
+    option = page.get_by_role("option", name=label)
+    option.wait_for(state="attached", timeout=30_000)
+    option.dispatch_event("click")
+    assert wait_for(lambda: wb.panels["evaluation"].compare.value == label, 30)
+    wb.sim.evaluation.paired = None
+    wb.panels["evaluation"].episodes.value = 16  # the slider, set server-side: a short run
+    page.get_by_role("button", name="Run evaluation").click()
+    assert wait_for(lambda: wb.sim.evaluation.paired is not None and not wb.sim.evaluation.current().running, 300)
+    pr = wb.sim.evaluation.paired
+    assert pr.a.schedule == pr.b.schedule and pr.label_b == label
+    rb = {r.index: r for r in pr.b.records}
+    pairs = [(r.success, rb[r.index].success) for r in pr.a.records]
+    n, sa, sb = len(pairs), sum(p for p, _ in pairs), sum(q for _, q in pairs)
+    page.get_by_text("only A", exact=True).first.wait_for(state="visible", timeout=30_000)
+    cells = page.locator("tr", has_text="all").first.locator("td").all_inner_texts()
+    assert cells[1:4] == [str(n), f"{100 * sa / n:.1f}", f"{100 * sb / n:.1f}"], cells
+    assert cells[-1] == f"{100 * (sb - sa) / n:+.1f}", cells
+    assert [int(c) for c in cells[4:8]] == [sum(p and q for p, q in pairs), sum(p and not q for p, q in pairs),
+                                            sum(q and not p for p, q in pairs), sum(not p and not q for p, q in pairs)]
+    time.sleep(1.0)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.get_by_text("only A", exact=True).first.evaluate("e => e.scrollIntoView({block: 'center'})")
+    page.screenshot(path=str(ARTIFACTS / "browser_eval_compare.png"), timeout=90_000)

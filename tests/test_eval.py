@@ -619,3 +619,40 @@ def test_probes_npz_carries_the_masked_cloud_refit_the_workbench_shows(tmp_path,
                                                                         + pz[f"{t}_masked_b"]), rel=1e-5)
     z = float(h @ pz["on_stairs_masked_w"] + pz["on_stairs_masked_b"])
     assert probes.predict("on_stairs", h, masked=True) == pytest.approx(1 / (1 + np.exp(-z)), rel=1e-5)
+
+
+class FlailPolicy(ZeroPolicy):
+    """Scripted policy: a large constant action (the robot folds and falls on most tiles)."""
+
+    def act(self, obs):
+        return torch.full((obs.batch_size[0], 12), -2.0)
+
+
+def test_two_checkpoints_on_the_same_episodes_give_the_paired_table_of_their_records():
+    """Issue 22, two checkpoints one table: both runs ran the identical schedule (episode i = the same tile), and each
+    row's counts are those of the two runs' records paired by episode index."""
+    from workbench.eval.paired import paired_eval
+
+    pr = paired_eval(ZeroPolicy(), FlailPolicy(), EvalSettings(task="stair-ascend", episodes=8, envs=4, seed=3),
+                     label_a="zero", label_b="flail")
+    a, b = pr.a, pr.b
+    assert len(a.schedule) == 8 and a.schedule == b.schedule
+    assert [r.index for r in a.records] == [r.index for r in b.records] == list(range(8))
+    for ra, rb, t in zip(a.records, b.records, a.schedule):
+        assert ra.cell == rb.cell == t.cell and ra.step_height_m == rb.step_height_m
+    rows = {r.group: r for r in pr.rows()}
+    assert list(rows) == [*a.cells, "all"]
+    for g, r in rows.items():
+        pairs = [(x.success, y.success) for x, y in zip(a.records, b.records) if g == "all" or x.cell == g]
+        assert r.n == len(pairs)
+        assert (r.both, r.only_a, r.only_b, r.neither) == (
+            sum(p and q for p, q in pairs), sum(p and not q for p, q in pairs),
+            sum(q and not p for p, q in pairs), sum(not p and not q for p, q in pairs))
+        assert r.a_success == sum(p for p, _ in pairs) and r.b_success == sum(q for _, q in pairs)
+        if r.n:
+            assert r.diff_pp == pytest.approx(100.0 * (r.b_success - r.a_success) / r.n)
+    md = pr.to_markdown()
+    al = rows["all"]
+    assert f"| **all** | 8 | {al.a_pct:.1f} | {al.b_pct:.1f} | {al.both} | {al.only_a} | {al.only_b} | {al.neither} | " \
+           f"{al.diff_pp:+.1f} |" in md
+    assert not all(r.success for r in b.records), "the flailing policy should fail somewhere"

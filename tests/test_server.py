@@ -507,3 +507,44 @@ def test_downloads_send_the_recording_its_mp4_the_traces_and_the_eval_tables_as_
         assert js["checkpoint_sha256"] and js["episodes"] == 4 and len(js["episode_records"]) == 4
     finally:
         loop.stop()
+
+
+def test_eval_panel_compares_two_checkpoints_on_the_same_episodes(workbench, tmp_path):
+    """Issue 22, two checkpoints one table: the Eval tab's 'Compare with' (the Checkpoint dropdown's list) runs the
+    second policy on the loaded one's schedule; the shown paired table is the two runs' records paired by episode
+    index; a checkpoint that cannot load is a clear refusal and the server stays up."""
+    wb = workbench
+    panel = wb.panels["evaluation"]
+    assert list(panel.compare.options)[1:] == list(wb.panels["checkpoints"].paths)
+    with pytest.raises(ValueError, match="cannot load the checkpoint to compare with"):
+        wb.bridge.submit(RunEvaluation("stair-ascend", 8, 4, compare_kind="baseline-e",
+                                       compare_path=str(tmp_path / "missing.pt"))).result(timeout=10)
+    assert wb.sim.alive and not wb.sim.evaluation.current().running
+    label = "untrained baseline-a (random weights)"
+    panel.compare.value = label
+    panel.task.value, panel.episodes.value, panel.envs.value = "stair-ascend", 8, 4
+    for cb in list(panel.run._impl.update_cb):  # what viser does on a click
+        cb(viser.GuiEvent(client_id=None, client=None, target=panel.run))
+    deadline = time.time() + 120
+    while (wb.sim.evaluation.paired is None or wb.sim.evaluation.current().running) and time.time() < deadline:
+        time.sleep(0.2)
+    pr = wb.sim.evaluation.paired
+    assert pr is not None and pr.label_b == label and pr.b.policy_kind == "baseline-a"
+    assert pr.a.schedule == pr.b.schedule and len(pr.a.schedule) == 8
+    assert (pr.a.settings.seed, pr.a.settings.task) == (pr.b.settings.seed, pr.b.settings.task)
+    deadline = time.time() + 5
+    while "only A" not in panel.table.content and time.time() < deadline:
+        time.sleep(0.1)
+    shown = panel.table.content
+    rb = {r.index: r for r in pr.b.records}
+    for g in [*pr.a.cells, "all"]:
+        pairs = [(r.success, rb[r.index].success) for r in pr.a.records if g == "all" or r.cell == g]
+        n, sa, sb = len(pairs), sum(p for p, _ in pairs), sum(q for _, q in pairs)
+        both = sum(p and q for p, q in pairs)
+        only_a, only_b = sum(p and not q for p, q in pairs), sum(q and not p for p, q in pairs)
+        neither = n - both - only_a - only_b
+        name = f"**{g}**" if g == "all" else g
+        row = (f"| {name} | {n} | {100 * sa / n:.1f} | {100 * sb / n:.1f} | {both} | "
+               f"{only_a} | {only_b} | {neither} | {100 * (sb - sa) / n:+.1f} |")
+        assert row in shown, (row, shown)
+    assert wb.sim.alive

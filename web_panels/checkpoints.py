@@ -18,6 +18,16 @@ def shown_probes(policy, targets: tuple[str, ...]) -> list[str]:
     return [t for t in targets if any(t in q for q in policy.probes)]
 
 
+def checkpoint_choices(bridge: Bridge, snap: Snapshot) -> dict[str, Path | None]:
+    """The Checkpoint dropdown's list: label -> file (None: untrained, its kind in ``UNTRAINED``)."""
+    paths: dict[str, Path | None] = dict(bridge.checkpoints())
+    for label in UNTRAINED:
+        paths[label] = None
+    if snap.policy.label not in paths:  # e.g. a --checkpoint outside the scanned folders
+        paths[snap.policy.label] = Path(snap.policy.path) if snap.policy.path else None
+    return paths
+
+
 class CheckpointsPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         self.bridge = bridge
@@ -46,11 +56,7 @@ class CheckpointsPanel:
         bridge.add_view(self.rescan, hz=0.5, name="checkpoints-scan")
 
     def _scan(self, snap: Snapshot) -> list[str]:
-        paths: dict[str, Path | None] = dict(self.bridge.checkpoints())
-        for label in UNTRAINED:
-            paths[label] = None
-        if snap.policy.label not in paths:  # e.g. a --checkpoint outside the scanned folders
-            paths[snap.policy.label] = Path(snap.policy.path) if snap.policy.path else None
+        paths = checkpoint_choices(self.bridge, snap)
         self.paths = paths
         return list(paths)
 

@@ -5,8 +5,12 @@ from __future__ import annotations
 
 import viser
 
+from web_panels.checkpoints import UNTRAINED, checkpoint_choices
 from web_panels.downloads import fetch_and_send, size_words
 from workbench.server.bridge import Bridge, Download, RunEvaluation, Snapshot
+
+
+NO_COMPARE = "(none: this checkpoint only)"
 
 
 class EvaluationPanel:
@@ -22,6 +26,11 @@ class EvaluationPanel:
             "Falls: trunk contact only", initial_value=False,
             hint="Off: the paper's protocol as trained here (trunk or thigh touching the terrain is a fall). On: only "
                  "the trunk, as Isaac Lab's base_contact termination; rows are marked [falls: base contact].")
+        self.choices = checkpoint_choices(bridge, bridge.snapshot())
+        self.compare = gui.add_dropdown(
+            "Compare with", options=[NO_COMPARE, *self.choices], initial_value=NO_COMPARE,
+            hint="A second checkpoint (the Checkpoint dropdown's list) run on the same episodes (same seed, tiles and "
+                 "schedule): both side by side per group, with the episodes only one of them succeeds on.")
         self.run = gui.add_button("Run evaluation", icon=viser.Icon.CHART_BAR)
         self.table = gui.add_markdown("_No evaluation yet._")
         self.download = gui.add_button("Download tables (.zip)", icon=viser.Icon.FILE_ZIP, disabled=True,
@@ -31,13 +40,23 @@ class EvaluationPanel:
         self.download_info = gui.add_markdown("")
         self.last = None
         """The last file sent (tests)."""
+        self.bridge = bridge
         self._version = -1
 
         @self.run.on_click
         def _(event: viser.GuiEvent) -> None:
+            kind = path = None
+            label = self.compare.value
+            if label != NO_COMPARE:
+                if label not in self.choices:
+                    bridge.notify("Evaluation not started", f"'{label}' is no longer in the checkpoint list.", "red")
+                    return
+                p = self.choices[label]
+                kind, path = UNTRAINED.get(label, "baseline-e"), None if p is None else str(p)
             bridge.submit(RunEvaluation(self.task.value, int(self.episodes.value), int(self.envs.value),
                                         bool(self.blind.value), ("base",) if self.trunk_falls.value else None,
-                                        client_id=event.client_id))
+                                        compare_kind=kind, compare_path=path,
+                                        compare_label="" if kind is None else label, client_id=event.client_id))
 
         @self.download.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -47,6 +66,15 @@ class EvaluationPanel:
                 self.download_info.content = f"Sent `{f.filename}` ({size_words(len(f.content))}): {f.note}"
 
         bridge.add_view(self.update, hz=2.0, name="evaluation")
+        bridge.add_view(self.rescan, hz=0.5, name="evaluation-scan")
+
+    def rescan(self, snap: Snapshot) -> None:
+        self.choices = checkpoint_choices(self.bridge, snap)
+        options = [NO_COMPARE, *self.choices]
+        if tuple(options) != tuple(self.compare.options):
+            value = self.compare.value
+            self.compare.options = options
+            self.compare.value = value if value in options else NO_COMPARE
 
     def update(self, snap: Snapshot) -> None:
         ev = snap.evaluation
@@ -58,7 +86,9 @@ class EvaluationPanel:
             return
         self._version = ev.version
         if ev.running:
-            self.table.content = f"Evaluating **{ev.policy_label}** on `{ev.task}` ... (runs beside the live view)"
+            both = f" and **{ev.compare_label}** (same episodes)" if ev.compare_label else ""
+            self.table.content = (f"Evaluating **{ev.policy_label}**{both} on `{ev.task}` ... (runs beside the live "
+                                  f"view)")
         elif ev.error:
             self.table.content = f"**Evaluation failed:** {ev.error}"
         elif ev.markdown:

@@ -282,6 +282,8 @@ class EvalResult:
     wall_s: float = 0.0
     notes: list[str] = field(default_factory=list)
     env_overrides: dict[str, Any] = field(default_factory=dict)
+    schedule: list[ScheduledTile] = field(default_factory=list)
+    """The scheduled tiles in run order (episode ``i`` ran ``schedule[i]``): what pairs two runs episode by episode."""
 
     @property
     def cells(self) -> list[str]:
@@ -505,11 +507,14 @@ def run_protocol(
     *,
     observers: Sequence[StepObserver] = (),
     checkpoint: str | Path | None = None,
+    stairs: StairsCfg | None = None,
 ) -> EvalResult:
     """Run ``settings.episodes`` episodes (quota per cell) with ``policy`` and return every episode's record.
 
     ``env_cfg`` defaults to the policy's training config; evaluation overrides (0.5 m/s, LiDAR cloud, no
     curriculum/noise/randomisation) are applied on a copy. ``checkpoint`` only labels the result (sha256).
+    ``stairs``: the tile generator's settings to schedule (and build) the tiles with instead of the config's, so that
+    two policies trained with other stair settings run the same episodes (``workbench.eval.paired``).
     """
     from workbench.sim.env import Go2StairsEnv  # heavy import (MuJoCo) only when a rollout runs
 
@@ -520,6 +525,8 @@ def run_protocol(
     mask_step = settings.mask_step()
     quota, note = split_quota(settings.episodes, len(settings.cells))
     base = env_cfg if env_cfg is not None else (policy_env_cfg(policy) or EnvCfg())
+    if stairs is not None and stairs != base.stairs:
+        base = dataclasses.replace(base, stairs=stairs)
     schedule = make_schedule(settings.cells, quota, settings.task, base.stairs, settings.seed)
     n = min(int(settings.envs), len(schedule))
     cfg, overrides = eval_env_cfg(base, settings, n)
@@ -564,7 +571,7 @@ def run_protocol(
     return EvalResult(
         setting=name, task=settings.task, settings=settings,
         records=[records[k] for k in sorted(records)], policy_kind=kind, checkpoint=ckpt, checkpoint_sha256=sha,
-        n_envs=n, control_steps=steps, wall_s=wall, notes=notes, env_overrides=overrides,
+        n_envs=n, control_steps=steps, wall_s=wall, notes=notes, env_overrides=overrides, schedule=list(schedule),
     )
 
 

@@ -125,6 +125,12 @@ class RunEvaluation(Command):
     fall_contacts: tuple[str, ...] | None = None
     """Bodies whose terrain contact is a fall (``("base",)``: the trunk only, Isaac Lab's ``base_contact``); None:
     the policy's training config (trunk and thighs)."""
+    compare_kind: str | None = None
+    """Also evaluate a second policy on the same episodes (paired table): None: no; else the kind of the untrained
+    policy to use when ``compare_path`` is None."""
+    compare_path: str | None = None
+    """The second checkpoint's file (None with ``compare_kind``: an untrained policy of that kind)."""
+    compare_label: str = ""
 
 
 DOWNLOAD_KINDS = ("recording", "mp4", "eval", "traces")
@@ -258,6 +264,8 @@ class EvalStatus:
     version: int = 0
     stem: str | None = None
     """The name ``go2-workbench eval`` would write the finished result's tables under (None: nothing to download)."""
+    compare_label: str | None = None
+    """The second checkpoint of a two-checkpoint evaluation (None: one checkpoint)."""
 
 
 @dataclass(frozen=True)

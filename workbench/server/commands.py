@@ -96,9 +96,39 @@ def _stop_training(loop, cmd: StopTraining) -> bool:
     return True
 
 
+def _compare_policy(loop, cmd: RunEvaluation):
+    """``(policy_b, label_b, checkpoint_b)`` of a two-checkpoint evaluation, None for one; ``ValueError`` if B cannot
+    be loaded (the running policy and the live scene are untouched)."""
+    if cmd.compare_kind is None and cmd.compare_path is None:
+        return None
+    from workbench.policy.loading import load_policy, untrained_policy
+    from workbench.server.catalog import label_of
+
+    if cmd.compare_path is None:
+        try:
+            policy = untrained_policy(cmd.compare_kind)
+        except Exception as exc:  # noqa: BLE001
+            raise ValueError(f"cannot make an untrained '{cmd.compare_kind}' policy to compare with: {exc}") from None
+        return policy, cmd.compare_label or f"untrained {cmd.compare_kind}", None
+    try:
+        policy = load_policy(cmd.compare_path)
+    except Exception as exc:  # noqa: BLE001
+        raise ValueError(f"cannot load the checkpoint to compare with ('{cmd.compare_path}'): "
+                         f"{type(exc).__name__}: {exc}") from None
+    return policy, cmd.compare_label or label_of(cmd.compare_path), str(cmd.compare_path)
+
+
 def _run_evaluation(loop, cmd: RunEvaluation) -> bool:
+    if loop.evaluation.current().running:
+        raise ValueError("an evaluation is already running")
+    if cmd.task not in ("stair-ascend", "stair-descend"):
+        raise ValueError(f"task must be 'stair-ascend' or 'stair-descend', got {cmd.task!r}")
+    if int(cmd.episodes) < 1 or int(cmd.envs) < 1:
+        raise ValueError(f"episodes and envs must be >= 1, got {cmd.episodes} and {cmd.envs}")
+    compare = _compare_policy(loop, cmd)
     loop.evaluation.start(copy.deepcopy(loop.policy), cmd.task, cmd.episodes, cmd.envs, cmd.masked,
-                          loop.policy_info.label, fall_contacts=cmd.fall_contacts, checkpoint=loop.policy_info.path)
+                          loop.policy_info.label, fall_contacts=cmd.fall_contacts, checkpoint=loop.policy_info.path,
+                          compare=compare)
     return True
 
 

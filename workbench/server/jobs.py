@@ -92,13 +92,18 @@ class EvalJob:
         self.status = EvalStatus()
         self.result: Any = None
         """The last finished evaluation's ``EvalResult`` (its tables are downloadable); None before one finished."""
+        self.paired: Any = None
+        """The last finished two-checkpoint evaluation's ``PairedResult`` (``workbench.eval.paired``); None if none."""
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
 
     def start(self, policy: Any, task: str, episodes: int, envs: int, masked: bool, label: str = "",
-              fall_contacts: tuple[str, ...] | None = None, checkpoint: str | None = None) -> None:
+              fall_contacts: tuple[str, ...] | None = None, checkpoint: str | None = None,
+              compare: tuple[Any, str, str | None] | None = None) -> None:
         """``fall_contacts``: judge falls on these bodies' terrain contacts (None: the policy's training config);
-        ``checkpoint``: the policy's file (named, with its sha256, in the tables as ``go2-workbench eval`` does)."""
+        ``checkpoint``: the policy's file (named, with its sha256, in the tables as ``go2-workbench eval`` does);
+        ``compare``: ``(policy_b, label_b, checkpoint_b)`` to evaluate B on the same episodes and show the paired
+        table (``workbench.eval.paired``) instead of A's table."""
         if self._thread is not None and self._thread.is_alive():
             raise ValueError("an evaluation is already running")
         try:
@@ -107,7 +112,14 @@ class EvalJob:
             raise ValueError(f"evaluation is not available (workbench.eval.protocol.quick_eval: {exc})") from exc
         extra = {} if fall_contacts is None else {"fall_contacts": check_fall_contacts(fall_contacts)}
         with self._lock:
-            self.status = EvalStatus(running=True, task=task, policy_label=label, version=self.status.version + 1)
+            self.status = EvalStatus(running=True, task=task, policy_label=label, version=self.status.version + 1,
+                                     compare_label=compare[1] if compare else None)
+        if compare is not None:
+            self._thread = threading.Thread(target=self._run_paired, name="quick-eval-paired", daemon=True,
+                                            args=(policy, task, episodes, envs, masked, label, extra, checkpoint,
+                                                  compare))
+            self._thread.start()
+            return
 
         def run() -> None:
             try:
@@ -133,6 +145,29 @@ class EvalJob:
 
         self._thread = threading.Thread(target=run, name="quick-eval", daemon=True)
         self._thread.start()
+
+    def _run_paired(self, policy: Any, task: str, episodes: int, envs: int, masked: bool, label: str,
+                    extra: dict, checkpoint: str | None, compare: tuple[Any, str, str | None]) -> None:
+        policy_b, label_b, checkpoint_b = compare
+        paired = None
+        try:
+            from workbench.eval.paired import paired_eval
+            from workbench.eval.protocol import EvalSettings
+
+            settings = EvalSettings(task=task, episodes=int(episodes), envs=int(envs), seed=0, mask_pc=bool(masked),
+                                    **extra)
+            paired = paired_eval(policy, policy_b, settings, checkpoint_a=checkpoint, checkpoint_b=checkpoint_b,
+                                 label_a=label, label_b=label_b)
+            md, err = paired.to_markdown(), None
+        except Exception as exc:  # noqa: BLE001
+            md, err = None, f"{type(exc).__name__}: {exc}"
+            traceback.print_exc()
+            self.notify("Evaluation failed", err, "red")
+        with self._lock:
+            self.paired = paired
+            self.result = None  # the download is for one checkpoint's tables
+            self.status = EvalStatus(running=False, task=task, policy_label=label, markdown=md, error=err,
+                                     version=self.status.version + 1, compare_label=label_b)
 
     def current(self) -> EvalStatus:
         with self._lock:
