@@ -486,3 +486,37 @@ def test_browser_eval_tab_compares_two_checkpoints_on_the_same_episodes(served, 
     ARTIFACTS.mkdir(exist_ok=True)
     page.get_by_text("only A", exact=True).first.evaluate("e => e.scrollIntoView({block: 'center'})")
     page.screenshot(path=str(ARTIFACTS / "browser_eval_compare.png"), timeout=90_000)
+
+
+def test_browser_eval_tab_replays_a_failed_episode_on_its_tile_and_spawn(served, page):
+    """Issue 22, reproduce an episode: after a quick eval, picking a failed episode and 'Replay episode in the scene'
+    puts the live robot on that episode's tile at its start pose."""
+    wb = served[0]
+    page.set_viewport_size({"width": 1400, "height": 900})
+    page.get_by_role("tab", name="Eval").click()
+    panel = wb.panels["evaluation"]
+    panel.compare.value = panel.compare.options[0]  # this checkpoint only
+    panel.episodes.value = 8
+    wb.sim.evaluation.result = None
+    page.get_by_role("button", name="Run evaluation").click()
+    assert wait_for(lambda: wb.sim.evaluation.result is not None and not wb.sim.evaluation.current().running, 300)
+    res = wb.sim.evaluation.result
+    failed = [r for r in res.records if not r.success]
+    assert failed
+    pick = failed[-1]
+    label = next(o for o in wb.sim.evaluation.current().failed_episodes if o.startswith(f"#{pick.index} "))
+    assert wait_for(lambda: label in panel.failed.options and not panel.replay.disabled, 30)
+    panel.failed.value = label  # the dropdown, set server-side (its options are the server's failed episodes)
+    page.get_by_text(label, exact=True).first.wait_for(state="attached", timeout=30_000)
+    wb.bridge.submit(Pause(True)).result(timeout=10)
+    page.get_by_role("button", name="Replay episode in the scene").click()
+    assert wait_for(lambda: wb.sim.geom == res.schedule[pick.index].geom, 30)
+    time.sleep(0.5)
+    assert wb.sim.env.episode_state(0).tile == res.schedule[pick.index].geom
+    np.testing.assert_array_equal(wb.sim.env.pose(0), res.spawn_qpos[pick.index])
+    page.get_by_text("Eval episode set up", exact=False).first.wait_for(state="attached", timeout=30_000)
+    time.sleep(2.0)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.get_by_role("button", name="Replay episode in the scene").evaluate("e => e.scrollIntoView({block: 'center'})")
+    page.screenshot(path=str(ARTIFACTS / "browser_eval_replay.png"), timeout=90_000)
+    wb.bridge.submit(Pause(False)).result(timeout=10)

@@ -656,3 +656,28 @@ def test_two_checkpoints_on_the_same_episodes_give_the_paired_table_of_their_rec
     assert f"| **all** | 8 | {al.a_pct:.1f} | {al.b_pct:.1f} | {al.both} | {al.only_a} | {al.only_b} | {al.neither} | " \
            f"{al.diff_pp:+.1f} |" in md
     assert not all(r.success for r in b.records), "the flailing policy should fail somewhere"
+
+
+def test_eval_keeps_each_episode_s_tile_and_spawn_pose():
+    """Issue 22, reproduce an episode: the result keeps episode i's tile (schedule[i]) and its start pose, spawn noise
+    included, as the eval env had it at the episode's first step."""
+    from workbench.eval.protocol import StepObserver
+
+    seen = {}
+
+    class Watch(StepObserver):
+        def on_start(self, env, n_envs):
+            self.env = env
+
+        def after_act(self, env, obs_in, policy, ep_step, env_slot):
+            for i in np.flatnonzero(ep_step == 0):
+                if env_slot[i] >= 0 and int(env_slot[i]) not in seen:
+                    seen[int(env_slot[i])] = (env.episode_state(int(i)), env.pose(int(i)))
+
+    res = run_protocol(FlailPolicy(), EvalSettings(task="stair-ascend", episodes=8, envs=4, seed=5),
+                       observers=(Watch(),))
+    assert sorted(res.spawn_qpos) == sorted(seen) == list(range(8))
+    for k, (state, pose) in seen.items():
+        assert state.tile == res.schedule[k].geom
+        np.testing.assert_array_equal(res.spawn_qpos[k], pose)
+        np.testing.assert_array_equal(res.spawn_qpos[k][:3], state.spawn_pos_w)

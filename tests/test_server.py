@@ -28,6 +28,7 @@ from workbench.server.bridge import (
     Pause,
     RenderFrame,
     Reset,
+    ReplayEvalEpisode,
     RunEvaluation,
     SetCommand,
     SetMask,
@@ -547,4 +548,46 @@ def test_eval_panel_compares_two_checkpoints_on_the_same_episodes(workbench, tmp
         row = (f"| {name} | {n} | {100 * sa / n:.1f} | {100 * sb / n:.1f} | {both} | "
                f"{only_a} | {only_b} | {neither} | {100 * (sb - sa) / n:+.1f} |")
         assert row in shown, (row, shown)
+    assert wb.sim.alive
+
+
+def test_a_failed_eval_episode_replays_in_the_scene_on_its_tile_and_spawn(workbench):
+    """Issue 22, reproduce an episode: after a quick eval, 'Replay episode in the scene' on a failed episode puts
+    the live robot on that episode's tile at its start pose (spawn noise included) and starts a new episode; without
+    an evaluation, or for an index it does not have, the command is refused and the server stays up."""
+    wb = workbench
+    panel = wb.panels["evaluation"]
+    with pytest.raises(ValueError, match="no finished evaluation"):
+        wb.bridge.submit(ReplayEvalEpisode(0)).result(timeout=10)
+    panel.task.value, panel.episodes.value, panel.envs.value = "stair-ascend", 8, 4
+    for cb in list(panel.run._impl.update_cb):
+        cb(viser.GuiEvent(client_id=None, client=None, target=panel.run))
+    deadline = time.time() + 120
+    while (wb.sim.evaluation.result is None or wb.sim.evaluation.current().running) and time.time() < deadline:
+        time.sleep(0.2)
+    res = wb.sim.evaluation.result
+    failed = [r for r in res.records if not r.success]
+    assert failed, "an untrained policy fails somewhere"
+    deadline = time.time() + 5
+    while not panel.failed.value.startswith("#") and time.time() < deadline:
+        time.sleep(0.1)
+    assert list(panel.failed.options) == list(wb.sim.evaluation.current().failed_episodes)
+    assert [int(o[1:].split(" ")[0]) for o in panel.failed.options] == [r.index for r in failed]
+    pick = failed[-1]
+    panel.failed.value = next(o for o in panel.failed.options if o.startswith(f"#{pick.index} "))
+    wb.bridge.submit(Pause(True)).result(timeout=10)
+    for cb in list(panel.replay._impl.update_cb):
+        cb(viser.GuiEvent(client_id=None, client=None, target=panel.replay))
+    deadline = time.time() + 10
+    while wb.sim.geom != res.schedule[pick.index].geom and time.time() < deadline:
+        time.sleep(0.05)
+    env = wb.sim.env
+    state = env.episode_state(0)
+    assert state.tile == res.schedule[pick.index].geom and state.steps == 0
+    assert state.tile.step_height_m == pick.step_height_m and wb.sim.group == pick.cell
+    np.testing.assert_array_equal(env.pose(0), res.spawn_qpos[pick.index])
+    np.testing.assert_array_equal(state.spawn_pos_w, res.spawn_qpos[pick.index][:3])
+    with pytest.raises(ValueError, match="is not in the last evaluation"):
+        wb.bridge.submit(ReplayEvalEpisode(999)).result(timeout=10)
+    wb.bridge.submit(Pause(False)).result(timeout=10)
     assert wb.sim.alive

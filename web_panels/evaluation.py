@@ -7,10 +7,11 @@ import viser
 
 from web_panels.checkpoints import UNTRAINED, checkpoint_choices
 from web_panels.downloads import fetch_and_send, size_words
-from workbench.server.bridge import Bridge, Download, RunEvaluation, Snapshot
+from workbench.server.bridge import Bridge, Download, ReplayEvalEpisode, RunEvaluation, Snapshot
 
 
 NO_COMPARE = "(none: this checkpoint only)"
+NO_FAILED = "(no failed episode)"
 
 
 class EvaluationPanel:
@@ -38,6 +39,11 @@ class EvaluationPanel:
                                             "format), <stem>.json (settings, summary, every episode) and "
                                             "<stem>_episodes.csv.")
         self.download_info = gui.add_markdown("")
+        self.failed = gui.add_dropdown("Failed episode", options=[NO_FAILED], initial_value=NO_FAILED, disabled=True,
+                                       hint="The last evaluation's failed episodes (the loaded checkpoint's).")
+        self.replay = gui.add_button("Replay episode in the scene", icon=viser.Icon.PLAYER_PLAY, disabled=True,
+                                     hint="Sets the live tile to the episode's tile and starts the robot from its "
+                                          "spawn pose (noise included), with the running policy.")
         self.last = None
         """The last file sent (tests)."""
         self.bridge = bridge
@@ -64,6 +70,14 @@ class EvaluationPanel:
             if f is not None:
                 self.last = f
                 self.download_info.content = f"Sent `{f.filename}` ({size_words(len(f.content))}): {f.note}"
+
+        @self.replay.on_click
+        def _(event: viser.GuiEvent) -> None:
+            label = self.failed.value
+            if not label.startswith("#"):
+                bridge.notify("Episode not replayed", "Pick a failed episode of the last evaluation first.", "red")
+                return
+            bridge.submit(ReplayEvalEpisode(int(label[1:].split(" ")[0]), client_id=event.client_id))
 
         bridge.add_view(self.update, hz=2.0, name="evaluation")
         bridge.add_view(self.rescan, hz=0.5, name="evaluation-scan")
@@ -93,6 +107,11 @@ class EvaluationPanel:
             self.table.content = f"**Evaluation failed:** {ev.error}"
         elif ev.markdown:
             self.table.content = f"`{ev.task}`, {ev.policy_label}\n\n{ev.markdown}"
+        options = list(ev.failed_episodes) or [NO_FAILED]
+        if tuple(options) != tuple(self.failed.options):
+            self.failed.options = options
+            self.failed.value = options[0]
+        self.failed.disabled = self.replay.disabled = ev.running or not ev.failed_episodes
 
 
 def build(server: viser.ViserServer, bridge: Bridge) -> EvaluationPanel:

@@ -252,6 +252,31 @@ class PolicyLike(Protocol):
     def act(self, obs: Any) -> torch.Tensor: ...
 
 
+class SpawnRecorder:
+    """Keeps each scheduled episode's start pose (``env.pose`` right after its reset, before any physics step)."""
+
+    def __init__(self, sampler: "QuotaSampler"):
+        self.sampler = sampler
+        self.env: Any = None
+        self.qpos: dict[int, np.ndarray] = {}
+
+    def _keep(self, ids: Any) -> None:
+        for i in ids:
+            slot = int(self.sampler.env_slot[i])
+            if slot >= 0 and slot not in self.qpos:
+                self.qpos[slot] = self.env.pose(int(i))
+
+    def on_start(self, env: Any, n_envs: int) -> None:
+        self.env = env
+        self._keep(range(n_envs))
+
+    def after_act(self, env: Any, obs_in: Any, policy: Any, ep_step: np.ndarray, env_slot: np.ndarray) -> None:
+        pass
+
+    def after_step(self, dones: torch.Tensor) -> None:
+        self._keep(np.flatnonzero(dones.cpu().numpy().astype(bool)))
+
+
 class StepObserver:
     """Hook into the rollout loop (probe recording, tests). Default methods do nothing."""
 
@@ -284,6 +309,9 @@ class EvalResult:
     env_overrides: dict[str, Any] = field(default_factory=dict)
     schedule: list[ScheduledTile] = field(default_factory=list)
     """The scheduled tiles in run order (episode ``i`` ran ``schedule[i]``): what pairs two runs episode by episode."""
+    spawn_qpos: dict[int, np.ndarray] = field(default_factory=dict)
+    """Episode index -> (7 + 12,) generalized position the robot started from (``env.pose``: base position, base
+    quaternion wxyz, joint angles), spawn noise included: with ``schedule`` what replays an episode exactly."""
 
     @property
     def cells(self) -> list[str]:
@@ -560,7 +588,9 @@ def run_protocol(
     env.episode_end_hooks.append(on_episode_end)
     t0 = time.perf_counter()
     try:
-        steps = _roll_out(env, policy, settings, observers, sampler, stats, records, len(schedule), mask_step)
+        spawns = SpawnRecorder(sampler)
+        steps = _roll_out(env, policy, settings, (*observers, spawns), sampler, stats, records, len(schedule),
+                          mask_step)
     finally:
         if bar is not None:
             bar.close()
@@ -572,6 +602,7 @@ def run_protocol(
         setting=name, task=settings.task, settings=settings,
         records=[records[k] for k in sorted(records)], policy_kind=kind, checkpoint=ckpt, checkpoint_sha256=sha,
         n_envs=n, control_steps=steps, wall_s=wall, notes=notes, env_overrides=overrides, schedule=list(schedule),
+        spawn_qpos=dict(sorted(spawns.qpos.items())),
     )
 
 

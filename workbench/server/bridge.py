@@ -133,6 +133,14 @@ class RunEvaluation(Command):
     compare_label: str = ""
 
 
+@dataclass(frozen=True)
+class ReplayEvalEpisode(Command):
+    """Set the live scene to episode ``index`` of the last finished evaluation (its tile and its spawn pose, noise
+    included) and start a new episode there."""
+
+    index: int = 0
+
+
 DOWNLOAD_KINDS = ("recording", "mp4", "eval", "traces")
 
 
@@ -266,6 +274,9 @@ class EvalStatus:
     """The name ``go2-workbench eval`` would write the finished result's tables under (None: nothing to download)."""
     compare_label: str | None = None
     """The second checkpoint of a two-checkpoint evaluation (None: one checkpoint)."""
+    failed_episodes: tuple[str, ...] = ()
+    """The finished evaluation's failed episodes (the loaded checkpoint's), '#<index> · <group> · <height> · <why>'
+    (``ReplayEvalEpisode`` replays one)."""
 
 
 @dataclass(frozen=True)

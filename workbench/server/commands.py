@@ -19,6 +19,7 @@ from workbench.server.bridge import (
     LoadCheckpoint,
     Pause,
     RenderFrame,
+    ReplayEvalEpisode,
     Reset,
     RunEvaluation,
     SetCommand,
@@ -132,6 +133,25 @@ def _run_evaluation(loop, cmd: RunEvaluation) -> bool:
     return True
 
 
+def _replay_eval_episode(loop, cmd: ReplayEvalEpisode) -> int:
+    """The live scene on episode ``cmd.index``'s tile, the robot at its spawn pose (noise included), a new episode."""
+    res = loop.evaluation.replayable()
+    if res is None or not getattr(res, "schedule", None):
+        raise ValueError("no finished evaluation to take the episode from; run one in the Eval tab first")
+    i = int(cmd.index)
+    if i not in res.spawn_qpos or not (0 <= i < len(res.schedule)):
+        raise ValueError(f"episode {cmd.index} is not in the last evaluation (episodes 0 to {len(res.schedule) - 1})")
+    tile = res.schedule[i]
+    loop.geom, loop.group = tile.geom, tile.cell
+    loop.tile_version += 1
+    loop.reset_episode()
+    loop.env.set_pose(0, res.spawn_qpos[i], as_spawn=True)
+    loop.env.refresh_observation()
+    loop.bridge.notify("Eval episode set up", f"Episode #{i} of the last evaluation ({tile.cell}, "
+                       f"{100 * tile.geom.step_height_m:.1f} cm): its tile and spawn; the robot starts over.", "blue")
+    return i
+
+
 HANDLERS: dict[type, Handler] = {
     SetStairs: Handler(lambda loop, cmd: loop.set_stairs(cmd), "Stairs not changed"),
     SetMask: Handler(_set_mask, "Mask not changed"),
@@ -147,6 +167,7 @@ HANDLERS: dict[type, Handler] = {
     RenderFrame: Handler(lambda loop, cmd: loop.render(cmd.width, cmd.height), "Render failed"),
     SetGhost: Handler(lambda loop, cmd: loop.ghost.apply(loop, cmd), "Ghost not changed"),
     Download: Handler(downloads.handle, "Download refused"),
+    ReplayEvalEpisode: Handler(_replay_eval_episode, "Episode not replayed"),
     **{t: Handler(fn, title) for t, (fn, title) in replay.HANDLERS.items()},
 }
 

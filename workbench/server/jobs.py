@@ -84,6 +84,24 @@ class TrainingJob:
             self.proc.stop(timeout_s=10.0)
 
 
+def failed_episodes(result: Any, other: Any = None) -> tuple[str, ...]:
+    """Labels of ``result``'s failed episodes, '#<index> · <group> · <height> · <why>' (with B's outcome of the same
+    episode when ``other`` is the paired run)."""
+    if not hasattr(result, "records"):
+        return ()
+    rb = {r.index: r for r in other.records} if other is not None else {}
+    out = []
+    for r in result.records:
+        if r.success:
+            continue
+        why = r.fall_cause or ("fell" if r.fell else "too little progress")
+        tail = ""
+        if r.index in rb:
+            tail = f" · B: {'success' if rb[r.index].success else 'failed'}"
+        out.append(f"#{r.index} · {r.cell} · {100 * r.step_height_m:.1f} cm · {why}{tail}")
+    return tuple(out)
+
+
 class EvalJob:
     """One quick evaluation at a time in a daemon thread; the result lands in ``status``."""
 
@@ -140,8 +158,10 @@ class EvalJob:
                 self.notify("Evaluation failed", err, "red")
             with self._lock:
                 self.result = result if stem is not None else None
+                self.paired = None
                 self.status = EvalStatus(running=False, task=task, policy_label=label, markdown=md, error=err,
-                                         version=self.status.version + 1, stem=stem)
+                                         version=self.status.version + 1, stem=stem,
+                                         failed_episodes=failed_episodes(self.result))
 
         self._thread = threading.Thread(target=run, name="quick-eval", daemon=True)
         self._thread.start()
@@ -167,7 +187,15 @@ class EvalJob:
             self.paired = paired
             self.result = None  # the download is for one checkpoint's tables
             self.status = EvalStatus(running=False, task=task, policy_label=label, markdown=md, error=err,
-                                     version=self.status.version + 1, compare_label=label_b)
+                                     version=self.status.version + 1, compare_label=label_b,
+                                     failed_episodes=failed_episodes(paired.a, paired.b) if paired else ())
+
+    def replayable(self) -> Any:
+        """The last finished evaluation whose episodes can be replayed (the loaded checkpoint's run), or None."""
+        with self._lock:
+            if self.paired is not None:
+                return self.paired.a
+            return self.result
 
     def current(self) -> EvalStatus:
         with self._lock:
