@@ -310,15 +310,16 @@ def _bench_routes(iters: int) -> None:
     Baseline E (student and teacher forward passes while collecting, one time-batched BPTT update)."""
     from workbench.policy.configs import distill_train_cfg, teacher_train_cfg
 
-    print("teacher-student route, N = 128:")
-    print(f"{'':<60} {'bare env s/it':>14} {'inference s/it':>15} {'update s/it':>12} {'total steps/s':>14} "
-          f"{'overhead':>9}")
+    print("teacher-student route, N = 128 (collect / bare: collection time over the bare env's stepping of the same "
+          "steps; target <= 1.5):")
+    print(f"{'':<60} {'bare env s/it':>14} {'collect / bare':>15} {'inference s/it':>15} {'update s/it':>12} "
+          f"{'total steps/s':>14} {'overhead':>9}")
     teacher = teacher_train_cfg()
     for name, cfg in (("teacher: privileged MLP, PPO 2 x 2", teacher),
                       ("distill: Baseline E from the teacher, 2 x 2", distill_train_cfg(teacher))):
         m = _measure_train(128, cfg, iters)
-        print(f"{name:<60} {m['bare']:>14.3f} {m['infer']:>15.3f} {m['update']:>12.3f} "
-              f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
+        print(f"{name:<60} {m['bare']:>14.3f} {m['collect'] / m['bare']:>15.2f} {m['infer']:>15.3f} "
+              f"{m['update']:>12.3f} {m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
 
 
 class _Load:
