@@ -379,7 +379,7 @@ def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(s
 
     name = path.rsplit("/", 1)[-1]
     assert wait_for(lambda: name in wb.panels["replay"].pick.options, 30)
-    pick = page.get_by_role("combobox", name="Recording")
+    pick = page.get_by_role("combobox", name="Recording", exact=True)
     # Below the fold the list opens hidden (the popover follows its input off screen) and has no visible options:
     # bring the input into view first, as a user scrolling to it would (by script: Playwright's own scrolling waits
     # for two identical frames, which a software-rendered page under load may never give it).
@@ -397,7 +397,8 @@ def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(s
     for k in range(1, 4):
         slider.dispatch_event("keydown", {"key": "ArrowRight", "code": "ArrowRight"})
         slider.dispatch_event("keyup", {"key": "ArrowRight", "code": "ArrowRight"})
-        assert wait_for(lambda want=k: wb.bridge.snapshot().replay.step == want, 30)
+        assert wait_for(lambda want=k: wb.bridge.snapshot().replay.step == want, 30), (
+            k, wb.bridge.snapshot().replay, slider.get_attribute("aria-valuenow"), slider.get_attribute("data-disabled"))
     t = wb.bridge.snapshot().replay.step
     want = rec.base_pos_m[0, t]
     assert not np.allclose(want, rec.base_pos_m[0, 0], atol=1e-4), "the recorded robot moved in those steps"

@@ -94,11 +94,12 @@ class DownloadPanel:
     def update(self, snap: Snapshot) -> None:
         options = self._scan() or [NONE]
         if tuple(options) != tuple(self.pick.options):
-            current = self.pick.value
+            current, before = self.pick.value, set(self.pick.options)
             self.pick.options = options
             last = snap.recorder.last_path
-            if current not in self.files and last is not None and Path(last).name in self.files:
-                self.pick.value = Path(last).name
+            fresh = last is not None and Path(last).name in self.files and Path(last).name not in before
+            if fresh or (current not in self.files and last is not None and Path(last).name in self.files):
+                self.pick.value = Path(last).name  # a recording just saved is the one to take home
         self._offer(snap)
 
 
