@@ -36,9 +36,9 @@ def _run(chooser: UpdateThreads, times: dict[int, float], calls: int) -> list[in
 
 def test_quiet_machine_measures_both_then_keeps_the_faster():
     chooser = UpdateThreads(meter=FakeMeter(cores=2, others=0.1), remeasure_every=10)
-    used = _run(chooser, {1: 0.8, 2: 0.5}, 12)
-    assert used[:2] == [2, 1] and used[2:10] == [2] * 8
-    assert used[10:] == [2, 1]  # the slower count is measured again 10 updates after its last measurement
+    used = _run(chooser, {1: 0.8, 2: 0.5}, 13)
+    assert used[:3] == [2, 2, 1] and used[3:11] == [2] * 8  # the first update (a warm-up) is not counted
+    assert used[11:] == [2, 1]  # the slower count is measured again 10 updates after its last measurement
     assert "fastest measured" in chooser.choose().reason
 
 
@@ -51,7 +51,7 @@ def test_busy_machine_never_uses_more_threads_than_free_cores():
 def test_when_two_threads_are_measured_slower_the_chooser_drops_them():
     chooser = UpdateThreads(meter=FakeMeter(cores=2, others=0.0))
     used = _run(chooser, {1: 0.8, 2: 1.7}, 9)
-    assert used[2:] == [1] * 7
+    assert used[3:] == [1] * 6
 
 
 def test_fixed_count_is_kept_and_said():
@@ -119,6 +119,6 @@ def test_half_a_core_busy_elsewhere_two_threads_are_measured_and_kept_only_if_fa
     """Free cores are rounded to the nearest: with half a core used elsewhere, two threads are tried, and the
     measurement decides."""
     chooser = UpdateThreads(meter=FakeMeter(cores=2, others=0.5))
-    assert _run(chooser, {1: 0.8, 2: 1.2}, 6)[2:] == [1] * 4
+    assert _run(chooser, {1: 0.8, 2: 1.2}, 7)[3:] == [1] * 4
     chooser = UpdateThreads(meter=FakeMeter(cores=2, others=0.5))
-    assert _run(chooser, {1: 0.8, 2: 0.6}, 6)[2:] == [2] * 4
+    assert _run(chooser, {1: 0.8, 2: 0.6}, 7)[3:] == [2] * 4

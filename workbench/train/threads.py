@@ -124,9 +124,12 @@ class UpdateThreads:
         return ThreadChoice(best, others, why)
 
     def record(self, choice: ThreadChoice, seconds: float) -> None:
+        """Keep ``seconds`` as the time of ``choice.threads``; the very first update's is not kept (it warms up
+        allocators and thread pools: beside ``serve`` it made two threads look slower than one)."""
         choice.seconds = seconds
-        self.seconds[choice.threads] = seconds
-        self.measured_at[choice.threads] = self.calls
+        if self.calls > 0:
+            self.seconds[choice.threads] = seconds
+            self.measured_at[choice.threads] = self.calls
         self.calls += 1
         self.last = choice
 
