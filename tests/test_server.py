@@ -589,5 +589,18 @@ def test_a_failed_eval_episode_replays_in_the_scene_on_its_tile_and_spawn(workbe
     np.testing.assert_array_equal(state.spawn_pos_w, res.spawn_qpos[pick.index][:3])
     with pytest.raises(ValueError, match="is not in the last evaluation"):
         wb.bridge.submit(ReplayEvalEpisode(999)).result(timeout=10)
+    # With the ghost asked for, it runs the same episode beside robot 0: same tile, same start, lockstep.
+    from workbench.server.bridge import SetGhost
+
+    wb.bridge.submit(SetGhost("masked", mask_from_step=50)).result(timeout=30)
+    wb.bridge.submit(ReplayEvalEpisode(pick.index)).result(timeout=10)
+    wb.bridge.submit(Step(1)).result(timeout=10)
+    deadline = time.time() + 10
+    while wb.sim.env.episode_state(0).steps < 1 and time.time() < deadline:
+        time.sleep(0.05)
+    ghost = wb.sim.ghost.env
+    assert ghost.episode_state(0).tile == res.schedule[pick.index].geom
+    np.testing.assert_allclose(ghost.base_position(0), env.base_position(0), atol=1e-9)
+    wb.bridge.submit(SetGhost("off")).result(timeout=30)
     wb.bridge.submit(Pause(False)).result(timeout=10)
     assert wb.sim.alive
