@@ -521,3 +521,37 @@ def test_browser_eval_tab_replays_a_failed_episode_on_its_tile_and_spawn(served,
     page.get_by_role("button", name="Replay episode in the scene").evaluate("e => e.scrollIntoView({block: 'center'})")
     page.screenshot(path=str(ARTIFACTS / "browser_eval_replay.png"), timeout=90_000)
     wb.bridge.submit(Pause(False)).result(timeout=10)
+
+
+def test_browser_why_it_fails_shows_the_servers_reward_terms_and_joints(served, page):
+    """Issue 22, see why an episode fails, live: ticking 'Plot live' in the browser turns the diagnostics on; the
+    reward table and the joint table the page shows are the server's (robot 0's episode sums from the sim thread's
+    live diagnostics, paused so that they hold still)."""
+    wb = served[0]
+    panel = wb.panels["diagnostics"]
+    wb.bridge.submit(Pause(False)).result(timeout=10)
+    assert wait_for(lambda: wb.sim.env.episode_state(0).steps > 20, 60), "an episode under way"
+    wb.bridge.submit(Pause(True)).result(timeout=10)
+    _open_lab_folder(page)
+    title = page.get_by_text("Why it fails: rewards · feet · joints", exact=True).first
+    title.evaluate("e => e.scrollIntoView({block: 'center'})")
+    box = page.get_by_role("checkbox", name="Plot live")
+    if not box.is_visible():
+        title.click()
+    box.wait_for(state="visible", timeout=60_000)
+    box.dispatch_event("click")
+    assert wait_for(lambda: panel.live.value and panel.reward.visible, 60), "the browser's tick reached the server"
+    d = wb.bridge.snapshot().diagnostics
+    assert d is not None and d.episode_steps > 20
+    total = f"{sum(d.episode_sums):+.3f}"
+    assert total in panel.reward_text.content
+    assert wait_for(lambda: page.get_by_text(total, exact=True).count() >= 1, 60), f"the page shows the total {total}"
+    biggest = max(range(len(d.reward_terms)), key=lambda k: abs(d.episode_sums[k]))
+    cell = f"{d.episode_sums[biggest]:+.3f}"
+    assert wait_for(lambda: page.get_by_text(cell, exact=True).count() >= 1, 30), (d.reward_terms[biggest], cell)
+    assert wait_for(lambda: page.get_by_text("peak |τ| N m", exact=False).count() >= 1, 30), "the joint table"
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "browser_why_it_fails.png"), timeout=90_000)
+    box.dispatch_event("click")
+    assert wait_for(lambda: not panel.live.value, 30)
+    wb.bridge.submit(Pause(False)).result(timeout=10)
