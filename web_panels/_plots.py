@@ -11,12 +11,12 @@ MASK_FILL = "rgba(255, 140, 0, 0.18)"
 
 
 def series(labels: tuple[str, ...], x_label: str, mask: bool = False, dashed: tuple[int, ...] = (),
-           onset: bool = False) -> tuple:
+           onset: bool = False, palette: tuple[str, ...] = PALETTE) -> tuple:
     """uPlot series for (x, y1, y2, ...), plus a shaded 0/1 'masked' series on its own hidden scale and, with
     ``onset``, a 'mask on' marker series on that scale (1 where masking started, NaN elsewhere: a dot)."""
     out = [up.Series(label=x_label)]
     for i, lab in enumerate(labels):
-        s = up.Series(label=lab, stroke=PALETTE[i % len(PALETTE)], width=1.5)
+        s = up.Series(label=lab, stroke=palette[i % len(palette)], width=1.5)
         if i in dashed:
             s["dash"] = (6.0, 4.0)
         out.append(s)

@@ -18,7 +18,6 @@ import dataclasses
 
 import numpy as np
 import viser
-import viser.uplot as up
 
 from web_panels import _plots
 from workbench.server.bridge import Bridge, LiveDiagnostics, Snapshot
@@ -32,14 +31,9 @@ SATURATED = 0.98
 """A torque at or above this fraction of its limit counts as saturated in the read-out."""
 
 
-def _series(labels, x_label: str, palette=REWARD_PALETTE, dashed: tuple[int, ...] = ()) -> tuple:
-    out = [up.Series(label=x_label)]
-    for i, lab in enumerate(labels):
-        s = up.Series(label=lab, stroke=palette[i % len(palette)], width=1.5)
-        if i in dashed:
-            s["dash"] = (6.0, 4.0)
-        out.append(s)
-    return tuple(out)
+def _series(labels, x_label: str, dashed: tuple[int, ...] = (), palette: tuple[str, ...] = REWARD_PALETTE) -> tuple:
+    """uPlot series of these plots: ``_plots.series`` with a palette wide enough for every reward term."""
+    return _plots.series(tuple(labels), x_label, dashed=dashed, palette=palette)
 
 
 def reward_table(d: LiveDiagnostics) -> str:
