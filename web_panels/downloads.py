@@ -12,9 +12,8 @@ from pathlib import Path
 
 import viser
 
+from web_panels.replay import NONE, recording_files
 from workbench.server.bridge import Bridge, Download, FileDownload, Snapshot
-
-NONE = "(no recordings yet)"
 FETCH_TIMEOUT_S = 60.0
 
 
@@ -74,7 +73,7 @@ class DownloadPanel:
         bridge.add_view(self.update, hz=1.0, name="downloads")
 
     def _scan(self) -> list[str]:
-        self.files = {p.name: str(p) for p in self.bridge.recordings(self.folder)}
+        self.files = recording_files(self.bridge, self.folder)
         return list(self.files)
 
     def mp4_ready(self, snap: Snapshot) -> bool:

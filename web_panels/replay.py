@@ -32,6 +32,11 @@ CLICK_LATENCY_S = 1.0
 """How long after a relabel a click may still have been aimed at the old label (s; page round trip and reaction)."""
 
 
+def recording_files(bridge: Bridge, folder: Path) -> dict[str, str]:
+    """The recordings under ``folder`` the pickers list: file name -> path (the Replay and Download panels)."""
+    return {p.name: str(p) for p in bridge.recordings(folder)}
+
+
 class ReplayPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         self.server, self.bridge = server, bridge
@@ -101,7 +106,7 @@ class ReplayPanel:
         bridge.add_view(self.rescan, hz=0.5, name="replay-scan")
 
     def _scan(self) -> list[str]:
-        self.files = {p.name: str(p) for p in self.bridge.recordings(self.folder)}
+        self.files = recording_files(self.bridge, self.folder)
         return list(self.files)
 
     def _offer(self) -> None:
