@@ -105,3 +105,28 @@ def test_a_config_written_before_named_contacts_keeps_the_pyramidal_cone_it_trai
     del old["sim"]["contacts"]
     assert env_cfg_from_dict(old).sim.contacts == LEGACY_CONTACTS == "pyramidal"
     assert env_cfg_from_dict(dataclasses.asdict(EnvCfg())).sim.contacts == "description"
+
+
+def test_training_contact_rules_are_named_and_applied_to_a_new_run(tmp_path):
+    from workbench.config import TRAINING_CONTACTS
+    from workbench.train.request import TrainRequest
+    from workbench.train.run import resolve_run
+
+    def termination(**kw):
+        args = TrainRequest(policy="teacher", envs=4, run_dir=str(tmp_path / "r"), **kw)
+        args.validate()
+        return resolve_run(args).env_cfg.termination
+
+    strict = termination()
+    assert tuple(strict.fall_contact_bodies) == JUDGE_FALL_CONTACTS and not strict.penalised_contacts
+    head = termination(train_contacts="soft-head")
+    assert set(head.fall_contact_bodies) == {"base_collision", *THIGH_BODIES}
+    assert tuple(head.penalised_contacts) == HEAD_GEOMS
+    assert tuple(termination(soft_contacts=True).penalised_contacts) == HEAD_GEOMS + THIGH_BODIES
+    assert set(TRAINING_CONTACTS) == {"strict", "soft", "soft-head"}
+    with pytest.raises(ValueError, match="--train-contacts must be one of"):
+        TrainRequest(train_contacts="gentle").validate()
+    with pytest.raises(ValueError, match="contradicts"):
+        TrainRequest(soft_contacts=True, train_contacts="strict").validate()
+    with pytest.raises(ValueError, match="cannot change a resumed run"):
+        TrainRequest(resume=str(tmp_path), train_contacts="soft").validate()

@@ -114,6 +114,26 @@ def test_batched_update_replays_the_rollout_exactly(tmp_path):
     torch.testing.assert_close(replay, means, atol=1e-5, rtol=1e-5)
 
 
+def test_teacher_labels_the_rollout_in_one_pass_as_it_would_step_by_step(tmp_path):
+    """The frozen teacher labels the stored states when the update starts (not in each collection step): the labels
+    are the teacher's actions on the very observations of each step."""
+    teacher = _teacher(tmp_path)
+    trainer = Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"),
+                                   sim_threads=1, quiet=True))
+    alg, env = trainer.runner.alg, trainer.env
+    obs = env.get_observations()
+    expected = []
+    with torch.inference_mode():
+        for _ in range(alg.storage.num_transitions_per_env):
+            expected.append(alg.teacher(obs).clone())
+            actions = alg.act(obs)
+            obs, rew, dones, extras = env.step(actions)
+            alg.process_env_step(obs, rew, dones, extras)
+    assert not alg.storage.privileged_actions.any()  # nothing labelled while collecting
+    alg._label_rollout()
+    torch.testing.assert_close(alg.storage.privileged_actions, torch.stack(expected), atol=1e-6, rtol=1e-5)
+
+
 def test_distill_refuses_a_checkpoint_that_is_not_a_teacher(tmp_path, capsys):
     e = Trainer(TrainRequest(policy="baseline-a", envs=4, iterations=1, run_dir=str(tmp_path / "a"), save_every=1,
                           sim_threads=1, quiet=True)).train()

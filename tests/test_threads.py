@@ -1,17 +1,18 @@
-"""The learner update's thread chooser (``workbench.train.threads``): never more threads than free cores, the fastest
+"""The thread choosers of the learner update and of the collection (``workbench.train.threads``): never more threads than free cores, the fastest
 measured count among those that fit, re-measured now and then; the trainer logs the choice; learning does not depend
 on it."""
 
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 import torch
 
 from workbench.train.run import Trainer
 from workbench.train.request import TrainRequest
-from workbench.train.threads import CpuMeter, UpdateThreads
+from workbench.train.threads import CollectThreads, CpuMeter, UpdateThreads
 
 
 class FakeMeter(CpuMeter):
@@ -85,23 +86,52 @@ def test_meter_counts_another_process_not_this_one():
     assert mine <= others - 0.3
 
 
-def _losses(tmp_path, threads: int) -> list[dict]:
-    run = tmp_path / f"t{threads}"
+def _losses(tmp_path, threads: int, collect_threads: int = 1) -> list[dict]:
+    run = tmp_path / f"t{threads}-{collect_threads}"
     torch.manual_seed(0)
     Trainer(TrainRequest(policy="baseline-e", envs=4, iterations=2, run_dir=str(run), save_every=1, sim_threads=1,
-                         quiet=True, update_threads=threads)).train()
+                         quiet=True, update_threads=threads, torch_threads=collect_threads)).train()
     events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
     its = [e for e in events if "losses" in e]
     assert all(e["update_threads"] == threads and "fixed" in e["update_threads_reason"] for e in its)
+    assert all(e["collect_threads"] == collect_threads and "--torch-threads" in e["collect_threads_reason"]
+               for e in its)
     return [e["losses"] for e in its]
 
 
-def test_same_seed_same_losses_whatever_the_update_threads(tmp_path):
-    one, two = _losses(tmp_path, 1), _losses(tmp_path, 2)
+def _assert_same_losses(one: list[dict], two: list[dict]) -> None:
+    assert len(one) == len(two) == 2
     for a, b in zip(one, two):
         assert a.keys() == b.keys()
         for k in a:
             assert a[k] == pytest.approx(b[k], rel=1e-3, abs=1e-5), k
+
+
+def test_same_seed_same_losses_whatever_the_update_threads(tmp_path):
+    _assert_same_losses(_losses(tmp_path, 1), _losses(tmp_path, 2))
+
+
+def test_same_seed_same_losses_whatever_the_collection_threads(tmp_path):
+    _assert_same_losses(_losses(tmp_path, 1, collect_threads=1), _losses(tmp_path, 1, collect_threads=2))
+
+
+def test_collection_threads_apply_to_the_policy_only_and_time_the_whole_collection():
+    collector = CollectThreads(meter=FakeMeter(cores=2, others=0.0))
+    seen = []
+    act = collector.wrap_act(lambda: seen.append(torch.get_num_threads()))
+    previous = torch.get_num_threads()
+    try:
+        for _ in range(3):
+            act()
+            assert torch.get_num_threads() == 1  # MuJoCo steps between the forward passes on torch's one thread
+        time.sleep(0.05)
+        collector.end_collection()
+    finally:
+        torch.set_num_threads(previous)
+    assert seen == [2, 2, 2]  # one choice per collection: the first measures two threads where two cores are free
+    assert collector.last.threads == 2 and collector.last.seconds >= 0.05
+    busy = CollectThreads(meter=FakeMeter(cores=2, others=1.0))
+    assert busy.choose().threads == 1  # another process holds a core: one thread
 
 
 def test_automatic_choice_is_logged_per_iteration(tmp_path):
@@ -112,7 +142,8 @@ def test_automatic_choice_is_logged_per_iteration(tmp_path):
     assert len(its) == 3
     for e in its:
         assert e["update_threads"] >= 1 and e["update_s"] > 0 and e["update_threads_reason"]
-        assert e["sim_threads"] == 1 and e["collect_threads"] == 1
+        assert e["sim_threads"] == 1 and e["collect_threads"] >= 1 and e["collect_threads_reason"]
+        assert e["collect_threads_s"] > 0
 
 
 def test_half_a_core_busy_elsewhere_two_threads_are_measured_and_kept_only_if_faster():

@@ -90,13 +90,17 @@ def live_sim_choices(paused: bool, speed: float, sim_steps_per_s: float, sim_ste
 
 
 def thread_note(last: dict) -> str:
-    """The learner update's thread choice of the last iteration (``workbench.train.threads``), in words."""
+    """The thread choices of the last iteration (``workbench.train.threads``: the learner update's and the policy's
+    while collecting), in words."""
     n = last.get("update_threads")
     if n is None:
         return ""
     others = last.get("others_busy_cores")
     busy = "" if others is None else f"; other processes used {others:.1f} core(s)"
-    return (f"Update on {n} torch thread(s) ({last.get('update_threads_reason', '')}{busy}); "
+    collect = last.get("collect_threads")
+    policy = ("" if collect is None else
+              f"; the policy while collecting on {collect} ({last.get('collect_threads_reason', '')})")
+    return (f"Update on {n} torch thread(s) ({last.get('update_threads_reason', '')}{busy}){policy}; "
             f"simulation on {last.get('sim_threads', '?')} MuJoCo thread(s).")
 
 

@@ -212,10 +212,15 @@ def _train_levers() -> list[tuple[str, dict]]:
     return levers
 
 
-def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0) -> dict:
+def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0, collect_threads: int = 0) -> dict:
     """One env of ``n`` envs and one runner: median collection / inference / update seconds per iteration, and the
-    bare env stepping time of the same number of steps. ``update_threads`` as ``--update-threads`` (0: the trainer's
-    automatic choice, ``workbench.train.threads``); ``threads`` in the result lists the counts it used."""
+    bare env's stepping time of the same steps. ``update_threads`` and ``collect_threads`` as ``--update-threads`` and
+    ``--torch-threads`` (0: the trainer's automatic choice, ``workbench.train.threads``); ``threads`` in the result
+    lists the update's counts, ``collect_threads`` the collection's.
+
+    Bare stepping replays the very actions the policy took on a second env built with the same seed, so it steps the
+    same states, contacts and resets without the policy and the rollout storage (a standing robot under zero actions
+    steps faster than a walking or falling one, and made the overhead look larger than it is)."""
     import contextlib
     import io
 
@@ -224,10 +229,11 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0)
     from workbench.sim.env import Go2StairsEnv
     from workbench.train.request import TrainRequest
     from workbench.train.run import WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg
-    from workbench.train.threads import UpdateThreads
+    from workbench.train.threads import CollectThreads, UpdateThreads
 
-    torch.set_num_threads(TrainRequest().torch_threads)
-    env = Go2StairsEnv(default_env_cfg(TrainRequest(envs=n, max_level=3)))
+    torch.set_num_threads(1)  # as the trainer: one thread outside the policy's forward passes and the update
+    env_cfg = default_env_cfg(TrainRequest(envs=n, max_level=3))
+    env = Go2StairsEnv(env_cfg)
     # A distillation cfg (student + teacher) runs rsl-rl's DistillationRunner; its teacher keeps its initial weights
     # here (the cost of a forward pass does not depend on them).
     runner_class = WorkbenchDistillRunner if "student" in train_cfg else WorkbenchRunner
@@ -235,8 +241,9 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0)
         runner = runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
     alg = runner.alg
     chooser = UpdateThreads(fixed=update_threads or None)
-    run_update = chooser.wrap(alg.update)  # as the trainer runs it
-    used = []
+    collector = CollectThreads(fixed=collect_threads or None)
+    run_update, act = chooser.wrap(alg.update), collector.wrap_act(alg.act)  # as the trainer runs them
+    used, used_collect, actions = [], [], []
     T = runner.cfg["num_steps_per_env"]
     obs = env.get_observations()
     collect, update, infer = [], [], []
@@ -246,32 +253,36 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0)
         with torch.inference_mode():
             for _ in range(T):
                 ta = time.perf_counter()
-                act = alg.act(obs)
+                a = act(obs)
                 t_act += time.perf_counter() - ta
-                obs, rew, done, extras = env.step(act)
+                actions.append(a.clone())
+                obs, rew, done, extras = env.step(a)
                 alg.process_env_step(obs, rew, done, extras)
             alg.compute_returns(obs)
         t1 = time.perf_counter()
+        collector.end_collection()
         run_update()
         t2 = time.perf_counter()
         used.append(chooser.last.threads)
+        used_collect.append(collector.last.threads)
         if it:  # the first iteration warms up allocators
             collect.append(t1 - t0)
             update.append(t2 - t1)
             infer.append(t_act)
-    # Bare env stepping of the same number of steps, for the overhead figure.
-    acts = torch.zeros(n, 12)
-    bares = []
-    for _ in range(3):  # median of three rollouts' worth of bare steps
-        t0 = time.perf_counter()
-        for _ in range(T):
-            env.step(acts)
-        bares.append(time.perf_counter() - t0)
-    bare = float(np.median(bares))
     env.close()
-    c, u = float(np.median(collect)), float(np.median(update))
+    replay = Go2StairsEnv(env_cfg)
+    replay.get_observations()
+    bares = []
+    for it in range(iters + 1):
+        t0 = time.perf_counter()
+        for a in actions[it * T:(it + 1) * T]:
+            replay.step(a)
+        if it:
+            bares.append(time.perf_counter() - t0)
+    replay.close()
+    c, u, bare = float(np.median(collect)), float(np.median(update)), float(np.median(bares))
     return {"steps": n * T, "collect": c, "update": u, "infer": float(np.median(infer)), "bare": bare,
-            "overhead": 1.0 - bare / (c + u), "threads": used}
+            "overhead": 1.0 - bare / (c + u), "threads": used, "collect_threads": used_collect}
 
 
 def bench_train(quick: bool = False) -> int:
@@ -410,14 +421,18 @@ def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dic
     from workbench.sim.env import Go2StairsEnv
     from workbench.train.request import TrainRequest
     from workbench.train.run import WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg
+    from workbench.train.threads import CollectThreads
 
-    torch.set_num_threads(TrainRequest().torch_threads)
+    torch.set_num_threads(1)
     env = Go2StairsEnv(default_env_cfg(TrainRequest(envs=n, max_level=9, init_max_level=9)))
     runner_class = WorkbenchDistillRunner if "student" in train_cfg else WorkbenchRunner
     with contextlib.redirect_stdout(io.StringIO()):
         runner = runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
     alg = runner.alg
     obs = env.get_observations()
+    # The trainer's collection threads (workbench.train.threads): with no update here, the first choice is kept (two
+    # threads where two cores are free).
+    act_threads = CollectThreads().wrap_act(alg.act)
 
     def collect(k: int):
         nonlocal obs
@@ -425,7 +440,7 @@ def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dic
             for _ in range(k):
                 if alg.storage.step >= alg.storage.num_transitions_per_env:
                     alg.storage.clear()  # a new rollout (the update is not profiled here)
-                act = alg.act(obs)
+                act = act_threads(obs)
                 obs, rew, done, extras = env.step(act)
                 alg.process_env_step(obs, rew, done, extras)
 

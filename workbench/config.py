@@ -285,12 +285,17 @@ class TerminationCfg:
     (the head's shapes and the thighs when training soft)."""
 
 
-SOFT_CONTACTS: dict[str, tuple[str, ...]] = {
-    "fall_contact_bodies": ("base_collision",),
-    "penalised_contacts": HEAD_GEOMS + THIGH_BODIES,
+TRAINING_CONTACTS: dict[str, dict[str, tuple[str, ...]]] = {
+    "strict": {"fall_contact_bodies": JUDGE_FALL_CONTACTS, "penalised_contacts": ()},
+    "soft": {"fall_contact_bodies": ("base_collision",), "penalised_contacts": HEAD_GEOMS + THIGH_BODIES},
+    "soft-head": {"fall_contact_bodies": ("base_collision",) + THIGH_BODIES, "penalised_contacts": HEAD_GEOMS},
 }
-"""Train soft, judge strict: during training a head or thigh contact costs a penalty and the trunk box still ends the
-episode (as the published Go2 stair recipes); evaluation keeps ``JUDGE_FALL_CONTACTS``."""
+"""Contact rules a run can train with (``train --train-contacts NAME``; ``TerminationCfg`` fields). ``strict``: the
+judge's (``JUDGE_FALL_CONTACTS``). ``soft``: train soft, judge strict: a head or thigh contact costs
+``RewardCfg.body_contacts`` and only the trunk box ends the episode (as the published Go2 stair recipes). ``soft-head``:
+the thighs end it again, the head is still charged: a thigh grazing a tread edge costs a charge of a few hundredths,
+which the judge counts as a fall. Evaluation always keeps ``JUDGE_FALL_CONTACTS``."""
+SOFT_CONTACTS = TRAINING_CONTACTS["soft"]
 
 
 @dataclass

@@ -266,15 +266,35 @@ class DistillationWithAux(ExtraLossMixin, Distillation):
         self._rollout_h0: torch.Tensor | None = None
 
     def act(self, obs: TensorDict) -> torch.Tensor:
-        """As upstream; also keeps the student's hidden state at the start of each rollout for the update."""
+        """The student's action, as upstream; also keeps the student's hidden state at the start of each rollout for
+        the update.
+
+        A feed-forward teacher labels the rollout's states in one batched pass when the update starts
+        (:meth:`_label_rollout`) instead of once per step here: it is frozen and sees only the stored observation,
+        so the labels are the same, and the collection is shorter by the teacher's forward passes (0.9–1.2 ms per
+        step at N = 128 on this 2-core VM, a quarter of the policy's time while collecting). A recurrent teacher
+        still labels each step as it is taken."""
         if self.storage.step == 0:
             h = self.student.get_hidden_state() if self._raw_student.is_recurrent else None
             self._rollout_h0 = None if h is None else h.detach().clone()
-        return super().act(obs)
+        if self.teacher.is_recurrent:
+            return super().act(obs)
+        self.transition.actions = self.student(obs, stochastic_output=True).detach()
+        self.transition.privileged_actions = torch.zeros_like(self.transition.actions)  # set by _label_rollout
+        self.transition.observations = obs
+        return self.transition.actions  # type: ignore[return-value]
+
+    @torch.no_grad()
+    def _label_rollout(self) -> None:
+        """The frozen feed-forward teacher's actions for every stored state ``[T, N, A]``, in one pass."""
+        if not self.teacher.is_recurrent:
+            self.storage.privileged_actions.copy_(self.teacher(self.storage.observations))
 
     def update(self) -> dict[str, float]:
-        """One feature-alignment step on a sample of the rollout, then the batched behaviour-cloning passes with the
-        aux loss attached; returns the loss dict (``behavior``, ``aux_vel``, ``pc_align``, ``pc_similarity*``)."""
+        """The teacher's labels for the rollout, one feature-alignment step on a sample of it, then the batched
+        behaviour-cloning passes with the aux loss attached; returns the loss dict (``behavior``, ``aux_vel``,
+        ``pc_align``, ``pc_similarity*``)."""
+        self._label_rollout()
         align = self._align_step() if self.align_loss_coef > 0.0 and self.has_pc_encoder else None
         use_align, self.align_loss_coef = self.align_loss_coef, 0.0  # the hooks attach the aux loss only
         try:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
-from workbench.config import CONTACT_SETTINGS, TerrainCurriculumCfg
+from workbench.config import CONTACT_SETTINGS, TRAINING_CONTACTS, TerrainCurriculumCfg
 from workbench.policy.configs import RECIPES, TRAIN_CFGS, check_recipe
 
 
@@ -51,7 +51,10 @@ class TrainRequest:
     init_max_level: int = field(default=1, metadata=_opt("highest terrain level at the start"))
     min_level: int = field(default=0, metadata=_opt("lowest terrain level (1 = a staircase on every tile)"))
     sim_threads: int = field(default=2, metadata=_opt("MuJoCo batch threads"))
-    torch_threads: int = field(default=1, metadata=_opt("torch threads while collecting rollouts"))
+    torch_threads: int = field(default=0, metadata=_opt(
+        "torch threads of the policy's forward passes while collecting rollouts (torch runs on one thread while "
+        "MuJoCo steps); 0 (default): chosen every iteration from the free cores and the measured collection times "
+        "(workbench.train.threads), logged in events.jsonl"))
     update_threads: int = field(default=0, metadata=_opt(
         "torch threads during the learner update; 0 (default): chosen every iteration from the cores other processes "
         "leave free and the measured update times (workbench.train.threads), logged in events.jsonl"))
@@ -80,7 +83,11 @@ class TrainRequest:
         choices=tuple(CONTACT_SETTINGS)))
     soft_contacts: bool = field(default=False, metadata=_opt(
         "train soft: head and thigh contacts with the terrain cost the body_contacts penalty instead of ending "
-        "the episode; the trunk box still ends it (evaluation always judges strict)"))
+        "the episode; the trunk box still ends it (evaluation always judges strict); the same as --train-contacts soft"))
+    train_contacts: str | None = field(default=None, metadata=_opt(
+        "contact rule of a new run (workbench.config.TRAINING_CONTACTS): strict (the judge's), soft (head and thighs "
+        "charged), soft-head (thighs end the episode, the head is charged); default: the parent's with --init-from, "
+        "else strict", choices=tuple(TRAINING_CONTACTS)))
     symmetry: bool = field(default=False, metadata=_opt(
         "left-right symmetry augmentation (mirrored mini-batches, workbench.mdp.symmetry) for an MLP policy "
         "(teacher, baseline-a)"))
@@ -92,6 +99,8 @@ class TrainRequest:
         if self.init_blend is None:
             self.init_blend = 1.0 if self.teacher else 0.0
         self.overrides, self.algo_overrides = tuple(self.overrides), tuple(self.algo_overrides)
+        if self.soft_contacts and self.train_contacts is None:
+            self.train_contacts = "soft"
 
     @property
     def verb(self) -> str:
@@ -115,19 +124,26 @@ class TrainRequest:
                 raise ValueError(f"--{name.replace('_', '-')} must be in [{lo}, {hi}], got {getattr(self, name)}")
         if self.min_level > self.max_level:
             raise ValueError(f"--min-level {self.min_level} is above --max-level {self.max_level}")
-        if self.save_every < 1 or self.sim_threads < 1 or self.torch_threads < 1:
-            raise ValueError("--save-every, --sim-threads and --torch-threads must be >= 1")
+        if self.save_every < 1 or self.sim_threads < 1:
+            raise ValueError("--save-every and --sim-threads must be >= 1")
+        if self.torch_threads < 0:
+            raise ValueError(f"--torch-threads must be >= 0 (0: automatic), got {self.torch_threads}")
         if self.update_threads < 0:
             raise ValueError(f"--update-threads must be >= 0 (0: automatic), got {self.update_threads}")
         check_recipe(self.recipe, self.policy, new_run=not (self.resume or self.init_from))
         if self.contacts is not None and self.contacts not in CONTACT_SETTINGS:
             raise ValueError(f"--contacts must be one of {list(CONTACT_SETTINGS)}, got {self.contacts!r}")
+        if self.train_contacts is not None and self.train_contacts not in TRAINING_CONTACTS:
+            raise ValueError(f"--train-contacts must be one of {list(TRAINING_CONTACTS)}, got {self.train_contacts!r}")
+        if self.soft_contacts and self.train_contacts != "soft":
+            raise ValueError(f"--soft-contacts is --train-contacts soft; it contradicts --train-contacts "
+                             f"{self.train_contacts}")
         if not 0.0 <= self.init_blend <= 1.0:
             raise ValueError(f"--init-blend must be in [0, 1], got {self.init_blend}")
         if self.resume:
             for flag, given in (("--reward/--set", self.overrides), ("--algo", self.algo_overrides),
                                 ("--symmetry", self.symmetry), ("--contacts", self.contacts),
-                                ("--soft-contacts", self.soft_contacts)):
+                                ("--train-contacts", self.train_contacts)):
                 if given:
                     raise ValueError(f"{flag} cannot change a resumed run (its settings are in its config.json); "
                                      "use --init-from to start a new run from its checkpoint")

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from rsl_rl.runners import DistillationRunner, OnPolicyRunner  # noqa: E402
 
-from workbench.config import SOFT_CONTACTS, EnvCfg, TerrainCurriculumCfg, env_cfg_from_dict  # noqa: E402
+from workbench.config import TRAINING_CONTACTS, EnvCfg, TerrainCurriculumCfg, env_cfg_from_dict  # noqa: E402
 from workbench.policy.configs import (  # noqa: E402
     apply_fast_recipe,
     TRAIN_CFGS,
@@ -44,7 +44,7 @@ from workbench.policy.loading import write_config  # noqa: E402
 from workbench.sim.env import Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 from workbench.train.request import TrainRequest  # noqa: E402,F401 (re-exported: what the trainer runs)
-from workbench.train.threads import UpdateThreads  # noqa: E402
+from workbench.train.threads import CollectThreads, UpdateThreads  # noqa: E402
 from workbench.utils.hardware import bf16_is_fast  # noqa: E402
 
 PROGRESS_PREFIX = "@@PROGRESS "
@@ -275,8 +275,8 @@ def resolve_run(args: TrainRequest) -> RunSetup:
     if args.contacts is not None:
         sim = setup.env_cfg.sim
         sim.contacts, sim.contact_cone, sim.contact_impratio, sim.foot_condim = args.contacts, None, None, None
-    if args.soft_contacts:
-        for key, value in SOFT_CONTACTS.items():
+    if args.train_contacts is not None:
+        for key, value in TRAINING_CONTACTS[args.train_contacts].items():
             setattr(setup.env_cfg.termination, key, value)
     setup.train_cfg["save_interval"] = args.save_every
     return setup
@@ -288,7 +288,7 @@ class Trainer:
     def __init__(self, args: TrainRequest):
         args.validate()
         self.args = args
-        torch.set_num_threads(args.torch_threads)
+        torch.set_num_threads(1)  # outside the policy's forward passes and the update (workbench.train.threads)
         setup = resolve_run(args)
         self.run_dir, self.env_cfg, self.train_cfg = setup.run_dir, setup.env_cfg, setup.train_cfg
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -337,8 +337,17 @@ class Trainer:
         self.runner = runner_class(self.env, copy.deepcopy(self.train_cfg), log_dir=str(self.run_dir),
                                    device=args.device)
         self.runner.state_provider = self.state
+        alg = self.runner.alg
         self.update_threads = UpdateThreads(fixed=args.update_threads or None)
-        self.runner.alg.update = self.update_threads.wrap(self.runner.alg.update)
+        self.collect_threads = CollectThreads(fixed=args.torch_threads or None)
+        alg.act = self.collect_threads.wrap_act(alg.act)
+        update = self.update_threads.wrap(alg.update)
+
+        def update_after_collection(*a, **kw):
+            self.collect_threads.end_collection()
+            return update(*a, **kw)
+
+        alg.update = update_after_collection
         self.env_steps = 0
         self.wall_s = 0.0
 
@@ -453,7 +462,8 @@ class Trainer:
             "terrain_level": self.terrain.mean_level(), "vx_range": [self.command.vx_min, self.command.vx_max],
             "steps_per_s": n_steps / max(it_time, 1e-9), "collect_s": kw["collect_time"], "learn_s": kw["learn_time"],
             "env_steps": self.env_steps, "wall_s": self.wall_s, "unstable": self.env.num_unstable,
-            "sim_threads": self.env_cfg.sim.num_threads, "collect_threads": self.args.torch_threads,
+            "sim_threads": self.env_cfg.sim.num_threads,
+            **(self.collect_threads.last.as_event("collect") if self.collect_threads.last else {}),
             **(self.update_threads.last.as_event() if self.update_threads.last else {}),
         }
         self._emit(event)

@@ -1,13 +1,21 @@
-"""Torch threads for the learner update, chosen each iteration from the cores other processes leave free and from
-the update's measured time at each thread count.
+"""Torch threads for the learner update and the collection, chosen each iteration from the cores other processes
+leave free and from the measured time at each thread count.
 
 Why: on a shared machine a multi-threaded update waits at every small op's barrier for a thread that is not
 scheduled. Measured on 2 cores (Baseline E, N = 64): 2 threads took 0.49 s/it alone and 1.76 s beside one busy
 process; 1 thread 0.79 s and 0.86 s. So the chooser never uses more threads than there are free cores, and among the
 counts that fit it keeps the one measured fastest, re-measuring the others now and then (the load changes).
 
+The collection's torch threads are chosen the same way (``CollectThreads``), per iteration, but timed over the whole
+collection rather than over the policy's forward passes alone. While the policy runs, MuJoCo's batch threads are idle,
+so a second torch thread looks free there; torch is set back to one thread while MuJoCo steps. Measured on 2 cores
+(distillation, N = 128, quiet): two threads made the forward passes faster (0.096 against 0.115 s per iteration) and
+the collection slower (0.449 against 0.393 s), because the pool's second thread still spins after each pass while
+MuJoCo's threads want the cores. Timing the whole collection lets the chooser see that.
+
 ``CpuMeter`` reads the machine's busy time (``/proc/stat``) and this process's (``os.times``, children included) between
-two calls; ``others = machine - own`` is what the rest of the machine used. ``UpdateThreads`` wraps the update.
+two calls; ``others = machine - own`` is what the rest of the machine used. ``UpdateThreads`` wraps the update,
+``CollectThreads`` the policy's ``act``.
 """
 
 from __future__ import annotations
@@ -79,9 +87,13 @@ class ThreadChoice:
     seconds: float | None = None
     """Wall time the update took with ``threads``."""
 
-    def as_event(self) -> dict:
-        return {"update_threads": self.threads, "others_busy_cores": self.others_busy_cores,
-                "update_threads_reason": self.reason, "update_s": self.seconds}
+    def as_event(self, phase: str = "update") -> dict:
+        """Event keys ``{phase}_threads``, ``{phase}_threads_reason``, ``{phase}_threads_s`` (the timed wall seconds) and
+        ``others_busy_cores``; the update also writes ``update_s`` (its historic key)."""
+        event = {f"{phase}_threads": self.threads, "others_busy_cores": self.others_busy_cores,
+                 f"{phase}_threads_reason": self.reason}
+        event["update_s" if phase == "update" else f"{phase}_threads_s"] = self.seconds
+        return event
 
 
 class UpdateThreads:
@@ -92,6 +104,9 @@ class UpdateThreads:
     the count with the lowest recent time wins; a count not measured in the last ``remeasure_every`` updates is tried
     once when it fits.
     """
+
+    option = "--update-threads"
+    """The CLI option that fixes the count (named in the logged reason)."""
 
     def __init__(self, fixed: int | None = None, max_threads: int | None = None, remeasure_every: int = 10,
                  meter: CpuMeter | None = None) -> None:
@@ -109,7 +124,7 @@ class UpdateThreads:
     def choose(self) -> ThreadChoice:
         others = self.meter.read()
         if self.fixed is not None:
-            return ThreadChoice(self.fixed, others, "fixed by --update-threads")
+            return ThreadChoice(self.fixed, others, f"fixed by {self.option}")
         free = self.meter.cores - (others or 0.0)
         fits = [n for n in self.candidates if n <= max(1.0, free + 0.5)]  # free cores rounded to the nearest
         stale = [n for n in fits if self.calls - self.measured_at.get(n, -10**9) >= self.remeasure_every]
@@ -148,3 +163,40 @@ class UpdateThreads:
                 torch.set_num_threads(previous)
 
         return run
+
+
+class CollectThreads(UpdateThreads):
+    """Chooses the torch thread count of the policy's forward passes during one collection (``act``), per iteration.
+
+    ``wrap_act`` runs each ``act`` with the iteration's count and sets torch back to ``base_threads`` afterwards (MuJoCo
+    steps then). ``end_collection`` (called when the update starts) records the collection's wall time, from the first
+    ``act`` of the iteration, for the count used; the next ``act`` chooses again. ``fixed``: as ``--torch-threads N``.
+    """
+
+    option = "--torch-threads"
+
+    def __init__(self, fixed: int | None = None, base_threads: int = 1, **kwargs) -> None:
+        super().__init__(fixed=fixed, **kwargs)
+        self.base_threads = base_threads
+        self._current: ThreadChoice | None = None
+        self._started: float | None = None
+
+    def wrap_act(self, fn):
+        """``fn`` (the algorithm's ``act``) run with the iteration's thread count."""
+
+        def run(*args, **kwargs):
+            if self._current is None:
+                self._current, self._started = self.choose(), time.perf_counter()
+            torch.set_num_threads(self._current.threads)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                torch.set_num_threads(self.base_threads)
+
+        return run
+
+    def end_collection(self) -> None:
+        """The collection is over (the update starts): record its wall time for the count it used."""
+        if self._current is not None:
+            self.record(self._current, time.perf_counter() - self._started)
+        self._current = self._started = None
