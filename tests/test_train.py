@@ -356,3 +356,16 @@ def test_bf16_autocast_is_chosen_by_the_processor_flags():
     assert "avx512f" in cpu_flags(amd) and not bf16_is_fast("cpu", amd)
     assert bf16_is_fast("cpu", intel) and bf16_is_fast("cuda", amd)
     assert cpu_flags("no flags line here") == set()
+
+
+def test_a_fine_tune_can_cap_the_parents_action_noise(tmp_path):
+    parent = Trainer(_args(tmp_path / "p", "teacher", 1)).train()
+    std = lambda trainer: trainer.runner.alg.actor.distribution.std_param  # noqa: E731
+    child = Trainer(TrainRequest(init_from=str(parent), envs=4, iterations=2, run_dir=str(tmp_path / "c"),
+                                 sim_threads=1, quiet=True, max_action_std=0.4))
+    assert float(std(child).max()) == pytest.approx(0.4)
+    uncapped = Trainer(TrainRequest(init_from=str(parent), envs=4, iterations=2, run_dir=str(tmp_path / "u"),
+                                    sim_threads=1, quiet=True))
+    assert float(std(uncapped).max()) > 0.9  # the parent's (init 1.0)
+    with pytest.raises(ValueError, match="--max-action-std needs --init-from"):
+        TrainRequest(max_action_std=0.4).validate()

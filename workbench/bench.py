@@ -218,9 +218,11 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
     ``--torch-threads`` (0: the trainer's automatic choice, ``workbench.train.threads``); ``threads`` in the result
     lists the update's counts, ``collect_threads`` the collection's.
 
-    Bare stepping replays the very actions the policy took on a second env built with the same seed, so it steps the
-    same states, contacts and resets without the policy and the rollout storage (a standing robot under zero actions
-    steps faster than a walking or falling one, and made the overhead look larger than it is)."""
+    Bare stepping replays the very actions the policy took on a second env built with the same seed, right after each
+    collection (so both see the machine in the same state), stepping the same states, contacts and resets without
+    the policy and the rollout storage: a standing robot under zero actions steps faster than a walking or falling
+    one, and made the overhead look larger than it is. ``replay_in_step`` says whether the replay env still matched
+    the collecting env's observations at the end."""
     import contextlib
     import io
 
@@ -233,7 +235,7 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
 
     torch.set_num_threads(1)  # as the trainer: one thread outside the policy's forward passes and the update
     env_cfg = default_env_cfg(TrainRequest(envs=n, max_level=3))
-    env = Go2StairsEnv(env_cfg)
+    env, replay = Go2StairsEnv(env_cfg), Go2StairsEnv(env_cfg)
     # A distillation cfg (student + teacher) runs rsl-rl's DistillationRunner; its teacher keeps its initial weights
     # here (the cost of a forward pass does not depend on them).
     runner_class = WorkbenchDistillRunner if "student" in train_cfg else WorkbenchRunner
@@ -243,11 +245,13 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
     chooser = UpdateThreads(fixed=update_threads or None)
     collector = CollectThreads(fixed=collect_threads or None)
     run_update, act = chooser.wrap(alg.update), collector.wrap_act(alg.act)  # as the trainer runs them
-    used, used_collect, actions = [], [], []
+    used, used_collect = [], []
     T = runner.cfg["num_steps_per_env"]
     obs = env.get_observations()
-    collect, update, infer = [], [], []
+    replay.get_observations()
+    collect, update, infer, bares = [], [], [], []
     for it in range(iters + 1):
+        actions = []
         t0 = time.perf_counter()
         t_act = 0.0
         with torch.inference_mode():
@@ -259,30 +263,28 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
                 obs, rew, done, extras = env.step(a)
                 alg.process_env_step(obs, rew, done, extras)
             alg.compute_returns(obs)
+        collector.end_collection()  # before the replay, which the trainer does not do
         t1 = time.perf_counter()
-        collector.end_collection()
+        for a in actions:
+            replayed = replay.step(a)[0]
+        t_bare = time.perf_counter() - t1
+        t1 = time.perf_counter()
         run_update()
         t2 = time.perf_counter()
         used.append(chooser.last.threads)
         used_collect.append(collector.last.threads)
         if it:  # the first iteration warms up allocators
-            collect.append(t1 - t0)
+            collect.append(t1 - t0 - t_bare)  # t1 is taken after the replay
             update.append(t2 - t1)
             infer.append(t_act)
+            bares.append(t_bare)
+    in_step = bool(torch.allclose(replayed["proprio"], obs["proprio"], atol=1e-4))
     env.close()
-    replay = Go2StairsEnv(env_cfg)
-    replay.get_observations()
-    bares = []
-    for it in range(iters + 1):
-        t0 = time.perf_counter()
-        for a in actions[it * T:(it + 1) * T]:
-            replay.step(a)
-        if it:
-            bares.append(time.perf_counter() - t0)
     replay.close()
     c, u, bare = float(np.median(collect)), float(np.median(update)), float(np.median(bares))
     return {"steps": n * T, "collect": c, "update": u, "infer": float(np.median(infer)), "bare": bare,
-            "overhead": 1.0 - bare / (c + u), "threads": used, "collect_threads": used_collect}
+            "overhead": 1.0 - bare / (c + u), "threads": used, "collect_threads": used_collect,
+            "replay_in_step": in_step}
 
 
 def bench_train(quick: bool = False) -> int:
@@ -300,7 +302,8 @@ def bench_train(quick: bool = False) -> int:
         print(f"{n:>5} {m['steps'] / m['collect']:>16,.0f} {m['steps'] / m['bare']:>17,.0f} {m['infer']:>15.2f} "
               f"{m['update']:>12.2f} {m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
     print("overhead = share of wall time not spent stepping the env (policy inference, storage, PPO update); "
-          "target < 50 %. inference = actor + critic forward passes during collection (1 torch thread).")
+          "target < 50 %. inference = the policy's forward passes during collection (actor and critic; the student, the "
+          "teacher labelling at the update).")
     _bench_routes(iters)
     _bench_loaded(iters)
     if not quick:
@@ -321,16 +324,19 @@ def _bench_routes(iters: int) -> None:
     Baseline E (student and teacher forward passes while collecting, one time-batched BPTT update)."""
     from workbench.policy.configs import distill_train_cfg, teacher_train_cfg
 
-    print("teacher-student route, N = 128 (collect / bare: collection time over the bare env's stepping of the same "
-          "steps; target <= 1.5):")
-    print(f"{'':<60} {'bare env s/it':>14} {'collect / bare':>15} {'inference s/it':>15} {'update s/it':>12} "
-          f"{'total steps/s':>14} {'overhead':>9}")
+    print("teacher-student route, N = 128, 10 iterations (collect / bare: collection time over the bare env's "
+          "stepping of the same actions, replayed right after each collection; target <= 1.5; the collection's torch "
+          "threads per iteration as the trainer chooses them):")
+    print(f"{'':<46} {'bare env s/it':>14} {'collect / bare':>15} {'inference s/it':>15} {'update s/it':>12} "
+          f"{'total steps/s':>14} {'overhead':>9}  collect threads")
     teacher = teacher_train_cfg()
     for name, cfg in (("teacher: privileged MLP, PPO 2 x 2", teacher),
                       ("distill: Baseline E from the teacher, 2 x 2", distill_train_cfg(teacher))):
-        m = _measure_train(128, cfg, iters)
-        print(f"{name:<60} {m['bare']:>14.3f} {m['collect'] / m['bare']:>15.2f} {m['infer']:>15.3f} "
-              f"{m['update']:>12.3f} {m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}")
+        m = _measure_train(128, cfg, max(iters, 10))
+        replay = "" if m["replay_in_step"] else " (the replay diverged from the collection)"
+        print(f"{name:<46} {m['bare']:>14.3f} {m['collect'] / m['bare']:>15.2f} {m['infer']:>15.3f} "
+              f"{m['update']:>12.3f} {m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}  "
+              f"{m['collect_threads']}{replay}")
 
 
 class _Load:
@@ -430,9 +436,9 @@ def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dic
         runner = runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
     alg = runner.alg
     obs = env.get_observations()
-    # The trainer's collection threads (workbench.train.threads): with no update here, the first choice is kept (two
-    # threads where two cores are free).
-    act_threads = CollectThreads().wrap_act(alg.act)
+    # The trainer's collection threads (workbench.train.threads), chosen per rollout as the trainer does.
+    collector = CollectThreads()
+    act_threads = collector.wrap_act(alg.act)
 
     def collect(k: int):
         nonlocal obs
@@ -440,11 +446,12 @@ def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dic
             for _ in range(k):
                 if alg.storage.step >= alg.storage.num_transitions_per_env:
                     alg.storage.clear()  # a new rollout (the update is not profiled here)
+                    collector.end_collection()
                 act = act_threads(obs)
                 obs, rew, done, extras = env.step(act)
                 alg.process_env_step(obs, rew, done, extras)
 
-    collect(4)  # warm-up
+    collect(3 * alg.storage.num_transitions_per_env)  # warm-up: the chooser measures both thread counts
     prof = cProfile.Profile()
     t0 = time.perf_counter()
     prof.enable()
@@ -455,8 +462,10 @@ def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dic
     stats = pstats.Stats(prof)
     parts = {}
     for label, file_suffix, name in PROFILE_PARTS:
-        parts[label] = sum(v[3] for (f, _, fn), v in stats.stats.items()
-                           if fn == name and f.endswith(file_suffix) and ("rsl_rl" in f or file_suffix))
+        # rsl-rl's own, or the workbench's override (the distillation's act): the outermost of those called.
+        parts[label] = max((v[3] for (f, _, fn), v in stats.stats.items()
+                            if fn == name and f.endswith(file_suffix)
+                            and ("rsl_rl" in f or "workbench" in f or file_suffix)), default=0.0)
     return wall, parts
 
 

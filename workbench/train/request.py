@@ -84,6 +84,9 @@ class TrainRequest:
     soft_contacts: bool = field(default=False, metadata=_opt(
         "train soft: head and thigh contacts with the terrain cost the body_contacts penalty instead of ending "
         "the episode; the trunk box still ends it (evaluation always judges strict); the same as --train-contacts soft"))
+    max_action_std: float | None = field(default=None, metadata=_opt(
+        "with --init-from: cap the parent's action std (exploration noise) at this value per joint, so that the "
+        "fine-tune's rollouts stay near the deterministic policy the evaluation judges"))
     train_contacts: str | None = field(default=None, metadata=_opt(
         "contact rule of a new run (workbench.config.TRAINING_CONTACTS): strict (the judge's), soft (head and thighs "
         "charged), soft-head (thighs end the episode, the head is charged); default: the parent's with --init-from, "
@@ -133,6 +136,9 @@ class TrainRequest:
         check_recipe(self.recipe, self.policy, new_run=not (self.resume or self.init_from))
         if self.contacts is not None and self.contacts not in CONTACT_SETTINGS:
             raise ValueError(f"--contacts must be one of {list(CONTACT_SETTINGS)}, got {self.contacts!r}")
+        if self.max_action_std is not None and (not self.init_from or self.teacher or self.max_action_std <= 0):
+            raise ValueError("--max-action-std needs --init-from (a PPO fine-tune) and a value > 0, got "
+                             f"{self.max_action_std}")
         if self.train_contacts is not None and self.train_contacts not in TRAINING_CONTACTS:
             raise ValueError(f"--train-contacts must be one of {list(TRAINING_CONTACTS)}, got {self.train_contacts!r}")
         if self.soft_contacts and self.train_contacts != "soft":

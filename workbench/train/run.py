@@ -282,6 +282,21 @@ def resolve_run(args: TrainRequest) -> RunSetup:
     return setup
 
 
+def cap_action_std(actor: torch.nn.Module, max_std: float) -> None:
+    """Cap the exploration noise of a Gaussian actor (rsl-rl ``GaussianDistribution``, ``scalar`` or ``log`` std) at
+    ``max_std`` per action. A fine-tune that starts from a noisy parent meets, in its own rollouts, the states its
+    deterministic action mean reaches (where the evaluation judges it): with a std of 0.6-1.1 a teacher learnt to walk
+    its stochastic rollouts while its mean froze two steps up tiny stairs."""
+    dist = getattr(actor, "distribution", None)
+    with torch.no_grad():
+        if hasattr(dist, "std_param"):
+            dist.std_param.clamp_(max=max_std)
+        elif hasattr(dist, "log_std_param"):
+            dist.log_std_param.clamp_(max=float(np.log(max_std)))
+        else:
+            raise ValueError("--max-action-std: this policy has no Gaussian action std to cap")
+
+
 class Trainer:
     """Owns env, runner and curricula of one run; ``train()`` runs it to ``args.iterations``."""
 
@@ -377,6 +392,8 @@ class Trainer:
                                                                     "iteration": False},
                                      map_location=args.device) or {}
             self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
+            if args.max_action_std is not None:
+                cap_action_std(self.runner.alg.actor, args.max_action_std)
 
     # --- curricula ------------------------------------------------------------------------------------
     def _on_episode_end(self, ids: np.ndarray, outcome) -> None:
