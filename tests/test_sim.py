@@ -492,3 +492,27 @@ def test_nothing_outside_sim_reads_env_internals_or_assigns_env_attributes():
     bad = [f"{p.relative_to(root)}:{line}: {what}" for p in files
            for line, what in _env_attribute_misuse(ast.parse(p.read_text()))]
     assert not bad, "\n".join(bad)
+
+
+def test_the_same_seed_and_actions_give_the_same_rollout_falls_and_resets_included():
+    """``bench train`` times the bare env by replaying a collection's actions on a second env built with the same
+    seed: that env must step through the same states, tiles and resets."""
+    cfg = EnvCfg(num_envs=4, difficulty="medium")
+    cfg.sim.num_threads = 2
+    cfg.sim.episode_length_s = 1.0  # time-outs (and so resets with new tiles) inside the rollout
+    a, b = Go2StairsEnv(cfg), Go2StairsEnv(cfg)
+    rng = np.random.default_rng(0)
+    resets = 0
+    try:
+        for _ in range(80):
+            act = torch.as_tensor(rng.normal(0.0, 2.0, (4, 12)), dtype=torch.float32)  # wild: falls too
+            oa, _, da, _ = a.step(act)
+            ob, _, db, _ = b.step(act)
+            resets += int(da.sum())
+            assert torch.equal(da, db)
+            for group in ("proprio", "policy_pc", "critic"):
+                torch.testing.assert_close(oa[group], ob[group], rtol=0, atol=0)
+    finally:
+        a.close()
+        b.close()
+    assert resets >= 4
