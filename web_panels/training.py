@@ -97,9 +97,8 @@ def thread_note(last: dict) -> str:
         return ""
     others = last.get("others_busy_cores")
     busy = "" if others is None else f"; other processes used {others:.1f} core(s)"
-    collect = last.get("collect_threads")
-    policy = ("" if collect is None else
-              f"; the policy while collecting on {collect} ({last.get('collect_threads_reason', '')})")
+    collect, why = last.get("collect_threads"), last.get("collect_threads_reason")
+    policy = "" if collect is None else f"; the policy while collecting on {collect}" + (f" ({why})" if why else "")
     return (f"Update on {n} torch thread(s) ({last.get('update_threads_reason', '')}{busy}){policy}; "
             f"simulation on {last.get('sim_threads', '?')} MuJoCo thread(s).")
 
