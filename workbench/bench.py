@@ -212,6 +212,20 @@ def _train_levers() -> list[tuple[str, dict]]:
     return levers
 
 
+def _bench_runner(env, train_cfg: dict):
+    """The trainer's runner for ``train_cfg`` on ``env``, without logs. A distillation cfg (student + teacher) runs
+    rsl-rl's DistillationRunner; its teacher keeps its initial weights here (the cost of a forward pass does not depend
+    on them)."""
+    import contextlib
+    import io
+
+    from workbench.train.run import WorkbenchDistillRunner, WorkbenchRunner
+
+    runner_class = WorkbenchDistillRunner if "student" in train_cfg else WorkbenchRunner
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks at construction
+        return runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
+
+
 def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0, collect_threads: int = 0) -> dict:
     """One env of ``n`` envs and one runner: median collection / inference / update seconds per iteration, and the
     bare env's stepping time of the same steps. ``update_threads`` and ``collect_threads`` as ``--update-threads`` and
@@ -223,24 +237,17 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
     the policy and the rollout storage: a standing robot under zero actions steps faster than a walking or falling
     one, and made the overhead look larger than it is. ``replay_in_step`` says whether the replay env still matched
     the collecting env's observations at the end."""
-    import contextlib
-    import io
-
     import torch
 
     from workbench.sim.env import Go2StairsEnv
     from workbench.train.request import TrainRequest
-    from workbench.train.run import WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg
+    from workbench.train.run import default_env_cfg
     from workbench.train.threads import CollectThreads, UpdateThreads
 
     torch.set_num_threads(1)  # as the trainer: one thread outside the policy's forward passes and the update
     env_cfg = default_env_cfg(TrainRequest(envs=n, max_level=3))
     env, replay = Go2StairsEnv(env_cfg), Go2StairsEnv(env_cfg)
-    # A distillation cfg (student + teacher) runs rsl-rl's DistillationRunner; its teacher keeps its initial weights
-    # here (the cost of a forward pass does not depend on them).
-    runner_class = WorkbenchDistillRunner if "student" in train_cfg else WorkbenchRunner
-    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks at construction
-        runner = runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
+    runner = _bench_runner(env, train_cfg)
     alg = runner.alg
     chooser = UpdateThreads(fixed=update_threads or None)
     collector = CollectThreads(fixed=collect_threads or None)
@@ -417,23 +424,19 @@ times."""
 
 def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dict[str, float]]:
     """Wall seconds of ``steps`` collection steps of ``n`` envs, and cumulative seconds per ``PROFILE_PARTS``."""
-    import contextlib
     import cProfile
-    import io
     import pstats
 
     import torch
 
     from workbench.sim.env import Go2StairsEnv
     from workbench.train.request import TrainRequest
-    from workbench.train.run import WorkbenchDistillRunner, WorkbenchRunner, default_env_cfg
+    from workbench.train.run import default_env_cfg
     from workbench.train.threads import CollectThreads
 
     torch.set_num_threads(1)
     env = Go2StairsEnv(default_env_cfg(TrainRequest(envs=n, max_level=9, init_max_level=9)))
-    runner_class = WorkbenchDistillRunner if "student" in train_cfg else WorkbenchRunner
-    with contextlib.redirect_stdout(io.StringIO()):
-        runner = runner_class(env, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
+    runner = _bench_runner(env, train_cfg)
     alg = runner.alg
     obs = env.get_observations()
     # The trainer's collection threads (workbench.train.threads), chosen per rollout as the trainer does.
