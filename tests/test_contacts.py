@@ -63,6 +63,17 @@ def test_a_head_resting_on_the_floor_is_penalised_when_soft_and_a_fall_when_judg
     assert state.penalised_contacts[0].any(), "the head should touch the floor in this pose"
     assert not bool(dones[0])
     assert rewards.body_contacts(state, RewardCfg())[0] >= 1
+    # The onset charge is paid when the contact begins, not again while the head stays down, and again after a reset.
+    first = state.penalised_onsets[0].copy()
+    assert first.any() and np.array_equal(first, state.penalised_contacts[0])
+    import torch
+    env.step(torch.zeros(soft.num_envs, 12))
+    again = env.last_state
+    still = again.penalised_contacts[0] & first
+    assert still.any(), "the head should still be on the floor one step later"
+    assert not (again.penalised_onsets[0] & still).any()
+    env._reset_envs(np.array([0]))
+    assert not env.penalised_touching[0].any()
     env.close()
 
     strict = EnvCfg(num_envs=2)

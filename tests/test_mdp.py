@@ -104,6 +104,15 @@ def test_penalised_contacts_are_counted_apart_from_the_calves():
     assert rewards.body_contacts(_state(n=2), RewardCfg()).tolist() == [0.0, 0.0]
 
 
+def test_a_penalised_contact_is_charged_once_when_it_begins():
+    cfg = RewardCfg(body_contact_onsets=-2.0)
+    onsets = np.array([[True, False, True], [False, False, False]])
+    s = _state(n=2, penalised_contacts=np.ones((2, 3), bool), penalised_onsets=onsets)
+    total, parts = rewards.compute_rewards(s, cfg, np.zeros(2, bool))
+    np.testing.assert_allclose(parts["body_contact_onsets"], [-4.0, 0.0])  # two contacts begin: -2 each, whatever dt
+    assert "body_contact_onsets" not in rewards.compute_rewards(s, RewardCfg(), np.zeros(2, bool))[1]  # off by default
+
+
 def test_heading_error_costs_facing_away_not_standing_square_on():
     cfg = RewardCfg(heading_error=-1.0)
     square = _state(n=2, heading_error_rad=np.array([0.0, 0.0]))

@@ -259,6 +259,10 @@ class RewardCfg:
     """Per second per touching part of ``TerminationCfg.penalised_contacts`` (head, thighs when training soft): 0.2 s
     of a head on a riser costs as much as a fall's income lost, yet the episode goes on and teaches what comes next.
     Nothing is charged where nothing is penalised (the default, strict termination)."""
+    body_contact_onsets: float = 0.0
+    """Per contact of a part of ``TerminationCfg.penalised_contacts``, paid once when it begins. The judge fails an
+    episode on any head or thigh contact, however short, while ``body_contacts`` charges a 20 ms graze 0.05 at -2.5/s:
+    this charge prices each contact as the judge does. 0 (default): off."""
     heading_error: float = 0.0
     """Per second per rad² of heading error (``rewards.heading_error``). 0 (default) leaves heading to the yaw-rate
     tracking term; with that term at 0.25 a fine-tuned teacher learnt to turn off the stairs and walk to the tile's side

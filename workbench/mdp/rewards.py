@@ -105,6 +105,14 @@ def body_contacts(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return np.sum(s.penalised_contacts, axis=1).astype(np.float64)
 
 
+def body_contact_onsets(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Count the contacts of ``TerminationCfg.penalised_contacts`` that begin this step, per second of the step: the
+    weight is then paid once per contact, however short (``compute_rewards`` multiplies every term by the step)."""
+    if s.penalised_onsets is None:
+        return np.zeros(len(s.base_pos_w))
+    return np.sum(s.penalised_onsets, axis=1) / s.dt_s
+
+
 def heading_error(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     """Penalise facing away from the tile's walking direction: squared heading error (rad²). The velocity terms track
     the command in the body frame, so without it a robot that turns off the stairs and walks away earns the same
@@ -137,6 +145,7 @@ TERMS = {
     "foot_lift": foot_lift,
     "undesired_contacts": undesired_contacts,
     "body_contacts": body_contacts,
+    "body_contact_onsets": body_contact_onsets,
     "heading_error": heading_error,
     "flat_orientation": flat_orientation,
     "stumble": stumble,

@@ -39,3 +39,4 @@ class MdpState:
     heading_error_rad: np.ndarray | None = None  # (N,) the tile's walking direction minus the base's yaw, wrapped
     foot_rise_ahead_m: np.ndarray | None = None  # (N, 4) m: highest terrain rise within RewardCfg.foot_lift_lookahead_m
     penalised_contacts: np.ndarray | None = None  # (N, P) bool: each of TerminationCfg.penalised_contacts touches it
+    penalised_onsets: np.ndarray | None = None  # (N, P) bool: ... and did not touch after the previous step
