@@ -198,8 +198,12 @@ def test_distill_init_from_continues_a_student_with_a_new_blend(tmp_path):
                               sim_threads=1, quiet=True, init_blend=0.0)).train()
     assert torch.load(first, weights_only=True)["infos"]["blend"]["blend"] == 0.0
     child = Trainer(TrainRequest(teacher=str(teacher), init_from=str(first), init_blend=1.0, envs=4, iterations=1,
-                              run_dir=str(tmp_path / "s2"), save_every=1, sim_threads=1, quiet=True))
+                              run_dir=str(tmp_path / "s2"), save_every=1, sim_threads=1, quiet=True,
+                              algo_overrides=("learning_rate=1e-4",)))
     saved = torch.load(first, weights_only=True)
+    # The parent's optimiser state is loaded, at the child's learning rate (not the parent's 1e-3).
+    assert saved["optimizer_state_dict"]["param_groups"][0]["lr"] == 1e-3
+    assert [g["lr"] for g in child.runner.alg.optimizer.param_groups] == [1e-4]
     for k, v in child.runner.alg.student.state_dict().items():
         torch.testing.assert_close(v, saved["student_state_dict"][k])  # the parent's student
     assert child.blend.blend == 1.0 and child.env.pc_blend == 1.0 and child.env_steps == 0

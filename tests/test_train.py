@@ -80,8 +80,11 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_weights_and_curricula(tmp
                               save_every=1, sim_threads=1, min_level=1, max_level=3, quiet=True,
                               overrides=("reward.foot_lift=0.3", "reward.stumble = -1", "command.heading_stiffness=2",
                                          "sim.decimation=4"),
-                              algo_overrides=("entropy_coef=0.003", "num_learning_epochs=1")))
+                              algo_overrides=("entropy_coef=0.003", "num_learning_epochs=1", "learning_rate=2e-4")))
     assert child.runner.alg.entropy_coef == 0.003 and child.runner.alg.num_learning_epochs == 1
+    # The parent's optimiser state comes with its learning rate; the child's --algo learning_rate wins.
+    assert parent_state["optimizer_state_dict"]["param_groups"][0]["lr"] != 2e-4
+    assert [g["lr"] for g in child.runner.alg.optimizer.param_groups] == [2e-4]
     assert child.env.cfg.reward.foot_lift == 0.3 and child.env.cfg.reward.stumble == -1.0
     assert child.env.cfg.command.heading_stiffness == 2.0 and child.env.cfg.sim.decimation == 4
     assert child.runner.current_learning_iteration == 0 and child.env_steps == 0  # a new run's counters

@@ -282,6 +282,20 @@ def resolve_run(args: TrainRequest) -> RunSetup:
     return setup
 
 
+def apply_learning_rate_override(alg, train_cfg: dict, algo_overrides: tuple[str, ...] | list[str]) -> None:
+    """After ``--init-from`` loaded a parent's optimiser state, give an explicit ``--algo learning_rate=...`` effect.
+
+    The optimiser's state carries the parent's learning rate and replaces the child's on loading (PPO then adapts
+    from it; a distillation keeps it for good), so without this a fine-tune's learning rate would be silently the
+    parent's. Without the override the parent's rate is kept, as before."""
+    if not any(o.split("=", 1)[0].strip() == "learning_rate" for o in algo_overrides):
+        return
+    lr = float(train_cfg["algorithm"]["learning_rate"])
+    for group in alg.optimizer.param_groups:
+        group["lr"] = lr
+    alg.learning_rate = lr
+
+
 def cap_action_std(actor: torch.nn.Module, max_std: float) -> None:
     """Cap the exploration noise of a Gaussian actor (rsl-rl ``GaussianDistribution``, ``scalar`` or ``log`` std) at
     ``max_std`` per action. A fine-tune that starts from a noisy parent meets, in its own rollouts, the states its
@@ -392,6 +406,7 @@ class Trainer:
                                                                     "iteration": False},
                                      map_location=args.device) or {}
             self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
+            apply_learning_rate_override(self.runner.alg, self.train_cfg, self.args.algo_overrides)
             if args.max_action_std is not None:
                 cap_action_std(self.runner.alg.actor, args.max_action_std)
 
@@ -424,6 +439,7 @@ class Trainer:
                                                             "iteration": False},
                                  map_location=self.args.device) or {}
         self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
+        apply_learning_rate_override(self.runner.alg, self.train_cfg, self.args.algo_overrides)
         self.blend.blend = float(self.args.init_blend)
         self._apply_curricula()
         self.env.reset()
