@@ -15,7 +15,7 @@ from workbench.paths import SHIPPED_DIR, list_checkpoints
 from workbench.train import reproduce
 from workbench.train.reproduce import RecipeError, load_recipe, parse_recipe
 
-SHIPPED = ("baseline-e", "teacher", "baseline-a", "baseline-e-paper-ppo")
+SHIPPED = ("baseline-e", "teacher", "teacher-description", "baseline-a", "baseline-e-paper-ppo")
 
 BASE = {"stages": [
     {"name": "a", "command": "train", "iterations": 3, "options": {"policy": "teacher", "envs": 4}},
@@ -108,24 +108,30 @@ def test_dry_run_prints_the_commands_and_runs_nothing(tmp_path, capsys):
     assert cli_main(["reproduce", "baseline-e", "--dry-run", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert not out.exists()
-    assert "reproduce baseline-e: 8 stages" in text
+    assert "reproduce baseline-e: 14 stages" in text
     lines = [ln.strip() for ln in text.splitlines() if ln.strip().startswith("go2-workbench ")]
-    assert len(lines) == 9  # teacher-v3 runs to its checkpoint 1000 (the first students' teacher), then resumes
+    # teacher-v3 runs to its checkpoint 1000 (the first students' teacher), then resumes; teacher-v4 to its 2000.
+    assert len(lines) == 16
     assert lines[0] == (f"go2-workbench train --policy teacher --envs 128 --reward termination=-2 --reward "
                         f"track_ang_vel_z=0.75 --iterations 317 --run-dir {out}/teacher-v1 --quiet")
     assert f"--init-from {out}/teacher-v2/model_207.pt --envs 128 --save-every 50 --iterations 1001" in lines[2]
     assert lines[3] == (f"go2-workbench train --resume {out}/teacher-v3 --envs 128 --save-every 50 --iterations 1465 "
                         "--quiet")
     assert f"distill --teacher {out}/teacher-v3/model_1000.pt --envs 128 --init-blend 0.0 --iterations 185" in lines[4]
-    assert lines[-1] == (f"go2-workbench distill --teacher {out}/teacher-v4/model_2000.pt --init-from "
-                         f"{out}/distill-v3/model_600.pt --envs 128 --save-every 25 --algo learning_rate=3e-4 "
-                         f"--iterations 1051 --run-dir {out}/distill-v4 --quiet")
+    assert (f"go2-workbench distill --teacher {out}/teacher-v4/model_2000.pt --init-from "
+            f"{out}/distill-v3/model_600.pt --envs 128 --save-every 25 --iterations 1051 --run-dir {out}/distill-v4 "
+            "--quiet") in lines
+    assert f"train --init-from {out}/teacher-v4/model_2412.pt --envs 128" in lines[10]
+    assert lines[-1] == (f"go2-workbench distill --teacher {out}/teacher-calm/model_597.pt --init-from "
+                         f"{out}/student-description/model_3003.pt --envs 128 --save-every 25 --algo "
+                         f"learning_rate=1e-4 --iterations 1501 --run-dir {out}/student-description-lr --quiet")
     # Scaled: every count and the part-way checkpoint scale, at least 1 iteration each.
     assert cli_main(["reproduce", "baseline-e", "--dry-run", "--out", str(out), "--scale", "0.01", "--envs", "4"]) == 0
     text = capsys.readouterr().out
     assert "--init-from {0}/teacher-v2/model_1.pt --envs 4 --save-every 50 --iterations 10 ".format(out) in text
     assert f"--resume {out}/teacher-v3 --envs 4 --save-every 50 --iterations 15 " in text
     assert f"--teacher {out}/teacher-v3/model_9.pt" in text and f"--teacher {out}/teacher-v4/model_19.pt" in text
+    assert f"--teacher {out}/teacher-calm/model_5.pt" in text
 
 
 def test_list_names_every_shipped_recipe_with_its_stages(capsys):
@@ -133,7 +139,8 @@ def test_list_names_every_shipped_recipe_with_its_stages(capsys):
     text = capsys.readouterr().out
     for name in SHIPPED:
         assert f"\n{name}: " in "\n" + text
-    assert "distill-v4  distill --teacher teacher-v4 --init-from distill-v3" in text
+    assert "distill-v4              distill --teacher teacher-v4@2000 --init-from distill-v3" in text
+    assert "student-description-lr  distill --teacher teacher-calm --init-from student-description" in text
 
 
 def test_an_old_or_unknown_name_gets_a_clear_error(capsys):
