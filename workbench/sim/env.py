@@ -225,7 +225,7 @@ class Go2StairsEnv(VecEnv):
 
         self.last_action = act
         self.last_joint_vel = state.joint_vel
-        self.penalised_touching = state.penalised_contacts
+        self.penalised_touching = state.penalised_contacts.copy()  # a reset zeroes rows of it; last_state keeps its own
         self.last_state = state
         extras: dict = {"time_outs": torch.from_numpy(time_out | edge).to(self.device)}
         ids = np.flatnonzero(done)
