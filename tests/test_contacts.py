@@ -73,8 +73,8 @@ def test_a_head_resting_on_the_floor_is_penalised_when_soft_and_a_fall_when_judg
     assert still.any(), "the head should still be on the floor one step later"
     assert not (again.penalised_onsets[0] & still).any()
     env._reset_envs(np.array([0]))
-    assert not env.penalised_touching[0].any()
-    assert still.any() and again.penalised_contacts[0].any(), "a reset must not rewrite the state the step returned"
+    assert not env._penalised_touching[0].any()
+    assert again.penalised_contacts[0].any(), "a reset must not rewrite the state the step returned"
     env.close()
 
     strict = EnvCfg(num_envs=2)

@@ -171,7 +171,7 @@ class Go2StairsEnv(VecEnv):
         self.last_action = np.zeros((n, 12))
         self.last_joint_vel = np.zeros((n, 12))
         self.air_time = np.zeros((n, 4))
-        self.penalised_touching = np.zeros((n, len(self.idx.penalised_found_adr)), dtype=bool)
+        self._penalised_touching = np.zeros((n, len(self.idx.penalised_found_adr)), dtype=bool)
         """(N, P) which of ``TerminationCfg.penalised_contacts`` touched the terrain after the last step (for onsets)."""
         self.last_scan: lidar_mod.LidarScan | None = None
         self.last_reference_world: np.ndarray | None = None
@@ -225,7 +225,7 @@ class Go2StairsEnv(VecEnv):
 
         self.last_action = act
         self.last_joint_vel = state.joint_vel
-        self.penalised_touching = state.penalised_contacts.copy()  # a reset zeroes rows of it; last_state keeps its own
+        self._penalised_touching = state.penalised_contacts.copy()  # a reset zeroes rows of it; last_state keeps its own
         self.last_state = state
         extras: dict = {"time_outs": torch.from_numpy(time_out | edge).to(self.device)}
         ids = np.flatnonzero(done)
@@ -306,7 +306,7 @@ class Go2StairsEnv(VecEnv):
             calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
             fall_contact=fall_contacts.any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt, fall_contacts=fall_contacts,
-            penalised_contacts=penalised, penalised_onsets=penalised & ~self.penalised_touching,
+            penalised_contacts=penalised, penalised_onsets=penalised & ~self._penalised_touching,
         )
 
     def _command(self, yaw: np.ndarray) -> np.ndarray:
@@ -410,7 +410,7 @@ class Go2StairsEnv(VecEnv):
         self.last_action[ids] = 0.0
         self.last_joint_vel[ids] = 0.0
         self.air_time[ids] = 0.0
-        self.penalised_touching[ids] = False
+        self._penalised_touching[ids] = False
 
     def _randomize(self, ids: np.ndarray) -> None:
         r = self.cfg.randomization
