@@ -15,7 +15,6 @@ on the page's DOM / three.js counters, never on frame rates.
 
 from __future__ import annotations
 
-import re
 import tempfile
 import time
 import urllib.request
@@ -364,14 +363,16 @@ def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(s
     page.get_by_role("button", name="Record").dispatch_event("click")
     assert wait_for(lambda: (r := wb.bridge.snapshot().recorder).recording or r.last_path, 30), "recording started"
     assert wait_for(lambda: (r := wb.bridge.snapshot().recorder).steps >= 30 or r.last_path, 60)
+    # Hold the episode while deciding whether to press "Stop and save": an episode that ended (and saved itself) after
+    # the check, with the click slower than the panel's click latency on a loaded machine, would start a new recording.
+    wb.bridge.submit(Pause(True)).result(timeout=10)
     if wb.bridge.snapshot().recorder.recording:  # the same button, relabelled (a slow page may not show it yet)
-        # the click means what the label sent to the page said: wait for "Stop and save" to be sent (if the episode
-        # ends meanwhile, the recording saves itself and the label goes back to "Record": nothing to click)
-        wait_for(lambda: wb.panels["replay"].record.label == "Stop and save" or wb.bridge.snapshot().recorder.last_path,
-                 30)
-        if not wb.bridge.snapshot().recorder.last_path:
-            page.get_by_role("button", name=re.compile(r"^\W*(Record|Stop and save)$")).dispatch_event("click")
+        # the click means what the label sent to the page said: wait for "Stop and save" to be sent
+        assert wait_for(lambda: wb.panels["replay"].record.label == "Stop and save", 30)
+        page.get_by_role("button", name="Stop and save").dispatch_event("click")
     path = wait_for(lambda: wb.bridge.snapshot().recorder.last_path, 30)
+    assert not wb.bridge.snapshot().recorder.recording
+    wb.bridge.submit(Pause(False)).result(timeout=10)
     assert path and path.startswith(str(wb.runs_root / "recordings"))
     rec = load_recording(path)
     assert rec.n_steps >= 2 and rec.n_robots == (2 if wb.sim.ghost.on else 1), "robot 0, and the ghost if it runs"
