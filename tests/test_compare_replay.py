@@ -326,3 +326,20 @@ def test_replay_and_export_are_offered_only_with_a_recording(sim):
         assert not (panel.open.disabled or panel.export.disabled or panel.pick.disabled)
     finally:
         server.stop()
+
+
+def test_the_record_button_saves_and_replays_a_feed_forward_policy(sim):
+    """With Baseline A (no recurrent state) loaded, Record saves a recording whose hidden state is (1, T, 0), and it
+    opens in the replay."""
+    from workbench.server.bridge import LoadCheckpoint
+
+    a = paths.list_checkpoints(paths.SHIPPED_DIR / "baseline-a")[-1]
+    run(sim, sim.bridge.submit(LoadCheckpoint(str(a), kind="baseline-a")))
+    run(sim, sim.bridge.submit(StartRecording()))
+    ticks(sim, 6)
+    path = run(sim, sim.bridge.submit(StopRecording()))
+    rec = load_recording(path)
+    assert rec.n_steps >= 6 and rec.hidden.shape == (rec.n_robots, rec.n_steps, 0)
+    run(sim, sim.bridge.submit(OpenReplay(path)))
+    assert sim.bridge.snapshot().replay is not None and sim.bridge.snapshot().replay.n_steps == rec.n_steps
+    run(sim, sim.bridge.submit(CloseReplay()))

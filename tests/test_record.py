@@ -133,3 +133,23 @@ def test_a_ghost_with_the_same_checkpoint_unmasked_replays_the_policy_exactly(tm
     assert rec.n_robots == 2 and rec.n_steps == 20
     for a in (rec.base_pos_m, rec.joint_pos_rad, rec.lidar_hits_world_m, rec.hidden, rec.reward):
         np.testing.assert_allclose(a[0], a[1], atol=1e-5)  # the spawn copy's yaw round trip differs by ~1e-16
+
+
+def test_policies_without_a_recurrent_state_record_with_an_empty_or_nan_hidden_state(tmp_path):
+    """Baseline A (an MLP) records and replays too: alone its hidden state is (1, T, 0); beside Baseline E as the
+    ghost it is NaN-padded to the GRU's width while the ghost's is the GRU's."""
+    from workbench.paths import SHIPPED_DIR, default_checkpoint, list_checkpoints
+
+    a = str(list_checkpoints(SHIPPED_DIR / "baseline-a")[-1])
+    alone = tmp_path / "a.mp4"
+    assert main(["record", "--checkpoint", a, "--step-height", "0.05", "--seconds", "0.2", "--out", str(alone),
+                 "--quiet"]) == 0
+    rec = load_recording(tmp_path / "a.npz")
+    assert rec.n_robots == 1 and rec.hidden.shape == (1, rec.n_steps, 0) and rec.n_steps == 10
+    assert rec.base_pos_m.shape == (1, 10, 3)
+    pair = tmp_path / "ae.mp4"
+    res = record(RecordSettings(checkpoint=a, ghost=str(default_checkpoint()), step_height_m=0.05, seconds=0.2), pair)
+    rec = res.recording
+    assert rec.n_robots == 2 and rec.hidden.shape == (2, 10, 256)
+    assert np.isnan(rec.hidden[0]).all() and np.isfinite(rec.hidden[1]).all()
+    assert load_recording(res.npz).hidden.shape == (2, 10, 256)

@@ -67,7 +67,10 @@ def stack_rows(rows: dict[str, list]) -> dict[str, np.ndarray]:
         if k == "hidden":
             dim = max((h.shape[-1] for step in v for h in step if h is not None), default=0)
             pad = np.full(dim, np.nan, np.float32)
-            a = np.array([[pad if h is None else h for h in step] for step in v], np.float32).reshape(len(v), -1, dim)
+            robots = len(v[0]) if v else 0
+            # (T, R, dim): an explicit robot count, so that policies without a recurrent state give (T, R, 0)
+            a = np.array([[pad if h is None else h for h in step] for step in v], np.float32).reshape(len(v), robots,
+                                                                                                      dim)
         else:
             a = np.asarray(v)
         out[k] = np.swapaxes(a, 0, 1).astype(np.float32 if ARRAYS[k][0] == "f" else bool)
