@@ -142,3 +142,33 @@ def test_training_contact_rules_are_named_and_applied_to_a_new_run(tmp_path):
         TrainRequest(soft_contacts=True, train_contacts="strict").validate()
     with pytest.raises(ValueError, match="cannot change a resumed run"):
         TrainRequest(resume=str(tmp_path), train_contacts="soft").validate()
+
+
+def test_mixed_contacts_train_from_the_command_line_and_evaluation_and_serve_use_one_model(tmp_path):
+    """``train --mix-contacts A --mix-contacts B`` sets ``RandomizationCfg.contact_models`` (a fine-tune keeps its
+    parent's); the judge and the live workbench take it off (each uses its one named model)."""
+    import dataclasses
+
+    from workbench.cli import build_parser, request_from_args
+    from workbench.eval.protocol import EvalSettings, eval_env_cfg
+    from workbench.server.sim_loop import server_env_cfg
+    from workbench.train.request import TrainRequest
+    from workbench.train.run import resolve_run
+
+    a = build_parser().parse_args(["train", "--policy", "teacher", "--envs", "4", "--run-dir", str(tmp_path / "r"),
+                                   "--mix-contacts", "description", "--mix-contacts", "pyramidal"])
+    args = request_from_args(a)
+    args.validate()
+    assert args.mix_contacts == ("description", "pyramidal")
+    assert "--mix-contacts" in args.to_argv() and args.to_argv().count("--mix-contacts") == 2
+    cfg = resolve_run(args).env_cfg
+    assert cfg.randomization.contact_models == ("description", "pyramidal") and not cfg.randomization.enabled
+    judged, over = eval_env_cfg(cfg, EvalSettings(task="stair-ascend"), 4)
+    assert judged.randomization.contact_models == () and over["randomization.contact_models"] == []
+    assert server_env_cfg(cfg).randomization.contact_models == ()
+    assert dataclasses.asdict(cfg)["randomization"]["contact_models"] == ("description", "pyramidal")
+    for bad in (("rubber",), ("pyramidal", "pyramidal")):
+        with pytest.raises(ValueError, match="--mix-contacts takes distinct names"):
+            TrainRequest(mix_contacts=bad).validate()
+    with pytest.raises(ValueError, match="--mix-contacts cannot change a resumed run"):
+        TrainRequest(resume=str(tmp_path), mix_contacts=("pyramidal",)).validate()

@@ -185,6 +185,41 @@ def test_unstable_env_is_reset_and_counted_without_poisoning_the_batch():
     assert not done.any()
 
 
+def test_a_contact_mix_steps_each_env_as_a_model_compiled_with_its_drawn_setting():
+    """``RandomizationCfg.contact_models``: an env drawing only 'pyramidal' on top of the description's model steps
+    exactly as a model compiled with the pyramidal cone; a two-model mix gives envs both, each simulation's cone,
+    impratio and foot condim those of the name ``episode_contacts`` reports; a reset draws again."""
+    from workbench.config import CONTACT_SETTINGS, RandomizationCfg, SimCfg
+    from workbench.sim.model import CONES
+
+    plain = small_env(2, sim=SimCfg(contacts="pyramidal", num_threads=1))
+    drawn = small_env(2, sim=SimCfg(contacts="description", num_threads=1),
+                      randomization=RandomizationCfg(contact_models=("pyramidal",)))
+    described = small_env(2, sim=SimCfg(contacts="description", num_threads=1))
+    assert list(drawn.episode_contacts) == ["pyramidal"] * 2 and list(plain.episode_contacts) == ["pyramidal"] * 2
+    for _ in range(40):
+        for env in (plain, drawn, described):
+            env.step(torch.zeros(2, 12))
+    q = [np.array([e.batch.get_data(i).qpos for i in range(2)]) for e in (plain, drawn, described)]
+    np.testing.assert_array_equal(q[1], q[0])
+    assert np.abs(q[2] - q[0]).max() > 1e-3, "the description's contacts step differently"
+
+    mixed = small_env(16, sim=SimCfg(contacts="description", num_threads=1),
+                      randomization=RandomizationCfg(contact_models=("description", "pyramidal")))
+    names = list(mixed.episode_contacts)
+    assert set(names) == {"description", "pyramidal"}
+    cone, impratio = mixed.batch.expanded("opt.cone"), mixed.batch.expanded("opt.impratio")
+    condim = mixed.batch.expanded("geom_condim")[:, mixed.idx.foot_geom_ids]
+    for i, name in enumerate(names):
+        want = CONTACT_SETTINGS[name]
+        assert cone[i] == int(CONES[want["cone"]]) and impratio[i] == want["impratio"]
+        assert (condim[i] == want["foot_condim"]).all()
+    mixed.reset()
+    assert list(mixed.episode_contacts) != names, "each reset draws again"
+    with pytest.raises(ValueError, match="sim.contacts must be one of"):
+        small_env(2, randomization=RandomizationCfg(contact_models=("rubber",)))
+
+
 def test_randomisation_gives_each_env_its_own_friction_and_mass_and_noise_changes_obs():
     from workbench.config import ObsCfg, RandomizationCfg
 

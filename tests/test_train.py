@@ -328,7 +328,8 @@ def test_a_request_round_trips_through_its_argv_and_the_cli(tmp_path):
     for req in (TrainRequest(policy="baseline-a", envs=8, iterations=7, seed=3, max_level=4, min_level=1,
                              overrides=("reward.foot_lift=1", "command.heading_stiffness=2"),
                              algo_overrides=("entropy_coef=0.01",), symmetry=True, quiet=True, init_blend=0.25),
-                TrainRequest(teacher=str(teacher), envs=4, run_dir=str(tmp_path / "d"))):
+                TrainRequest(teacher=str(teacher), envs=4, run_dir=str(tmp_path / "d"),
+                             mix_contacts=("description", "pyramidal"))):
         req.validate()
         assert parse(req.to_argv()) == req
     assert parse(["distill", "--teacher", str(teacher)]).init_blend == 1.0  # the student starts on the LiDAR

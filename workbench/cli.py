@@ -297,17 +297,22 @@ def _run_serve(a: argparse.Namespace) -> int:
     return serve(checkpoint=a.checkpoint, host=a.host, port=a.port)
 
 
-def main(argv: list[str] | None = None) -> int:
-    # Idle OpenMP workers sleep instead of spinning (set before torch loads, which the subcommands do lazily): on 2
-    # cores shared with MuJoCo's threads or another process, a PPO update at N = 64 took 2.9 s spinning against
-    # 0.95 s passive, beside one busy process (issue 10's measurement; bench train has a loaded row).
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+def build_parser() -> argparse.ArgumentParser:
+    """The ``go2-workbench`` command line with every subcommand."""
     parser = argparse.ArgumentParser(prog="go2-workbench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
     for add in (_add_serve, _add_train, _add_distill, _add_reproduce, _add_eval, _add_rewards, _add_bench,
                 _add_screenshot, _add_record, _add_export):
         add(sub)
-    a = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    # Idle OpenMP workers sleep instead of spinning (set before torch loads, which the subcommands do lazily): on 2
+    # cores shared with MuJoCo's threads or another process, a PPO update at N = 64 took 2.9 s spinning against
+    # 0.95 s passive, beside one busy process (issue 10's measurement; bench train has a loaded row).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    a = build_parser().parse_args(argv)
     run = {"serve": _run_serve, "train": _run_train, "distill": _run_train, "eval": _run_eval, "rewards": _run_rewards, "bench": _run_bench,
            "screenshot": _run_screenshot, "record": _run_record, "reproduce": _run_reproduce,
            "export": _run_export}[a.cmd]

@@ -321,8 +321,18 @@ class RandomizationCfg:
     """Domain randomisation, off by default."""
 
     enabled: bool = False
+    """Foot friction and added base mass, drawn per episode."""
     friction_range: tuple[float, float] = (0.5, 1.25)
     added_base_mass_kg: tuple[float, float] = (-1.0, 2.0)
+    contact_models: tuple[str, ...] = ()
+    """Named contact models (``CONTACT_SETTINGS``) each episode draws one of, uniformly, in place of
+    ``SimCfg.contacts`` (independent of ``enabled``; ``train --mix-contacts``): a policy that meets more than one
+    contact model in training. Empty: every episode has ``SimCfg``'s. Evaluation and ``serve`` never mix."""
+
+    def off(self) -> None:
+        """No randomisation (evaluation, the live workbench): every episode has the configured physics."""
+        self.enabled = False
+        self.contact_models = ()
 
 
 @dataclass

@@ -407,6 +407,7 @@ def eval_env_cfg(base: EnvCfg, settings: EvalSettings, n_envs: int) -> tuple[Env
         "num_envs": n_envs, "seed": int(settings.seed), "task": settings.task, "curriculum.enabled": False,
         "pc_blend": 1.0, "command.fixed_vx_mps": float(settings.command_vx_mps), "obs.mask_pc": False,
         "obs.noise": bool(settings.obs_noise and base.obs.noise), "randomization.enabled": False,
+        "randomization.contact_models": [],
         "sim.num_threads": int(settings.sim_threads),
     }
     cfg.num_envs, cfg.seed, cfg.task = n_envs, int(settings.seed), settings.task
@@ -415,7 +416,7 @@ def eval_env_cfg(base: EnvCfg, settings: EvalSettings, n_envs: int) -> tuple[Env
     cfg.command.fixed_vx_mps = float(settings.command_vx_mps)
     cfg.obs.mask_pc = False
     cfg.obs.noise = overrides["obs.noise"]
-    cfg.randomization.enabled = False
+    cfg.randomization.off()
     cfg.sim.num_threads = max(1, int(settings.sim_threads))
     judged(cfg)
     if settings.fall_contacts is not None:

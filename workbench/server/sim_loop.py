@@ -83,7 +83,7 @@ def server_env_cfg(base: EnvCfg | None = None) -> EnvCfg:
     cfg.curriculum.enabled = False
     cfg.pc_blend = 1.0
     cfg.obs.mask_pc = False
-    cfg.randomization.enabled = False
+    cfg.randomization.off()
     cfg.command.fixed_vx_mps = 0.5
     return judged(cfg)
 

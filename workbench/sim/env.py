@@ -31,7 +31,7 @@ from workbench.mdp import terminations as term
 from workbench.mdp.state import MdpState
 from workbench.sensors import lidar as lidar_mod
 from workbench.sensors import stair_rays
-from workbench.sim.model import compile_model, write_stairs
+from workbench.sim.model import ContactMix, compile_model, write_stairs
 from workbench.terrain.stairs import StairGeometry, make_stairs
 from workbench.utils.rotations import base_pose, quat_to_mat, wrap_angle, yaw_quat
 
@@ -126,6 +126,10 @@ class Go2StairsEnv(VecEnv):
         self.batch = mujoco.batch.Batch(self.model, nsim=n, nthread=max(1, cfg.sim.num_threads), persistent=True)
         self._bind()
         self._tile_fields = {f: self.batch.expand(f) for f in ("geom_pos", "geom_size", "geom_rbound", "geom_aabb")}
+        mix = cfg.randomization.contact_models
+        self._contact_mix = ContactMix(self.batch, tuple(mix), self.idx.foot_geom_ids) if mix else None
+        self.episode_contacts = np.full(n, cfg.sim.contacts, dtype=object)
+        """The named contact model of each env's episode (``SimCfg.contacts`` unless the episodes mix them)."""
         if cfg.randomization.enabled:
             self._friction = self.batch.expand("geom_friction")
             self._mass = self.batch.expand("body_mass")
@@ -389,6 +393,9 @@ class Go2StairsEnv(VecEnv):
         self._qpos[ids, 7:] = self.default_joint_pos
         self._qvel[ids] = 0.0
         self._ctrl[ids] = self.default_joint_pos
+        if self._contact_mix is not None:
+            self.episode_contacts[ids] = self._contact_mix.draw(ids, self.rng)
+            self.batch.set_const(ids)
         if cfg.randomization.enabled:
             self._randomize(ids)
         self.batch.forward(ids)

@@ -14,7 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from workbench.config import FOOT_NAMES, JOINT_NAMES, EnvCfg
+from workbench.config import FOOT_NAMES, JOINT_NAMES, EnvCfg, SimCfg
 from workbench.terrain.stairs import StairGeometry, box_layout
 
 TERRAIN_GROUP = 0
@@ -130,6 +130,32 @@ def _add_sensors(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
 
 
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+
+
+class ContactMix:
+    """Per-env contact models drawn from named settings (``RandomizationCfg.contact_models``) at each reset: the
+    batch's per-simulation friction cone, impratio and foot condim (``Batch.expand``), which a simulation steps with
+    exactly as a model compiled with that setting would."""
+
+    def __init__(self, batch, names: tuple[str, ...], foot_geom_ids: np.ndarray) -> None:
+        if not names:
+            raise ValueError("ContactMix needs at least one named contact model")
+        models = [SimCfg(contacts=name).contact_model() for name in names]  # ValueError for an unknown name
+        self.names = tuple(names)
+        self._cone = np.array([int(CONES[m["cone"]]) for m in models])
+        self._impratio = np.array([float(m["impratio"]) for m in models])
+        self._condim = np.array([int(m["foot_condim"]) for m in models])
+        self._feet = np.asarray(foot_geom_ids)
+        self._live = batch.expand("opt.cone"), batch.expand("opt.impratio"), batch.expand("geom_condim")
+
+    def draw(self, ids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Give envs ``ids`` a uniformly drawn setting each; return its names. The caller runs ``set_const(ids)``."""
+        k = rng.integers(len(self.names), size=len(ids))
+        cone, impratio, condim = self._live
+        cone[ids] = self._cone[k]
+        impratio[ids] = self._impratio[k]
+        condim[np.ix_(ids, self._feet)] = self._condim[k][:, None]
+        return np.asarray(self.names, dtype=object)[k]
 
 
 def _apply_contact_overrides(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:

@@ -81,6 +81,11 @@ class TrainRequest:
         "named contact model of a new run (workbench.config.CONTACT_SETTINGS; default: the parent's with --init-from, "
         "else 'description', the Go2 description's elliptic cone, impratio 100, foot condim 6)",
         choices=tuple(CONTACT_SETTINGS)))
+    mix_contacts: tuple[str, ...] = field(default=(), metadata=_opt(
+        "each training episode draws one of these named contact models (repeatable, e.g. --mix-contacts description "
+        "--mix-contacts pyramidal; RandomizationCfg.contact_models): a policy robust to either; evaluation and serve "
+        "use one model (--contacts); default: the parent's with --init-from, else none",
+        metavar="NAME"))
     soft_contacts: bool = field(default=False, metadata=_opt(
         "train soft: head and thigh contacts with the terrain cost the body_contacts penalty instead of ending "
         "the episode; the trunk box still ends it (evaluation always judges strict); the same as --train-contacts soft"))
@@ -102,6 +107,7 @@ class TrainRequest:
         if self.init_blend is None:
             self.init_blend = 1.0 if self.teacher else 0.0
         self.overrides, self.algo_overrides = tuple(self.overrides), tuple(self.algo_overrides)
+        self.mix_contacts = tuple(self.mix_contacts)
         if self.soft_contacts and self.train_contacts is None:
             self.train_contacts = "soft"
 
@@ -136,6 +142,10 @@ class TrainRequest:
         check_recipe(self.recipe, self.policy, new_run=not (self.resume or self.init_from))
         if self.contacts is not None and self.contacts not in CONTACT_SETTINGS:
             raise ValueError(f"--contacts must be one of {list(CONTACT_SETTINGS)}, got {self.contacts!r}")
+        unknown = [n for n in self.mix_contacts if n not in CONTACT_SETTINGS]
+        if unknown or len(set(self.mix_contacts)) != len(self.mix_contacts):
+            raise ValueError(f"--mix-contacts takes distinct names of {list(CONTACT_SETTINGS)}, got "
+                             f"{list(self.mix_contacts)}")
         if self.max_action_std is not None and (not self.init_from or self.teacher or self.max_action_std <= 0):
             raise ValueError("--max-action-std needs --init-from (a PPO fine-tune) and a value > 0, got "
                              f"{self.max_action_std}")
@@ -149,7 +159,7 @@ class TrainRequest:
         if self.resume:
             for flag, given in (("--reward/--set", self.overrides), ("--algo", self.algo_overrides),
                                 ("--symmetry", self.symmetry), ("--contacts", self.contacts),
-                                ("--train-contacts", self.train_contacts)):
+                                ("--train-contacts", self.train_contacts), ("--mix-contacts", self.mix_contacts)):
                 if given:
                     raise ValueError(f"{flag} cannot change a resumed run (its settings are in its config.json); "
                                      "use --init-from to start a new run from its checkpoint")

@@ -275,6 +275,8 @@ def resolve_run(args: TrainRequest) -> RunSetup:
     if args.contacts is not None:
         sim = setup.env_cfg.sim
         sim.contacts, sim.contact_cone, sim.contact_impratio, sim.foot_condim = args.contacts, None, None, None
+    if args.mix_contacts:
+        setup.env_cfg.randomization.contact_models = tuple(args.mix_contacts)
     if args.train_contacts is not None:
         for key, value in TRAINING_CONTACTS[args.train_contacts].items():
             setattr(setup.env_cfg.termination, key, value)
