@@ -145,8 +145,8 @@ def test_training_contact_rules_are_named_and_applied_to_a_new_run(tmp_path):
 
 
 def test_mixed_contacts_train_from_the_command_line_and_evaluation_and_serve_use_one_model(tmp_path):
-    """``train --mix-contacts A --mix-contacts B`` sets ``RandomizationCfg.contact_models`` (a fine-tune keeps its
-    parent's); the judge and the live workbench take it off (each uses its one named model)."""
+    """``train --mix-contacts A --mix-contacts B`` sets ``RandomizationCfg.contact_models``; the judge and the live
+    workbench take it off (each uses its one named model); bad names and a resumed run are refused."""
     import dataclasses
 
     from workbench.cli import build_parser, request_from_args

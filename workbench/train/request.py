@@ -84,7 +84,7 @@ class TrainRequest:
     mix_contacts: tuple[str, ...] = field(default=(), metadata=_opt(
         "each training episode draws one of these named contact models (repeatable, e.g. --mix-contacts description "
         "--mix-contacts pyramidal; RandomizationCfg.contact_models): a policy robust to either; evaluation and serve "
-        "use one model (--contacts); default: the parent's with --init-from, else none",
+        "use one model (--contacts); default: a PPO fine-tune (--init-from) keeps its parent's, else none",
         metavar="NAME"))
     soft_contacts: bool = field(default=False, metadata=_opt(
         "train soft: head and thigh contacts with the terrain cost the body_contacts penalty instead of ending "
