@@ -188,7 +188,7 @@ def test_unstable_env_is_reset_and_counted_without_poisoning_the_batch():
 def test_a_contact_mix_steps_each_env_as_a_model_compiled_with_its_drawn_setting():
     """``RandomizationCfg.contact_models``: an env drawing only 'pyramidal' on top of the description's model steps
     exactly as a model compiled with the pyramidal cone; a two-model mix gives envs both, each simulation's cone,
-    impratio and foot condim those of the name ``episode_contacts`` reports; a reset draws again."""
+    impratio and foot condim those of the name ``ContactMix.current`` reads back; a reset draws again."""
     from workbench.config import CONTACT_SETTINGS, RandomizationCfg, SimCfg
     from workbench.sim.model import CONES
 
@@ -196,7 +196,7 @@ def test_a_contact_mix_steps_each_env_as_a_model_compiled_with_its_drawn_setting
     drawn = small_env(2, sim=SimCfg(contacts="description", num_threads=1),
                       randomization=RandomizationCfg(contact_models=("pyramidal",)))
     described = small_env(2, sim=SimCfg(contacts="description", num_threads=1))
-    assert list(drawn.episode_contacts) == ["pyramidal"] * 2 and list(plain.episode_contacts) == ["pyramidal"] * 2
+    assert drawn._contact_mix.current() == ["pyramidal"] * 2 and plain._contact_mix is None
     for _ in range(40):
         for env in (plain, drawn, described):
             env.step(torch.zeros(2, 12))
@@ -206,7 +206,7 @@ def test_a_contact_mix_steps_each_env_as_a_model_compiled_with_its_drawn_setting
 
     mixed = small_env(16, sim=SimCfg(contacts="description", num_threads=1),
                       randomization=RandomizationCfg(contact_models=("description", "pyramidal")))
-    names = list(mixed.episode_contacts)
+    names = mixed._contact_mix.current()
     assert set(names) == {"description", "pyramidal"}
     cone, impratio = mixed.batch.expanded("opt.cone"), mixed.batch.expanded("opt.impratio")
     condim = mixed.batch.expanded("geom_condim")[:, mixed.idx.foot_geom_ids]
@@ -215,7 +215,7 @@ def test_a_contact_mix_steps_each_env_as_a_model_compiled_with_its_drawn_setting
         assert cone[i] == int(CONES[want["cone"]]) and impratio[i] == want["impratio"]
         assert (condim[i] == want["foot_condim"]).all()
     mixed.reset()
-    assert list(mixed.episode_contacts) != names, "each reset draws again"
+    assert mixed._contact_mix.current() != names, "each reset draws again"
     with pytest.raises(ValueError, match="sim.contacts must be one of"):
         small_env(2, randomization=RandomizationCfg(contact_models=("rubber",)))
 

@@ -128,8 +128,6 @@ class Go2StairsEnv(VecEnv):
         self._tile_fields = {f: self.batch.expand(f) for f in ("geom_pos", "geom_size", "geom_rbound", "geom_aabb")}
         mix = cfg.randomization.contact_models
         self._contact_mix = ContactMix(self.batch, tuple(mix), self.idx.foot_geom_ids) if mix else None
-        self.episode_contacts = np.full(n, cfg.sim.contacts, dtype=object)
-        """The named contact model of each env's episode (``SimCfg.contacts`` unless the episodes mix them)."""
         if cfg.randomization.enabled:
             self._friction = self.batch.expand("geom_friction")
             self._mass = self.batch.expand("body_mass")
@@ -394,10 +392,11 @@ class Go2StairsEnv(VecEnv):
         self._qvel[ids] = 0.0
         self._ctrl[ids] = self.default_joint_pos
         if self._contact_mix is not None:
-            self.episode_contacts[ids] = self._contact_mix.draw(ids, self.rng)
-            self.batch.set_const(ids)
+            self._contact_mix.draw(ids, self.rng)
         if cfg.randomization.enabled:
             self._randomize(ids)
+        if self._contact_mix is not None or cfg.randomization.enabled:
+            self.batch.set_const(ids)  # the constants derived from the drawn physics
         self.batch.forward(ids)
         self.heading[ids] = spawn[:, 2]
         c = cfg.command
@@ -424,7 +423,6 @@ class Go2StairsEnv(VecEnv):
         fr = self.rng.uniform(*r.friction_range, len(ids))
         self._friction[np.ix_(ids, self.idx.foot_geom_ids, [0])] = fr[:, None, None]
         self._mass[ids, self.idx.base_body_id] = self._base_mass0 + self.rng.uniform(*r.added_base_mass_kg, len(ids))
-        self.batch.set_const(ids)
 
     def reset(self) -> tuple[TensorDict, dict]:
         """Reset every env (not used by rsl-rl's runner, which relies on auto-reset; handy for eval/UI)."""

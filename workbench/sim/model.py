@@ -148,14 +148,19 @@ class ContactMix:
         self._feet = np.asarray(foot_geom_ids)
         self._live = batch.expand("opt.cone"), batch.expand("opt.impratio"), batch.expand("geom_condim")
 
-    def draw(self, ids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Give envs ``ids`` a uniformly drawn setting each; return its names. The caller runs ``set_const(ids)``."""
+    def draw(self, ids: np.ndarray, rng: np.random.Generator) -> None:
+        """Give envs ``ids`` a uniformly drawn setting each. The caller runs ``set_const(ids)``."""
         k = rng.integers(len(self.names), size=len(ids))
         cone, impratio, condim = self._live
         cone[ids] = self._cone[k]
         impratio[ids] = self._impratio[k]
         condim[np.ix_(ids, self._feet)] = self._condim[k][:, None]
-        return np.asarray(self.names, dtype=object)[k]
+
+    def current(self) -> list[str]:
+        """The named setting each simulation steps with now, read back from the batch's fields."""
+        cone, impratio, condim = self._live
+        table = {(c, i, d): n for n, c, i, d in zip(self.names, self._cone, self._impratio, self._condim)}
+        return [table[(c, i, d)] for c, i, d in zip(cone, impratio, condim[:, self._feet[0]])]
 
 
 def _apply_contact_overrides(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
