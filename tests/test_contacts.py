@@ -167,8 +167,8 @@ def test_mixed_contacts_train_from_the_command_line_and_evaluation_and_serve_use
     assert judged.randomization.contact_models == () and over["randomization.contact_models"] == []
     assert server_env_cfg(cfg).randomization.contact_models == ()
     assert dataclasses.asdict(cfg)["randomization"]["contact_models"] == ("description", "pyramidal")
-    for bad in (("rubber",), ("pyramidal", "pyramidal")):
-        with pytest.raises(ValueError, match="--mix-contacts takes distinct names"):
-            TrainRequest(mix_contacts=bad).validate()
+    with pytest.raises(ValueError, match="--mix-contacts takes names of .* got \\['rubber'\\]"):
+        TrainRequest(mix_contacts=("pyramidal", "rubber")).validate()
+    TrainRequest(mix_contacts=("description", "description", "pyramidal")).validate()  # repeats weight the draw
     with pytest.raises(ValueError, match="--mix-contacts cannot change a resumed run"):
         TrainRequest(resume=str(tmp_path), mix_contacts=("pyramidal",)).validate()

@@ -122,3 +122,15 @@ def test_heading_error_costs_facing_away_not_standing_square_on():
     _, parts = rewards.compute_rewards(away, cfg, np.zeros(2, bool))
     np.testing.assert_allclose(parts["heading_error"], -1.0 * 0.02 * np.array([np.pi**2 / 4, 0.09]))
     assert "heading_error" not in rewards.compute_rewards(away, RewardCfg(), np.zeros(2, bool))[1]
+
+
+def test_trunk_clearance_charges_each_corner_below_the_margin():
+    """(margin - clearance)+ summed over the trunk box's four bottom corners; nothing without the snapshot's field."""
+    cfg = RewardCfg(trunk_clearance=-5.0, trunk_clearance_margin_m=0.08)
+    level = _state(trunk_clearance_m=np.array([[0.26, 0.26, 0.26, 0.26]]))
+    nosing = _state(trunk_clearance_m=np.array([[0.03, 0.05, 0.2, 0.2]]))
+    assert rewards.trunk_clearance(level, cfg)[0] == 0.0
+    np.testing.assert_allclose(rewards.trunk_clearance(nosing, cfg), [0.05 + 0.03])
+    assert rewards.trunk_clearance(_state(), cfg)[0] == 0.0
+    _, parts = rewards.compute_rewards(nosing, cfg, np.zeros(1, bool))
+    np.testing.assert_allclose(parts["trunk_clearance"], [-5.0 * 0.02 * 0.08])

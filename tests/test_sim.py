@@ -185,6 +185,31 @@ def test_unstable_env_is_reset_and_counted_without_poisoning_the_batch():
     assert not done.any()
 
 
+def test_trunk_clearance_is_each_trunk_box_corner_above_the_terrain_under_it():
+    """With ``reward.trunk_clearance`` on, the snapshot's corner clearances match MuJoCo's own box pose (geom_xpos,
+    geom_xmat) minus the tile's height there; off, the snapshot leaves them out."""
+    import mujoco
+
+    from workbench.config import RewardCfg
+
+    env = small_env(2, reward=RewardCfg(trunk_clearance=-5.0))
+    for _ in range(30):
+        env.step(torch.zeros(2, 12))
+    s = env.last_state
+    trunk = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, "base_collision")
+    sx, sy, sz = env.model.geom_size[trunk]
+    for i in range(2):
+        d = env.batch.get_data(i)
+        corners = d.geom_xpos[trunk] + np.array([[sx, -sy, -sz], [sx, sy, -sz], [-sx, -sy, -sz], [-sx, sy, -sz]]) @ \
+            d.geom_xmat[trunk].reshape(3, 3).T
+        want = corners[:, 2] - height_at(env.tiles[i], corners[:, 0], corners[:, 1])
+        np.testing.assert_allclose(s.trunk_clearance_m[i], want, atol=1e-9)
+    assert np.all(s.trunk_clearance_m > 0.15), "a Go2 standing at the foot of the flight holds its trunk well up"
+    off = small_env(1)
+    off.step(torch.zeros(1, 12))
+    assert off.last_state.trunk_clearance_m is None
+
+
 def test_a_contact_mix_steps_each_env_as_a_model_compiled_with_its_drawn_setting():
     """``RandomizationCfg.contact_models``: an env drawing only 'pyramidal' on top of the description's model steps
     exactly as a model compiled with the pyramidal cone; a two-model mix gives envs both, each simulation's cone,
@@ -216,6 +241,14 @@ def test_a_contact_mix_steps_each_env_as_a_model_compiled_with_its_drawn_setting
         assert (condim[i] == want["foot_condim"]).all()
     mixed.reset()
     assert mixed._contact_mix.current() != names, "each reset draws again"
+    weighted = small_env(16, sim=SimCfg(contacts="description", num_threads=1), randomization=RandomizationCfg(
+        contact_models=("description", "description", "description", "pyramidal")))
+    drawn_names = []
+    for _ in range(25):
+        weighted.reset()
+        drawn_names += weighted._contact_mix.current()
+    share = drawn_names.count("pyramidal") / len(drawn_names)  # 400 draws: 0.25 +- 0.022
+    assert 0.16 < share < 0.34, f"a name listed once of four is drawn a quarter of the time, got {share:.2f}"
     with pytest.raises(ValueError, match="sim.contacts must be one of"):
         small_env(2, randomization=RandomizationCfg(contact_models=("rubber",)))
 

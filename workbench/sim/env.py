@@ -287,11 +287,17 @@ class Go2StairsEnv(VecEnv):
             for frac in (1 / 3, 2 / 3, 1.0):
                 xs.append(foot_pos[..., 0] + frac * ahead * np.cos(yaw)[:, None])
                 ys.append(foot_pos[..., 1] + frac * ahead * np.sin(yaw)[:, None])
+        trunk = None
+        if self.cfg.reward.trunk_clearance != 0.0:  # and the trunk box's bottom corners, for its clearance term
+            trunk = base_pos[:, None, :] + np.einsum("nij,kj->nki", rot, self.idx.trunk_bottom_corners_b)
+            xs.append(trunk[..., 0])
+            ys.append(trunk[..., 1])
         heights = stair_rays.heights_under(self._tile_params, np.concatenate(xs, axis=1), np.concatenate(ys, axis=1))
         ground = heights[:, 0]
         rise = None
         if ahead > 0.0:
-            rise = np.clip(heights[:, 5:].reshape(-1, 3, 4).max(axis=1) - heights[:, 1:5], 0.0, None)
+            rise = np.clip(heights[:, 5:17].reshape(-1, 3, 4).max(axis=1) - heights[:, 1:5], 0.0, None)
+        trunk_clearance = None if trunk is None else trunk[..., 2] - heights[:, -4:]
         command = self._command(yaw)
         fall_contacts = sd[:, self.idx.fall_found_adr] > 0
         penalised = sd[:, self.idx.penalised_found_adr] > 0
@@ -309,6 +315,7 @@ class Go2StairsEnv(VecEnv):
             fall_contact=fall_contacts.any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt, fall_contacts=fall_contacts,
             penalised_contacts=penalised, penalised_onsets=penalised & ~self._penalised_touching,
+            trunk_clearance_m=trunk_clearance,
         )
 
     def _command(self, yaw: np.ndarray) -> np.ndarray:

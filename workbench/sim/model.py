@@ -53,6 +53,9 @@ class ModelIndex:
     """contact counts of ``TerminationCfg.penalised_contacts`` (each touching part costs ``RewardCfg.body_contacts``)."""
     default_qpos: np.ndarray
     """(19,) the 'home' keyframe."""
+    trunk_bottom_corners_b: np.ndarray
+    """(4, 3) m: the bottom corners of the trunk box ``base_collision`` in the base frame (front right, front left,
+    rear right, rear left)."""
 
 
 def load_robot_spec(xml_path: str | Path) -> mujoco.MjSpec:
@@ -216,6 +219,9 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
     key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
     if key < 0:
         raise AssetError("robot description lacks the 'home' keyframe")
+    trunk = gid("base_collision")
+    if trunk < 0:
+        raise AssetError("robot description lacks the trunk box geom 'base_collision'")
     return ModelIndex(
         stair_geom_ids=np.array(stairs),
         floor_geom_id=gid("floor"),
@@ -231,7 +237,18 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
         calf_found_adr=np.array([sadr(f"{g}_contact") for g in CALF_GEOMS]),
         penalised_found_adr=np.array([sadr(f"{g}_contact") for g in cfg.termination.penalised_contacts], dtype=int),
         default_qpos=model.key_qpos[key].copy(),
+        trunk_bottom_corners_b=box_bottom_corners(model.geom_pos[trunk], model.geom_quat[trunk], model.geom_size[trunk]),
     )
+
+
+def box_bottom_corners(pos: np.ndarray, quat: np.ndarray, half_size: np.ndarray) -> np.ndarray:
+    """(4, 3) the bottom face's corners of a box geom (its body frame): front right, front left, rear right, rear
+    left, for a box at ``pos`` with orientation ``quat`` (w, x, y, z) and half sizes ``half_size``."""
+    sx, sy, sz = (float(v) for v in half_size[:3])
+    local = np.array([[sx, -sy, -sz], [sx, sy, -sz], [-sx, -sy, -sz], [-sx, sy, -sz]])
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(quat, dtype=np.float64))
+    return local @ rot.reshape(3, 3).T + np.asarray(pos, dtype=np.float64)
 
 
 def write_stairs(model_fields: dict[str, np.ndarray], idx: ModelIndex, geom: StairGeometry, max_steps: int) -> None:

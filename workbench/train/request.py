@@ -83,7 +83,8 @@ class TrainRequest:
         choices=tuple(CONTACT_SETTINGS)))
     mix_contacts: tuple[str, ...] = field(default=(), metadata=_opt(
         "each training episode draws one of these named contact models (repeatable, e.g. --mix-contacts description "
-        "--mix-contacts pyramidal; RandomizationCfg.contact_models): a policy robust to either; evaluation and serve "
+        "--mix-contacts pyramidal; a name given twice is drawn twice as often; RandomizationCfg.contact_models): a "
+        "policy robust to either; evaluation and serve "
         "use one model (--contacts); default: a PPO fine-tune (--init-from) keeps its parent's, else none",
         metavar="NAME"))
     soft_contacts: bool = field(default=False, metadata=_opt(
@@ -143,9 +144,8 @@ class TrainRequest:
         if self.contacts is not None and self.contacts not in CONTACT_SETTINGS:
             raise ValueError(f"--contacts must be one of {list(CONTACT_SETTINGS)}, got {self.contacts!r}")
         unknown = [n for n in self.mix_contacts if n not in CONTACT_SETTINGS]
-        if unknown or len(set(self.mix_contacts)) != len(self.mix_contacts):
-            raise ValueError(f"--mix-contacts takes distinct names of {list(CONTACT_SETTINGS)}, got "
-                             f"{list(self.mix_contacts)}")
+        if unknown:
+            raise ValueError(f"--mix-contacts takes names of {list(CONTACT_SETTINGS)}, got {unknown}")
         if self.max_action_std is not None and (not self.init_from or self.teacher or self.max_action_std <= 0):
             raise ValueError("--max-action-std needs --init-from (a PPO fine-tune) and a value > 0, got "
                              f"{self.max_action_std}")
