@@ -124,13 +124,14 @@ def test_heading_error_costs_facing_away_not_standing_square_on():
     assert "heading_error" not in rewards.compute_rewards(away, RewardCfg(), np.zeros(2, bool))[1]
 
 
-def test_trunk_clearance_charges_each_corner_below_the_margin():
-    """(margin - clearance)+ summed over the trunk box's four bottom corners; nothing without the snapshot's field."""
-    cfg = RewardCfg(trunk_clearance=-5.0, trunk_clearance_margin_m=0.08)
-    level = _state(trunk_clearance_m=np.array([[0.26, 0.26, 0.26, 0.26]]))
-    nosing = _state(trunk_clearance_m=np.array([[0.03, 0.05, 0.2, 0.2]]))
-    assert rewards.trunk_clearance(level, cfg)[0] == 0.0
-    np.testing.assert_allclose(rewards.trunk_clearance(nosing, cfg), [0.05 + 0.03])
-    assert rewards.trunk_clearance(_state(), cfg)[0] == 0.0
-    _, parts = rewards.compute_rewards(nosing, cfg, np.zeros(1, bool))
-    np.testing.assert_allclose(parts["trunk_clearance"], [-5.0 * 0.02 * 0.08])
+def test_body_clearance_charges_each_point_below_the_margin():
+    """(margin - clearance)+ summed over the trunk box's four bottom corners and the head sphere; nothing without the
+    snapshot's field."""
+    cfg = RewardCfg(body_clearance=-5.0, body_clearance_margin_m=0.06)
+    level = _state(body_clearance_m=np.array([[0.25, 0.25, 0.25, 0.25, 0.2]]))
+    riser = _state(body_clearance_m=np.array([[0.03, 0.05, 0.2, 0.2, -0.01]]))
+    assert rewards.body_clearance(level, cfg)[0] == 0.0
+    np.testing.assert_allclose(rewards.body_clearance(riser, cfg), [0.03 + 0.01 + 0.07])
+    assert rewards.body_clearance(_state(), cfg)[0] == 0.0
+    _, parts = rewards.compute_rewards(riser, cfg, np.zeros(1, bool))
+    np.testing.assert_allclose(parts["body_clearance"], [-5.0 * 0.02 * 0.11])

@@ -185,29 +185,39 @@ def test_unstable_env_is_reset_and_counted_without_poisoning_the_batch():
     assert not done.any()
 
 
-def test_trunk_clearance_is_each_trunk_box_corner_above_the_terrain_under_it():
-    """With ``reward.trunk_clearance`` on, the snapshot's corner clearances match MuJoCo's own box pose (geom_xpos,
-    geom_xmat) minus the tile's height there; off, the snapshot leaves them out."""
+def test_body_clearance_is_each_trunk_corner_and_the_head_above_the_terrain_under_it():
+    """With ``reward.body_clearance`` on, the snapshot's clearances match MuJoCo's own poses (geom_xpos, geom_xmat) of
+    the trunk box's bottom corners and the head sphere's bottom, minus the tile's height there (for the head, the
+    higher under its centre and its front); off, the snapshot leaves them out."""
     import mujoco
 
     from workbench.config import RewardCfg
 
-    env = small_env(2, reward=RewardCfg(trunk_clearance=-5.0))
+    env = fixed_height_env(0.22, n=2)
+    env.cfg.reward = RewardCfg(body_clearance=-5.0)
+    env.reset()
+    gid = lambda n: mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
+    trunk, head = gid("base_collision"), gid("head_sphere_collision")
+    sx, sy, sz = env.model.geom_size[trunk]
+    r = env.model.geom_size[head, 0]
     for _ in range(30):
         env.step(torch.zeros(2, 12))
-    s = env.last_state
-    trunk = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, "base_collision")
-    sx, sy, sz = env.model.geom_size[trunk]
+        s = env.last_state
     for i in range(2):
         d = env.batch.get_data(i)
         corners = d.geom_xpos[trunk] + np.array([[sx, -sy, -sz], [sx, sy, -sz], [-sx, -sy, -sz], [-sx, sy, -sz]]) @ \
             d.geom_xmat[trunk].reshape(3, 3).T
         want = corners[:, 2] - height_at(env.tiles[i], corners[:, 0], corners[:, 1])
-        np.testing.assert_allclose(s.trunk_clearance_m[i], want, atol=1e-9)
-    assert np.all(s.trunk_clearance_m > 0.15), "a Go2 standing at the foot of the flight holds its trunk well up"
+        c = d.geom_xpos[head]
+        fwd = d.xmat[env.idx.base_body_id].reshape(3, 3)[:, 0]
+        fwd = fwd[:2] / np.linalg.norm(fwd[:2])
+        ground = max(height_at(env.tiles[i], c[:1], c[1:2])[0],
+                     height_at(env.tiles[i], c[:1] + r * fwd[0], c[1:2] + r * fwd[1])[0])
+        np.testing.assert_allclose(s.body_clearance_m[i], np.append(want, c[2] - r - ground), atol=1e-9)
+    assert np.all(s.body_clearance_m[:, :4] > 0.15), "a Go2 standing at the foot of the flight holds its trunk up"
     off = small_env(1)
     off.step(torch.zeros(1, 12))
-    assert off.last_state.trunk_clearance_m is None
+    assert off.last_state.body_clearance_m is None
 
 
 def test_a_contact_mix_steps_each_env_as_a_model_compiled_with_its_drawn_setting():

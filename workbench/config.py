@@ -267,12 +267,12 @@ class RewardCfg:
     """Per second per rad² of heading error (``rewards.heading_error``). 0 (default) leaves heading to the yaw-rate
     tracking term; with that term at 0.25 a fine-tuned teacher learnt to turn off the stairs and walk to the tile's side
     edge (a body-frame velocity is tracked whatever the direction), so a run that lowers it sets this (-1)."""
-    trunk_clearance: float = 0.0
-    """Per second per metre of trunk-box clearance shortfall, summed over its four bottom corners
-    (``rewards.trunk_clearance``). 0 (default): off. On 20-25 cm risers the teacher mounted two steps and then landed
-    its trunk box on a nosing with the hind legs a step below, pitched 9-11 degrees on a flight that rises at 35."""
-    trunk_clearance_margin_m: float = 0.08
-    """Clearance (m) of each trunk-box corner above the terrain under it below which ``trunk_clearance`` charges."""
+    body_clearance: float = 0.0
+    """Per second per metre of clearance shortfall of the trunk box's bottom corners and the head sphere
+    (``rewards.body_clearance``). 0 (default): off. From 20 cm the teacher (soft head contacts in training) fails the
+    judge on its head sphere after one or two steps, pitched 9-11 degrees on a flight that rises at about 35."""
+    body_clearance_margin_m: float = 0.06
+    """Clearance (m) above the terrain under each point below which ``body_clearance`` charges."""
     flat_orientation: float = -0.5
     termination: float = 0.0
     """Paid once per fall. 0, as the published Go2 stair recipes (they penalise shin contacts instead): a fall already

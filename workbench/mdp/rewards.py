@@ -122,15 +122,15 @@ def heading_error(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return s.heading_error_rad ** 2
 
 
-def trunk_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
-    """Penalise a trunk low over the terrain under it: sum over the trunk box's four bottom corners of
-    (margin - clearance)+ in metres. On flat ground a standing Go2's box is about 0.26 m up and costs nothing; on a
-    steep flight a level trunk's front (ascending) or rear (descending) corners come within a riser of the next
-    tread, which is where the trunk box lands on a nosing: pitching with the stairs and keeping the trunk up clears
-    it."""
-    if s.trunk_clearance_m is None:
+def body_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise a trunk or head low over the terrain under it: sum over the trunk box's four bottom corners and the
+    head sphere's bottom of (margin - clearance)+ in metres. On flat ground a standing Go2's box is about 0.25 m up
+    and its head 0.2 m: nothing is charged. On a 20-25 cm flight a level trunk's head sphere meets the next riser
+    (the judge's failure there) and its front (ascending) or rear (descending) corners come within a riser of the
+    next tread: the charge rises before the contact, so pitching with the stairs and holding the body up pays."""
+    if s.body_clearance_m is None:
         return np.zeros(len(s.base_pos_w))
-    return np.sum(np.clip(cfg.trunk_clearance_margin_m - s.trunk_clearance_m, 0.0, None), axis=1)
+    return np.sum(np.clip(cfg.body_clearance_margin_m - s.body_clearance_m, 0.0, None), axis=1)
 
 
 def flat_orientation(s: MdpState, cfg: RewardCfg) -> np.ndarray:
@@ -158,7 +158,7 @@ TERMS = {
     "body_contacts": body_contacts,
     "body_contact_onsets": body_contact_onsets,
     "heading_error": heading_error,
-    "trunk_clearance": trunk_clearance,
+    "body_clearance": body_clearance,
     "flat_orientation": flat_orientation,
     "stumble": stumble,
 }

@@ -40,4 +40,5 @@ class MdpState:
     foot_rise_ahead_m: np.ndarray | None = None  # (N, 4) m: highest terrain rise within RewardCfg.foot_lift_lookahead_m
     penalised_contacts: np.ndarray | None = None  # (N, P) bool: each of TerminationCfg.penalised_contacts touches it
     penalised_onsets: np.ndarray | None = None  # (N, P) bool: ... and did not touch after the previous step
-    trunk_clearance_m: np.ndarray | None = None  # (N, 4) m: each bottom corner of the trunk box above the terrain under it
+    body_clearance_m: np.ndarray | None = None  # (N, 5) m: the trunk box's 4 bottom corners, the head sphere's bottom,
+    # above the terrain under each (the head's: the higher of that under its centre and under its front)

@@ -287,17 +287,21 @@ class Go2StairsEnv(VecEnv):
             for frac in (1 / 3, 2 / 3, 1.0):
                 xs.append(foot_pos[..., 0] + frac * ahead * np.cos(yaw)[:, None])
                 ys.append(foot_pos[..., 1] + frac * ahead * np.sin(yaw)[:, None])
-        trunk = None
-        if self.cfg.reward.trunk_clearance != 0.0:  # and the trunk box's bottom corners, for its clearance term
-            trunk = base_pos[:, None, :] + np.einsum("nij,kj->nki", rot, self.idx.trunk_bottom_corners_b)
-            xs.append(trunk[..., 0])
-            ys.append(trunk[..., 1])
+        body = None
+        if self.cfg.reward.body_clearance != 0.0:  # and the trunk box's bottom corners and the head sphere
+            body, r = self._clearance_points(base_pos, rot, yaw), self.idx.head_sphere_radius_m
+            xs.append(body[..., 0])
+            ys.append(body[..., 1])
         heights = stair_rays.heights_under(self._tile_params, np.concatenate(xs, axis=1), np.concatenate(ys, axis=1))
         ground = heights[:, 0]
         rise = None
         if ahead > 0.0:
             rise = np.clip(heights[:, 5:17].reshape(-1, 3, 4).max(axis=1) - heights[:, 1:5], 0.0, None)
-        trunk_clearance = None if trunk is None else trunk[..., 2] - heights[:, -4:]
+        body_clearance = None
+        if body is not None:  # the head: above the higher of the terrain under its centre and under its front
+            under = heights[:, -6:]
+            body_clearance = np.concatenate([body[:, :4, 2] - under[:, :4],
+                                             (body[:, 4, 2] - r - under[:, 4:].max(axis=1))[:, None]], axis=1)
         command = self._command(yaw)
         fall_contacts = sd[:, self.idx.fall_found_adr] > 0
         penalised = sd[:, self.idx.penalised_found_adr] > 0
@@ -315,8 +319,17 @@ class Go2StairsEnv(VecEnv):
             fall_contact=fall_contacts.any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt, fall_contacts=fall_contacts,
             penalised_contacts=penalised, penalised_onsets=penalised & ~self._penalised_touching,
-            trunk_clearance_m=trunk_clearance,
+            body_clearance_m=body_clearance,
         )
+
+    def _clearance_points(self, base_pos: np.ndarray, rot: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """(N, 6, 3) world points of ``rewards.body_clearance``: the trunk box's four bottom corners, the head sphere's
+        centre, and that centre moved forward by the sphere's radius along the heading (where it meets a riser)."""
+        local = np.vstack([self.idx.trunk_bottom_corners_b, self.idx.head_sphere_b])
+        pts = base_pos[:, None, :] + np.einsum("nij,kj->nki", rot, local)
+        r = self.idx.head_sphere_radius_m
+        front = pts[:, 4] + r * np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
+        return np.concatenate([pts, front[:, None, :]], axis=1)
 
     def _command(self, yaw: np.ndarray) -> np.ndarray:
         """(vx, 0, yaw rate) with heading hold towards the tile's walking direction; ``yaw`` (N,) rad."""

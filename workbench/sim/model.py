@@ -56,6 +56,9 @@ class ModelIndex:
     trunk_bottom_corners_b: np.ndarray
     """(4, 3) m: the bottom corners of the trunk box ``base_collision`` in the base frame (front right, front left,
     rear right, rear left)."""
+    head_sphere_b: np.ndarray
+    """(3,) m: the centre of the head's sphere ``head_sphere_collision`` in the base frame."""
+    head_sphere_radius_m: float
 
 
 def load_robot_spec(xml_path: str | Path) -> mujoco.MjSpec:
@@ -219,9 +222,10 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
     key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
     if key < 0:
         raise AssetError("robot description lacks the 'home' keyframe")
-    trunk = gid("base_collision")
-    if trunk < 0:
-        raise AssetError("robot description lacks the trunk box geom 'base_collision'")
+    trunk, head = gid("base_collision"), gid("head_sphere_collision")
+    if trunk < 0 or head < 0:
+        raise AssetError("robot description lacks the trunk box 'base_collision' or the head sphere "
+                         "'head_sphere_collision'")
     return ModelIndex(
         stair_geom_ids=np.array(stairs),
         floor_geom_id=gid("floor"),
@@ -238,6 +242,7 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
         penalised_found_adr=np.array([sadr(f"{g}_contact") for g in cfg.termination.penalised_contacts], dtype=int),
         default_qpos=model.key_qpos[key].copy(),
         trunk_bottom_corners_b=box_bottom_corners(model.geom_pos[trunk], model.geom_quat[trunk], model.geom_size[trunk]),
+        head_sphere_b=model.geom_pos[head].copy(), head_sphere_radius_m=float(model.geom_size[head, 0]),
     )
 
 
