@@ -10,6 +10,8 @@ import argparse
 import os
 import sys
 
+from workbench.utils.hardware import keep_freed_memory
+
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train Baseline E (PointNet+GRU), Baseline A (proprio MLP) or the privileged "
@@ -312,6 +314,7 @@ def main(argv: list[str] | None = None) -> int:
     # cores shared with MuJoCo's threads or another process, a PPO update at N = 64 took 2.9 s spinning against
     # 0.95 s passive, beside one busy process (issue 10's measurement; bench train has a loaded row).
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    keep_freed_memory()  # large per-step buffers reuse the heap instead of page-faulting fresh mappings
     a = build_parser().parse_args(argv)
     run = {"serve": _run_serve, "train": _run_train, "distill": _run_train, "eval": _run_eval, "rewards": _run_rewards, "bench": _run_bench,
            "screenshot": _run_screenshot, "record": _run_record, "reproduce": _run_reproduce,

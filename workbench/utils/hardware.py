@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 from pathlib import Path
 
 BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
@@ -29,3 +31,27 @@ def bf16_is_fast(device: str = "cpu", cpuinfo: str | None = None) -> bool:
     if str(device).startswith("cuda"):
         return True
     return bool(cpu_flags(cpuinfo) & set(BF16_CPU_FLAGS))
+
+
+GLIBC_M_TRIM_THRESHOLD, GLIBC_M_MMAP_THRESHOLD = -1, -3
+"""``mallopt`` parameters of glibc's malloc (``malloc.h``)."""
+
+
+def keep_freed_memory(mmap_threshold_bytes: int = 256 << 20, trim_threshold_bytes: int = 512 << 20) -> bool:
+    """Have glibc's malloc serve allocations under ``mmap_threshold_bytes`` from its heap and keep up to
+    ``trim_threshold_bytes`` of freed memory there, instead of mapping each large block afresh and unmapping it when
+    freed. Returns whether the settings took (False off glibc, where nothing changes).
+
+    Why: every policy step allocates the same few MB of activations (Baseline E's PointNet writes 12,288 x 64 floats
+    at N = 128), and with glibc's default threshold each one was a fresh mapping, so writing it first page-faulted:
+    the profile put 0.63 ms of a 2.8 ms step into the bias copy of one ``addmm`` (0.13 ms with the heap reused). The
+    arithmetic is untouched, so every number stays the same; a process keeps more memory mapped (the trim threshold).
+    """
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(GLIBC_M_MMAP_THRESHOLD, int(mmap_threshold_bytes))) and \
+        bool(mallopt(GLIBC_M_TRIM_THRESHOLD, int(trim_threshold_bytes)))
