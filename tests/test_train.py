@@ -44,13 +44,13 @@ def test_smoke_train_writes_checkpoints_resumes_and_reloads(tmp_path, policy):
     ck = torch.load(path, weights_only=True)
     assert ck["infos"]["env_steps"] == 2 * 4 * 24 and "terrain" in ck["infos"]
 
-    # Resume continues the iteration counter and the curricula.
-    resumed = Trainer(TrainRequest(policy=policy, envs=4, iterations=4, resume=str(run), save_every=1, sim_threads=1,
-                                quiet=True))
-    assert resumed.runner.current_learning_iteration == 2
+    # Resume continues the iteration counter and the curricula, with the run's own env count (no --envs given).
+    resumed = Trainer(TrainRequest(policy=policy, iterations=4, resume=str(run), save_every=1, sim_threads=1,
+                                   quiet=True))
+    assert resumed.runner.current_learning_iteration == 2 and resumed.env.num_envs == 4
     assert resumed.env_steps == 2 * 4 * 24
     last = resumed.train()
-    assert last.name == "model_3.pt"
+    assert last.name == "model_3.pt" and resumed.env_steps == 4 * 4 * 24
     events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
     assert [e["iteration"] for e in events if "losses" in e] == [0, 1, 2, 3]
     recorded = json.loads((run / "config.json").read_text())["args"]  # the run's own start, then each resume
@@ -336,7 +336,7 @@ def test_a_request_round_trips_through_its_argv_and_the_cli(tmp_path):
     assert parse(["train", "--reward", "foot_lift=2", "--set", "sim.decimation=4"]).overrides == (
         "reward.foot_lift=2", "sim.decimation=4")
     defaults = parse(["train"])
-    assert defaults == TrainRequest() and defaults.init_blend == 0.0 and defaults.envs == 64
+    assert defaults == TrainRequest() and defaults.init_blend == 0.0 and defaults.new_run_envs == 64
 
 
 @pytest.mark.parametrize("changes, message", [

@@ -22,6 +22,10 @@ def _opt(help: str, flag: str | None = None, **kw) -> dict:
     return {"help": help, "flag": flag, **kw}
 
 
+DEFAULT_ENVS = 64
+"""Parallel envs of a new run when ``--envs`` is not given."""
+
+
 @dataclass
 class TrainRequest:
     """A PPO run of ``policy``, or with ``teacher`` a distillation of that teacher into Baseline E (``distill``)."""
@@ -35,7 +39,8 @@ class TrainRequest:
     RECIPES: ClassVar[tuple[str, ...]] = tuple(RECIPES)
 
     policy: str = field(default="baseline-e", metadata=_opt("the policy to train (distill: the student)"))
-    envs: int = field(default=64, metadata=_opt("parallel envs (even)"))
+    envs: int | None = field(default=None, metadata=_opt(
+        f"parallel envs (even; default {DEFAULT_ENVS} for a new run, a resumed run's own)"))
     iterations: int = field(default=1000, metadata=_opt("total iterations of the run (resume continues to it)"))
     resume: str | None = field(default=None, metadata=_opt("run folder (or checkpoint) to continue"))
     teacher: str | None = field(default=None, metadata=_opt(
@@ -113,6 +118,11 @@ class TrainRequest:
             self.train_contacts = "soft"
 
     @property
+    def new_run_envs(self) -> int:
+        """The env count of a new run (``--init-from`` or fresh): ``envs``, or ``DEFAULT_ENVS``."""
+        return DEFAULT_ENVS if self.envs is None else int(self.envs)
+
+    @property
     def verb(self) -> str:
         """The CLI command that runs this request."""
         return "distill" if self.teacher else "train"
@@ -122,7 +132,7 @@ class TrainRequest:
         if self.policy not in self.POLICIES:
             raise ValueError(f"--policy must be one of {list(self.POLICIES)}, got {self.policy!r}")
         lo, hi = self.ENVS
-        if not (lo <= self.envs <= hi) or self.envs % 2:
+        if self.envs is not None and (not (lo <= self.envs <= hi) or self.envs % 2):
             raise ValueError(f"--envs must be an even number in [{lo}, {hi}] (recurrent mini-batches split envs), "
                              f"got {self.envs}")
         lo, hi = self.ITERATIONS

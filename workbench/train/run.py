@@ -133,7 +133,7 @@ def enable_symmetry(train_cfg: dict) -> None:
 
 
 def default_env_cfg(args: TrainRequest) -> EnvCfg:
-    cfg = EnvCfg(num_envs=args.envs, seed=args.seed, pc_blend=args.init_blend)
+    cfg = EnvCfg(num_envs=args.new_run_envs, seed=args.seed, pc_blend=args.init_blend)
     cfg.sim.num_threads = args.sim_threads
     cfg.curriculum = TerrainCurriculumCfg(enabled=True, max_level=args.max_level, init_max_level=args.init_max_level,
                                           min_level=args.min_level)
@@ -223,7 +223,7 @@ def _resumed_run(args: TrainRequest) -> RunSetup:
         resume_ckpt, resume_dir = resume_dir, resume_dir.parent
     saved = json.loads((resume_dir / "config.json").read_text())
     env_cfg = env_cfg_from_dict(saved["env_cfg"])
-    env_cfg.num_envs = args.envs if args.envs else env_cfg.num_envs
+    env_cfg.num_envs = env_cfg.num_envs if args.envs is None else args.envs  # the run's own unless --envs says
     env_cfg.sim.num_threads = args.sim_threads
     if resume_ckpt is None:
         ckpts = list_checkpoints(resume_dir)
@@ -239,7 +239,7 @@ def _init_from_run(args: TrainRequest) -> RunSetup:
     init_ckpt = Path(args.init_from)
     saved = json.loads((init_ckpt.parent / "config.json").read_text())
     env_cfg = env_cfg_from_dict(saved["env_cfg"])
-    env_cfg.num_envs = args.envs
+    env_cfg.num_envs = args.new_run_envs
     env_cfg.seed = args.seed
     env_cfg.sim.num_threads = args.sim_threads
     env_cfg.curriculum.max_level = args.max_level
