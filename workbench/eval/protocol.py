@@ -442,8 +442,11 @@ def contacts_suffix(contacts: str | None) -> str:
     return "" if contacts is None else f" [contacts: {contacts}]"
 
 
-FALL_CONTACT_CHOICES: tuple[str, ...] = ("base",) + THIGH_BODIES
-"""Bodies an evaluation may judge falls on (each has a terrain-contact sensor in the model)."""
+BASE_SHAPES: tuple[str, ...] = ("head_sphere_collision", "head_collision", "base_collision")
+"""The ``base`` body's collision shapes (the head's sphere and cylinder, the trunk box): a contact of ``base`` is a
+contact of one of them, so judging on the three names which one touched without changing any outcome."""
+FALL_CONTACT_CHOICES: tuple[str, ...] = ("base",) + THIGH_BODIES + BASE_SHAPES
+"""Bodies or the base's shapes an evaluation may judge falls on (each has a terrain-contact sensor in the model)."""
 
 
 def check_fall_contacts(bodies: Sequence[str]) -> tuple[str, ...]:

@@ -3,7 +3,8 @@
 Per episode (``RiserObserver``): the first collision shape other than a foot to touch the terrain (the head's sphere
 or cylinder, the trunk box, a thigh, a calf; none), the trunk's pitch and the base's height above the lower tread
 when the head sphere reaches the first riser, and the highest swing of the front feet above the lower tread before
-then. ``go2-workbench eval --risers`` writes the table (``risers_<ckpt>_seed<S>.md`` / ``.csv``).
+then; and how the episode ended (success, or the shape whose contact failed it, a tip-over, a time-out) and the
+height it climbed. ``go2-workbench eval --risers`` writes the table (``risers_<ckpt>_seed<S>.md`` / ``.csv``).
 """
 
 from __future__ import annotations
@@ -15,13 +16,17 @@ from typing import Any
 
 import numpy as np
 
-from workbench.config import HEAD_GEOMS, THIGH_BODIES, EnvCfg, judged
+from workbench.config import HEAD_GEOMS, JUDGE_FALL_CONTACTS, THIGH_BODIES, EnvCfg, judged
 from workbench.eval import tables
-from workbench.eval.protocol import EvalResult, EvalSettings, StepObserver, run_protocol, sweep_cells
+from workbench.eval.protocol import BASE_SHAPES, EvalResult, EvalSettings, StepObserver, run_protocol, sweep_cells
 
 WATCHED: tuple[str, ...] = HEAD_GEOMS + ("base_collision",) + THIGH_BODIES
 """Shapes watched for the first touch (calves have their own sensors)."""
 TOUCH_NAMES: tuple[str, ...] = ("head sphere", "head cylinder", "trunk box", "thigh", "calf", "none")
+ENDINGS: tuple[str, ...] = ("success", "head sphere", "head cylinder", "trunk box", "thigh", "tipped or sank",
+                            "time-out", "short")
+"""How an episode ended: success, the shape whose terrain contact failed it, a tip-over or sunk base, a time-out, or
+neither fall nor success (it stopped short of the climb the protocol asks)."""
 HEAD_SPHERE_AHEAD_M = 0.34
 """The head sphere's front, ahead of the base origin along the trunk (0.293 m centre + 0.047 m radius)."""
 
@@ -29,6 +34,28 @@ HEAD_SPHERE_AHEAD_M = 0.34
 def _touch_name(part: str) -> str:
     return {"head_sphere_collision": "head sphere", "head_collision": "head cylinder",
             "base_collision": "trunk box"}.get(part, "thigh")
+
+
+def ending(record: Any) -> str:
+    """One of ``ENDINGS`` for an episode record judged with the base's shapes named apart (``run_risers``)."""
+    if record.success:
+        return "success"
+    if record.fell:
+        cause = record.fall_cause
+        if cause.endswith(" contact"):
+            return _touch_name(cause[: -len(" contact")])
+        return "tipped or sank"
+    return "time-out" if record.time_out else "short"
+
+
+def shapes_apart(fall_contacts: tuple[str, ...] | None) -> tuple[str, ...]:
+    """The fall rule with ``base`` replaced by its collision shapes: the same outcomes, with the touching shape named
+    (None: the judge's, ``config.JUDGE_FALL_CONTACTS``)."""
+    bodies = JUDGE_FALL_CONTACTS if fall_contacts is None else tuple(fall_contacts)
+    out: list[str] = []
+    for b in bodies:
+        out += list(BASE_SHAPES) if b == "base" else [b]
+    return tuple(dict.fromkeys(out))
 
 
 @dataclasses.dataclass
@@ -80,12 +107,14 @@ class RiserObserver(StepObserver):
 
 def run_risers(policy: Any, settings: EvalSettings, env_cfg: EnvCfg, lo_m: float = 0.14,
                hi_m: float = 0.25) -> tuple[EvalResult, dict[int, _Track]]:
-    """StairAscend in 1 cm bins from ``lo_m`` to ``hi_m`` with the riser observer; the judge's fall rule, and the
-    watched shapes sensed (they end nothing the judge would not)."""
+    """StairAscend in 1 cm bins from ``lo_m`` to ``hi_m`` with the riser observer; the judge's fall rule (or
+    ``settings.fall_contacts``) with the base's shapes named apart, and the watched shapes sensed (they end nothing the
+    judge would not)."""
     cfg = judged(dataclasses.replace(env_cfg, termination=dataclasses.replace(env_cfg.termination)))
     cfg.termination.penalised_contacts = WATCHED
     obs = RiserObserver(cfg.stairs.stairs_start_x_m)
-    s = dataclasses.replace(settings, task="stair-ascend", cells=sweep_cells(lo_m, hi_m, 0.01))
+    s = dataclasses.replace(settings, task="stair-ascend", cells=sweep_cells(lo_m, hi_m, 0.01),
+                            fall_contacts=shapes_apart(settings.fall_contacts))
     return run_protocol(policy, s, env_cfg=cfg, observers=[obs]), obs.tracks
 
 
@@ -106,6 +135,11 @@ def riser_rows(result: EvalResult, tracks: dict[int, _Track]) -> list[dict[str, 
         row["base height at riser (m)"] = float(np.median([t.height_m for t in reached])) if reached else math.nan
         row["front-foot apex before riser (m)"] = (float(np.median([t.apex_m for t in tr if np.isfinite(t.apex_m)]))
                                                    if tr else math.nan)
+        ends = [ending(r) for r in recs]
+        for name in ENDINGS:
+            row[f"ended: {name}"] = ends.count(name)
+        row["climbed (m)"] = float(np.median([r.delta_z_m for r in recs])) if recs else math.nan
+        row["climb asked (m)"] = float(np.median([r.h_target_m for r in recs])) if recs else math.nan
         rows.append(row)
     return rows
 
