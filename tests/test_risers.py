@@ -15,6 +15,7 @@ def test_riser_diagnosis_counts_every_episode_once_and_measures_the_approach(tmp
     res, tracks = run_risers(policy, EvalSettings(task="stair-ascend", episodes=4, envs=4, seed=3),
                              policy_env_cfg(policy), lo_m=0.22, hi_m=0.24)
     rows = riser_rows(res, tracks)
+    assert res.setting == "Teacher (privileged)", "the judge's rule, whatever the shapes it names"
     assert [r["bin_m"] for r in rows] == ["0.22-0.23", "0.23-0.24"]
     for r in rows:
         assert r["n"] == 2 and sum(r[f"first touch: {t}"] for t in TOUCH_NAMES) == r["n"]

@@ -18,7 +18,8 @@ import numpy as np
 
 from workbench.config import HEAD_GEOMS, JUDGE_FALL_CONTACTS, THIGH_BODIES, EnvCfg, judged
 from workbench.eval import tables
-from workbench.eval.protocol import BASE_SHAPES, EvalResult, EvalSettings, StepObserver, run_protocol, sweep_cells
+from workbench.eval.protocol import (BASE_SHAPES, EvalResult, EvalSettings, StepObserver, contacts_suffix, falls_suffix,
+                                     run_protocol, setting_name, sweep_cells)
 
 WATCHED: tuple[str, ...] = HEAD_GEOMS + ("base_collision",) + THIGH_BODIES
 """Shapes watched for the first touch (calves have their own sensors)."""
@@ -113,8 +114,10 @@ def run_risers(policy: Any, settings: EvalSettings, env_cfg: EnvCfg, lo_m: float
     cfg = judged(dataclasses.replace(env_cfg, termination=dataclasses.replace(env_cfg.termination)))
     cfg.termination.penalised_contacts = WATCHED
     obs = RiserObserver(cfg.stairs.stairs_start_x_m)
+    name = settings.setting_name or (setting_name(policy.kind, settings.mask_step())
+                                     + falls_suffix(settings.fall_contacts) + contacts_suffix(settings.contacts))
     s = dataclasses.replace(settings, task="stair-ascend", cells=sweep_cells(lo_m, hi_m, 0.01),
-                            fall_contacts=shapes_apart(settings.fall_contacts))
+                            fall_contacts=shapes_apart(settings.fall_contacts), setting_name=name)
     return run_protocol(policy, s, env_cfg=cfg, observers=[obs]), obs.tracks
 
 
