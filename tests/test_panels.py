@@ -888,3 +888,22 @@ def test_training_panel_gives_the_tensorboard_command_of_the_run_and_of_the_load
     assert panel.tensorboard.content.startswith(f"The loaded checkpoint's run: `tensorboard --logdir {other}`")
     panel.update(dataclasses.replace(idle, policy=dataclasses.replace(snap.policy, path=None), frame=idle.frame + 1))
     assert panel.tensorboard.content == "", "nothing to open: no run, no logs beside the checkpoint"
+
+
+def test_the_panels_say_what_each_policy_kind_reads(sim, server):
+    """The checkpoint panel and the GRU tab named every feed-forward policy a "proprioceptive MLP", the privileged
+    teacher included (it reads the true velocity, the reference cloud and the foot contacts too)."""
+    from web_panels import checkpoints
+    from workbench.paths import SHIPPED_DIR
+
+    run(sim, LoadCheckpoint(str(sorted((SHIPPED_DIR / "teacher").glob("model_*.pt"))[-1])))
+    cp = checkpoints.build(server, sim.bridge)
+    gru = hidden_state.build(server, sim.bridge)
+    for _ in range(3):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    cp.update(snap)
+    gru.update(snap)
+    assert snap.policy.kind == "teacher"
+    for text in (cp.info.content, gru.info.content):
+        assert "privileged MLP" in text and "proprioceptive MLP" not in text, text

@@ -86,6 +86,19 @@ class LoadedPolicy:
         return getattr(self.actor, "aux_prediction", None)
 
 
+POLICY_NETWORKS: dict[str, str] = {
+    "baseline-e": "PointNet + GRU",
+    "baseline-a": "proprioceptive MLP",
+    "teacher": "privileged MLP: proprioception, true velocity, reference cloud, foot contacts",
+}
+"""What each policy kind's network reads (the UI's one-line description)."""
+
+
+def network_of(kind: str) -> str:
+    """``POLICY_NETWORKS[kind]``, or the kind itself for one not listed."""
+    return POLICY_NETWORKS.get(kind, kind)
+
+
 def _kind_of(config: dict, train_cfg: dict) -> str:
     """Policy kind from the config (explicit key first, else from the actor class)."""
     kind = config.get("kind") or train_cfg.get("kind")
