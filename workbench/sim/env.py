@@ -289,19 +289,20 @@ class Go2StairsEnv(VecEnv):
                 ys.append(foot_pos[..., 1] + frac * ahead * np.sin(yaw)[:, None])
         body = None
         if self.cfg.reward.body_clearance != 0.0:  # and the trunk box's bottom corners and the head sphere
-            body, r = self._clearance_points(base_pos, rot, yaw), self.idx.head_sphere_radius_m
+            body = self._clearance_points(base_pos, rot, yaw)
             xs.append(body[..., 0])
             ys.append(body[..., 1])
         heights = stair_rays.heights_under(self._tile_params, np.concatenate(xs, axis=1), np.concatenate(ys, axis=1))
         ground = heights[:, 0]
         rise = None
         if ahead > 0.0:
-            rise = np.clip(heights[:, 5:17].reshape(-1, 3, 4).max(axis=1) - heights[:, 1:5], 0.0, None)
+            rise = np.clip(heights[:, 5:17].reshape(-1, 3, 4).max(axis=1) - heights[:, 1:5], 0.0, None)  # 3 x 4 feet
         body_clearance = None
         if body is not None:  # the head: above the higher of the terrain under its centre and under its front
             under = heights[:, -6:]
+            head_bottom = body[:, 4, 2] - self.idx.head_sphere_radius_m
             body_clearance = np.concatenate([body[:, :4, 2] - under[:, :4],
-                                             (body[:, 4, 2] - r - under[:, 4:].max(axis=1))[:, None]], axis=1)
+                                             (head_bottom - under[:, 4:].max(axis=1))[:, None]], axis=1)
         command = self._command(yaw)
         fall_contacts = sd[:, self.idx.fall_found_adr] > 0
         penalised = sd[:, self.idx.penalised_found_adr] > 0

@@ -59,6 +59,7 @@ class ModelIndex:
     head_sphere_b: np.ndarray
     """(3,) m: the centre of the head's sphere ``head_sphere_collision`` in the base frame."""
     head_sphere_radius_m: float
+    """Radius of ``head_sphere_collision``."""
 
 
 def load_robot_spec(xml_path: str | Path) -> mujoco.MjSpec:
