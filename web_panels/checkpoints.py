@@ -8,7 +8,6 @@ from pathlib import Path
 
 import viser
 
-from workbench.policy.loading import network_of
 from workbench.server.bridge import Bridge, LoadCheckpoint, Snapshot
 
 UNTRAINED = {"untrained baseline-e (random weights)": "baseline-e", "untrained baseline-a (random weights)": "baseline-a"}
@@ -79,7 +78,7 @@ class CheckpointsPanel:
                 if p.label not in self.dropdown.options:
                     self.rescan(snap)
                 self.dropdown.value = p.label
-            lines = [f"Running **{p.kind}** ({network_of(p.kind)})"]
+            lines = [f"Running **{p.kind}** ({p.network})"]
             if p.untrained:
                 lines[0] = (f"**UNTRAINED {p.kind}** (random weights): it will not walk. Pick a checkpoint above or "
                             "train one (*Train* tab).")

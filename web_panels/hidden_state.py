@@ -17,7 +17,6 @@ import numpy as np
 import viser
 
 from web_panels import _plots
-from workbench.policy.loading import network_of
 from workbench.server.bridge import Bridge, Snapshot
 
 
@@ -235,7 +234,7 @@ class HiddenStatePanel:
         self._seen = snap.frame
         p = snap.policy
         if not p.recurrent:
-            self.info.content = f"**{p.kind}** has no recurrent state ({network_of(p.kind)}): nothing to project."
+            self.info.content = f"**{p.kind}** has no recurrent state ({p.network}): nothing to project."
             self.image.visible = self.vel.visible = self.waiting.visible = False
             for plot in self.probes.values():
                 plot.visible = False

@@ -13,7 +13,7 @@ from typing import Callable
 import torch
 
 from workbench.policy.configs import policy_model_cfg
-from workbench.policy.loading import CheckpointError, LoadedPolicy
+from workbench.policy.loading import CheckpointError, LoadedPolicy, network_of
 from workbench.server import analysis
 from workbench.server.analysis import LIVE_TARGETS as PROBE_TARGETS
 from workbench.server.bridge import PolicyInfo
@@ -79,7 +79,7 @@ def prepare(policy: LoadedPolicy, obs, num_actions: int, version: int,
         pca_source="none" if projector is None else projector.source,
         probes=probes.targets if probes else (), reads_cloud=reads_point_cloud(policy),
         probes_masked=probes.masked_targets if probes else (),
-        probe_scores=tuple(sorted(probes.scores.items())) if probes else (),
+        probe_scores=tuple(sorted(probes.scores.items())) if probes else (), network=network_of(policy.kind),
     )
     return ActivePolicy(policy=policy, info=info, projector=projector, probes=probes,
                         probe_names=tuple((probes.target_like(t) if probes else None) for t in PROBE_TARGETS))

@@ -220,6 +220,8 @@ class PolicyInfo:
     probe_scores: tuple[tuple[str, float], ...] = ()
     """(fit, held-out score) saved with the probes: fit ``<target>`` (visible cloud) or ``<target>_masked``; R² for a
     regression, accuracy for the on-stairs classifier."""
+    network: str = ""
+    """What the policy's network reads, in words (``policy.loading.POLICY_NETWORKS``)."""
 
 
 @dataclass(frozen=True)
