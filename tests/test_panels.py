@@ -418,23 +418,28 @@ def _sigmoid(z):
     return 1.0 / (1.0 + np.exp(-z))
 
 
+def _checkpoint_and_gru_panels(sim, server, ticks: int):
+    """The checkpoint panel and the GRU tab, built and updated after ``ticks`` simulation ticks; with the snapshot."""
+    from web_panels import checkpoints
+
+    cp, gru = checkpoints.build(server, sim.bridge), hidden_state.build(server, sim.bridge)
+    for _ in range(ticks):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    cp.update(snap)
+    gru.update(snap)
+    return cp, gru, snap
+
+
 def test_the_gru_tab_shows_every_probe_the_checkpoint_panel_announces(sim, server, tmp_path):
     """Issue 22, item 4: the panel announced "shipped PCA and 3 probes" while the GRU tab showed 2 (the on-stairs
     classifier never appeared). Now the tab reads out each probe it counts, the classifier as a probability."""
     import re
 
-    from web_panels import checkpoints
-
     ckpt, fits = _probed_checkpoint(tmp_path / "run4", masked_fit=False)
     run(sim, LoadCheckpoint(str(ckpt)))
     run(sim, SetStairs("stair-ascend", 0.08, 0.3, 8, reset=True))
-    cp = checkpoints.build(server, sim.bridge)
-    gru = hidden_state.build(server, sim.bridge)
-    for _ in range(12):
-        sim.tick()
-    snap = sim.bridge.snapshot()
-    cp.update(snap)
-    gru.update(snap)
+    cp, gru, snap = _checkpoint_and_gru_panels(sim, server, ticks=12)
     n = int(re.search(r"(\d+) probes?", cp.info.content).group(1))
     shown = [r.target for r in gru.readouts]
     assert n == len(shown) == 3 and "on_stairs" in shown, (cp.info.content, shown)
@@ -893,17 +898,10 @@ def test_training_panel_gives_the_tensorboard_command_of_the_run_and_of_the_load
 def test_the_panels_say_what_each_policy_kind_reads(sim, server):
     """The checkpoint panel and the GRU tab named every feed-forward policy a "proprioceptive MLP", the privileged
     teacher included (it reads the true velocity, the reference cloud and the foot contacts too)."""
-    from web_panels import checkpoints
     from workbench.paths import SHIPPED_DIR
 
     run(sim, LoadCheckpoint(str(sorted((SHIPPED_DIR / "teacher").glob("model_*.pt"))[-1])))
-    cp = checkpoints.build(server, sim.bridge)
-    gru = hidden_state.build(server, sim.bridge)
-    for _ in range(3):
-        sim.tick()
-    snap = sim.bridge.snapshot()
-    cp.update(snap)
-    gru.update(snap)
+    cp, gru, snap = _checkpoint_and_gru_panels(sim, server, ticks=3)
     assert snap.policy.kind == "teacher"
     for text in (cp.info.content, gru.info.content):
         assert "privileged MLP" in text and "proprioceptive MLP" not in text, text
