@@ -214,3 +214,37 @@ def test_distill_init_from_continues_a_student_with_a_new_blend(tmp_path):
                           sim_threads=1, quiet=True))
     with pytest.raises(ValueError, match="init-blend"):
         Trainer(TrainRequest(teacher=str(teacher), init_blend=1.5, envs=4, quiet=True))
+
+
+def test_a_descent_teacher_labels_the_descents_and_the_teacher_the_rest(tmp_path):
+    """``distill --descent-teacher``: per env, states on a stair-descend tile get the descent teacher's action and
+    all others the teacher's; both sets of weights are the checkpoints' and travel in the student's checkpoints."""
+    teacher = _teacher(tmp_path)
+    other = tmp_path / "other"
+    descent = Trainer(TrainRequest(policy="teacher", envs=4, iterations=1, run_dir=str(other), save_every=1,
+                                   sim_threads=1, seed=7, quiet=True)).train()
+    run = tmp_path / "routed"
+    trainer = Trainer(TrainRequest(teacher=str(teacher), descent_teacher=str(descent), envs=4, iterations=1,
+                                   run_dir=str(run), save_every=1, sim_threads=1, quiet=True))
+    routed = trainer.runner.alg.teacher
+    main, down = load_policy(teacher), load_policy(descent)
+    env = trainer.env
+    env.task[:] = ["stair-descend", "stair-ascend", "flat", "stair-descend"]
+    obs = env.refresh_observation()
+    assert obs["descending"][:, 0].tolist() == [1.0, 0.0, 0.0, 1.0]
+    with torch.inference_mode():
+        labels = routed(obs)
+        want_main, want_down = main.actor(obs), down.actor(obs)
+    assert not torch.allclose(want_main, want_down)
+    torch.testing.assert_close(labels[[1, 2]], want_main[[1, 2]])
+    torch.testing.assert_close(labels[[0, 3]], want_down[[0, 3]])
+    last = trainer.train()
+    saved = torch.load(last, weights_only=True)["teacher_state_dict"]
+    for k, v in torch.load(descent, weights_only=True)["actor_state_dict"].items():
+        torch.testing.assert_close(saved[f"descent_teacher.{k}"], v)
+    # A resume rebuilds the routed teacher from the run's own checkpoint, without the teacher files.
+    resumed = Trainer(TrainRequest(iterations=2, resume=str(run), sim_threads=1, quiet=True))
+    for k, v in resumed.runner.alg.teacher.state_dict().items():
+        torch.testing.assert_close(v, saved[k])
+    with pytest.raises(ValueError, match="needs --teacher"):
+        TrainRequest(descent_teacher=str(descent), envs=4, quiet=True).validate()

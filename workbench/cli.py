@@ -35,7 +35,7 @@ def _add_request_options(p: argparse.ArgumentParser, verb: str) -> None:
     hints = typing.get_type_hints(TrainRequest)
     for f in dataclasses.fields(TrainRequest):
         flag, help_ = cli_flag(f, verb), f.metadata["help"]
-        if f.name == "teacher":
+        if f.name in ("teacher", "descent_teacher"):
             if verb == "distill":  # required unless --resume continues a distillation run (checked in _run_train)
                 p.add_argument(flag, dest=f.name, default=None, help=help_)
             continue

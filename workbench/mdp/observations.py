@@ -11,7 +11,9 @@ Groups (robot base frame unless noted):
 - ``pointcloud``: the LiDAR hits, (x, y, z) per ray (m); ``reference``: the complete-terrain cloud, (x, y, z) per
   grid point (m); ``policy_pc``: what the policy's encoder reads (LiDAR or reference per env, by the PC blend);
 - ``critic``: proprio, true base linear velocity (m/s), the reference cloud, foot contacts (0/1) - privileged;
-- ``vel_target``: the true base linear velocity, target of the aux decoder.
+- ``vel_target``: the true base linear velocity, target of the aux decoder;
+- ``descending``: 1 on a stair-descend tile, else 0 - privileged: which teacher labels a state in a two-teacher
+  distillation (:class:`workbench.policy.models.TaskRoutedTeacher`); no policy reads it.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ PROPRIO_TERMS: tuple[tuple[str, int], ...] = (
     ("joint_pos", NUM_JOINTS), ("joint_vel", NUM_JOINTS), ("last_action", NUM_JOINTS),
 )
 """Terms of ``proprio``, in column order, with their widths."""
-GROUPS: tuple[str, ...] = ("proprio", "pointcloud", "reference", "policy_pc", "critic", "vel_target")
+GROUPS: tuple[str, ...] = ("proprio", "pointcloud", "reference", "policy_pc", "critic", "vel_target", "descending")
 """Observation groups in buffer order."""
 
 
@@ -70,7 +72,8 @@ def obs_layout(num_rays: int, num_reference_points: int) -> ObsLayout:
                     ("foot_contact", NUM_FEET))
     critic = _slices(critic_terms)
     group_terms = (("proprio", proprio_width), ("pointcloud", 3 * num_rays), ("reference", 3 * num_reference_points),
-                   ("policy_pc", 3 * num_rays), ("critic", critic["foot_contact"].stop), ("vel_target", 3))
+                   ("policy_pc", 3 * num_rays), ("critic", critic["foot_contact"].stop), ("vel_target", 3),
+                   ("descending", 1))
     return ObsLayout(groups=_slices(group_terms), proprio=_slices(PROPRIO_TERMS), critic=critic,
                      num_rays=num_rays, num_reference_points=num_reference_points)
 

@@ -113,6 +113,7 @@ def group_mirrors(layout: ObsLayout, lidar: LidarCfg, reference: ReferenceCfg) -
         "reference": term("reference"),
         "critic": _compose(layout.critic, lambda name: proprio if name == "proprio" else term(name)),
         "vel_target": term("base_lin_vel"),
+        "descending": (np.zeros(1, dtype=int), np.ones(1)),  # a left-right mirror keeps the tile's task
     }
 
 

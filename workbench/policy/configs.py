@@ -201,6 +201,24 @@ def distill_train_cfg(teacher_cfg: dict) -> dict:
     }
 
 
+ROUTED_TEACHER = "workbench.policy.models:TaskRoutedTeacher"
+
+
+def route_descents(train_cfg: dict, descent_teacher_cfg: dict) -> dict:
+    """``train_cfg`` (from :func:`distill_train_cfg`) with its teacher replaced by a :class:`TaskRoutedTeacher`: the
+    teacher of ``descent_teacher_cfg`` (its run's runner cfg) labels the descents, the first teacher the rest. The two
+    must share the architecture and the observation groups, so one config builds both."""
+    descent_actor = descent_teacher_cfg["actor"]
+    descent_groups = list(descent_teacher_cfg["obs_groups"]["actor"])
+    if descent_actor != train_cfg["teacher"] or descent_groups != train_cfg["obs_groups"]["teacher"]:
+        raise ValueError("--descent-teacher must have the teacher's architecture and observation groups: "
+                         f"{descent_actor} on {descent_groups} against {train_cfg['teacher']} on "
+                         f"{train_cfg['obs_groups']['teacher']}")
+    out = copy.deepcopy(train_cfg)
+    out["teacher"] = {**out["teacher"], "class_name": ROUTED_TEACHER, "route_group": "descending"}
+    return out
+
+
 def policy_model_key(train_cfg: dict) -> str:
     """Which model of a runner cfg is the deployable policy: ``actor`` (PPO) or ``student`` (distillation)."""
     return "student" if "student" in train_cfg and "actor" not in train_cfg else "actor"

@@ -308,3 +308,51 @@ class _OnnxPointNetGRU(_PointNetGRUGraph):
     def output_names(self) -> list[str]:
         """ONNX output names."""
         return ["actions", "h_out", "vel_est"]
+
+
+class TaskRoutedTeacher(MLPModel):
+    """Two frozen MLP teachers of one architecture behind one teacher interface: the descent teacher labels the states
+    of stair-descend tiles, this model's own MLP (the main teacher) every other state, chosen per env by the
+    privileged ``route_group`` (1 on a descent; ``workbench.mdp.observations``).
+
+    For a distillation whose best climber is not its best descender: each task is taught by the teacher that does it
+    best, and the student still learns one policy, which cannot read the route. The main teacher's weights load
+    through the usual ``load_state_dict`` (rsl-rl's teacher loading) and the descent teacher's through
+    :meth:`load_descent_teacher`; a routed run's own checkpoints hold both (``descent_teacher.*``).
+    """
+
+    def __init__(self, obs: TensorDict, obs_groups: dict[str, list[str]], obs_set: str, output_dim: int,
+                 route_group: str = "descending", **mlp_kwargs) -> None:
+        """``mlp_kwargs``: both teachers' ``MLPModel`` settings (their run's ``actor`` cfg)."""
+        super().__init__(obs, obs_groups, obs_set, output_dim, **mlp_kwargs)
+        if route_group not in obs.keys():
+            raise ValueError(f"TaskRoutedTeacher: the env gives no {route_group!r} observation group to route by")
+        self.route_group = route_group
+        self.descent_teacher = MLPModel(obs, obs_groups, obs_set, output_dim, **mlp_kwargs)
+
+    def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None,
+                stochastic_output: bool = False) -> torch.Tensor:
+        """Each env's action from its task's teacher (both run on the whole batch; the labels are one pass each)."""
+        main = super().forward(obs, masks, hidden_state, stochastic_output)
+        descent = self.descent_teacher(obs, masks, hidden_state, stochastic_output)
+        route = obs[self.route_group]
+        if masks is not None:
+            route = unpad_trajectories(route, masks)
+        return torch.where(route > 0.5, descent, main)
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """Both teachers from a routed checkpoint, or only the main teacher from a plain teacher's ``actor`` state
+        (the descent teacher then comes from :meth:`load_descent_teacher`)."""
+        prefix = "descent_teacher."
+        if any(k.startswith(prefix) for k in state_dict):
+            return super().load_state_dict(state_dict, strict=strict, assign=assign)
+        result = super().load_state_dict(state_dict, strict=False, assign=assign)
+        missing = [k for k in result.missing_keys if not k.startswith(prefix)]
+        if strict and (missing or result.unexpected_keys):
+            raise RuntimeError(f"TaskRoutedTeacher: the main teacher's weights do not fit: missing {missing}, "
+                               f"unexpected {result.unexpected_keys}")
+        return result
+
+    def load_descent_teacher(self, actor_state_dict: dict) -> None:
+        """The descent teacher's weights (a teacher checkpoint's ``actor_state_dict``; strict)."""
+        self.descent_teacher.load_state_dict(actor_state_dict, strict=True)

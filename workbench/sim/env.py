@@ -498,6 +498,7 @@ class Go2StairsEnv(VecEnv):
                                   reference=g["reference"],
                                   foot_contact=self._sensordata[:, self.idx.foot_found_adr] > 0)
         g["vel_target"][:] = lin_vel
+        g["descending"][:, 0] = self.task == "stair-descend"
         if not np.isfinite(buf).all():  # a diverged env (reset on this step) must not poison the batch
             np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         t = torch.from_numpy(buf)

@@ -46,6 +46,10 @@ class TrainRequest:
     teacher: str | None = field(default=None, metadata=_opt(
         "distill this teacher checkpoint (a 'train --policy teacher' run's model_<it>.pt) into a new Baseline E run "
         "with rsl-rl's Distillation (DAgger) instead of PPO; see policy.configs.distill_train_cfg"))
+    descent_teacher: str | None = field(default=None, metadata=_opt(
+        "with --teacher: this teacher checkpoint (same architecture) labels the states of stair-descend tiles and "
+        "--teacher all others (policy.models.TaskRoutedTeacher), so each task is taught by the teacher that does it "
+        "best"))
     init_from: str | None = field(default=None, metadata=_opt(
         "start a new run from this checkpoint's weights, optimiser and curricula (fine-tuning); the env config is "
         "the parent's, with reward terms added since at their defaults, and --set/--reward applied"))
@@ -180,6 +184,12 @@ class TrainRequest:
                 raise ValueError("--teacher distills into a new baseline-e run (policy baseline-e, recipe default)")
             if not Path(self.teacher).is_file():
                 raise ValueError(f"teacher checkpoint not found: {self.teacher}")
+        if self.descent_teacher:
+            if not self.teacher:
+                raise ValueError("--descent-teacher labels the descents of a new distillation: it needs --teacher "
+                                 "(a resumed run keeps its teachers)")
+            if not Path(self.descent_teacher).is_file():
+                raise ValueError(f"descent teacher checkpoint not found: {self.descent_teacher}")
         if self.init_from and not Path(self.init_from).is_file():
             raise FileNotFoundError(f"--init-from: no checkpoint file {self.init_from}")
 

@@ -36,6 +36,7 @@ from workbench.policy.configs import (  # noqa: E402
     TRAIN_CFGS,
     check_recipe,
     distill_train_cfg,
+    route_descents,
     policy_model_key,
 )
 from workbench.mdp.symmetry import SYMMETRY_FUNC  # noqa: E402
@@ -184,17 +185,18 @@ class WorkbenchDistillRunner(_AtomicSave, DistillationRunner):
     """``DistillationRunner`` whose checkpoints are atomic and carry the curricula."""
 
 
-def load_teacher_cfg(teacher: str | Path) -> dict:
-    """The runner cfg of a teacher checkpoint's run (its ``config.json``), checked to be a teacher's."""
+def load_teacher_cfg(teacher: str | Path, flag: str = "--teacher") -> dict:
+    """The runner cfg of a teacher checkpoint's run (its ``config.json``), checked to be a teacher's; ``flag`` names
+    the option in the errors."""
     path = Path(teacher)
     if not path.is_file():
-        raise FileNotFoundError(f"--teacher: no checkpoint file {path}")
+        raise FileNotFoundError(f"{flag}: no checkpoint file {path}")
     config_path = path.parent / "config.json"
     if not config_path.is_file():
-        raise FileNotFoundError(f"--teacher: no config.json beside {path}")
+        raise FileNotFoundError(f"{flag}: no config.json beside {path}")
     saved = json.loads(config_path.read_text())
     if saved.get("kind") != "teacher":
-        raise ValueError(f"--teacher: {path} is a {saved.get('kind')!r} checkpoint; distill from a "
+        raise ValueError(f"{flag}: {path} is a {saved.get('kind')!r} checkpoint; distill from a "
                          "'--policy teacher' run")
     return saved["train_cfg"]
 
@@ -254,7 +256,12 @@ def _init_from_run(args: TrainRequest) -> RunSetup:
 
 def _fresh_run(args: TrainRequest) -> RunSetup:
     """A new PPO run of ``args.policy``, or with ``args.teacher`` a new distillation."""
-    train_cfg = distill_train_cfg(load_teacher_cfg(args.teacher)) if args.teacher else train_cfg_for(args.policy, args)
+    if args.teacher:
+        train_cfg = distill_train_cfg(load_teacher_cfg(args.teacher))
+        if args.descent_teacher:
+            train_cfg = route_descents(train_cfg, load_teacher_cfg(args.descent_teacher, "--descent-teacher"))
+    else:
+        train_cfg = train_cfg_for(args.policy, args)
     return RunSetup(default_env_cfg(args), train_cfg, _new_run_dir(args))
 
 
@@ -388,6 +395,9 @@ class Trainer:
         if args.teacher:
             infos = self.runner.load(str(args.teacher), load_cfg={"teacher": True, "iteration": False},
                                      map_location=args.device) or {}
+            if args.descent_teacher:
+                descent = torch.load(args.descent_teacher, map_location=args.device, weights_only=True)
+                self.runner.alg._raw_teacher.load_descent_teacher(descent["actor_state_dict"])
             if args.init_from:
                 self._continue_student(args.init_from)
             else:
