@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -216,6 +217,27 @@ def test_distill_init_from_continues_a_student_with_a_new_blend(tmp_path):
         Trainer(TrainRequest(teacher=str(teacher), init_blend=1.5, envs=4, quiet=True))
 
 
+def test_the_descending_flag_turns_on_a_body_length_before_a_descents_top_edge():
+    """The route of a two-teacher distillation: off while the robot walks the upper platform (that looks like any
+    flat walk), on from DESCENT_ROUTE_LEAD_M before the top edge and down the flight; never on other tiles."""
+    from workbench.config import EnvCfg
+    from workbench.mdp.observations import DESCENT_ROUTE_LEAD_M, descending
+    from workbench.sim.env import Go2StairsEnv
+
+    task = np.array(["stair-descend"] * 3 + ["stair-ascend", "flat"])
+    x = np.array([3.0, 2.0 + DESCENT_ROUTE_LEAD_M - 0.01, 1.0, 1.0, 1.0])
+    assert descending(task, x, np.full(5, 2.0)).tolist() == [False, True, True, False, False]
+
+    env = Go2StairsEnv(EnvCfg(num_envs=2, task="stair-descend", difficulty="medium"))
+    env.reset()
+    geom = env.tiles[1]
+    assert env.get_observations()["descending"][:, 0].tolist() == [0.0, 0.0]  # spawned 1.8 m past the edge
+    x_edge, ground, yaw = geom.stairs_end_x_m + 0.2, geom.total_height_m, np.pi
+    env.teleport(1, np.array([x_edge, 0.0, ground + 0.35]), yaw=yaw)
+    assert env.refresh_observation()["descending"][:, 0].tolist() == [0.0, 1.0]
+    env.close()
+
+
 def test_a_descent_teacher_labels_the_descents_and_the_teacher_the_rest(tmp_path):
     """``distill --descent-teacher``: per env, states on a stair-descend tile get the descent teacher's action and
     all others the teacher's; both sets of weights are the checkpoints' and travel in the student's checkpoints."""
@@ -228,10 +250,8 @@ def test_a_descent_teacher_labels_the_descents_and_the_teacher_the_rest(tmp_path
                                    run_dir=str(run), save_every=1, sim_threads=1, quiet=True))
     routed = trainer.runner.alg.teacher
     main, down = load_policy(teacher), load_policy(descent)
-    env = trainer.env
-    env.task[:] = ["stair-descend", "stair-ascend", "flat", "stair-descend"]
-    obs = env.refresh_observation()
-    assert obs["descending"][:, 0].tolist() == [1.0, 0.0, 0.0, 1.0]
+    obs = trainer.env.get_observations().clone()
+    obs["descending"][:, 0] = torch.tensor([1.0, 0.0, 0.0, 1.0])
     with torch.inference_mode():
         labels = routed(obs)
         want_main, want_down = main.actor(obs), down.actor(obs)
