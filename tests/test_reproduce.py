@@ -50,6 +50,11 @@ def _opt(stage: int, **kw):
     (_opt(1, teacher="a@3"), r"stage 'a' has checkpoints 0..2"),
     (_opt(0, policy="baseline-a"), r"teacher a is a train stage of a 'baseline-a' policy"),
     (lambda d: d["stages"][1]["options"].pop("teacher"), r"distill needs \"teacher\""),
+    (lambda d: d["stages"].insert(1, {"name": "e", "command": "train", "iterations": 2,
+                                      "options": {"policy": "baseline-a", "envs": 4}})
+     or d["stages"][2]["options"].update({"descent-teacher": "e"}),
+     r"descent-teacher e is a train stage of a 'baseline-a' policy"),
+    (lambda d: d["stages"][0]["options"].update({"descent-teacher": "a"}), r"unknown option 'descent-teacher' of train"),
     (_opt(0, envs="4"), r"option 'envs' takes an integer, got '4'"),
     (_opt(0, envs=3), r"stage 1 \('a'\): --envs must be an even number"),
     (_opt(0, reward="termination=-1", symmetry=1), r"option 'symmetry' takes true or false"),
@@ -64,6 +69,10 @@ def _opt(stage: int, **kw):
 ])
 def test_recipe_validation_errors(edit, match):
     parse_recipe(copy.deepcopy(BASE), "r.json")  # the base recipe is fine
+    routed = _edit(lambda d: d["stages"].insert(1, {"name": "d", "command": "train", "iterations": 2,
+                                                      "options": {"policy": "teacher", "envs": 4}})
+                   or d["stages"][2]["options"].update({"descent-teacher": "d"}))
+    assert "distill a descents d" in parse_recipe(routed, "r.json").summary()  # a second teacher, for descents
     with pytest.raises(RecipeError, match=match):
         parse_recipe(_edit(edit), "r.json")
 

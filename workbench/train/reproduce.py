@@ -13,7 +13,7 @@ each a ``train`` or ``distill`` command of the CLI with its options and its iter
 
 ``options`` are the command's CLI options without the leading ``--`` (``reward``, ``set`` and ``algo`` take a list of
 ``NAME=VALUE``; a flag takes ``true``); ``iterations`` is the run's ``--iterations``, so its last checkpoint is
-``model_<iterations - 1>.pt``. ``init-from`` and ``teacher`` name an earlier stage, and the stage starts from that
+``model_<iterations - 1>.pt``. ``init-from``, ``teacher`` and ``descent-teacher`` name an earlier stage, and the stage starts from that
 stage's last checkpoint, or from its ``model_<IT>.pt`` with ``STAGE@IT``: a stage that another one starts from
 part-way runs to that checkpoint, then ``--resume``s to its end. ``iterations``, ``resume``, ``run-dir`` and ``quiet``
 are the runner's. A recipe is checked when it is loaded (``load_recipe``): option names and value types against the
@@ -48,7 +48,7 @@ from workbench.paths import CHECKPOINT_NAME, RUNS_DIR, SHIPPED_DIR, list_checkpo
 
 RECIPE_FILE = "recipe.json"
 COMMANDS = ("train", "distill")
-REFERENCE_OPTIONS = ("init-from", "teacher")
+REFERENCE_OPTIONS = ("init-from", "teacher", "descent-teacher")
 """Options that name an earlier stage (``STAGE`` or ``STAGE@IT``) instead of a checkpoint file."""
 RUNNER_OPTIONS = {
     "iterations": 'the stage\'s "iterations"',
@@ -121,6 +121,7 @@ class Recipe:
         parts = []
         for s in self.stages:
             what = " ".join([s.command, *([str(s.refs["teacher"])] if "teacher" in s.refs else []),
+                             *([f"descents {s.refs['descent-teacher']}"] if "descent-teacher" in s.refs else []),
                              *([f"from {s.refs['init-from']}"] if "init-from" in s.refs else [])])
             parts.append(f"{s.name} ({what}, {s.iterations} it)")
         return " -> ".join(parts)
@@ -133,7 +134,7 @@ def _option_fields(command: str) -> dict[str, dataclasses.Field | None]:
 
     out: dict[str, dataclasses.Field | None] = {}
     for f in dataclasses.fields(TrainRequest):
-        if f.name == "teacher" and command != "distill":
+        if f.name in ("teacher", "descent_teacher") and command != "distill":
             continue
         out[cli_flag(f, command).lstrip("-")] = f
     out["reward"] = None
@@ -298,10 +299,13 @@ def _stage_policy(where: str, command: str, options: dict, refs: dict[str, Stage
         if "teacher" not in refs:
             raise RecipeError(f"{where}: distill needs \"teacher\": the earlier train --policy teacher stage it "
                               "distills")
-        teacher = earlier[refs["teacher"].stage]
-        if teacher.policy != "teacher":
-            raise RecipeError(f"{where}: teacher {refs['teacher']} is a {teacher.command} stage of a "
-                              f"{teacher.policy!r} policy; a distillation's teacher is a train --policy teacher stage")
+        for key in ("teacher", "descent-teacher"):
+            if key not in refs:
+                continue
+            teacher = earlier[refs[key].stage]
+            if teacher.policy != "teacher":
+                raise RecipeError(f"{where}: {key} {refs[key]} is a {teacher.command} stage of a {teacher.policy!r} "
+                                  "policy; a distillation's teacher is a train --policy teacher stage")
         if "init-from" in refs and earlier[refs["init-from"].stage].command != "distill":
             raise RecipeError(f"{where}: distill init-from {refs['init-from']}: a distillation continues an earlier "
                               "distill stage's student")
