@@ -217,25 +217,27 @@ def test_distill_init_from_continues_a_student_with_a_new_blend(tmp_path):
         Trainer(TrainRequest(teacher=str(teacher), init_blend=1.5, envs=4, quiet=True))
 
 
-def test_the_descending_flag_turns_on_a_body_length_before_a_descents_top_edge():
-    """The route of a two-teacher distillation: off while the robot walks the upper platform (that looks like any
-    flat walk), on from DESCENT_ROUTE_LEAD_M before the top edge and down the flight; never on other tiles."""
-    from workbench.config import EnvCfg
-    from workbench.mdp.observations import DESCENT_ROUTE_LEAD_M, descending
+def test_the_descending_flag_covers_a_descent_tile_or_starts_a_lead_before_its_top_edge():
+    """The route of a two-teacher distillation: by default on over the whole descent tile; with a lead of 0.5 m off
+    while the robot walks the upper platform (that looks like any flat walk), on from 0.5 m before the top edge and
+    down the flight. Never on other tiles."""
+    from workbench.config import EnvCfg, ObsCfg
+    from workbench.mdp.observations import descending
     from workbench.sim.env import Go2StairsEnv
 
     task = np.array(["stair-descend"] * 3 + ["stair-ascend", "flat"])
-    x = np.array([3.0, 2.0 + DESCENT_ROUTE_LEAD_M - 0.01, 1.0, 1.0, 1.0])
-    assert descending(task, x, np.full(5, 2.0)).tolist() == [False, True, True, False, False]
+    x = np.array([3.0, 2.49, 1.0, 1.0, 1.0])
+    assert descending(task, x, np.full(5, 2.0), 0.5).tolist() == [False, True, True, False, False]
 
-    env = Go2StairsEnv(EnvCfg(num_envs=2, task="stair-descend", difficulty="medium"))
-    env.reset()
-    geom = env.tiles[1]
-    assert env.get_observations()["descending"][:, 0].tolist() == [0.0, 0.0]  # spawned 1.8 m past the edge
-    x_edge, ground, yaw = geom.stairs_end_x_m + 0.2, geom.total_height_m, np.pi
-    env.teleport(1, np.array([x_edge, 0.0, ground + 0.35]), yaw=yaw)
-    assert env.refresh_observation()["descending"][:, 0].tolist() == [0.0, 1.0]
-    env.close()
+    for lead, at_spawn in ((ObsCfg().descent_route_lead_m, 1.0), (0.5, 0.0)):
+        env = Go2StairsEnv(EnvCfg(num_envs=2, task="stair-descend", difficulty="medium",
+                                  obs=ObsCfg(descent_route_lead_m=lead)))
+        env.reset()
+        geom = env.tiles[1]
+        assert env.get_observations()["descending"][:, 0].tolist() == [at_spawn] * 2  # 1.8 m past the edge
+        env.teleport(1, np.array([geom.stairs_end_x_m + 0.2, 0.0, geom.total_height_m + 0.35]), yaw=np.pi)
+        assert env.refresh_observation()["descending"][:, 0].tolist() == [at_spawn, 1.0]
+        env.close()
 
 
 def test_a_descent_teacher_labels_the_descents_and_the_teacher_the_rest(tmp_path):

@@ -178,6 +178,11 @@ class ObsCfg:
     pointcloud_noise_m: float = 0.02
     mask_pc: bool = False
     """Zero the cloud the policy sees (``policy_pc``): the paper's "blind PC" ablation."""
+    descent_route_lead_m: float = 100.0
+    """How far before a descent's top edge (m, along the tile) the privileged ``descending`` group turns 1, the
+    route of a two-teacher distillation (``distill --descent-teacher``). The default covers the whole tile, so the
+    descent teacher also labels the walk to the edge; 0.5 leaves the walk on the upper platform, which looks like any
+    flat walk, to the teacher of flat ground and ascents."""
 
 
 @dataclass

@@ -12,7 +12,7 @@ Groups (robot base frame unless noted):
   grid point (m); ``policy_pc``: what the policy's encoder reads (LiDAR or reference per env, by the PC blend);
 - ``critic``: proprio, true base linear velocity (m/s), the reference cloud, foot contacts (0/1) - privileged;
 - ``vel_target``: the true base linear velocity, target of the aux decoder;
-- ``descending``: 1 on a stair-descend tile from :data:`DESCENT_ROUTE_LEAD_M` before its top edge on, else 0 -
+- ``descending``: 1 on a stair-descend tile from ``ObsCfg.descent_route_lead_m`` before its top edge on, else 0 -
   privileged: which teacher labels a state in a two-teacher distillation
   (:class:`workbench.policy.models.TaskRoutedTeacher`); no policy reads it.
 """
@@ -35,10 +35,6 @@ PROPRIO_TERMS: tuple[tuple[str, int], ...] = (
 """Terms of ``proprio``, in column order, with their widths."""
 GROUPS: tuple[str, ...] = ("proprio", "pointcloud", "reference", "policy_pc", "critic", "vel_target", "descending")
 """Observation groups in buffer order."""
-DESCENT_ROUTE_LEAD_M = 0.5
-"""How far before a descent's top edge (m, along the tile) ``descending`` turns 1. The walk up to there on the upper
-platform looks like any flat walk, so it is labelled by the teacher of flat ground and ascents; from a body length
-before the edge, where the LiDAR shows the drop, the descent teacher's labels take over."""
 
 
 def _slices(terms: tuple[tuple[str, int], ...]) -> dict[str, slice]:
@@ -101,8 +97,7 @@ def write_proprio(out: np.ndarray, layout: ObsLayout, *, base_ang_vel, projected
         out[:, cols] = terms[name]
 
 
-def descending(task: np.ndarray, base_x_m: np.ndarray, top_edge_x_m: np.ndarray,
-               lead_m: float = DESCENT_ROUTE_LEAD_M) -> np.ndarray:
+def descending(task: np.ndarray, base_x_m: np.ndarray, top_edge_x_m: np.ndarray, lead_m: float) -> np.ndarray:
     """The ``descending`` flag (N,) bool: a stair-descend tile and the base (tile-frame x, m; the robot walks -x)
     within ``lead_m`` of the top edge (``top_edge_x_m``) or past it."""
     return (task == "stair-descend") & (base_x_m <= top_edge_x_m + lead_m)
