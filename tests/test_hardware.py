@@ -1,4 +1,5 @@
-"""Process settings for speed that must not change a number: glibc's malloc keeps freed memory (``keep_freed_memory``)."""
+"""Process settings for speed that must not change a number: glibc's malloc keeps freed memory
+(``keep_freed_memory``)."""
 
 from __future__ import annotations
 

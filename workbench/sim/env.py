@@ -499,8 +499,9 @@ class Go2StairsEnv(VecEnv):
                                   foot_contact=self._sensordata[:, self.idx.foot_found_adr] > 0)
         g["vel_target"][:] = lin_vel
         ta = self._tile_arrays
-        g["descending"][:, 0] = observations.descending(self.task, base_pos[:, 0], ta["x0"] + ta["nsteps"] * ta["tread"],
-                                                        cfg.obs.descent_route_lead_m)
+        top_edge_x = ta["x0"] + ta["nsteps"] * ta["tread"]
+        lead = cfg.obs.descent_route_lead_m
+        g["descending"][:, 0] = observations.descending(self.task, base_pos[:, 0], top_edge_x, lead)
         if not np.isfinite(buf).all():  # a diverged env (reset on this step) must not poison the batch
             np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         t = torch.from_numpy(buf)

@@ -13,12 +13,12 @@ each a ``train`` or ``distill`` command of the CLI with its options and its iter
 
 ``options`` are the command's CLI options without the leading ``--`` (``reward``, ``set`` and ``algo`` take a list of
 ``NAME=VALUE``; a flag takes ``true``); ``iterations`` is the run's ``--iterations``, so its last checkpoint is
-``model_<iterations - 1>.pt``. ``init-from``, ``teacher`` and ``descent-teacher`` name an earlier stage, and the stage starts from that
-stage's last checkpoint, or from its ``model_<IT>.pt`` with ``STAGE@IT``: a stage that another one starts from
-part-way runs to that checkpoint, then ``--resume``s to its end. ``iterations``, ``resume``, ``run-dir`` and ``quiet``
-are the runner's. A recipe is checked when it is loaded (``load_recipe``): option names and value types against the
-command's CLI options (``TrainRequest``'s fields), each stage's request by ``TrainRequest.validate``, references by
-the stages' order and kinds.
+``model_<iterations - 1>.pt``. ``init-from``, ``teacher`` and ``descent-teacher`` name an earlier stage, and the
+stage starts from that stage's last checkpoint, or from its ``model_<IT>.pt`` with ``STAGE@IT``: a stage that another
+one starts from part-way runs to that checkpoint, then ``--resume``s to its end. ``iterations``, ``resume``,
+``run-dir`` and ``quiet`` are the runner's. A recipe is checked when it is loaded (``load_recipe``): option names and
+value types against the command's CLI options (``TrainRequest``'s fields), each stage's request by
+``TrainRequest.validate``, references by the stages' order and kinds.
 
 ``run_recipe`` runs the stages into ``<out>/<stage>/`` (default ``runs/reproduce/<name>/``), each in a child process
 (``python -m workbench.cli train|distill ...``, so this process's torch and MuJoCo threads stay untouched) whose output
