@@ -278,6 +278,17 @@ def test_training_plots_end_where_the_status_counts_name_their_axes_and_explain_
     assert "pc_align 1.79e+04" in note and "not a diverging run" in note and "variance" in note
 
 
+def test_the_training_panel_asks_for_a_distillation_with_one_or_two_teachers(sim, server):
+    """Its inputs become the run's request: PPO when no teacher is named, a distillation from the named teacher, and
+    with a descent teacher too a two-teacher one (the simulation side validates it, as any request)."""
+    panel = training.build(server, sim.bridge)
+    assert panel.request().teacher is None and panel.request().descent_teacher is None
+    panel.teacher.value, panel.descent_teacher.value = " runs/t/model_9.pt ", "runs/d/model_4.pt"
+    req = panel.request()
+    assert (req.teacher, req.descent_teacher, req.verb) == ("runs/t/model_9.pt", "runs/d/model_4.pt", "distill")
+    assert ["--descent-teacher", "runs/d/model_4.pt"] == req.to_argv()[req.to_argv().index("--descent-teacher"):][:2]
+
+
 def test_training_status_says_where_the_iteration_time_goes(sim, server):
     """Issue 12: a run launched from the panel shows its measured rate and why: update vs collection time, and
     how much of the machine the live simulation keeps busy beside it."""

@@ -137,6 +137,10 @@ class TrainingPanel:
             self.teacher = gui.add_text("Distill from teacher", initial_value="",
                                         hint="Path of a teacher checkpoint (runs/.../model_<it>.pt): trains Baseline E "
                                              "by distillation from it instead of PPO. Empty: PPO.")
+            self.descent_teacher = gui.add_text(
+                "Descent teacher", initial_value="",
+                hint="Optional, with a teacher above: a second teacher checkpoint of the same architecture that labels "
+                     "the states of descending tiles, the first one labelling the rest. Empty: one teacher.")
             self.envs = gui.add_number("Envs", initial_value=start.envs, min=TrainRequest.ENVS[0],
                                        max=TrainRequest.ENVS[1], step=2)
             self.iterations = gui.add_number("Iterations", initial_value=start.iterations,
@@ -191,7 +195,8 @@ class TrainingPanel:
         """The run the panel's inputs describe (validated by the simulation side)."""
         return workbench_request(policy=self.policy.value, envs=int(self.envs.value),
                                  iterations=int(self.iterations.value), max_level=int(self.level.value),
-                                 recipe=self.recipe.value, teacher=self.teacher.value.strip() or None)
+                                 recipe=self.recipe.value, teacher=self.teacher.value.strip() or None,
+                                 descent_teacher=self.descent_teacher.value.strip() or None)
 
     def tensorboard_text(self, snap: Snapshot) -> str:
         """The command that opens the run's TensorBoard logs (rsl-rl writes them into the run folder)."""
