@@ -262,14 +262,36 @@ def test_package_writes_a_small_loadable_checkpoint_with_curves(tmp_path):
     assert "optimizer_state_dict" not in torch.load(out, weights_only=True)
     assert load_policy(out).kind == "baseline-e"
 
-    # A packaged checkpoint (no optimiser state) is a valid --init-from parent: weights kept, Adam starts afresh.
+    # A packaged checkpoint (no optimiser state) is a valid --init-from parent: weights kept, Adam starts afresh at
+    # the learning rate the run had reached (recorded in the file), not at the config's initial one.
+    run_lr = torch.load(tmp_path / "baseline-e" / "model_1.pt", weights_only=True)["optimizer_state_dict"]
+    shipped = torch.load(out, weights_only=True)
+    assert shipped["learning_rate"] == run_lr["param_groups"][0]["lr"]
+    shipped["learning_rate"] = 3.3e-5  # as if the adaptive schedule had brought it down
+    torch.save(shipped, out)
     child = Trainer(TrainRequest(envs=4, iterations=1, init_from=str(out), run_dir=str(tmp_path / "child"),
                               save_every=1, sim_threads=1, quiet=True))
-    shipped = torch.load(out, weights_only=True)
     for k, v in child.runner.alg.actor.state_dict().items():
         torch.testing.assert_close(v, shipped["actor_state_dict"][k])
     assert child.runner.alg.optimizer.state_dict()["state"] == {}
+    assert [g["lr"] for g in child.runner.alg.optimizer.param_groups] == [3.3e-5] == [child.runner.alg.learning_rate]
     assert child.train().name == "model_0.pt"
+    # A file packaged without the rate starts at the adaptive schedule's floor; an explicit --algo rate wins.
+    del shipped["learning_rate"]
+    torch.save(shipped, out)
+    floor = Trainer(TrainRequest(envs=4, iterations=1, init_from=str(out), run_dir=str(tmp_path / "floor"),
+                                 sim_threads=1, quiet=True))
+    assert [g["lr"] for g in floor.runner.alg.optimizer.param_groups] == [1e-5]
+    chosen = Trainer(TrainRequest(envs=4, iterations=1, init_from=str(out), run_dir=str(tmp_path / "chosen"),
+                                  sim_threads=1, quiet=True, algo_overrides=("learning_rate=2e-4",)))
+    assert [g["lr"] for g in chosen.runner.alg.optimizer.param_groups] == [2e-4]
+
+
+def test_a_fixed_schedule_fine_tune_from_a_file_without_a_rate_keeps_the_configs():
+    from workbench.train.run import fresh_optimizer_learning_rate
+    assert fresh_optimizer_learning_rate({"algorithm": {"schedule": "fixed", "learning_rate": 3e-4}}, None) == 3e-4
+    assert fresh_optimizer_learning_rate({"algorithm": {"schedule": "adaptive", "learning_rate": 1e-3}}, None) == 1e-5
+    assert fresh_optimizer_learning_rate({"algorithm": {"schedule": "adaptive", "learning_rate": 1e-3}}, 6e-5) == 6e-5
 
 
 def test_reward_table_reports_terms_per_second_and_flags_levels_where_standing_pays(tmp_path, capsys):

@@ -1,8 +1,8 @@
 """Package a training run's checkpoint for shipping in ``checkpoints/``: small weights + config + curves + README.
 
 The shipped file keeps ``actor_state_dict`` / ``critic_state_dict`` (a PPO run) or ``student_state_dict`` (a
-distillation run; its teacher ships on its own) / ``iter`` / ``infos`` and drops the optimiser state (it is most of
-the size); ``load_policy`` needs only the policy's weights and ``config.json``.
+distillation run; its teacher ships on its own) / ``iter`` / ``infos`` / ``learning_rate`` (the rate the optimiser had
+reached) and drops the optimiser state (it is most of the size); ``load_policy`` needs only the policy's weights and ``config.json``.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from workbench.train.run import list_checkpoints
+from workbench.train.run import LEARNING_RATE_KEY, list_checkpoints
 
 
 def read_events(run_dir: Path) -> list[dict]:
@@ -105,6 +105,8 @@ def package(run_dir: str | Path, dest: str | Path, checkpoint: str | Path | None
     it = int(data["iter"])
     small = {k: data[k] for k in ("actor_state_dict", "critic_state_dict", "student_state_dict", "iter", "infos")
              if k in data}
+    if "optimizer_state_dict" in data:  # the rate the run had reached: a fine-tune from this file starts there
+        small[LEARNING_RATE_KEY] = float(data["optimizer_state_dict"]["param_groups"][0]["lr"])
     dest.mkdir(parents=True, exist_ok=True)
     for old in dest.glob("model_*.pt"):
         old.unlink()

@@ -291,6 +291,36 @@ def resolve_run(args: TrainRequest) -> RunSetup:
     return setup
 
 
+LEARNING_RATE_KEY = "learning_rate"
+"""Key of a packaged checkpoint's last learning rate (``workbench.train.package``; the optimiser state is dropped)."""
+ADAPTIVE_LR_FLOOR = 1e-5
+"""The lowest learning rate of rsl-rl's KL-adaptive schedule (it divides and multiplies by 1.5 within [1e-5, 1e-2])."""
+
+
+def fresh_optimizer_learning_rate(train_cfg: dict, packaged_lr: float | None) -> float:
+    """The learning rate a fine-tune's fresh Adam starts at when its parent file has no optimiser state: the rate the
+    parent's run had reached (``learning_rate`` of a packaged checkpoint), else, with the adaptive schedule, its floor,
+    from which the schedule raises it within a few mini-batches; a fixed schedule keeps the config's.
+
+    Why not the config's 1e-3: a fresh Adam moves every weight by about the learning rate in its first steps, whatever
+    the gradient's size. The shipped teacher-clearance had adapted down to 5.9e-5; fine-tuned from its packaged file at
+    1e-3 it fell within a second of every episode after one update and its terrain level went from 7.0 to 0 in 60
+    iterations."""
+    if packaged_lr is not None:
+        return float(packaged_lr)
+    algorithm = train_cfg["algorithm"]
+    if algorithm.get("schedule") == "adaptive":
+        return ADAPTIVE_LR_FLOOR
+    return float(algorithm["learning_rate"])
+
+
+def set_learning_rate(alg, lr: float) -> None:
+    """Set the optimiser's learning rate (every parameter group) and the algorithm's record of it."""
+    for group in alg.optimizer.param_groups:
+        group["lr"] = lr
+    alg.learning_rate = lr
+
+
 def apply_learning_rate_override(alg, train_cfg: dict, algo_overrides: tuple[str, ...] | list[str]) -> None:
     """After ``--init-from`` loaded a parent's optimiser state, give an explicit ``--algo learning_rate=...`` effect.
 
@@ -299,10 +329,7 @@ def apply_learning_rate_override(alg, train_cfg: dict, algo_overrides: tuple[str
     parent's. Without the override the parent's rate is kept, as before."""
     if not any(o.split("=", 1)[0].strip() == "learning_rate" for o in algo_overrides):
         return
-    lr = float(train_cfg["algorithm"]["learning_rate"])
-    for group in alg.optimizer.param_groups:
-        group["lr"] = lr
-    alg.learning_rate = lr
+    set_learning_rate(alg, float(train_cfg["algorithm"]["learning_rate"]))
 
 
 def cap_action_std(actor: torch.nn.Module, max_std: float) -> None:
@@ -409,14 +436,17 @@ class Trainer:
             self.runner.current_learning_iteration += 1
         elif args.init_from and not args.teacher:
             # A packaged checkpoint (checkpoints/...) keeps no optimiser state: start Adam afresh then.
-            has_optimizer = "optimizer_state_dict" in torch.load(args.init_from, map_location="cpu",
-                                                                 weights_only=True)
-            if not has_optimizer:
-                print(f"--init-from: {args.init_from} has no optimiser state; the optimiser starts afresh")
+            parent = torch.load(args.init_from, map_location="cpu", weights_only=True)
+            has_optimizer = "optimizer_state_dict" in parent
             infos = self.runner.load(str(args.init_from), load_cfg={"actor": True, "critic": True,
                                                                     "optimizer": has_optimizer,
                                                                     "iteration": False},
                                      map_location=args.device) or {}
+            if not has_optimizer:
+                lr = fresh_optimizer_learning_rate(self.train_cfg, parent.get(LEARNING_RATE_KEY))
+                set_learning_rate(self.runner.alg, lr)
+                print(f"--init-from: {args.init_from} has no optimiser state; Adam starts afresh at learning rate "
+                      f"{lr:g}")
             self._load_state({k: v for k, v in infos.items() if k not in ("env_steps", "wall_s")})
             apply_learning_rate_override(self.runner.alg, self.train_cfg, self.args.algo_overrides)
             if args.max_action_std is not None:
