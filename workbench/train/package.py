@@ -2,7 +2,8 @@
 
 The shipped file keeps ``actor_state_dict`` / ``critic_state_dict`` (a PPO run) or ``student_state_dict`` (a
 distillation run; its teacher ships on its own) / ``iter`` / ``infos`` / ``learning_rate`` (the rate the optimiser had
-reached) and drops the optimiser state (it is most of the size); ``load_policy`` needs only the policy's weights and ``config.json``.
+reached) and drops the optimiser state (it is most of the size); ``load_policy`` needs only the policy's weights and
+``config.json``.
 """
 
 from __future__ import annotations
