@@ -159,9 +159,9 @@ class Go2StairsEnv(VecEnv):
 
         self.tiles: list[StairGeometry] = [first] * n
         self.tile_group = np.array([cfg.difficulty] * n, dtype=object)
-        # Per-env tile parameters: one (N, 9) array (the kernels read its first columns, stair_rays.TILE_COLUMNS)
-        # with named column views for everything else.
-        names = stair_rays.TILE_COLUMNS + ("total", "L", "W")
+        # Per-env tile parameters: one (N, 10) array (the kernels read its first columns, stair_rays.TILE_COLUMNS)
+        # with named column views for everything else (x_top: the flight's top edge, StairGeometry.stairs_end_x_m).
+        names = stair_rays.TILE_COLUMNS + ("total", "L", "W", "x_top")
         self._tile_params = np.zeros((n, len(names)))
         self._tile_arrays = {k: self._tile_params[:, i] for i, k in enumerate(names)}
         self.task = np.array(["flat"] * n, dtype=object)
@@ -396,6 +396,7 @@ class Go2StairsEnv(VecEnv):
             ta["total"][i] = geom.total_height_m
             ta["L"][i] = geom.tile_length_m
             ta["W"][i] = geom.tile_width_m
+            ta["x_top"][i] = geom.stairs_end_x_m
 
     def _reset_envs(self, ids: np.ndarray) -> None:
         """New tile, spawn pose, command and cloud source for envs ``ids``; physics state from 'home'."""
@@ -498,10 +499,8 @@ class Go2StairsEnv(VecEnv):
                                   reference=g["reference"],
                                   foot_contact=self._sensordata[:, self.idx.foot_found_adr] > 0)
         g["vel_target"][:] = lin_vel
-        ta = self._tile_arrays
-        top_edge_x = ta["x0"] + ta["nsteps"] * ta["tread"]
-        lead = cfg.obs.descent_route_lead_m
-        g["descending"][:, 0] = observations.descending(self.task, base_pos[:, 0], top_edge_x, lead)
+        g["descending"][:, 0] = observations.descending(self.task, base_pos[:, 0], self._tile_arrays["x_top"],
+                                                        cfg.obs.descent_route_lead_m)
         if not np.isfinite(buf).all():  # a diverged env (reset on this step) must not poison the batch
             np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         t = torch.from_numpy(buf)
