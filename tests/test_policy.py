@@ -258,6 +258,45 @@ def test_reset_zeroes_only_done_envs():
     assert actor.get_hidden_state() is None
 
 
+def test_a_rollout_split_across_threads_matches_one_pass():
+    """split_rollout runs PointNet and the GRU on slices of the envs in worker threads: the actions, the hidden state
+    (with resets between steps), the readouts and the velocity estimate match one pass, in inference and grad mode."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    one, split = make_actor(), make_actor()
+    prime_normalizer(one)
+    split.load_state_dict(one.state_dict())
+    one.eval(), split.eval()
+    env = DummyStairEnv(9, seed=3)  # 9 envs: slices of unequal size
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for mode in (torch.inference_mode, torch.no_grad):
+            one.reset(), split.reset()
+            obs = env.get_observations()
+            for step in range(4):
+                with mode():
+                    a = one(obs)
+                    with split.split_rollout(pool, parts=3):
+                        b = split(obs)
+                        assert split._split is not None
+                    assert split._split is None  # only inside the block
+                torch.testing.assert_close(b, a, rtol=0, atol=1e-5)
+                torch.testing.assert_close(split.get_hidden_state(), one.get_hidden_state(), rtol=0, atol=1e-5)
+                torch.testing.assert_close(split.last_z_pc, one.last_z_pc, rtol=0, atol=1e-5)
+                torch.testing.assert_close(split.aux_prediction, one.aux_prediction, rtol=0, atol=1e-5)
+                obs, _, dones, _ = env.step(a)
+                with mode():  # the rollout's own mode (an inference tensor is updated in place)
+                    one.reset(dones), split.reset(dones)
+        # With autograd on, the split's gradient reaches the weights as one pass's does.
+        one.reset(), split.reset()
+        obs = env.get_observations()
+        one(obs).sum().backward()
+        with split.split_rollout(pool, parts=2):
+            split(obs).sum().backward()
+    for (name, p1), (_, p2) in zip(one.named_parameters(), split.named_parameters()):
+        if p1.grad is not None:
+            torch.testing.assert_close(p2.grad, p1.grad, rtol=1e-5, atol=1e-6, msg=name)
+
+
 # ------------------------------------------------------------------------------------------------------- export
 def _eager_steps(actor, steps: int):
     env = DummyStairEnv(num_envs=1, seed=11)

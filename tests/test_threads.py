@@ -134,6 +134,41 @@ def test_collection_threads_apply_to_the_policy_only_and_time_the_whole_collecti
     assert busy.choose().threads == 1  # another process holds a core: one thread
 
 
+def test_a_splittable_policy_runs_on_threads_of_its_own_and_torch_stays_on_one():
+    """With a model that has split_rollout, two collection threads mean the model's batch split across two threads
+    (each with one intra-op thread), not OpenMP's pool; a model without it gets torch's threads."""
+    import contextlib
+
+    class Splittable:
+        def __init__(self):
+            self.active = []
+
+        @contextlib.contextmanager
+        def split_rollout(self, pool, parts):
+            self.active.append((pool.submit(lambda: 7).result(), parts))
+            yield self
+
+    model = Splittable()
+    collector = CollectThreads(fixed=2)
+    seen = []
+    act = collector.wrap_act(lambda: seen.append(torch.get_num_threads()), model)
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        act()
+        act()
+        collector.end_collection()
+        plain = CollectThreads(fixed=2)
+        plain.wrap_act(lambda: seen.append(torch.get_num_threads()), object())()
+        assert torch.get_num_threads() == 1
+    finally:
+        collector.close()
+        torch.set_num_threads(previous)
+    assert model.active == [(7, 2), (7, 2)]
+    assert seen == [1, 1, 2]
+    assert collector._pool is None  # close() ended the worker
+
+
 def test_automatic_choice_is_logged_per_iteration(tmp_path):
     run = tmp_path / "auto"
     Trainer(TrainRequest(policy="baseline-a", envs=4, iterations=3, run_dir=str(run), save_every=1, sim_threads=1,

@@ -242,7 +242,7 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
     from workbench.sim.env import Go2StairsEnv
     from workbench.train.request import TrainRequest
     from workbench.train.run import default_env_cfg
-    from workbench.train.threads import CollectThreads, UpdateThreads
+    from workbench.train.threads import CollectThreads, UpdateThreads, acting_model
 
     torch.set_num_threads(1)  # as the trainer: one thread outside the policy's forward passes and the update
     env_cfg = default_env_cfg(TrainRequest(envs=n, max_level=3))
@@ -251,7 +251,7 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
     alg = runner.alg
     chooser = UpdateThreads(fixed=update_threads or None)
     collector = CollectThreads(fixed=collect_threads or None)
-    run_update, act = chooser.wrap(alg.update), collector.wrap_act(alg.act)  # as the trainer runs them
+    run_update, act = chooser.wrap(alg.update), collector.wrap_act(alg.act, acting_model(alg))  # as the trainer
     used, used_collect = [], []
     T = runner.cfg["num_steps_per_env"]
     obs = env.get_observations()
@@ -287,6 +287,7 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
             bares.append(t_bare)
     in_step = bool(torch.allclose(replayed["proprio"], obs["proprio"], atol=1e-4))
     env.close()
+    collector.close()
     replay.close()
     c, u, bare = float(np.median(collect)), float(np.median(update)), float(np.median(bares))
     return {"steps": n * T, "collect": c, "update": u, "infer": float(np.median(infer)), "bare": bare,
@@ -432,7 +433,7 @@ def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dic
     from workbench.sim.env import Go2StairsEnv
     from workbench.train.request import TrainRequest
     from workbench.train.run import default_env_cfg
-    from workbench.train.threads import CollectThreads
+    from workbench.train.threads import CollectThreads, acting_model
 
     torch.set_num_threads(1)
     env = Go2StairsEnv(default_env_cfg(TrainRequest(envs=n, max_level=9, init_max_level=9)))
@@ -441,7 +442,7 @@ def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dic
     obs = env.get_observations()
     # The trainer's collection threads (workbench.train.threads), chosen per rollout as the trainer does.
     collector = CollectThreads()
-    act_threads = collector.wrap_act(alg.act)
+    act_threads = collector.wrap_act(alg.act, acting_model(alg))
 
     def collect(k: int):
         nonlocal obs
@@ -462,6 +463,7 @@ def _profile_collection(n: int, train_cfg: dict, steps: int) -> tuple[float, dic
     prof.disable()
     wall = time.perf_counter() - t0
     env.close()
+    collector.close()
     stats = pstats.Stats(prof)
     parts = {}
     for label, file_suffix, name in PROFILE_PARTS:

@@ -13,7 +13,9 @@ Baseline A is rsl-rl's stock ``MLPModel`` over ``["proprio"]`` and the critic is
 
 from __future__ import annotations
 
+import contextlib
 import copy
+from concurrent.futures import Executor
 
 import torch
 import torch.nn as nn
@@ -114,6 +116,8 @@ class PointNetGRUActor(MLPModel):
         self.last_z_pc: torch.Tensor | None = None
         self._aux_input: torch.Tensor | None = None
         self._aux_output: torch.Tensor | None = None
+        self._split: tuple[Executor, int] | None = None
+        """(worker pool, parts) while :meth:`split_rollout` is active; None otherwise."""
 
     @property
     def aux_prediction(self) -> torch.Tensor | None:
@@ -174,6 +178,9 @@ class PointNetGRUActor(MLPModel):
         and returns unpadded ``[T, n_envs, H]`` outputs, so ``z_pc`` is unpadded here to match.
         """
         proprio, cloud = self.split_obs(obs)
+        if masks is None and self._split is not None and isinstance(self.rnn.rnn, nn.GRU):
+            z_pc, z_rnn = self._split_step(proprio, cloud, *self._split)
+            return self._keep_latent(z_rnn, z_pc)
         if masks is None:
             z_pc = self.pointnet(cloud)
         else:
@@ -186,10 +193,55 @@ class PointNetGRUActor(MLPModel):
             z_rnn = z_rnn.squeeze(0)
         else:
             z_pc = unpad_trajectories(z_pc, masks)
+        return self._keep_latent(z_rnn, z_pc)
+
+    def _keep_latent(self, z_rnn: torch.Tensor, z_pc: torch.Tensor) -> torch.Tensor:
         self._aux_input, self._aux_output = z_rnn, None  # the decoder runs when aux_prediction is read
         self.last_hidden = z_rnn.detach()
         self.last_z_pc = z_pc.detach()
         return torch.cat([z_rnn, z_pc], dim=-1)
+
+    # ------------------------------------------------------------------------------------- rollouts on several cores
+    @contextlib.contextmanager
+    def split_rollout(self, pool: Executor, parts: int):
+        """Within the block, each rollout step (``get_latent`` without ``masks``) runs PointNet and the GRU on
+        ``parts`` slices of the envs at once: the first slice on the calling thread, the others on ``pool``'s workers.
+
+        torch releases the GIL inside its ops, so with one intra-op thread each the slices run on separate cores, with
+        one hand-off per step instead of OpenMP's wake-up and barrier at every op (on 2 shared cores, OpenMP's second
+        thread made this forward slower, not faster; ``workbench.train.threads``). Every env's row goes through the
+        same ops on the same inputs as in one pass; only the GEMMs' batch size differs.
+        """
+        previous, self._split = self._split, (pool, max(1, int(parts)))
+        try:
+            yield self
+        finally:
+            self._split = previous
+
+    def _step_slice(self, proprio: torch.Tensor, cloud: torch.Tensor, h: torch.Tensor | None, inference: bool,
+                    grad: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(z_pc, z_rnn, h_out)`` of one rollout step of a slice of the envs, in the caller's autograd mode."""
+        with torch.inference_mode(inference), torch.set_grad_enabled(grad):
+            z_pc = self.pointnet(cloud)
+            z_rnn, h_out = self.rnn.rnn(torch.cat([self.obs_normalizer(proprio), z_pc], dim=-1).unsqueeze(0), h)
+            return z_pc, z_rnn.squeeze(0), h_out
+
+    def _split_step(self, proprio: torch.Tensor, cloud: torch.Tensor, pool: Executor,
+                    parts: int) -> tuple[torch.Tensor, torch.Tensor]:
+        n = proprio.shape[0]
+        bounds = [round(k * n / parts) for k in range(parts + 1)]
+        slices = [slice(a, b) for a, b in zip(bounds, bounds[1:]) if b > a]
+        h = self.rnn.hidden_state
+        modes = (torch.is_inference_mode_enabled(), torch.is_grad_enabled())
+
+        def run(sl: slice):
+            return self._step_slice(proprio[sl], cloud[sl], None if h is None else h[:, sl].contiguous(), *modes)
+
+        futures = [pool.submit(run, sl) for sl in slices[1:]]
+        results = [run(slices[0])] + [f.result() for f in futures]
+        z_pc, z_rnn, h_out = (torch.cat(parts_, dim=d) for parts_, d in zip(zip(*results), (0, 0, 1)))
+        self.rnn.hidden_state = h_out
+        return z_pc, z_rnn
 
     # ------------------------------------------------------------------------------------------ recurrent protocol
     def reset(self, dones: torch.Tensor | None = None, hidden_state: HiddenState = None) -> None:

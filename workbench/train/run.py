@@ -45,7 +45,7 @@ from workbench.policy.loading import write_config  # noqa: E402
 from workbench.sim.env import Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 from workbench.train.request import TrainRequest  # noqa: E402,F401 (re-exported: what the trainer runs)
-from workbench.train.threads import CollectThreads, UpdateThreads  # noqa: E402
+from workbench.train.threads import CollectThreads, UpdateThreads, acting_model  # noqa: E402
 from workbench.utils.hardware import bf16_is_fast  # noqa: E402
 
 PROGRESS_PREFIX = "@@PROGRESS "
@@ -405,7 +405,7 @@ class Trainer:
         alg = self.runner.alg
         self.update_threads = UpdateThreads(fixed=args.update_threads or None)
         self.collect_threads = CollectThreads(fixed=args.torch_threads or None)
-        alg.act = self.collect_threads.wrap_act(alg.act)
+        alg.act = self.collect_threads.wrap_act(alg.act, acting_model(alg))
         update = self.update_threads.wrap(alg.update)
 
         def update_after_collection(*a, **kw):
@@ -577,6 +577,7 @@ class Trainer:
             pass
         finally:
             signal.signal(signal.SIGTERM, old)
+            self.collect_threads.close()
             if self._bar is not None:
                 self._bar.close()
         it = self.runner.current_learning_iteration

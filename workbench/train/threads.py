@@ -11,7 +11,9 @@ collection rather than over the policy's forward passes alone. While the policy 
 so a second torch thread looks free there; torch is set back to one thread while MuJoCo steps. Measured on 2 cores
 (distillation, N = 128, quiet): two threads made the forward passes faster (0.096 against 0.115 s per iteration) and
 the collection slower (0.449 against 0.393 s), because the pool's second thread still spins after each pass while
-MuJoCo's threads want the cores. Timing the whole collection lets the chooser see that.
+MuJoCo's threads want the cores. Timing the whole collection lets the chooser see that. Baseline E's forward
+(``PointNetGRUActor.split_rollout``) therefore takes its second thread differently: the envs are split in two and each
+half runs PointNet and the GRU on its own thread with one intra-op thread, one hand-off per step instead of one per op.
 
 ``CpuMeter`` reads the machine's busy time (``/proc/stat``) and this process's (``os.times``, children included) between
 two calls; ``others = machine - own`` is what the rest of the machine used. ``UpdateThreads`` wraps the update,
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import torch
@@ -180,14 +183,24 @@ class CollectThreads(UpdateThreads):
         self.base_threads = base_threads
         self._current: ThreadChoice | None = None
         self._started: float | None = None
+        self._pool: ThreadPoolExecutor | None = None
+        self._pool_size = 0
 
-    def wrap_act(self, fn):
-        """``fn`` (the algorithm's ``act``) run with the iteration's thread count."""
+    def wrap_act(self, fn, model=None):
+        """``fn`` (the algorithm's ``act``) run with the iteration's thread count.
+
+        ``model``: a policy with ``split_rollout`` (Baseline E's ``PointNetGRUActor``). With more than one thread its
+        batch is split across that many threads (one intra-op thread each), which pays on a shared machine where
+        OpenMP's per-op hand-offs do not; other models use torch's intra-op threads."""
 
         def run(*args, **kwargs):
             if self._current is None:
                 self._current, self._started = self.choose(), time.perf_counter()
-            torch.set_num_threads(self._current.threads)
+            threads = self._current.threads
+            if threads > 1 and model is not None and hasattr(model, "split_rollout"):
+                with model.split_rollout(self._workers(threads - 1), threads):
+                    return fn(*args, **kwargs)
+            torch.set_num_threads(threads)
             try:
                 return fn(*args, **kwargs)
             finally:
@@ -195,8 +208,26 @@ class CollectThreads(UpdateThreads):
 
         return run
 
+    def _workers(self, n: int) -> ThreadPoolExecutor:
+        if self._pool is None or self._pool_size < n:
+            self.close()
+            self._pool, self._pool_size = ThreadPoolExecutor(max_workers=n, thread_name_prefix="rollout-split"), n
+        return self._pool
+
+    def close(self) -> None:
+        """Stop the split's worker threads (idle workers cost nothing; this ends them)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
     def end_collection(self) -> None:
         """The collection is over (the update starts): record its wall time for the count it used."""
         if self._current is not None:
             self.record(self._current, time.perf_counter() - self._started)
         self._current = self._started = None
+
+
+def acting_model(alg):
+    """The model that picks the actions in ``alg.act``: the distillation's student, or PPO's actor."""
+    model = getattr(alg, "student", None)
+    return model if model is not None else getattr(alg, "actor", None)
