@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import itertools
 from concurrent.futures import Executor
 
 import torch
@@ -230,7 +231,7 @@ class PointNetGRUActor(MLPModel):
                     parts: int) -> tuple[torch.Tensor, torch.Tensor]:
         n = proprio.shape[0]
         bounds = [round(k * n / parts) for k in range(parts + 1)]
-        slices = [slice(a, b) for a, b in zip(bounds, bounds[1:]) if b > a]
+        slices = [slice(a, b) for a, b in itertools.pairwise(bounds) if b > a]
         h = self.rnn.hidden_state
         modes = (torch.is_inference_mode_enabled(), torch.is_grad_enabled())
 
