@@ -135,6 +135,34 @@ def test_teacher_labels_the_rollout_in_one_pass_as_it_would_step_by_step(tmp_pat
     torch.testing.assert_close(alg.storage.privileged_actions, torch.stack(expected), atol=1e-6, rtol=1e-5)
 
 
+def test_the_teacher_acts_in_its_share_of_the_envs_and_labels_them_all(tmp_path):
+    """--algo teacher_act_fraction=0.5: in the first half of the envs the teacher's action is taken, in the rest the
+    student's; every state is still labelled by the teacher and the student's hidden state steps in every env."""
+    teacher = _teacher(tmp_path)
+    trainer = Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"),
+                                   sim_threads=1, quiet=True, algo_overrides=("teacher_act_fraction=0.5",)))
+    alg, env = trainer.runner.alg, trainer.env
+    assert alg.teacher_act_fraction == 0.5
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(3):
+            h = alg.student.get_hidden_state()
+            torch.manual_seed(1)
+            student = alg.student(obs, stochastic_output=True).clone()
+            alg.student.reset(hidden_state=h)
+            torch.manual_seed(1)
+            actions = alg.act(obs)
+            torch.testing.assert_close(actions[:2], alg.teacher(obs[:2]))
+            torch.testing.assert_close(actions[2:], student[2:])
+            assert not torch.allclose(actions[:2], student[:2])
+            obs, rew, dones, extras = env.step(actions)
+            alg.process_env_step(obs, rew, dones, extras)
+    assert alg.student.get_hidden_state().abs()[:, :2].sum() > 0
+    with pytest.raises(ValueError, match="teacher_act_fraction"):
+        Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "bad"),
+                             sim_threads=1, quiet=True, algo_overrides=("teacher_act_fraction=1.5",)))
+
+
 def test_distill_refuses_a_checkpoint_that_is_not_a_teacher(tmp_path, capsys):
     e = Trainer(TrainRequest(policy="baseline-a", envs=4, iterations=1, run_dir=str(tmp_path / "a"), save_every=1,
                           sim_threads=1, quiet=True)).train()

@@ -195,6 +195,9 @@ def distill_train_cfg(teacher_cfg: dict) -> dict:
             "lidar_group": "pointcloud",
             "reference_group": "reference",
             "similarity_max_samples": 512,
+            # Share of the envs (the first ones) where the teacher's action is the one taken; 0: pure DAgger (the
+            # student acts everywhere). See DistillationWithAux.
+            "teacher_act_fraction": 0.0,
         },
         "student": student,
         "teacher": teacher,

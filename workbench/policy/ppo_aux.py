@@ -252,13 +252,22 @@ class DistillationWithAux(ExtraLossMixin, Distillation):
     ``num_mini_batches`` splits the envs, as in recurrent PPO; ``gradient_length`` is not used.
     """
 
-    def __init__(self, student, teacher, storage, num_mini_batches: int = 2, **kwargs) -> None:
+    def __init__(self, student, teacher, storage, num_mini_batches: int = 2, teacher_act_fraction: float = 0.0,
+                 **kwargs) -> None:
         """Create the algorithm; the extra-loss settings as for :class:`PPOWithAux`, the rest goes to
-        ``Distillation``. ``num_mini_batches`` splits the envs of each pass."""
+        ``Distillation``. ``num_mini_batches`` splits the envs of each pass. ``teacher_act_fraction``: in that share
+        of the envs (the first ``round(fraction * N)``) the teacher's action is taken instead of the student's, so
+        the rollout also holds the states the teacher's own gait passes through; the student is still run, and
+        labelled, in every env (0: DAgger as upstream)."""
+        if not 0.0 <= float(teacher_act_fraction) <= 1.0:
+            raise ValueError(f"teacher_act_fraction must be in [0, 1], got {teacher_act_fraction}")
+        self.teacher_act_fraction = float(teacher_act_fraction)
         extra = split_extra_loss_kwargs(kwargs)
         kwargs.setdefault("gradient_length", storage.num_transitions_per_env)
         super().__init__(student, teacher, storage, **kwargs)
         self.num_mini_batches = int(num_mini_batches)
+        if self.teacher_act_fraction and self.teacher.is_recurrent:
+            raise ValueError("teacher_act_fraction needs a feed-forward teacher (a recurrent one labels step by step)")
         if not 1 <= self.num_mini_batches <= storage.num_envs:
             raise ValueError(f"num_mini_batches must be in [1, num_envs={storage.num_envs}], got {num_mini_batches}")
         self._extra_model = self._raw_student
@@ -279,10 +288,14 @@ class DistillationWithAux(ExtraLossMixin, Distillation):
             self._rollout_h0 = None if h is None else h.detach().clone()
         if self.teacher.is_recurrent:
             return super().act(obs)
-        self.transition.actions = self.student(obs, stochastic_output=True).detach()
-        self.transition.privileged_actions = torch.zeros_like(self.transition.actions)  # set by _label_rollout
+        actions = self.student(obs, stochastic_output=True).detach()
+        k = round(self.teacher_act_fraction * actions.shape[0])
+        if k:
+            actions = torch.cat([self.teacher(obs[:k]).detach(), actions[k:]])
+        self.transition.actions = actions
+        self.transition.privileged_actions = torch.zeros_like(actions)  # set by _label_rollout
         self.transition.observations = obs
-        return self.transition.actions  # type: ignore[return-value]
+        return actions
 
     @torch.no_grad()
     def _label_rollout(self) -> None:
