@@ -124,6 +124,18 @@ def test_heading_error_costs_facing_away_not_standing_square_on():
     assert "heading_error" not in rewards.compute_rewards(away, RewardCfg(), np.zeros(2, bool))[1]
 
 
+def test_knee_clearance_charges_each_knee_below_the_margin():
+    """(margin - clearance)+ summed over the four knees; nothing without the snapshot's field."""
+    cfg = RewardCfg(knee_clearance=-20.0, knee_clearance_margin_m=0.05)
+    up = _state(knee_clearance_m=np.array([[0.15, 0.15, 0.18, 0.18]]))
+    nosing = _state(knee_clearance_m=np.array([[0.002, 0.04, 0.18, -0.01]]))
+    assert rewards.knee_clearance(up, cfg)[0] == 0.0
+    np.testing.assert_allclose(rewards.knee_clearance(nosing, cfg), [0.048 + 0.01 + 0.06])
+    assert rewards.knee_clearance(_state(), cfg)[0] == 0.0
+    _, parts = rewards.compute_rewards(nosing, cfg, np.zeros(1, bool))
+    np.testing.assert_allclose(parts["knee_clearance"], [-20.0 * 0.02 * 0.118])
+
+
 def test_body_clearance_charges_each_point_below_the_margin():
     """(margin - clearance)+ summed over the trunk box's four bottom corners and the head sphere; nothing without the
     snapshot's field."""

@@ -220,6 +220,40 @@ def test_body_clearance_is_each_trunk_corner_and_the_head_above_the_terrain_unde
     assert off.last_state.body_clearance_m is None
 
 
+def test_knee_clearance_is_each_knee_above_the_highest_terrain_of_its_footprint():
+    """With ``reward.knee_clearance`` on (beside ``body_clearance``, which shares the height lookup), each knee's
+    clearance is MuJoCo's own calf-body origin (xpos) less the thigh box's half-thickness and the highest tile height
+    at it and ``knee_footprint_m`` ahead of and behind it along the heading; off, the snapshot leaves it out."""
+    import mujoco
+
+    from workbench.config import RewardCfg
+
+    env = fixed_height_env(0.22, n=2)
+    env.cfg.reward = RewardCfg(body_clearance=-5.0, knee_clearance=-20.0, knee_footprint_m=0.05)
+    env.reset()
+    calves = [mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, f"{leg}_calf") for leg in ("FR", "FL", "RR", "RL")]
+    thigh = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, "FR_thigh_collision")
+    half = env.model.geom_size[thigh, 2]
+    for _ in range(30):
+        env.step(torch.zeros(2, 12))
+        s = env.last_state
+    for i in range(2):
+        d = env.batch.get_data(i)
+        fwd = d.xmat[env.idx.base_body_id].reshape(3, 3)[:, 0]
+        fwd = fwd[:2] / np.linalg.norm(fwd[:2])
+        want = []
+        for b in calves:
+            k = d.xpos[b]
+            ground = max(height_at(env.tiles[i], k[:1] + t * fwd[0], k[1:2] + t * fwd[1])[0] for t in (0.0, 0.05, -0.05))
+            want.append(k[2] - half - ground)
+        np.testing.assert_allclose(s.knee_clearance_m[i], want, atol=1e-6)
+    assert np.all(s.knee_clearance_m > 0.08), "a Go2 standing at the foot of the flight holds its knees up"
+    assert s.body_clearance_m is not None and np.all(s.body_clearance_m[:, :4] > 0.15)
+    off = small_env(1)
+    off.step(torch.zeros(1, 12))
+    assert off.last_state.knee_clearance_m is None
+
+
 def test_a_contact_mix_steps_each_env_as_a_model_compiled_with_its_drawn_setting():
     """``RandomizationCfg.contact_models``: an env drawing only 'pyramidal' on top of the description's model steps
     exactly as a model compiled with the pyramidal cone; a two-model mix gives envs both, each simulation's cone,

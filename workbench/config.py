@@ -18,11 +18,10 @@ from typing import Any
 ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
 GO2_XML = ASSETS_DIR / "go2" / "go2.xml"
 
-JOINT_NAMES: tuple[str, ...] = tuple(
-    f"{leg}_{part}_joint" for leg in ("FR", "FL", "RR", "RL") for part in ("hip", "thigh", "calf")
-)
-FOOT_NAMES: tuple[str, ...] = ("FR_foot", "FL_foot", "RR_foot", "RL_foot")
-THIGH_BODIES: tuple[str, ...] = ("FR_thigh", "FL_thigh", "RR_thigh", "RL_thigh")
+LEG_NAMES: tuple[str, ...] = ("FR", "FL", "RR", "RL")
+JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{part}_joint" for leg in LEG_NAMES for part in ("hip", "thigh", "calf"))
+FOOT_NAMES: tuple[str, ...] = tuple(f"{leg}_foot" for leg in LEG_NAMES)
+THIGH_BODIES: tuple[str, ...] = tuple(f"{leg}_thigh" for leg in LEG_NAMES)
 
 # Default joint pose (rad), Unitree order FR, FL, RR, RL x (hip, thigh, calf): the Isaac Lab Go2 default.
 DEFAULT_JOINT_POS: tuple[float, ...] = (
@@ -278,6 +277,15 @@ class RewardCfg:
     judge on its head sphere after one or two steps, pitched 9-11 degrees on a flight that rises at about 35."""
     body_clearance_margin_m: float = 0.06
     """Clearance (m) above the terrain under each point below which ``body_clearance`` charges."""
+    knee_clearance: float = 0.0
+    """Per second per metre of clearance shortfall of the four knees (the thigh box's lower end) over the terrain
+    under them and up to ``knee_footprint_m`` ahead of and behind them (``rewards.knee_clearance``). 0 (default): off.
+    On 19-23 cm flights teacher-margin and its students fail with a front thigh lying on the last riser's nosing."""
+    knee_clearance_margin_m: float = 0.03
+    """Clearance (m) of a knee's underside below which ``knee_clearance`` charges."""
+    knee_footprint_m: float = 0.04
+    """How far (m) ahead of and behind the knee, along the heading, the terrain counts as under it: a knee just short
+    of a riser is over its nosing."""
     flat_orientation: float = -0.5
     termination: float = 0.0
     """Paid once per fall. 0, as the published Go2 stair recipes (they penalise shin contacts instead): a fall already

@@ -133,6 +133,15 @@ def body_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return np.sum(np.clip(cfg.body_clearance_margin_m - s.body_clearance_m, 0.0, None), axis=1)
 
 
+def knee_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise a knee low over the terrain near it: sum over the four knees of (margin - clearance)+ in metres. A
+    Go2's knee sits behind and above its foot; set just past a high riser with the trunk still a riser low, the front
+    knee comes down onto the nosing, the thigh contact that ends teacher-margin's climbs of 21-23 cm flights."""
+    if s.knee_clearance_m is None:
+        return np.zeros(len(s.base_pos_w))
+    return np.sum(np.clip(cfg.knee_clearance_margin_m - s.knee_clearance_m, 0.0, None), axis=1)
+
+
 def flat_orientation(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     """Penalise body tilt (gravity off the body z-axis)."""
     return np.sum(s.gravity_b[:, :2] ** 2, axis=1)
@@ -159,6 +168,7 @@ TERMS = {
     "body_contact_onsets": body_contact_onsets,
     "heading_error": heading_error,
     "body_clearance": body_clearance,
+    "knee_clearance": knee_clearance,
     "flat_orientation": flat_orientation,
     "stumble": stumble,
 }

@@ -42,3 +42,5 @@ class MdpState:
     penalised_onsets: np.ndarray | None = None  # (N, P) bool: ... and did not touch after the previous step
     body_clearance_m: np.ndarray | None = None  # (N, 5) m: the trunk box's 4 bottom corners, the head sphere's bottom,
     # above the terrain under each (the head's: the higher of that under its centre and under its front)
+    knee_clearance_m: np.ndarray | None = None  # (N, 4) m: each knee's underside (the thigh box's lower end) above the
+    # highest terrain within RewardCfg.knee_footprint_m of it along the heading; None unless knee_clearance is on

@@ -144,6 +144,7 @@ class Go2StairsEnv(VecEnv):
         self._foot_force_cols = cols(self.idx.foot_force_adr, 3)
         self._foot_pos_cols = cols(self.idx.foot_pos_adr, 3)
         self._foot_vel_cols = cols(self.idx.foot_vel_adr, 2)  # horizontal velocity only
+        self._knee_pos_cols = cols(self.idx.knee_pos_adr, 3)
         self._lidar_mount = lidar_mod.mount_in_base(self.lidar_pattern, self._lidar_pos_local, self._lidar_rot_local)
         self.reference_grid = lidar_mod.reference_grid(cfg.reference)
         self.obs_layout = observations.layout_for(cfg)
@@ -292,11 +293,23 @@ class Go2StairsEnv(VecEnv):
             body = self._clearance_points(base_pos, rot, yaw)
             xs.append(body[..., 0])
             ys.append(body[..., 1])
+        knees = None
+        if self.cfg.reward.knee_clearance != 0.0:  # each knee, and its footprint ahead of and behind it
+            knees = sd[:, self._knee_pos_cols].reshape(-1, 4, 3)
+            reach = self.cfg.reward.knee_footprint_m
+            for d in (0.0, reach, -reach):
+                xs.append(knees[..., 0] + d * np.cos(yaw)[:, None])
+                ys.append(knees[..., 1] + d * np.sin(yaw)[:, None])
         heights = stair_rays.heights_under(self._tile_params, np.concatenate(xs, axis=1), np.concatenate(ys, axis=1))
         ground = heights[:, 0]
         rise = None
         if ahead > 0.0:
             rise = np.clip(heights[:, 5:17].reshape(-1, 3, 4).max(axis=1) - heights[:, 1:5], 0.0, None)  # 3 x 4 feet
+        knee_clearance = None
+        if knees is not None:  # the last 12 columns: 3 footprint points x 4 knees
+            under_knee = heights[:, -12:].reshape(-1, 3, 4).max(axis=1)
+            knee_clearance = knees[..., 2] - self.idx.knee_radius_m - under_knee
+            heights = heights[:, :-12]
         body_clearance = None
         if body is not None:  # the head: above the higher of the terrain under its centre and under its front
             under = heights[:, -6:]
@@ -320,7 +333,7 @@ class Go2StairsEnv(VecEnv):
             fall_contact=fall_contacts.any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt, fall_contacts=fall_contacts,
             penalised_contacts=penalised, penalised_onsets=penalised & ~self._penalised_touching,
-            body_clearance_m=body_clearance,
+            body_clearance_m=body_clearance, knee_clearance_m=knee_clearance,
         )
 
     def _clearance_points(self, base_pos: np.ndarray, rot: np.ndarray, yaw: np.ndarray) -> np.ndarray:

@@ -14,12 +14,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from workbench.config import FOOT_NAMES, JOINT_NAMES, EnvCfg, SimCfg
+from workbench.config import FOOT_NAMES, JOINT_NAMES, LEG_NAMES, EnvCfg, SimCfg
 from workbench.terrain.stairs import StairGeometry, box_layout
 
 TERRAIN_GROUP = 0
 CALF_GEOMS: tuple[str, ...] = tuple(
-    f"{leg}_calf_{part}_collision" for leg in ("FR", "FL", "RR", "RL") for part in ("upper", "lower")
+    f"{leg}_calf_{part}_collision" for leg in LEG_NAMES for part in ("upper", "lower")
 )
 
 
@@ -60,6 +60,10 @@ class ModelIndex:
     """(3,) m: the centre of the head's sphere ``head_sphere_collision`` in the base frame."""
     head_sphere_radius_m: float
     """Radius of ``head_sphere_collision``."""
+    knee_pos_adr: np.ndarray
+    """(4,) sensordata addresses of each knee's world position (the calf body's origin; 3 floats)."""
+    knee_radius_m: float
+    """Half-thickness (m) of the thigh box in the leg's plane: how far its lower end reaches below the knee."""
 
 
 def load_robot_spec(xml_path: str | Path) -> mujoco.MjSpec:
@@ -118,6 +122,10 @@ def _add_sensors(spec: mujoco.MjSpec, cfg: EnvCfg) -> None:
     for foot in FOOT_NAMES:
         spec.add_sensor(name=f"{foot}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=geom_t, objname=foot)
         spec.add_sensor(name=f"{foot}_vel", type=mujoco.mjtSensor.mjSENS_FRAMELINVEL, objtype=geom_t, objname=foot)
+    # Knee positions (the calf body's origin, the thigh box's lower end) for the knee-clearance reward.
+    for leg in LEG_NAMES:
+        spec.add_sensor(name=f"{leg}_knee_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+                        objtype=mujoco.mjtObj.mjOBJ_XBODY, objname=f"{leg}_calf")  # XBODY: the frame, not the COM
     # Shin contacts: the calf's two cylinders only (the foot sphere belongs to the calf body too).
     for geom in CALF_GEOMS:
         spec.add_sensor(name=f"{geom}_contact", type=contact, objtype=geom_t, objname=geom,
@@ -223,10 +231,10 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
     key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
     if key < 0:
         raise AssetError("robot description lacks the 'home' keyframe")
-    trunk, head = gid("base_collision"), gid("head_sphere_collision")
-    if trunk < 0 or head < 0:
-        raise AssetError("robot description lacks the trunk box 'base_collision' or the head sphere "
-                         "'head_sphere_collision'")
+    trunk, head, thigh = gid("base_collision"), gid("head_sphere_collision"), gid("FR_thigh_collision")
+    if trunk < 0 or head < 0 or thigh < 0:
+        raise AssetError("robot description lacks the trunk box 'base_collision', the head sphere "
+                         "'head_sphere_collision' or the thigh box 'FR_thigh_collision'")
     return ModelIndex(
         stair_geom_ids=np.array(stairs),
         floor_geom_id=gid("floor"),
@@ -244,6 +252,8 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
         default_qpos=model.key_qpos[key].copy(),
         trunk_bottom_corners_b=box_bottom_corners(model.geom_pos[trunk], model.geom_quat[trunk], model.geom_size[trunk]),
         head_sphere_b=model.geom_pos[head].copy(), head_sphere_radius_m=float(model.geom_size[head, 0]),
+        knee_pos_adr=np.array([sadr(f"{leg}_knee_pos") for leg in LEG_NAMES]),
+        knee_radius_m=float(model.geom_size[thigh, 2]),
     )
 
 
