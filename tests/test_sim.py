@@ -185,6 +185,22 @@ def test_unstable_env_is_reset_and_counted_without_poisoning_the_batch():
     assert not done.any()
 
 
+def _stood_at_the_flight(reward) -> tuple:
+    """Two envs at the foot of a 22 cm flight with ``reward``, 30 zero-action steps in: (env, last snapshot)."""
+    env = fixed_height_env(0.22, n=2)
+    env.cfg.reward = reward
+    env.reset()
+    for _ in range(30):
+        env.step(torch.zeros(2, 12))
+    return env, env.last_state
+
+
+def _heading_xy(d, env) -> np.ndarray:
+    """The base's forward axis in the ground plane (unit), from MuJoCo's own body pose."""
+    fwd = d.xmat[env.idx.base_body_id].reshape(3, 3)[:, 0]
+    return fwd[:2] / np.linalg.norm(fwd[:2])
+
+
 def test_body_clearance_is_each_trunk_corner_and_the_head_above_the_terrain_under_it():
     """With ``reward.body_clearance`` on, the snapshot's clearances match MuJoCo's own poses (geom_xpos, geom_xmat) of
     the trunk box's bottom corners and the head sphere's bottom, minus the tile's height there (for the head, the
@@ -193,24 +209,18 @@ def test_body_clearance_is_each_trunk_corner_and_the_head_above_the_terrain_unde
 
     from workbench.config import RewardCfg
 
-    env = fixed_height_env(0.22, n=2)
-    env.cfg.reward = RewardCfg(body_clearance=-5.0)
-    env.reset()
+    env, s = _stood_at_the_flight(RewardCfg(body_clearance=-5.0))
     gid = lambda n: mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
     trunk, head = gid("base_collision"), gid("head_sphere_collision")
     sx, sy, sz = env.model.geom_size[trunk]
     r = env.model.geom_size[head, 0]
-    for _ in range(30):
-        env.step(torch.zeros(2, 12))
-        s = env.last_state
     for i in range(2):
         d = env.batch.get_data(i)
         corners = d.geom_xpos[trunk] + np.array([[sx, -sy, -sz], [sx, sy, -sz], [-sx, -sy, -sz], [-sx, sy, -sz]]) @ \
             d.geom_xmat[trunk].reshape(3, 3).T
         want = corners[:, 2] - height_at(env.tiles[i], corners[:, 0], corners[:, 1])
         c = d.geom_xpos[head]
-        fwd = d.xmat[env.idx.base_body_id].reshape(3, 3)[:, 0]
-        fwd = fwd[:2] / np.linalg.norm(fwd[:2])
+        fwd = _heading_xy(d, env)
         ground = max(height_at(env.tiles[i], c[:1], c[1:2])[0],
                      height_at(env.tiles[i], c[:1] + r * fwd[0], c[1:2] + r * fwd[1])[0])
         np.testing.assert_allclose(s.body_clearance_m[i], np.append(want, c[2] - r - ground), atol=1e-9)
@@ -228,19 +238,13 @@ def test_knee_clearance_is_each_knee_above_the_highest_terrain_of_its_footprint(
 
     from workbench.config import RewardCfg
 
-    env = fixed_height_env(0.22, n=2)
-    env.cfg.reward = RewardCfg(body_clearance=-5.0, knee_clearance=-20.0, knee_footprint_m=0.05)
-    env.reset()
+    env, s = _stood_at_the_flight(RewardCfg(body_clearance=-5.0, knee_clearance=-20.0, knee_footprint_m=0.05))
     calves = [mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, f"{leg}_calf") for leg in ("FR", "FL", "RR", "RL")]
     thigh = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, "FR_thigh_collision")
     half = env.model.geom_size[thigh, 2]
-    for _ in range(30):
-        env.step(torch.zeros(2, 12))
-        s = env.last_state
     for i in range(2):
         d = env.batch.get_data(i)
-        fwd = d.xmat[env.idx.base_body_id].reshape(3, 3)[:, 0]
-        fwd = fwd[:2] / np.linalg.norm(fwd[:2])
+        fwd = _heading_xy(d, env)
         want = []
         for b in calves:
             k = d.xpos[b]

@@ -284,10 +284,11 @@ class Go2StairsEnv(VecEnv):
         xs = [base_pos[:, 0:1], foot_pos[..., 0]]
         ys = [base_pos[:, 1:2], foot_pos[..., 1]]
         ahead = self.cfg.reward.foot_lift_lookahead_m
+        heading_x, heading_y = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         if ahead > 0.0:
             for frac in (1 / 3, 2 / 3, 1.0):
-                xs.append(foot_pos[..., 0] + frac * ahead * np.cos(yaw)[:, None])
-                ys.append(foot_pos[..., 1] + frac * ahead * np.sin(yaw)[:, None])
+                xs.append(foot_pos[..., 0] + frac * ahead * heading_x)
+                ys.append(foot_pos[..., 1] + frac * ahead * heading_y)
         body = None
         if self.cfg.reward.body_clearance != 0.0:  # and the trunk box's bottom corners and the head sphere
             body = self._clearance_points(base_pos, rot, yaw)
@@ -298,8 +299,8 @@ class Go2StairsEnv(VecEnv):
             knees = sd[:, self._knee_pos_cols].reshape(-1, 4, 3)
             reach = self.cfg.reward.knee_footprint_m
             for d in (0.0, reach, -reach):
-                xs.append(knees[..., 0] + d * np.cos(yaw)[:, None])
-                ys.append(knees[..., 1] + d * np.sin(yaw)[:, None])
+                xs.append(knees[..., 0] + d * heading_x)
+                ys.append(knees[..., 1] + d * heading_y)
         heights = stair_rays.heights_under(self._tile_params, np.concatenate(xs, axis=1), np.concatenate(ys, axis=1))
         ground = heights[:, 0]
         rise = None
