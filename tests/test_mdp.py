@@ -136,6 +136,16 @@ def test_knee_clearance_charges_each_knee_below_the_margin():
     np.testing.assert_allclose(parts["knee_clearance"], [-20.0 * 0.02 * 0.118])
 
 
+def test_base_height_low_charges_a_trunk_below_the_target_only():
+    """(target - base height)+ per env; a base at or above the target costs nothing, and the term is off by default."""
+    cfg = RewardCfg(base_height_low=-20.0, base_height_target_m=0.25)
+    s = _state(3, base_height_m=np.array([0.30, 0.25, 0.21]))
+    np.testing.assert_allclose(rewards.base_height_low(s, cfg), [0.0, 0.0, 0.04], atol=1e-12)
+    _, parts = rewards.compute_rewards(s, cfg, np.zeros(3, bool))
+    np.testing.assert_allclose(parts["base_height_low"], [0.0, 0.0, -20.0 * 0.02 * 0.04], atol=1e-12)
+    assert "base_height_low" not in rewards.compute_rewards(s, RewardCfg(), np.zeros(3, bool))[1]
+
+
 def test_body_clearance_charges_each_point_below_the_margin():
     """(margin - clearance)+ summed over the trunk box's four bottom corners and the head sphere; nothing without the
     snapshot's field."""

@@ -286,6 +286,11 @@ class RewardCfg:
     knee_footprint_m: float = 0.04
     """How far (m) ahead of and behind the knee, along the heading, the terrain counts as under it: a knee just short
     of a riser is over its nosing."""
+    base_height_low: float = 0.0
+    """Per second per metre by which the base is below ``base_height_target_m`` above the terrain under its centre
+    (``rewards.base_height_low``). 0 (default): off."""
+    base_height_target_m: float = 0.24
+    """Base height (m above the terrain under the base's centre) below which ``base_height_low`` charges."""
     flat_orientation: float = -0.5
     termination: float = 0.0
     """Paid once per fall. 0, as the published Go2 stair recipes (they penalise shin contacts instead): a fall already

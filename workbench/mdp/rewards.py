@@ -142,6 +142,13 @@ def knee_clearance(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return np.sum(np.clip(cfg.knee_clearance_margin_m - s.knee_clearance_m, 0.0, None), axis=1)
 
 
+def base_height_low(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise a trunk held low: (target - base height above the terrain under its centre)+ in metres. A standing
+    Go2 holds its base about 0.3 m up; climbing a 20-23 cm flight the teacher's base dips to about 0.24 m each time it
+    passes over a riser and to 0.20-0.22 m at the last one, where its front knee or head then meets the top tread."""
+    return np.clip(cfg.base_height_target_m - s.base_height_m, 0.0, None)
+
+
 def flat_orientation(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     """Penalise body tilt (gravity off the body z-axis)."""
     return np.sum(s.gravity_b[:, :2] ** 2, axis=1)
@@ -169,6 +176,7 @@ TERMS = {
     "heading_error": heading_error,
     "body_clearance": body_clearance,
     "knee_clearance": knee_clearance,
+    "base_height_low": base_height_low,
     "flat_orientation": flat_orientation,
     "stumble": stumble,
 }

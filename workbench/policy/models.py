@@ -169,6 +169,28 @@ class PointNetGRUActor(MLPModel):
         """Encode a ``[..., num_points * 3]`` cloud into ``z_pc`` (used by the PC-similarity measurement)."""
         return self.pointnet(cloud)
 
+    def forward(
+        self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None,
+        stochastic_output: bool = False,
+    ) -> torch.Tensor:
+        """rsl-rl's ``MLPModel.forward``; inside :meth:`split_rollout` a rollout step also runs the fusion MLP on each
+        slice of the envs, so only the output distribution runs on one thread."""
+        if not self._splitting(masks):
+            return super().forward(obs, masks, hidden_state, stochastic_output)
+        proprio, cloud = self.split_obs(obs)
+        z_pc, z_rnn, mlp_output = self._split_step(proprio, cloud, *self._split, head=True)
+        self._keep_latent(z_rnn, z_pc)
+        if self.distribution is None:
+            return mlp_output
+        if stochastic_output:
+            self.distribution.update(mlp_output)
+            return self.distribution.sample()
+        return self.distribution.deterministic_output(mlp_output)
+
+    def _splitting(self, masks: torch.Tensor | None) -> bool:
+        """Whether this call is a rollout step to split across threads (see :meth:`split_rollout`)."""
+        return masks is None and self._split is not None and isinstance(self.rnn.rnn, nn.GRU)
+
     def get_latent(
         self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None
     ) -> torch.Tensor:
@@ -179,8 +201,8 @@ class PointNetGRUActor(MLPModel):
         and returns unpadded ``[T, n_envs, H]`` outputs, so ``z_pc`` is unpadded here to match.
         """
         proprio, cloud = self.split_obs(obs)
-        if masks is None and self._split is not None and isinstance(self.rnn.rnn, nn.GRU):
-            z_pc, z_rnn = self._split_step(proprio, cloud, *self._split)
+        if self._splitting(masks):
+            z_pc, z_rnn, _ = self._split_step(proprio, cloud, *self._split)
             return self._keep_latent(z_rnn, z_pc)
         if masks is None:
             z_pc = self.pointnet(cloud)
@@ -205,8 +227,9 @@ class PointNetGRUActor(MLPModel):
     # ------------------------------------------------------------------------------------- rollouts on several cores
     @contextlib.contextmanager
     def split_rollout(self, pool: Executor, parts: int):
-        """Within the block, each rollout step (``get_latent`` without ``masks``) runs PointNet and the GRU on
-        ``parts`` slices of the envs at once: the first slice on the calling thread, the others on ``pool``'s workers.
+        """Within the block, each rollout step (``forward`` or ``get_latent`` without ``masks``) runs PointNet, the GRU
+        and (in ``forward``) the fusion MLP on ``parts`` slices of the envs at once: the first slice on the calling
+        thread, the others on ``pool``'s workers.
 
         torch releases the GIL inside its ops, so with one intra-op thread each the slices run on separate cores, with
         one hand-off per step instead of OpenMP's wake-up and barrier at every op (on 2 shared cores, OpenMP's second
@@ -220,29 +243,34 @@ class PointNetGRUActor(MLPModel):
             self._split = previous
 
     def _step_slice(self, proprio: torch.Tensor, cloud: torch.Tensor, h: torch.Tensor | None, inference: bool,
-                    grad: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(z_pc, z_rnn, h_out)`` of one rollout step of a slice of the envs, in the caller's autograd mode."""
+                    grad: bool, head: bool) -> tuple[torch.Tensor, ...]:
+        """``(z_pc, z_rnn, h_out)`` of one rollout step of a slice of the envs, in the caller's autograd mode; with
+        ``head`` also the fusion MLP's output."""
         with torch.inference_mode(inference), torch.set_grad_enabled(grad):
             z_pc = self.pointnet(cloud)
             z_rnn, h_out = self.rnn.rnn(torch.cat([self.obs_normalizer(proprio), z_pc], dim=-1).unsqueeze(0), h)
-            return z_pc, z_rnn.squeeze(0), h_out
+            z_rnn = z_rnn.squeeze(0)
+            if not head:
+                return z_pc, z_rnn, h_out
+            return z_pc, z_rnn, h_out, self.mlp(torch.cat([z_rnn, z_pc], dim=-1))
 
-    def _split_step(self, proprio: torch.Tensor, cloud: torch.Tensor, pool: Executor,
-                    parts: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def _split_step(self, proprio: torch.Tensor, cloud: torch.Tensor, pool: Executor, parts: int,
+                    head: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """``(z_pc, z_rnn, fusion MLP output or None)`` of one rollout step, the envs' slices run at once."""
         n = proprio.shape[0]
         bounds = [round(k * n / parts) for k in range(parts + 1)]
         slices = [slice(a, b) for a, b in itertools.pairwise(bounds) if b > a]
         h = self.rnn.hidden_state
-        modes = (torch.is_inference_mode_enabled(), torch.is_grad_enabled())
+        modes = (torch.is_inference_mode_enabled(), torch.is_grad_enabled(), head)
 
         def run(sl: slice):
             return self._step_slice(proprio[sl], cloud[sl], None if h is None else h[:, sl].contiguous(), *modes)
 
         futures = [pool.submit(run, sl) for sl in slices[1:]]
         results = [run(slices[0])] + [f.result() for f in futures]
-        z_pc, z_rnn, h_out = (torch.cat(parts_, dim=d) for parts_, d in zip(zip(*results), (0, 0, 1)))
-        self.rnn.hidden_state = h_out
-        return z_pc, z_rnn
+        joined = [torch.cat(parts_, dim=1 if k == 2 else 0) for k, parts_ in enumerate(zip(*results))]
+        self.rnn.hidden_state = joined[2]
+        return joined[0], joined[1], joined[3] if head else None
 
     # ------------------------------------------------------------------------------------------ recurrent protocol
     def reset(self, dones: torch.Tensor | None = None, hidden_state: HiddenState = None) -> None:
