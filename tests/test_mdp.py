@@ -146,6 +146,19 @@ def test_base_height_low_charges_a_trunk_below_the_target_only():
     assert "base_height_low" not in rewards.compute_rewards(s, RewardCfg(), np.zeros(3, bool))[1]
 
 
+def test_pitch_to_slope_charges_the_trunk_pitch_away_from_the_terrain():
+    """(pitch - terrain pitch)² with the pitch read from the base's rotation (nose up positive); nothing without the
+    snapshot's field."""
+    cfg = RewardCfg(pitch_to_slope=-10.0)
+    up = np.radians(23.0)  # a rotation about the body y-axis by -23 degrees: the nose up
+    rot = np.array([[np.cos(up), 0.0, -np.sin(up)], [0.0, 1.0, 0.0], [np.sin(up), 0.0, np.cos(up)]])
+    s = _state(2, base_rot_w=np.stack([rot, np.eye(3)]), terrain_pitch_rad=np.radians([36.3, 0.0]))
+    np.testing.assert_allclose(rewards.pitch_to_slope(s, cfg), [np.radians(13.3) ** 2, 0.0], atol=1e-12)
+    assert rewards.pitch_to_slope(_state(), cfg)[0] == 0.0
+    _, parts = rewards.compute_rewards(s, cfg, np.zeros(2, bool))
+    np.testing.assert_allclose(parts["pitch_to_slope"], [-10.0 * 0.02 * np.radians(13.3) ** 2, 0.0], atol=1e-12)
+
+
 def test_body_clearance_charges_each_point_below_the_margin():
     """(margin - clearance)+ summed over the trunk box's four bottom corners and the head sphere; nothing without the
     snapshot's field."""

@@ -230,6 +230,40 @@ def test_body_clearance_is_each_trunk_corner_and_the_head_above_the_terrain_unde
     assert off.last_state.body_clearance_m is None
 
 
+def test_terrain_pitch_is_a_line_fitted_to_the_tile_along_the_base_track():
+    """With ``reward.pitch_to_slope`` on (beside both clearance terms, which share the height lookup), the snapshot's
+    terrain pitch is the slope of a least-squares line through the tile's heights along the base's heading, and the
+    clearances are what they are without it; off, the snapshot leaves it out."""
+    from workbench.config import RewardCfg
+
+    both = dict(body_clearance=-5.0, knee_clearance=-20.0)
+    env, s = _stood_at_the_flight(RewardCfg(pitch_to_slope=-10.0, **both))
+    _, plain = _stood_at_the_flight(RewardCfg(**both))
+    track = np.linspace(-0.3, 0.45, 6)
+    for i in range(2):
+        d = env.batch.get_data(i)
+        p, fwd = d.xpos[env.idx.base_body_id], _heading_xy(d, env)
+        z = height_at(env.tiles[i], p[0] + track * fwd[0], p[1] + track * fwd[1])
+        np.testing.assert_allclose(s.terrain_pitch_rad[i], np.arctan(np.polyfit(track, z, 1)[0]), atol=1e-9)
+    assert np.all(s.terrain_pitch_rad == 0.0), "spawned on the flat approach, the track is flat"
+    np.testing.assert_allclose(s.body_clearance_m, plain.body_clearance_m, atol=1e-9)
+    np.testing.assert_allclose(s.knee_clearance_m, plain.knee_clearance_m, atol=1e-9)
+    assert plain.terrain_pitch_rad is None
+
+
+def test_the_fitted_pitch_of_a_flight_is_its_slope_whatever_the_phase():
+    """On a 22 cm x 0.30 m flight (36.3 degrees) the line through six points 0.15 m apart gives the flight's slope
+    within a few degrees wherever the track starts on it, and 0 on flat ground."""
+    from workbench.sim.env import fitted_pitch
+
+    track = np.linspace(-0.3, 0.45, 6)
+    starts = np.linspace(1.0, 1.3, 31)[:, None]  # one tread of phases, on the flight
+    stairs = 0.22 * np.floor((starts + track) / 0.30)
+    got = np.degrees(fitted_pitch(track, stairs))
+    assert np.all(np.abs(got - np.degrees(np.arctan(0.22 / 0.30))) < 5.0), got
+    assert np.all(fitted_pitch(track, np.zeros((2, 6))) == 0.0)
+
+
 def test_knee_clearance_is_each_knee_above_the_highest_terrain_of_its_footprint():
     """With ``reward.knee_clearance`` on (beside ``body_clearance``, which shares the height lookup), each knee's
     clearance is MuJoCo's own calf-body origin (xpos) less the thigh box's half-thickness and the highest tile height

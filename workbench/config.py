@@ -291,6 +291,15 @@ class RewardCfg:
     (``rewards.base_height_low``). 0 (default): off."""
     base_height_target_m: float = 0.24
     """Base height (m above the terrain under the base's centre) below which ``base_height_low`` charges."""
+    pitch_to_slope: float = 0.0
+    """Per second per rad² of the trunk's pitch away from the terrain's slope along its track (``rewards.pitch_to_slope``):
+    0 (default): off. Climbing 22 cm risers on 0.30 m treads (36.3 degrees) the teacher pitches about 23 degrees, and
+    at the last riser its head sphere, 0.29 m ahead of the base, meets the top tread: each 7 degrees more raises it
+    by about 4 cm."""
+    slope_fit_behind_m: float = 0.3
+    """How far behind the base (m, along the heading) the terrain line of ``pitch_to_slope`` starts."""
+    slope_fit_ahead_m: float = 0.45
+    """How far ahead of the base (m) it ends: past the head (0.34 m ahead), so the slope leads the trunk."""
     flat_orientation: float = -0.5
     termination: float = 0.0
     """Paid once per fall. 0, as the published Go2 stair recipes (they penalise shin contacts instead): a fall already

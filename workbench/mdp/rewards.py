@@ -149,6 +149,16 @@ def base_height_low(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return np.clip(cfg.base_height_target_m - s.base_height_m, 0.0, None)
 
 
+def pitch_to_slope(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Penalise the trunk's pitch away from the terrain's: (pitch - terrain pitch)² in rad², both nose-up positive.
+    On flat ground it charges any pitch; on a flight it asks the trunk to pitch with the stairs, which lifts the head
+    over each nosing (``RewardCfg.pitch_to_slope``)."""
+    if s.terrain_pitch_rad is None:
+        return np.zeros(len(s.base_pos_w))
+    pitch = np.arcsin(np.clip(s.base_rot_w[:, 2, 0], -1.0, 1.0))  # the body x-axis's rise
+    return (pitch - s.terrain_pitch_rad) ** 2
+
+
 def flat_orientation(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     """Penalise body tilt (gravity off the body z-axis)."""
     return np.sum(s.gravity_b[:, :2] ** 2, axis=1)
@@ -177,6 +187,7 @@ TERMS = {
     "body_clearance": body_clearance,
     "knee_clearance": knee_clearance,
     "base_height_low": base_height_low,
+    "pitch_to_slope": pitch_to_slope,
     "flat_orientation": flat_orientation,
     "stumble": stumble,
 }

@@ -36,6 +36,7 @@ from workbench.terrain.stairs import StairGeometry, make_stairs
 from workbench.utils.rotations import base_pose, quat_to_mat, wrap_angle, yaw_quat
 
 SPAWN_HEIGHT_M = 0.32
+SLOPE_POINTS = 6  # terrain samples along the base's track for RewardCfg.pitch_to_slope (0.15 m apart by default)
 BAD_STATE_WARNINGS = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                                        mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL)]
 
@@ -88,6 +89,12 @@ class EpisodeState:
     """(3,) world position of the base at spawn, m."""
     spawn_ground_m: float
     """Terrain height under the spawn point, m."""
+
+
+def fitted_pitch(track_m: np.ndarray, heights_m: np.ndarray) -> np.ndarray:
+    """(N,) rad: the slope angle of the least-squares line through ``heights_m`` (N, P) at distances ``track_m`` (P,)."""
+    d = track_m - track_m.mean()
+    return np.arctan(heights_m @ d / (d @ d))
 
 
 class Go2StairsEnv(VecEnv):
@@ -301,7 +308,16 @@ class Go2StairsEnv(VecEnv):
             for d in (0.0, reach, -reach):
                 xs.append(knees[..., 0] + d * heading_x)
                 ys.append(knees[..., 1] + d * heading_y)
+        track = None
+        if self.cfg.reward.pitch_to_slope != 0.0:  # points along the base's track, for the terrain's slope
+            track = np.linspace(-self.cfg.reward.slope_fit_behind_m, self.cfg.reward.slope_fit_ahead_m, SLOPE_POINTS)
+            xs.append(base_pos[:, 0:1] + track * heading_x)
+            ys.append(base_pos[:, 1:2] + track * heading_y)
         heights = stair_rays.heights_under(self._tile_params, np.concatenate(xs, axis=1), np.concatenate(ys, axis=1))
+        terrain_pitch = None
+        if track is not None:  # the last SLOPE_POINTS columns
+            terrain_pitch = fitted_pitch(track, heights[:, -SLOPE_POINTS:])
+            heights = heights[:, :-SLOPE_POINTS]
         ground = heights[:, 0]
         rise = None
         if ahead > 0.0:
@@ -334,7 +350,7 @@ class Go2StairsEnv(VecEnv):
             fall_contact=fall_contacts.any(axis=1), base_height_m=base_pos[:, 2] - ground,
             stumble=term.stumbles(foot_force, self.cfg.outcome), dt_s=self.dt, fall_contacts=fall_contacts,
             penalised_contacts=penalised, penalised_onsets=penalised & ~self._penalised_touching,
-            body_clearance_m=body_clearance, knee_clearance_m=knee_clearance,
+            body_clearance_m=body_clearance, knee_clearance_m=knee_clearance, terrain_pitch_rad=terrain_pitch,
         )
 
     def _clearance_points(self, base_pos: np.ndarray, rot: np.ndarray, yaw: np.ndarray) -> np.ndarray:
