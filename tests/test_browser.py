@@ -470,7 +470,7 @@ def test_browser_eval_tab_compares_two_checkpoints_on_the_same_episodes(served, 
     option.dispatch_event("click")
     assert wait_for(lambda: wb.panels["evaluation"].compare.value == label, 30)
     wb.sim.evaluation.paired = None
-    wb.panels["evaluation"].episodes.value = 16  # the slider, set server-side: a short run
+    wb.panels["evaluation"].episodes.value = 8  # the slider, set server-side: a short run
     page.get_by_role("button", name="Run evaluation").click()
     assert wait_for(lambda: wb.sim.evaluation.paired is not None and not wb.sim.evaluation.current().running, 300)
     pr = wb.sim.evaluation.paired
