@@ -20,6 +20,7 @@ from workbench.config import HEAD_GEOMS, JUDGE_FALL_CONTACTS, THIGH_BODIES, EnvC
 from workbench.eval import tables
 from workbench.eval.protocol import (BASE_SHAPES, EvalResult, EvalSettings, StepObserver, contacts_suffix, falls_suffix,
                                      run_protocol, setting_name, sweep_cells)
+from workbench.utils.rotations import pitch_of
 
 WATCHED: tuple[str, ...] = HEAD_GEOMS + ("base_collision",) + THIGH_BODIES
 """Shapes watched for the first touch (calves have their own sensors)."""
@@ -102,7 +103,7 @@ class RiserObserver(StepObserver):
                 front = s.foot_clearance_m[i, :2]  # FR, FL above the terrain under them (the lower tread so far)
                 t.apex_m = max(t.apex_m, float(front.max()))
                 if head_x >= self.riser_x_m:
-                    t.pitch_deg = float(np.degrees(np.arcsin(np.clip(forward[2], -1.0, 1.0))))  # nose up > 0
+                    t.pitch_deg = float(np.degrees(pitch_of(s.base_rot_w[i])))  # nose up > 0
                     t.height_m = float(s.base_pos_w[i, 2])
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from workbench.config import RewardCfg
 from workbench.mdp.state import MdpState
+from workbench.utils.rotations import pitch_of
 
 
 def track_lin_vel_xy(s: MdpState, cfg: RewardCfg) -> np.ndarray:
@@ -155,8 +156,7 @@ def pitch_to_slope(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     over each nosing (``RewardCfg.pitch_to_slope``)."""
     if s.terrain_pitch_rad is None:
         return np.zeros(len(s.base_pos_w))
-    pitch = np.arcsin(np.clip(s.base_rot_w[:, 2, 0], -1.0, 1.0))  # the body x-axis's rise
-    return (pitch - s.terrain_pitch_rad) ** 2
+    return (pitch_of(s.base_rot_w) - s.terrain_pitch_rad) ** 2
 
 
 def flat_orientation(s: MdpState, cfg: RewardCfg) -> np.ndarray:

@@ -65,6 +65,11 @@ def yaw_of(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def pitch_of(rot: np.ndarray) -> np.ndarray:
+    """Pitch angle (rad, nose up > 0) of (..., 3, 3) body-to-world rotation matrices: the rise of the body x axis."""
+    return np.arcsin(np.clip(np.asarray(rot)[..., 2, 0], -1.0, 1.0))
+
+
 def yaw_quat(yaw: np.ndarray) -> np.ndarray:
     """(...,) yaw angles -> (..., 4) quaternions about +z."""
     yaw = np.asarray(yaw, dtype=np.float64)
