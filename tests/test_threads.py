@@ -86,6 +86,34 @@ def test_meter_counts_another_process_not_this_one():
     assert mine <= others - 0.3
 
 
+def test_meter_counts_only_the_cpus_this_process_may_use():
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from workbench.utils.hardware import usable_cpus
+
+    cpus = usable_cpus()
+    if len(cpus) < 2 or CpuMeter().read() is None:
+        pytest.skip("needs two usable CPUs and /proc/stat")
+    busy_cpu, other_cpu = cpus[0], cpus[1]
+    assert CpuMeter().cores == len(cpus) and CpuMeter(cpus=(other_cpu,)).cores == 1
+    busy = subprocess.Popen([sys.executable, "-c", f"import os; os.sched_setaffinity(0, {{{busy_cpu}}})\nwhile True: pass"])
+    try:
+        time.sleep(0.5)
+        on_busy, on_other = CpuMeter(cpus=(busy_cpu,)), CpuMeter(cpus=(other_cpu,))
+        on_busy.read(), on_other.read()
+        time.sleep(1.0)
+        busy_seen, other_seen = on_busy.read(), on_other.read()
+    finally:
+        busy.kill()
+        busy.wait()
+    assert busy_seen >= 0.6  # the pinned process keeps its CPU busy
+    assert other_seen <= 0.4  # and takes nothing from the other one
+    assert os.sched_getaffinity(0) == set(cpus)  # the test pinned only the child
+
+
 def _losses(tmp_path, threads: int, collect_threads: int = 1) -> list[dict]:
     run = tmp_path / f"t{threads}-{collect_threads}"
     torch.manual_seed(0)

@@ -13,6 +13,8 @@ import time
 
 import numpy as np
 
+from workbench.utils.hardware import usable_cpus
+
 
 def _rss_mb() -> float:
     with open("/proc/self/statm") as f:
@@ -25,7 +27,9 @@ def _peak_rss_mb() -> float:
 
 
 def _header(title: str) -> None:
-    print(f"== {title} ==  (loadavg {os.getloadavg()[0]:.2f}, {os.cpu_count()} CPUs)")
+    cpus = usable_cpus()
+    print(f"== {title} ==  (loadavg {os.getloadavg()[0]:.2f}, {os.cpu_count()} CPUs, this process may use "
+          f"{len(cpus)}: {','.join(map(str, cpus))})")
 
 
 def _random_targets(rng: np.random.Generator, n: int, amp: float = 0.3) -> np.ndarray:
@@ -510,7 +514,7 @@ def bench_eval(quick: bool = False) -> int:
     torch.set_num_threads(1)
     torch.manual_seed(0)
     envs, episodes, length_s = (16, 16, 4.0) if quick else (50, 100, 20.0)
-    threads = 1 if quick else max(1, min(os.cpu_count() or 1, 8))
+    threads = 1 if quick else max(1, min(len(usable_cpus()), 8))
     cfg = EnvCfg()
     cfg.sim.episode_length_s = length_s
     policy = untrained_policy("baseline-e")

@@ -29,18 +29,31 @@ from dataclasses import dataclass, field
 
 import torch
 
+from workbench.utils.hardware import usable_cpus
 
-def _machine_busy_s() -> tuple[float, float] | None:
-    """(busy seconds, total seconds) summed over all cores since boot, or None where /proc/stat is missing."""
+
+def _machine_busy_s(cpus: tuple[int, ...] | None = None) -> tuple[float, float] | None:
+    """(busy seconds, total seconds) since boot, summed over ``cpus`` (``/proc/stat``'s ``cpuN`` lines; None: the
+    all-CPU line), or None where /proc/stat is missing or lists none of them."""
     try:
         with open("/proc/stat") as f:
-            fields = f.readline().split()[1:]
+            lines = f.read().splitlines()
     except OSError:
         return None
-    ticks = [float(v) for v in fields[:8]]  # user nice system idle iowait irq softirq steal
+    wanted = {"cpu"} if cpus is None else {f"cpu{c}" for c in cpus}
+    busy = total = 0.0
+    found = False
+    for line in lines:
+        fields = line.split()
+        if not fields or fields[0] not in wanted:
+            continue
+        ticks = [float(v) for v in fields[1:9]]  # user nice system idle iowait irq softirq steal
+        idle = ticks[3] + ticks[4]
+        busy, total, found = busy + sum(ticks) - idle, total + sum(ticks), True
+    if not found:
+        return None
     hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-    idle = ticks[3] + ticks[4]
-    return (sum(ticks) - idle) / hz, sum(ticks) / hz
+    return busy / hz, total / hz
 
 
 def _own_busy_s() -> float:
@@ -50,13 +63,22 @@ def _own_busy_s() -> float:
 
 @dataclass
 class CpuMeter:
-    """Cores used by other processes between successive ``read()`` calls."""
+    """Cores used by other processes between successive ``read()`` calls, counted on the CPUs this process may run on
+    (``workbench.utils.hardware.usable_cpus``): under ``taskset -c 1`` a process busy on CPU 0 takes nothing from
+    this one, and the chooser has one core to fill."""
 
-    cores: int = field(default_factory=lambda: os.cpu_count() or 1)
+    cpus: tuple[int, ...] | None = field(default_factory=usable_cpus)
+    """CPUs whose busy time is counted (None: all of the machine's)."""
+    cores: int = 0
+    """Cores to choose threads for: ``len(cpus)`` when 0 (the default)."""
     _last: tuple[float, float, float] | None = None
 
     first_window_s: float = 0.25
     """The first call samples this long (there is no previous call to measure from)."""
+
+    def __post_init__(self) -> None:
+        if self.cores <= 0:
+            self.cores = len(self.cpus) if self.cpus else (os.cpu_count() or 1)
 
     def read(self) -> float | None:
         """Average number of cores other processes kept busy since the previous call (the first call: over
@@ -67,16 +89,17 @@ class CpuMeter:
         return self._sample()
 
     def _sample(self) -> float | None:
-        machine = _machine_busy_s()
+        machine = _machine_busy_s(self.cpus)
         if machine is None:
             return None
         now = (machine[0], machine[1], _own_busy_s())
         last, self._last = self._last, now
         if last is None or now[1] <= last[1]:
             return None
-        wall_core_s = now[1] - last[1]  # core-seconds that elapsed on all cores
+        counted = len(self.cpus) if self.cpus else (os.cpu_count() or 1)
+        wall_s = (now[1] - last[1]) / counted  # /proc/stat's totals grow by the counted CPUs' number per second
         others_s = (now[0] - last[0]) - (now[2] - last[2])
-        return max(0.0, others_s) * self.cores / wall_core_s
+        return max(0.0, others_s) / wall_s
 
 
 @dataclass

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 from pathlib import Path
 
 BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
@@ -31,6 +32,16 @@ def bf16_is_fast(device: str = "cpu", cpuinfo: str | None = None) -> bool:
     if str(device).startswith("cuda"):
         return True
     return bool(cpu_flags(cpuinfo) & set(BF16_CPU_FLAGS))
+
+
+def usable_cpus() -> tuple[int, ...]:
+    """The CPUs this process may run on (its affinity mask, e.g. under ``taskset -c 1``: ``(1,)``), in order; where the
+    platform has no affinity call, ``0 .. os.cpu_count() - 1``. A run pinned to one core of two has one core to
+    choose threads for, whatever ``os.cpu_count()`` says."""
+    try:
+        return tuple(sorted(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return tuple(range(os.cpu_count() or 1))
 
 
 GLIBC_M_TRIM_THRESHOLD, GLIBC_M_MMAP_THRESHOLD = -1, -3
