@@ -53,5 +53,17 @@ def test_an_old_checkpoint_name_says_what_became_of_it(old, says):
 
 
 def test_a_new_or_unrelated_name_has_no_hint():
-    assert paths.old_checkpoint_name_hint("checkpoints/baseline-e/model_1050.pt") is None
+    shipped = paths.list_checkpoints(paths.SHIPPED_DIR / "baseline-e")[0]
+    assert paths.old_checkpoint_name_hint(f"checkpoints/baseline-e/{shipped.name}") is None  # it exists
+    assert paths.old_checkpoint_name_hint("checkpoints/baseline-e/config.json") is None  # not a checkpoint's name
+    assert paths.old_checkpoint_name_hint("checkpoints/no-such-folder/model_3.pt") is None
     assert paths.old_checkpoint_name_hint("runs/teacher-stairs/model_3.pt") is None  # not the shipped folder
+
+
+def test_a_replaced_checkpoint_file_names_what_its_folder_ships_now():
+    shipped = paths.list_checkpoints(paths.SHIPPED_DIR / "baseline-e")[0]
+    gone = f"checkpoints/baseline-e/model_{int(shipped.stem.split('_')[1]) + 100000}.pt"
+    says = f"checkpoints/baseline-e now ships {shipped.name}"
+    assert says in paths.old_checkpoint_name_hint(gone)
+    with pytest.raises(CheckpointError, match=re.escape(f"does not exist: {says}")):
+        load_policy(gone)

@@ -33,9 +33,10 @@ REMOVED_CHECKPOINTS = {
 
 def old_checkpoint_name_hint(path: str | Path) -> str | None:
     """What became of ``path`` if it names a renamed or removed shipped checkpoint folder (``checkpoints/<old>`` or
-    a file in it), else None."""
+    a file in it), or a checkpoint file that a shipped folder no longer holds (a new checkpoint replaced it), else
+    None."""
     parts = Path(path).parts
-    for parent, part in zip(parts, parts[1:]):
+    for i, (parent, part) in enumerate(zip(parts, parts[1:])):
         if parent != SHIPPED_DIR.name:
             continue
         if part in RENAMED_CHECKPOINTS:
@@ -43,6 +44,12 @@ def old_checkpoint_name_hint(path: str | Path) -> str | None:
         if part in REMOVED_CHECKPOINTS:
             return (f"checkpoints/{part} was superseded by checkpoints/{REMOVED_CHECKPOINTS[part]} and removed "
                     "(git history keeps it)")
+        rest = parts[i + 2:]
+        if len(rest) == 1 and CHECKPOINT_NAME.fullmatch(rest[0]) and not (SHIPPED_DIR / part / rest[0]).is_file():
+            held = ", ".join(f.name for f in list_checkpoints(SHIPPED_DIR / part))
+            if held:
+                return (f"checkpoints/{part} now ships {held} (a shipped folder keeps one checkpoint; git history "
+                        "keeps the ones it replaced)")
     return None
 
 
