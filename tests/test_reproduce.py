@@ -117,10 +117,10 @@ def test_dry_run_prints_the_commands_and_runs_nothing(tmp_path, capsys):
     assert cli_main(["reproduce", "baseline-e", "--dry-run", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert not out.exists()
-    assert "reproduce baseline-e: 22 stages" in text
+    assert "reproduce baseline-e: 24 stages" in text
     lines = [ln.strip() for ln in text.splitlines() if ln.strip().startswith("go2-workbench ")]
     # teacher-v3 runs to its checkpoint 1000 (the first students' teacher), then resumes; teacher-v4 to its 2000.
-    assert len(lines) == 24
+    assert len(lines) == 26
     assert lines[0] == (f"go2-workbench train --policy teacher --envs 128 --reward termination=-2 --reward "
                         f"track_ang_vel_z=0.75 --iterations 317 --run-dir {out}/teacher-v1 --quiet")
     assert f"--init-from {out}/teacher-v2/model_207.pt --envs 128 --save-every 50 --iterations 1001" in lines[2]
@@ -141,12 +141,19 @@ def test_dry_run_prints_the_commands_and_runs_nothing(tmp_path, capsys):
             f"learning_rate=3e-4 --iterations 1251 --run-dir {out}/student-routed --quiet") in lines
     # The teacher fine-tunes carry their --set options, each from the previous one's kept checkpoint.
     assert (f"--init-from {out}/teacher-height/model_350.pt --envs 128 --save-every 50 --max-action-std 0.4 --algo "
-            f"entropy_coef=0.001 --train-contacts strict --set reward.pitch_to_slope=-10 --iterations 201") in lines[-2]
-    # The last stage: teacher-height-pitch's 200 for ascents, teacher-margin's 300 for descents, from student-routed.
-    assert lines[-1] == (f"go2-workbench distill --teacher {out}/teacher-height-pitch/model_200.pt "
-                         f"--descent-teacher {out}/teacher-margin/model_300.pt --init-from "
-                         f"{out}/student-routed/model_1250.pt --envs 128 --save-every 50 --algo "
-                         f"learning_rate=3e-4 --iterations 501 --run-dir {out}/student-pitch --quiet")
+            f"entropy_coef=0.001 --train-contacts strict --set reward.pitch_to_slope=-10 --iterations 201") in lines[-4]
+    # The last three stages: teacher-height-pitch's 200 for ascents, teacher-margin's 300 for descents, from
+    # student-routed at lr 3e-4, then each from the one before at 1e-4 and 5e-5.
+    teachers = f"--teacher {out}/teacher-height-pitch/model_200.pt --descent-teacher {out}/teacher-margin/model_300.pt"
+    assert lines[-3] == (f"go2-workbench distill {teachers} --init-from {out}/student-routed/model_1250.pt --envs 128 "
+                         f"--save-every 50 --algo learning_rate=3e-4 --iterations 501 --run-dir {out}/student-pitch "
+                         "--quiet")
+    assert lines[-2] == (f"go2-workbench distill {teachers} --init-from {out}/student-pitch/model_500.pt --envs 128 "
+                         f"--save-every 50 --algo learning_rate=1e-4 --iterations 1251 --run-dir "
+                         f"{out}/student-pitch-lr1 --quiet")
+    assert lines[-1] == (f"go2-workbench distill {teachers} --init-from {out}/student-pitch-lr1/model_1250.pt "
+                         f"--envs 128 --save-every 50 --algo learning_rate=5e-5 --iterations 251 --run-dir "
+                         f"{out}/student-pitch-lr05 --quiet")
     # Scaled: every count and the part-way checkpoint scale, at least 1 iteration each.
     assert cli_main(["reproduce", "baseline-e", "--dry-run", "--out", str(out), "--scale", "0.01", "--envs", "4"]) == 0
     text = capsys.readouterr().out
