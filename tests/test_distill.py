@@ -163,6 +163,35 @@ def test_the_teacher_acts_in_its_share_of_the_envs_and_labels_them_all(tmp_path)
                              sim_threads=1, quiet=True, algo_overrides=("teacher_act_fraction=1.5",)))
 
 
+def test_the_student_acts_on_its_mean_in_its_share_of_the_envs(tmp_path):
+    """--algo student_mean_fraction=0.5: in the last half of the envs the student's action mean is taken, in the rest
+    a sample of it, so the rollout holds the states the judged (deterministic) policy reaches."""
+    teacher = _teacher(tmp_path)
+    trainer = Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"),
+                                   sim_threads=1, quiet=True, algo_overrides=("student_mean_fraction=0.5",)))
+    alg, env = trainer.runner.alg, trainer.env
+    assert alg.student_mean_fraction == 0.5
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(3):
+            h = alg.student.get_hidden_state()
+            mean = alg.student(obs).clone()  # the deterministic output
+            alg.student.reset(hidden_state=h)
+            torch.manual_seed(1)
+            sampled = alg.student(obs, stochastic_output=True).clone()
+            alg.student.reset(hidden_state=h)
+            torch.manual_seed(1)
+            actions = alg.act(obs)
+            torch.testing.assert_close(actions[2:], mean[2:])
+            torch.testing.assert_close(actions[:2], sampled[:2])
+            assert not torch.allclose(actions[2:], sampled[2:])
+            obs, rew, dones, extras = env.step(actions)
+            alg.process_env_step(obs, rew, dones, extras)
+    with pytest.raises(ValueError, match="at most 1"):
+        Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "bad"), sim_threads=1,
+                             quiet=True, algo_overrides=("student_mean_fraction=0.6", "teacher_act_fraction=0.5")))
+
+
 def test_distill_refuses_a_checkpoint_that_is_not_a_teacher(tmp_path, capsys):
     e = Trainer(TrainRequest(policy="baseline-a", envs=4, iterations=1, run_dir=str(tmp_path / "a"), save_every=1,
                           sim_threads=1, quiet=True)).train()

@@ -198,6 +198,9 @@ def distill_train_cfg(teacher_cfg: dict) -> dict:
             # Share of the envs (the first ones) where the teacher's action is the one taken; 0: pure DAgger (the
             # student acts everywhere). See DistillationWithAux.
             "teacher_act_fraction": 0.0,
+            # Share of the envs (the last ones) where the student's action mean is taken instead of a sample, so the
+            # states the judged policy reaches are labelled too; 0: every student action is sampled.
+            "student_mean_fraction": 0.0,
         },
         "student": student,
         "teacher": teacher,

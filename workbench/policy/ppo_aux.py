@@ -253,15 +253,24 @@ class DistillationWithAux(ExtraLossMixin, Distillation):
     """
 
     def __init__(self, student, teacher, storage, num_mini_batches: int = 2, teacher_act_fraction: float = 0.0,
-                 **kwargs) -> None:
+                 student_mean_fraction: float = 0.0, **kwargs) -> None:
         """Create the algorithm; the extra-loss settings as for :class:`PPOWithAux`, the rest goes to
         ``Distillation``. ``num_mini_batches`` splits the envs of each pass. ``teacher_act_fraction``: in that share
         of the envs (the first ``round(fraction * N)``) the teacher's action is taken instead of the student's, so
         the rollout also holds the states the teacher's own gait passes through; the student is still run, and
-        labelled, in every env (0: DAgger as upstream)."""
-        if not 0.0 <= float(teacher_act_fraction) <= 1.0:
-            raise ValueError(f"teacher_act_fraction must be in [0, 1], got {teacher_act_fraction}")
+        labelled, in every env (0: DAgger as upstream). ``student_mean_fraction``: in that share of the envs (the
+        last ones) the student's action mean is taken instead of a sample, so the rollout also holds the states the
+        judged, deterministic policy reaches (a mean that freezes in front of a riser, which the sampling noise
+        walks out of); labelled like every other."""
+        for name, value in (("teacher_act_fraction", teacher_act_fraction),
+                            ("student_mean_fraction", student_mean_fraction)):
+            if not 0.0 <= float(value) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value}")
+        if float(teacher_act_fraction) + float(student_mean_fraction) > 1.0:
+            raise ValueError(f"teacher_act_fraction + student_mean_fraction must be at most 1, got "
+                             f"{teacher_act_fraction} + {student_mean_fraction}")
         self.teacher_act_fraction = float(teacher_act_fraction)
+        self.student_mean_fraction = float(student_mean_fraction)
         extra = split_extra_loss_kwargs(kwargs)
         kwargs.setdefault("gradient_length", storage.num_transitions_per_env)
         super().__init__(student, teacher, storage, **kwargs)
@@ -289,7 +298,11 @@ class DistillationWithAux(ExtraLossMixin, Distillation):
         if self.teacher.is_recurrent:
             return super().act(obs)
         actions = self.student(obs, stochastic_output=True).detach()
-        k = round(self.teacher_act_fraction * actions.shape[0])
+        n = actions.shape[0]
+        m = round(self.student_mean_fraction * n)
+        if m:
+            actions = torch.cat([actions[:n - m], self.student.distribution.mean[n - m:].detach()])
+        k = round(self.teacher_act_fraction * n)
         if k:
             actions = torch.cat([self.teacher(obs[:k]).detach(), actions[k:]])
         self.transition.actions = actions
