@@ -275,8 +275,9 @@ class DistillationWithAux(ExtraLossMixin, Distillation):
         kwargs.setdefault("gradient_length", storage.num_transitions_per_env)
         super().__init__(student, teacher, storage, **kwargs)
         self.num_mini_batches = int(num_mini_batches)
-        if self.teacher_act_fraction and self.teacher.is_recurrent:
-            raise ValueError("teacher_act_fraction needs a feed-forward teacher (a recurrent one labels step by step)")
+        if (self.teacher_act_fraction or self.student_mean_fraction) and self.teacher.is_recurrent:
+            raise ValueError("teacher_act_fraction and student_mean_fraction need a feed-forward teacher (a recurrent "
+                             "one labels step by step, as upstream)")
         if not 1 <= self.num_mini_batches <= storage.num_envs:
             raise ValueError(f"num_mini_batches must be in [1, num_envs={storage.num_envs}], got {num_mini_batches}")
         self._extra_model = self._raw_student
