@@ -30,11 +30,8 @@ from workbench.policy.loading import untrained_policy, write_config
 from workbench.server import catalog
 from workbench.app import Workbench
 from workbench.server.bridge import LoadCheckpoint, Pause, Reset
+from workbench.utils.browser import CHROMIUM, CHROMIUM_FLAGS
 
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--enable-unsafe-swiftshader"]
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 torch.set_num_threads(1)
 
@@ -78,7 +75,7 @@ def served(tmp_path_factory):
 def browser_ctx():
     with sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(tempfile.mkdtemp(prefix="chromium-"), executable_path=CHROMIUM,
-                                                   headless=True, args=FLAGS,
+                                                   headless=True, args=list(CHROMIUM_FLAGS),
                                                    viewport={"width": 1100, "height": 720})
         yield ctx
         ctx.close()

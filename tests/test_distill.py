@@ -135,12 +135,17 @@ def test_teacher_labels_the_rollout_in_one_pass_as_it_would_step_by_step(tmp_pat
     torch.testing.assert_close(alg.storage.privileged_actions, torch.stack(expected), atol=1e-6, rtol=1e-5)
 
 
+def _distiller(tmp_path, teacher, run: str, *algo: str) -> Trainer:
+    """A 4-env distillation from ``teacher`` with ``--algo`` settings ``algo``, in ``tmp_path / run``."""
+    return Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / run), sim_threads=1,
+                                quiet=True, algo_overrides=algo))
+
+
 def test_the_teacher_acts_in_its_share_of_the_envs_and_labels_them_all(tmp_path):
     """--algo teacher_act_fraction=0.5: in the first half of the envs the teacher's action is taken, in the rest the
     student's; every state is still labelled by the teacher and the student's hidden state steps in every env."""
     teacher = _teacher(tmp_path)
-    trainer = Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"),
-                                   sim_threads=1, quiet=True, algo_overrides=("teacher_act_fraction=0.5",)))
+    trainer = _distiller(tmp_path, teacher, "s", "teacher_act_fraction=0.5")
     alg, env = trainer.runner.alg, trainer.env
     assert alg.teacher_act_fraction == 0.5
     obs = env.get_observations()
@@ -159,16 +164,14 @@ def test_the_teacher_acts_in_its_share_of_the_envs_and_labels_them_all(tmp_path)
             alg.process_env_step(obs, rew, dones, extras)
     assert alg.student.get_hidden_state().abs()[:, :2].sum() > 0
     with pytest.raises(ValueError, match="teacher_act_fraction"):
-        Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "bad"),
-                             sim_threads=1, quiet=True, algo_overrides=("teacher_act_fraction=1.5",)))
+        _distiller(tmp_path, teacher, "bad", "teacher_act_fraction=1.5")
 
 
 def test_the_student_acts_on_its_mean_in_its_share_of_the_envs(tmp_path):
     """--algo student_mean_fraction=0.5: in the last half of the envs the student's action mean is taken, in the rest
     a sample of it, so the rollout holds the states the judged (deterministic) policy reaches."""
     teacher = _teacher(tmp_path)
-    trainer = Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "s"),
-                                   sim_threads=1, quiet=True, algo_overrides=("student_mean_fraction=0.5",)))
+    trainer = _distiller(tmp_path, teacher, "s", "student_mean_fraction=0.5")
     alg, env = trainer.runner.alg, trainer.env
     assert alg.student_mean_fraction == 0.5
     obs = env.get_observations()
@@ -188,8 +191,7 @@ def test_the_student_acts_on_its_mean_in_its_share_of_the_envs(tmp_path):
             obs, rew, dones, extras = env.step(actions)
             alg.process_env_step(obs, rew, dones, extras)
     with pytest.raises(ValueError, match="at most 1"):
-        Trainer(TrainRequest(teacher=str(teacher), envs=4, iterations=1, run_dir=str(tmp_path / "bad"), sim_threads=1,
-                             quiet=True, algo_overrides=("student_mean_fraction=0.6", "teacher_act_fraction=0.5")))
+        _distiller(tmp_path, teacher, "bad", "student_mean_fraction=0.6", "teacher_act_fraction=0.5")
 
 
 def test_distill_refuses_a_checkpoint_that_is_not_a_teacher(tmp_path, capsys):

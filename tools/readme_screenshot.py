@@ -16,12 +16,8 @@ import tempfile
 import time
 
 import workbench  # noqa: F401  (before mujoco: sets the GL backend)
+from workbench.utils.browser import CHROMIUM, CHROMIUM_FLAGS
 from workbench.utils.hardware import keep_freed_memory
-
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--enable-unsafe-swiftshader"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"policy: {wb.bridge.snapshot().policy.label}")
         with sync_playwright() as p:
             ctx = p.chromium.launch_persistent_context(tempfile.mkdtemp(prefix="chromium-"), executable_path=CHROMIUM,
-                                                       headless=True, args=FLAGS,
+                                                       headless=True, args=list(CHROMIUM_FLAGS),
                                                        viewport={"width": 1400, "height": 900})
             page = ctx.new_page()
             page.set_default_timeout(120_000)
