@@ -57,6 +57,8 @@ class DownloadPanel:
         self.info = gui.add_markdown("")
         self.last: FileDownload | None = None
         """The last file sent (tests, and the info line)."""
+        self._picked_saved: str | None = snap.recorder.last_path
+        """The saved recording last put in the picker (the recorder's ``last_path``)."""
 
         def send(cmd: Download, event: viser.GuiEvent) -> None:
             f = fetch_and_send(bridge, cmd, event.client)
@@ -92,13 +94,17 @@ class DownloadPanel:
 
     def update(self, snap: Snapshot) -> None:
         options = self._scan() or [NONE]
+        current = self.pick.value
         if tuple(options) != tuple(self.pick.options):
-            current, before = self.pick.value, set(self.pick.options)
             self.pick.options = options
-            last = snap.recorder.last_path
-            fresh = last is not None and Path(last).name in self.files and Path(last).name not in before
-            if fresh or (current not in self.files and last is not None and Path(last).name in self.files):
-                self.pick.value = Path(last).name  # a recording just saved is the one to take home
+        last = snap.recorder.last_path
+        saved = Path(last).name if last is not None else None
+        # A recording just saved is the one to take home, once its file is listed: the file can reach the disk a
+        # view before the snapshot names it, so this follows the recorder, not the change of the file list.
+        if saved in self.files and (last != self._picked_saved or current not in self.files):
+            self._picked_saved = last
+            if self.pick.value != saved:
+                self.pick.value = saved
         self._offer(snap)
 
 
