@@ -510,31 +510,42 @@ def test_downloads_send_the_recording_its_mp4_the_traces_and_the_eval_tables_as_
         loop.stop()
 
 
-def test_download_picker_takes_a_saved_recording_even_when_its_file_is_listed_before_the_snapshot_names_it(workbench):
-    """The recording file can reach the disk a view before the snapshot's ``recorder.last_path`` names it: the picker
-    then lists it at once and switches to it when the recorder names it, not only when the file list changes."""
+@pytest.mark.parametrize("name", ["downloads", "replay"])
+def test_recording_pickers_take_a_saved_recording_even_when_its_file_is_listed_before_the_snapshot_names_it(
+        workbench, name):
+    """The recording file can reach the disk a view before the snapshot's ``recorder.last_path`` names it: the Download
+    and Replay pickers then list it at once and switch to it when the recorder names it, not only when the file list
+    changes; the user's own pick stays until another recording is saved."""
     import dataclasses
 
-    panel = workbench.panels["downloads"]
+    panel = workbench.panels[name]
+    refresh = panel.update if name == "downloads" else panel.rescan
     folder = panel.folder
     folder.mkdir(parents=True, exist_ok=True)
-    first, second = folder / "episode-a.npz", folder / "episode-b.npz"
+    first, second, third = (folder / f"episode-{name}-{k}.npz" for k in "abc")
     first.write_bytes(b"a")
     snap = workbench.bridge.snapshot()
 
     def named(path):
         return dataclasses.replace(snap, recorder=dataclasses.replace(snap.recorder, last_path=str(path)))
 
-    panel.update(named(first))
-    assert panel.pick.value == first.name
-    second.write_bytes(b"b")
-    panel.update(named(first))  # the file is listed; the snapshot still names the one before
-    assert second.name in panel.pick.options and panel.pick.value == first.name
-    panel.update(named(second))
-    assert panel.pick.value == second.name
-    panel.pick.value = first.name  # the user's own pick stays until another recording is saved
-    panel.update(named(second))
-    assert panel.pick.value == first.name
+    try:
+        refresh(named(first))
+        assert panel.pick.value == first.name
+        second.write_bytes(b"b")
+        refresh(named(first))  # the file is listed; the snapshot still names the one before
+        assert second.name in panel.pick.options and panel.pick.value == first.name
+        refresh(named(second))
+        assert panel.pick.value == second.name
+        panel.pick.value = first.name  # the user's own pick stays until another recording is saved
+        refresh(named(second))
+        assert panel.pick.value == first.name
+        third.write_bytes(b"c")
+        refresh(named(third))  # a second saved recording replaces the first in the picker, as the first did
+        assert panel.pick.value == third.name
+    finally:
+        for p in (first, second, third):
+            p.unlink(missing_ok=True)
 
 
 def test_eval_panel_compares_two_checkpoints_on_the_same_episodes(workbench, tmp_path):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import viser
 
-from web_panels.replay import NONE, recording_files
+from web_panels.replay import NONE, FollowSaved, recording_files
 from workbench.server.bridge import Bridge, Download, FileDownload, Snapshot
 FETCH_TIMEOUT_S = 60.0
 
@@ -57,8 +57,7 @@ class DownloadPanel:
         self.info = gui.add_markdown("")
         self.last: FileDownload | None = None
         """The last file sent (tests, and the info line)."""
-        self._picked_saved: str | None = snap.recorder.last_path
-        """The saved recording last put in the picker (the recorder's ``last_path``)."""
+        self._follow = FollowSaved(snap.recorder.last_path)
 
         def send(cmd: Download, event: viser.GuiEvent) -> None:
             f = fetch_and_send(bridge, cmd, event.client)
@@ -97,14 +96,9 @@ class DownloadPanel:
         current = self.pick.value
         if tuple(options) != tuple(self.pick.options):
             self.pick.options = options
-        last = snap.recorder.last_path
-        saved = Path(last).name if last is not None else None
-        # A recording just saved is the one to take home, once its file is listed: the file can reach the disk a
-        # view before the snapshot names it, so this follows the recorder, not the change of the file list.
-        if saved in self.files and (last != self._picked_saved or current not in self.files):
-            self._picked_saved = last
-            if self.pick.value != saved:
-                self.pick.value = saved
+        pick = self._follow.choice(snap.recorder.last_path, current, self.files)
+        if pick is not None and self.pick.value != pick:
+            self.pick.value = pick
         self._offer(snap)
 
 

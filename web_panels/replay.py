@@ -37,6 +37,27 @@ def recording_files(bridge: Bridge, folder: Path) -> dict[str, str]:
     return {p.name: str(p) for p in bridge.recordings(folder)}
 
 
+class FollowSaved:
+    """Moves a recording picker to the recording the recorder saved last (the Replay and Download panels).
+
+    A recording just saved is the one a user acts on next, once its file is listed. The file can reach the disk a view
+    before the snapshot's ``recorder.last_path`` names it, so this follows the recorder, not a change of the file
+    list; a pick the user made stays until another recording is saved (or its file goes).
+    """
+
+    def __init__(self, last_path: str | None):
+        self.followed = last_path
+        """The saved recording last put in the picker (the recorder's ``last_path``)."""
+
+    def choice(self, last_path: str | None, current: str | None, files: dict[str, str]) -> str | None:
+        """The file name the picker should show now, or None to leave it as it is."""
+        saved = Path(last_path).name if last_path is not None else None
+        if saved not in files or (last_path == self.followed and current in files):
+            return None
+        self.followed = last_path
+        return saved
+
+
 class ReplayPanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         self.server, self.bridge = server, bridge
@@ -49,6 +70,7 @@ class ReplayPanel:
                                           "again; writes an .npz under runs/recordings/.")
         self.record_info = gui.add_markdown(f"Recordings go to `{self.folder}`.")
         self.pick = gui.add_dropdown("Recording", options=self._scan() or [NONE])
+        self._follow = FollowSaved(snap.recorder.last_path)
         self.open = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY,
                                    hint="Pause the live sim and show the recording step by step (needs a recording: "
                                         "press Record first).")
@@ -118,12 +140,12 @@ class ReplayPanel:
 
     def rescan(self, snap: Snapshot) -> None:
         options = self._scan() or [NONE]
+        current = self.pick.value
         if tuple(options) != tuple(self.pick.options):
-            current = self.pick.value
             self.pick.options = options
-            last = snap.recorder.last_path
-            if last is not None and Path(last).name in self.files and current in (NONE, None):
-                self.pick.value = Path(last).name
+        pick = self._follow.choice(snap.recorder.last_path, current, self.files)
+        if pick is not None and self.pick.value != pick:
+            self.pick.value = pick
         self._offer()
 
     def update(self, snap: Snapshot) -> None:
