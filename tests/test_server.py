@@ -295,6 +295,15 @@ def test_server_starts_on_a_free_port_serves_the_client_and_stops_cleanly(tmp_pa
     wb.stop()  # idempotent
 
 
+@pytest.mark.parametrize("port, message", [("99999", "a port is 0 to 65535"), ("http", "not a port number")])
+def test_serve_refuses_a_port_out_of_range_before_starting(port, message, capsys):
+    from workbench.cli import main as cli_main
+
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["serve", "--port", port])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
 def test_several_tabs_see_the_same_live_scene_and_a_tab_vanishing_mid_update_is_harmless(workbench):
     wb = workbench
     a, b = HeadlessClient(wb.port), HeadlessClient(wb.port)

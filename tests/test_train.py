@@ -12,7 +12,7 @@ import torch
 
 from workbench.config import StairsCfg, TerrainCurriculumCfg
 from workbench.mdp.outcomes import EpisodeOutcome
-from workbench.policy.loading import load_policy
+from workbench.policy.loading import CheckpointError, load_policy
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum, level_height
 from workbench.train.package import package
 from workbench.train.process import TrainProcess, TrainRequest, find_checkpoints, parse_progress_line
@@ -152,6 +152,27 @@ def test_stop_file_stops_after_the_current_iteration_with_a_checkpoint(tmp_path)
     assert not (trainer.run_dir / "STOP").exists()
 
 
+def test_a_resume_refuses_a_damaged_checkpoint_before_anything_runs_and_names_the_one_before(tmp_path):
+    """A run whose newest checkpoint is damaged (a copy cut short) is refused before the env is built, the files as
+    they were; the error names the newest readable checkpoint, and resuming from it continues the run."""
+    Trainer(_args(tmp_path, "baseline-a", 2)).train()
+    run = tmp_path / "baseline-a"
+    damaged = run / "model_1.pt"
+    damaged.write_bytes(damaged.read_bytes()[:1000])
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    with pytest.raises(CheckpointError, match=r"model_1\.pt' is not a readable torch checkpoint: it is truncated.*"
+                                              r"--resume .*model_0\.pt` continues from there"):
+        Trainer(TrainRequest(iterations=3, resume=str(run), sim_threads=1, quiet=True))
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+    with pytest.raises(FileNotFoundError, match="no such run folder or checkpoint"):
+        Trainer(TrainRequest(iterations=3, resume=str(tmp_path / "missing"), sim_threads=1, quiet=True))
+    with pytest.raises(FileNotFoundError, match="has no config.json"):
+        Trainer(TrainRequest(iterations=3, resume=str(tmp_path), sim_threads=1, quiet=True))
+    resumed = Trainer(TrainRequest(iterations=2, resume=str(run / "model_0.pt"), sim_threads=1, quiet=True))
+    assert resumed.runner.current_learning_iteration == 1
+    assert resumed.train().name == "model_1.pt" and load_policy(damaged).kind == "baseline-a"
+
+
 def test_blend_advances_only_when_similarity_passes_the_threshold():
     c = PcBlendCurriculum(blend=0.0, threshold=0.8, step=0.1)
     assert c.update(0.5) == 0.0
@@ -231,12 +252,12 @@ def test_train_process_streams_events_and_reports_a_crash(tmp_path):
     assert its == [0, 1] and any(e.get("done") for e in events)
     assert [p.name for p in proc.checkpoints()] == ["model_0.pt", "model_1.pt"]
     assert tmp_path / "r" / "model_1.pt" in find_checkpoints(tmp_path)
-    # A run that cannot start (its resume folder has no config) ends with an error event, not silence.
+    # A run that cannot start (its resume folder does not exist) ends with an error event, not silence.
     bad = TrainProcess.start(TrainRequest(policy="baseline-a", envs=2, iterations=2, resume=str(tmp_path / "nothing")))
     bad.proc.wait(timeout=120)
     time.sleep(0.5)
     errs = [e for e in bad.poll_events() if "error" in e]
-    assert errs and "config.json" in errs[0]["error"]
+    assert errs and "no such run folder" in errs[0]["error"]
     # The UI's recipe choice reaches the child's run config.
     fast = TrainProcess.start(TrainRequest(policy="baseline-e", envs=2, iterations=1, run_dir=str(tmp_path / "f"),
                                            save_every=1, max_level=1, recipe="fast"))

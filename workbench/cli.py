@@ -286,10 +286,22 @@ def _run_export(a: argparse.Namespace) -> int:
     return 0
 
 
+def _port(text: str) -> int:
+    """A TCP port for ``serve --port`` (0: any free one)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is 0 to 65535 (0: any free one), got {port}")
+    return port
+
+
 def _add_serve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="start the web workbench (viser)")
     p.add_argument("--checkpoint", default=None, help="policy to run (default: the shipped checkpoint)")
-    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--port", type=_port, default=8080,
+                   help="port to listen on (default 8080; a taken port moves on to the next free one, 0 any free one)")
     p.add_argument("--host", default="127.0.0.1")
 
 

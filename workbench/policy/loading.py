@@ -12,6 +12,7 @@ import json
 import os
 import pickle
 from dataclasses import dataclass, field
+from typing import Any
 from pathlib import Path
 
 import torch
@@ -203,6 +204,19 @@ def policy_env_cfg(policy) -> EnvCfg | None:
                               f"config: {exc}") from None
 
 
+def read_checkpoint(checkpoint: str | Path, device: str = "cpu") -> Any:
+    """``torch.load(..., weights_only=True)`` of a checkpoint file, or a :class:`CheckpointError` saying in one line
+    why it cannot be read (missing, truncated, not a torch file)."""
+    checkpoint = Path(checkpoint)
+    try:
+        return torch.load(checkpoint, map_location=device, weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(f"Checkpoint file '{checkpoint}' does not exist.") from None
+    except Exception as exc:  # UnpicklingError, BadZipFile, EOFError, RuntimeError ... all mean 'unreadable'
+        reason = unreadable_reason(exc, checkpoint.stat().st_size)
+        raise CheckpointError(f"'{checkpoint}' is not a readable torch checkpoint: {reason}.") from None
+
+
 def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> LoadedPolicy:
     """Rebuild the actor from ``config.json`` and load ``actor_state_dict`` from an rsl-rl checkpoint."""
     checkpoint = Path(checkpoint_path)
@@ -219,11 +233,7 @@ def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> LoadedPolic
     except Exception as exc:  # any constructor/resolution failure is a config problem
         raise CheckpointError(f"Cannot build the actor from '{config_path}' ('train_cfg.actor'): {exc}") from exc
 
-    try:
-        saved = torch.load(checkpoint, map_location=device, weights_only=True)
-    except Exception as exc:  # UnpicklingError, BadZipFile, EOFError, RuntimeError ... all mean 'unreadable'
-        reason = unreadable_reason(exc, checkpoint.stat().st_size)
-        raise CheckpointError(f"'{checkpoint}' is not a readable torch checkpoint: {reason}.") from None
+    saved = read_checkpoint(checkpoint, device)
     # A PPO checkpoint keeps the policy as 'actor_state_dict', a distillation checkpoint as 'student_state_dict'.
     state_key = next((k for k in ("actor_state_dict", "student_state_dict") if isinstance(saved, dict) and k in saved),
                      None)

@@ -41,7 +41,7 @@ from workbench.policy.configs import (  # noqa: E402
 )
 from workbench.mdp.symmetry import SYMMETRY_FUNC  # noqa: E402
 from workbench.paths import list_checkpoints  # noqa: E402,F401 (re-exported for the trainer's callers)
-from workbench.policy.loading import write_config  # noqa: E402
+from workbench.policy.loading import CheckpointError, read_checkpoint, write_config  # noqa: E402
 from workbench.sim.env import Go2StairsEnv  # noqa: E402
 from workbench.train.curriculum import CommandCurriculum, PcBlendCurriculum, TerrainCurriculum  # noqa: E402
 from workbench.train.request import TrainRequest  # noqa: E402,F401 (re-exported: what the trainer runs)
@@ -223,6 +223,11 @@ def _resumed_run(args: TrainRequest) -> RunSetup:
     resume_dir, resume_ckpt = Path(args.resume), None
     if resume_dir.is_file():
         resume_ckpt, resume_dir = resume_dir, resume_dir.parent
+    elif not resume_dir.is_dir():
+        raise FileNotFoundError(f"--resume {args.resume}: no such run folder or checkpoint")
+    if not (resume_dir / "config.json").is_file():
+        raise FileNotFoundError(f"--resume {args.resume}: {resume_dir} has no config.json, so it is not a run folder "
+                                "the trainer wrote")
     saved = json.loads((resume_dir / "config.json").read_text())
     env_cfg = env_cfg_from_dict(saved["env_cfg"])
     env_cfg.num_envs = env_cfg.num_envs if args.envs is None else args.envs  # the run's own unless --envs says
@@ -232,8 +237,25 @@ def _resumed_run(args: TrainRequest) -> RunSetup:
         if not ckpts:
             raise FileNotFoundError(f"no checkpoint model_<it>.pt in {resume_dir} to resume from")
         resume_ckpt = ckpts[-1]
+    _check_resumable(resume_ckpt, list_checkpoints(resume_dir))
     args.policy = saved.get("kind", args.policy)
     return RunSetup(env_cfg, saved["train_cfg"], resume_dir, resume_ckpt, saved.get("args"))
+
+
+def _check_resumable(ckpt: Path, run_ckpts: list[Path]) -> None:
+    """Refuse, before the env is built, a checkpoint that cannot be read; name the newest readable one before it
+    (``run_ckpts``: the run's checkpoints, oldest first)."""
+    try:
+        read_checkpoint(ckpt)
+    except CheckpointError as exc:
+        for earlier in reversed(run_ckpts[:run_ckpts.index(ckpt)] if ckpt in run_ckpts else []):
+            try:
+                read_checkpoint(earlier)
+            except CheckpointError:
+                continue
+            raise CheckpointError(f"{exc} The newest readable checkpoint before it is {earlier}: "
+                                  f"`--resume {earlier}` continues from there.") from None
+        raise
 
 
 def _init_from_run(args: TrainRequest) -> RunSetup:
