@@ -12,7 +12,7 @@ from pathlib import Path
 
 import viser
 
-from web_panels.replay import NONE, FollowSaved, recording_files
+from web_panels.replay import RecordingPicker
 from workbench.server.bridge import Bridge, Download, FileDownload, Snapshot
 FETCH_TIMEOUT_S = 60.0
 
@@ -43,9 +43,9 @@ class DownloadPanel:
         gui = server.gui
         snap = bridge.snapshot()
         self.folder = Path(snap.recorder.folder)
-        self.files: dict[str, str] = {}
-        self.pick = gui.add_dropdown("Recording file", options=self._scan() or [NONE],
-                                     hint="A recording under runs/recordings/ (Record above writes one).")
+        self.picker = RecordingPicker(gui, bridge, self.folder, "Recording file", snap.recorder.last_path,
+                                      hint="A recording under runs/recordings/ (Record above writes one).")
+        self.pick = self.picker.dropdown
         self.npz = gui.add_button("Download .npz", icon=viser.Icon.DOWNLOAD,
                                   hint="The recording as written (go2-workbench record's format; "
                                        "workbench.record.load_recording reads it).")
@@ -57,7 +57,6 @@ class DownloadPanel:
         self.info = gui.add_markdown("")
         self.last: FileDownload | None = None
         """The last file sent (tests, and the info line)."""
-        self._follow = FollowSaved(snap.recorder.last_path)
 
         def send(cmd: Download, event: viser.GuiEvent) -> None:
             f = fetch_and_send(bridge, cmd, event.client)
@@ -66,39 +65,27 @@ class DownloadPanel:
                 self.info.content = f"Sent `{f.filename}` ({size_words(len(f.content))})" + \
                     (f": {f.note}" if f.note else "")
 
-        self.npz.on_click(lambda e: send(Download("recording", self.files.get(self.pick.value),
-                                                  client_id=e.client_id), e))
-        self.mp4.on_click(lambda e: send(Download("mp4", self.files.get(self.pick.value), client_id=e.client_id), e))
+        self.npz.on_click(lambda e: send(Download("recording", self.picker.path, client_id=e.client_id), e))
+        self.mp4.on_click(lambda e: send(Download("mp4", self.picker.path, client_id=e.client_id), e))
         self.traces.on_click(lambda e: send(Download("traces", client_id=e.client_id), e))
         self._offer(snap)
         bridge.add_view(self.update, hz=1.0, name="downloads")
 
-    def _scan(self) -> list[str]:
-        self.files = recording_files(self.bridge, self.folder)
-        return list(self.files)
-
     def mp4_ready(self, snap: Snapshot) -> bool:
         """An MP4 was exported beside the picked recording and is not being rewritten."""
-        path = self.files.get(self.pick.value)
-        out = self.bridge.mp4_of(path)
+        out = self.bridge.mp4_of(self.picker.path)
         if out is None:
             return False
         return not any(Path(p) == out and state == "running" for p, state in snap.recorder.exports)
 
     def _offer(self, snap: Snapshot) -> None:
-        none = not self.files
+        none = not self.picker.files
         for h, off in ((self.pick, none), (self.npz, none), (self.mp4, none or not self.mp4_ready(snap))):
             if h.disabled != off:
                 h.disabled = off
 
     def update(self, snap: Snapshot) -> None:
-        options = self._scan() or [NONE]
-        current = self.pick.value
-        if tuple(options) != tuple(self.pick.options):
-            self.pick.options = options
-        pick = self._follow.choice(snap.recorder.last_path, current, self.files)
-        if pick is not None and self.pick.value != pick:
-            self.pick.value = pick
+        self.picker.refresh(snap.recorder.last_path)
         self._offer(snap)
 
 

@@ -32,30 +32,42 @@ CLICK_LATENCY_S = 1.0
 """How long after a relabel a click may still have been aimed at the old label (s; page round trip and reaction)."""
 
 
-def recording_files(bridge: Bridge, folder: Path) -> dict[str, str]:
-    """The recordings under ``folder`` the pickers list: file name -> path (the Replay and Download panels)."""
-    return {p.name: str(p) for p in bridge.recordings(folder)}
-
-
-class FollowSaved:
-    """Moves a recording picker to the recording the recorder saved last (the Replay and Download panels).
+class RecordingPicker:
+    """A dropdown of the recordings under ``folder`` (file name -> path in :attr:`files`), for the Replay and Download
+    panels; it moves to the recording the recorder saved last.
 
     A recording just saved is the one a user acts on next, once its file is listed. The file can reach the disk a view
     before the snapshot's ``recorder.last_path`` names it, so this follows the recorder, not a change of the file
     list; a pick the user made stays until another recording is saved (or its file goes).
     """
 
-    def __init__(self, last_path: str | None):
+    def __init__(self, gui, bridge: Bridge, folder: Path, label: str, last_path: str | None, **dropdown_kw):
+        self.bridge, self.folder = bridge, folder
+        self.files: dict[str, str] = {}
+        self.dropdown = gui.add_dropdown(label, options=self._scan() or [NONE], **dropdown_kw)
         self.followed = last_path
         """The saved recording last put in the picker (the recorder's ``last_path``)."""
 
-    def choice(self, last_path: str | None, current: str | None, files: dict[str, str]) -> str | None:
-        """The file name the picker should show now, or None to leave it as it is."""
+    def _scan(self) -> list[str]:
+        self.files = {p.name: str(p) for p in self.bridge.recordings(self.folder)}
+        return list(self.files)
+
+    @property
+    def path(self) -> str | None:
+        """The picked recording's path (None while there is none)."""
+        return self.files.get(self.dropdown.value)
+
+    def refresh(self, last_path: str | None) -> None:
+        """List the folder again and follow a recording saved since the last call (``last_path``: the recorder's)."""
+        options = self._scan() or [NONE]
+        current = self.dropdown.value
+        if tuple(options) != tuple(self.dropdown.options):
+            self.dropdown.options = options
         saved = Path(last_path).name if last_path is not None else None
-        if saved not in files or (last_path == self.followed and current in files):
-            return None
-        self.followed = last_path
-        return saved
+        if saved in self.files and (last_path != self.followed or current not in self.files):
+            self.followed = last_path
+            if self.dropdown.value != saved:
+                self.dropdown.value = saved
 
 
 class ReplayPanel:
@@ -64,13 +76,12 @@ class ReplayPanel:
         gui = server.gui
         snap = bridge.snapshot()
         self.folder = Path(snap.recorder.folder)
-        self.files: dict[str, str] = {}
         self.record = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD,
                                      hint="Keep the running episode from its first step until it ends or you press "
                                           "again; writes an .npz under runs/recordings/.")
         self.record_info = gui.add_markdown(f"Recordings go to `{self.folder}`.")
-        self.pick = gui.add_dropdown("Recording", options=self._scan() or [NONE])
-        self._follow = FollowSaved(snap.recorder.last_path)
+        self.picker = RecordingPicker(gui, bridge, self.folder, "Recording", snap.recorder.last_path)
+        self.pick = self.picker.dropdown
         self.open = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY,
                                    hint="Pause the live sim and show the recording step by step (needs a recording: "
                                         "press Record first).")
@@ -104,13 +115,13 @@ class ReplayPanel:
 
         @self.open.on_click
         def _(event: viser.GuiEvent) -> None:
-            path = self.files.get(self.pick.value)
+            path = self.picker.path
             if path is not None:
                 submit(OpenReplay(path, client_id=event.client_id))
 
         @self.export.on_click
         def _(event: viser.GuiEvent) -> None:
-            path = self.files.get(self.pick.value)
+            path = self.picker.path
             if path is not None:
                 submit(ExportMp4(path, client_id=event.client_id))
 
@@ -127,25 +138,15 @@ class ReplayPanel:
         bridge.add_view(self.update, hz=10.0, name="replay")
         bridge.add_view(self.rescan, hz=0.5, name="replay-scan")
 
-    def _scan(self) -> list[str]:
-        self.files = recording_files(self.bridge, self.folder)
-        return list(self.files)
-
     def _offer(self) -> None:
         """Replay and Export (and the list) are usable only with a recording to act on."""
-        none = not self.files
+        none = not self.picker.files
         for h in (self.pick, self.open, self.export):
             if h.disabled != none:
                 h.disabled = none
 
     def rescan(self, snap: Snapshot) -> None:
-        options = self._scan() or [NONE]
-        current = self.pick.value
-        if tuple(options) != tuple(self.pick.options):
-            self.pick.options = options
-        pick = self._follow.choice(snap.recorder.last_path, current, self.files)
-        if pick is not None and self.pick.value != pick:
-            self.pick.value = pick
+        self.picker.refresh(snap.recorder.last_path)
         self._offer()
 
     def update(self, snap: Snapshot) -> None:
