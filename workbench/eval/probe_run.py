@@ -30,6 +30,7 @@ from workbench.utils.pca import fit_pca
 from workbench.eval import tables
 from workbench.eval.protocol import EvalSettings, StepObserver, file_sha256, run_protocol
 from workbench.terrain.stairs import next_step_features
+from workbench.utils.figures import pyplot, save_figure
 
 REGRESSION_TARGETS = ("next_step_height_m", "dist_to_edge_m")
 CLASS_TARGET = "on_stairs"
@@ -285,10 +286,7 @@ def save_probe_files(report: ProbeReport, save_dir: str | Path, checkpoint: str 
 
 def plot_persistence(report: ProbeReport, path: str | Path) -> Path:
     """PNG: R² of the visible-fit probes vs time since masking (masked run) and the visible reference."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for t, colour in zip(REGRESSION_TARGETS, ("tab:blue", "tab:orange")):
@@ -305,12 +303,7 @@ def plot_persistence(report: ProbeReport, path: str | Path) -> Path:
     ax.axhline(0.0, color="grey", lw=0.8)
     ax.set_title(f"Stair knowledge after masking ({report.task})")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def run_probes(policy: Any, task: str, episodes: int = 96, envs: int = 16, seed: int = 0, mask_from_step: int = 100,

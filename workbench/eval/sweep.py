@@ -12,6 +12,7 @@ from typing import Any, Sequence
 
 from workbench.eval import tables
 from workbench.eval.protocol import EvalResult, EvalSettings, run_protocol, sweep_cells
+from workbench.utils.figures import pyplot, save_figure
 
 SWEEP_LO_M, SWEEP_HI_M, SWEEP_BIN_M = 0.02, 0.25, 0.01
 
@@ -41,10 +42,7 @@ def sweep_rows(results: Sequence[EvalResult]) -> list[dict[str, Any]]:
 
 def plot_sweep(rows: Sequence[dict[str, Any]], path: str | Path, title: str = "") -> Path:
     """Two panels (success %, stumble %) vs step height, one line per setting, 95 % CI bands."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     import numpy as np
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
@@ -65,12 +63,7 @@ def plot_sweep(rows: Sequence[dict[str, Any]], path: str | Path, title: str = ""
         ax.legend(fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def write_sweep(results: Sequence[EvalResult], out_dir: str | Path, stem: str) -> dict[str, Path]:

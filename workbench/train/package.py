@@ -15,6 +15,7 @@ from pathlib import Path
 import torch
 
 from workbench.train.run import LEARNING_RATE_KEY, list_checkpoints
+from workbench.utils.figures import pyplot, save_figure
 
 
 def read_events(run_dir: Path) -> list[dict]:
@@ -34,10 +35,7 @@ def read_events(run_dir: Path) -> list[dict]:
 
 def plot_curves(events: list[dict], out: Path, title: str) -> None:
     """Reward, episode length, success, curricula and losses vs env steps, one PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     steps = [e["env_steps"] / 1e6 for e in events]
 
@@ -74,9 +72,7 @@ def plot_curves(events: list[dict], out: Path, title: str) -> None:
             ax.legend(fontsize=8)
     axes[1, 2].set_yscale("log")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
+    save_figure(fig, out, dpi=90)
 
 
 def ancestry(parent: str | None) -> list[tuple[str, int, int, float]]:
