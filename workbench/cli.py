@@ -1,4 +1,4 @@
-"""``go2-workbench``: serve | train | distill | reproduce | eval | rewards | bench | screenshot | record.
+"""``go2-workbench``: serve | train | distill | reproduce | eval | rewards | bench | screenshot | record | export.
 
 Imports are deferred to each subcommand so that ``--help`` is instant and a missing optional piece
 (e.g. no OpenGL for ``screenshot``) only affects the command that needs it.
