@@ -12,8 +12,8 @@ import json
 import os
 import pickle
 from dataclasses import dataclass, field
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import torch
 import torch.nn as nn
