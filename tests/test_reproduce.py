@@ -15,7 +15,8 @@ from workbench.paths import SHIPPED_DIR, list_checkpoints
 from workbench.train import reproduce
 from workbench.train.reproduce import RecipeError, load_recipe, parse_recipe
 
-SHIPPED = ("baseline-e", "teacher", "teacher-description", "baseline-a", "baseline-e-paper-ppo", "teacher-margin")
+SHIPPED = ("baseline-e", "teacher", "teacher-description", "baseline-a", "baseline-e-paper-ppo", "teacher-margin",
+           "teacher-height-pitch")
 
 BASE = {"stages": [
     {"name": "a", "command": "train", "iterations": 3, "options": {"policy": "teacher", "envs": 4}},
