@@ -298,6 +298,14 @@ def test_browser_screenshot_artifact(served, page):
     wb.bridge.submit(Pause(False)).result(timeout=10)
 
 
+def _activate_tab(tab) -> None:
+    """Switch to a tab by keyboard: a dispatched click does not switch Mantine tabs, and a real click waits for the
+    page to settle, which under software WebGL on a slow VM took longer than the timeout."""
+    tab.focus()
+    tab.page.keyboard.press("Enter")
+    assert wait_for(lambda: tab.get_attribute("aria-selected") == "true", 30), tab
+
+
 TABS_JS = "() => Array.from(document.querySelectorAll('[role=tab]')).map(e => e.getBoundingClientRect().top)"
 
 
@@ -309,10 +317,7 @@ def test_browser_layout_keeps_the_tab_row_on_one_line_and_leaves_the_tabs_room(s
     tabs = page.get_by_role("tab")
     assert wait_for(lambda: tabs.count() == 6, 60), tabs.count()
     for i in range(6):
-        tab = tabs.nth(i)
-        tab.focus()
-        page.keyboard.press("Enter")  # keyboard activation (a dispatched click does not switch Mantine tabs)
-        assert wait_for(lambda t=tab: t.get_attribute("aria-selected") == "true", 30), i
+        _activate_tab(tabs.nth(i))
         tops = page.evaluate(TABS_JS)
         assert max(tops) - min(tops) < 2, f"tab row wrapped with tab {i} active: {tops}"
     assert min(page.evaluate(TABS_JS)) < 0.6 * 900, "the Episode section leaves the tabs too little room"
@@ -459,7 +464,7 @@ def test_browser_eval_tab_compares_two_checkpoints_on_the_same_episodes(served, 
     Checkpoint dropdown's list; the table shown is the two runs' records paired by episode index, on one schedule."""
     wb = served[0]
     page.set_viewport_size({"width": 1400, "height": 900})
-    page.get_by_role("tab", name="Eval").click()
+    _activate_tab(page.get_by_role("tab", name="Eval"))
     label = "untrained baseline-a (random weights)"
     page.get_by_role("combobox", name="Compare with").dispatch_event("click")
     option = page.get_by_role("option", name=label)
@@ -468,7 +473,7 @@ def test_browser_eval_tab_compares_two_checkpoints_on_the_same_episodes(served, 
     assert wait_for(lambda: wb.panels["evaluation"].compare.value == label, 30)
     wb.sim.evaluation.paired = None
     wb.panels["evaluation"].episodes.value = 8  # the slider, set server-side: a short run
-    page.get_by_role("button", name="Run evaluation").click()
+    page.get_by_role("button", name="Run evaluation").dispatch_event("click")
     assert wait_for(lambda: wb.sim.evaluation.paired is not None and not wb.sim.evaluation.current().running, 300)
     pr = wb.sim.evaluation.paired
     assert pr.a.schedule == pr.b.schedule and pr.label_b == label
@@ -492,12 +497,12 @@ def test_browser_eval_tab_replays_a_failed_episode_on_its_tile_and_spawn(served,
     puts the live robot on that episode's tile at its start pose."""
     wb = served[0]
     page.set_viewport_size({"width": 1400, "height": 900})
-    page.get_by_role("tab", name="Eval").click()
+    _activate_tab(page.get_by_role("tab", name="Eval"))
     panel = wb.panels["evaluation"]
     panel.compare.value = panel.compare.options[0]  # this checkpoint only
     panel.episodes.value = 8
     wb.sim.evaluation.result = None
-    page.get_by_role("button", name="Run evaluation").click()
+    page.get_by_role("button", name="Run evaluation").dispatch_event("click")
     assert wait_for(lambda: wb.sim.evaluation.result is not None and not wb.sim.evaluation.current().running, 300)
     res = wb.sim.evaluation.result
     failed = [r for r in res.records if not r.success]
@@ -508,7 +513,7 @@ def test_browser_eval_tab_replays_a_failed_episode_on_its_tile_and_spawn(served,
     panel.failed.value = label  # the dropdown, set server-side (its options are the server's failed episodes)
     page.get_by_text(label, exact=True).first.wait_for(state="attached", timeout=30_000)
     wb.bridge.submit(Pause(True)).result(timeout=10)
-    page.get_by_role("button", name="Replay episode in the scene").click()
+    page.get_by_role("button", name="Replay episode in the scene").dispatch_event("click")
     assert wait_for(lambda: wb.sim.geom == res.schedule[pick.index].geom, 30)
     time.sleep(0.5)
     assert wb.sim.env.episode_state(0).tile == res.schedule[pick.index].geom
