@@ -36,6 +36,11 @@ ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 torch.set_num_threads(1)
 
 
+PAGE_MS = 120_000
+"""How long a test waits for the page to show something (ms): under software WebGL on a loaded 2-core VM a dropdown
+took up to half a minute to open, and an element a test waited 30 s for once took longer."""
+
+
 def wait_for(pred, timeout_s: float = 30.0, every_s: float = 0.1):
     """Poll ``pred()`` until it is truthy (returns it) or the timeout passes (returns the last value)."""
     t0 = time.time()
@@ -231,7 +236,7 @@ def test_browser_step_height_box_puts_the_value_back_after_abc_and_takes_a_numbe
     shown = f"{h0:.3f}"
     assert wait_for(lambda: box.input_value() == shown, 30), box.input_value()
     box.evaluate(TYPE_JS, "abc")
-    page.get_by_text("is not a number", exact=False).first.wait_for(state="attached", timeout=60_000)
+    page.get_by_text("is not a number", exact=False).first.wait_for(state="attached", timeout=PAGE_MS)
     assert wait_for(lambda: box.input_value() == shown, 30), f"box shows {box.input_value()!r}, not {shown}"
     assert wb.bridge.snapshot().tile.step_height_m == h0
     box.evaluate(TYPE_JS, "0.09")
@@ -251,11 +256,21 @@ def test_browser_mask_checkbox_zeroes_the_policy_cloud_input(served, page):
     assert [m for _, m in events[-2:]] == [True, False], "the plots' mask marks"
 
 
+def _pick_option(page, combobox, name: str, each_s: float = PAGE_MS / 1000) -> None:
+    """Open a dropdown by a dispatched click and click its option ``name``. Under software WebGL on a loaded VM the
+    list took up to half a minute to open, so each click gets ``each_s``; a second click follows only if the dropdown
+    did not open at all (another click on an open one would close it)."""
+    option = page.get_by_role("option", name=name)
+    for _ in range(2):
+        combobox.dispatch_event("click")
+        if wait_for(lambda: option.count() >= 1, each_s) or combobox.get_attribute("aria-expanded") == "true":
+            break
+    option.first.wait_for(state="attached", timeout=30_000)
+    option.first.dispatch_event("click")
+
+
 def _pick_checkpoint(page, label: str) -> None:
-    page.get_by_role("combobox", name="Checkpoint").dispatch_event("click")
-    option = page.get_by_role("option", name=label)
-    option.wait_for(state="attached", timeout=30_000)
-    option.dispatch_event("click")
+    _pick_option(page, page.get_by_role("combobox", name="Checkpoint"), label)
 
 
 def test_browser_selecting_a_checkpoint_loads_it(served, page):
@@ -268,7 +283,7 @@ def test_browser_bad_checkpoint_notifies_and_the_server_keeps_serving(served, pa
     wb, good, bad = served
     _pick_checkpoint(page, catalog.label_of(bad))
     note = page.get_by_text("not a readable torch checkpoint", exact=False)
-    note.first.wait_for(state="attached", timeout=60_000)
+    note.first.wait_for(state="attached", timeout=PAGE_MS)
     assert page.get_by_text("Checkpoint not loaded").count() >= 1
     snap = wb.bridge.snapshot()
     assert snap.policy.path == str(good), "the running policy is kept"
@@ -333,19 +348,27 @@ def node_position(pg, name: str, visible_only: bool = False):
 def _open_lab_folder(page) -> None:
     ghost = page.get_by_role("combobox", name="Ghost", exact=True)
     title = page.get_by_text("Compare · record · replay", exact=True).first
-    title.wait_for(state="visible", timeout=60_000)  # a fresh page: the folder starts closed
-    if not ghost.is_visible():
-        title.click()
-    ghost.wait_for(state="visible", timeout=60_000)
+    title.wait_for(state="visible", timeout=PAGE_MS)  # a fresh page: the folder starts closed
+    _open_folder(title, ghost)
+
+
+def _open_folder(title, content, each_s: float = PAGE_MS / 1000) -> None:
+    """Open the GUI folder whose title is ``title`` until ``content`` shows, by dispatched clicks: a real click waits
+    for the page to settle, which under software WebGL took over a minute on a loaded VM. Each click gets ``each_s``
+    (a list took up to half a minute to open there), since another click on an opening folder would close it."""
+    for _ in range(2):
+        if content.is_visible():
+            return
+        title.dispatch_event("click")
+        if wait_for(content.is_visible, each_s):
+            return
+    content.wait_for(state="visible", timeout=5_000)
 
 
 def test_browser_ghost_control_runs_a_translucent_second_robot_in_lockstep(served, page):
     wb = served[0]
     _open_lab_folder(page)
-    page.get_by_role("combobox", name="Ghost", exact=True).dispatch_event("click")
-    option = page.get_by_role("option", name="cloud masked from step N")
-    option.wait_for(state="attached", timeout=120_000)  # a loaded machine opens lists slowly
-    option.dispatch_event("click")
+    _pick_option(page, page.get_by_role("combobox", name="Ghost", exact=True), "cloud masked from step N")
     g = wait_for(lambda: (s := wb.bridge.snapshot()).ghost is not None and not s.ghost.waiting and s.ghost, 30)
     assert g and g.mode == "masked" and g.mask_from_step == 50
     assert wait_for(lambda: node_position(page, "/world/ghost/base", visible_only=True) is not None, 30), \
@@ -387,10 +410,7 @@ def test_browser_record_then_replay_moves_the_drawn_robot_to_the_recorded_pose(s
     # bring the input into view first, as a user scrolling to it would (by script: Playwright's own scrolling waits
     # for two identical frames, which a software-rendered page under load may never give it).
     pick.evaluate("e => e.scrollIntoView({block: 'center'})")
-    pick.dispatch_event("click")
-    option = page.get_by_role("option", name=name)
-    option.wait_for(state="attached", timeout=120_000)  # a loaded machine opens lists slowly
-    option.dispatch_event("click")
+    _pick_option(page, pick, name)
     assert wait_for(lambda: wb.panels["replay"].pick.value == name, 30)
     page.get_by_role("button", name="Replay", exact=True).dispatch_event("click")
     assert wait_for(lambda: (s := wb.bridge.snapshot()).replay is not None and s.replay.step == 0, 30)
@@ -440,11 +460,11 @@ def test_browser_download_buttons_send_the_recording_and_the_traces_on_screen(se
     button.evaluate("e => e.scrollIntoView({block: 'center'})")
     assert wait_for(lambda: not button.is_disabled(), 30)
     assert page.get_by_role("button", name="Download MP4").is_disabled(), "no MP4 exported yet"
-    with page.expect_download(timeout=120_000) as dl:
+    with page.expect_download(timeout=PAGE_MS) as dl:
         button.dispatch_event("click")
     got = Path(dl.value.path())
     assert dl.value.suggested_filename == Path(path).name and got.read_bytes() == Path(path).read_bytes()
-    with page.expect_download(timeout=120_000) as dl:
+    with page.expect_download(timeout=PAGE_MS) as dl:
         page.get_by_role("button", name="Download traces (CSV)").dispatch_event("click")
     text = Path(dl.value.path()).read_text()
     header, *rows = text.strip().splitlines()
@@ -466,10 +486,7 @@ def test_browser_eval_tab_compares_two_checkpoints_on_the_same_episodes(served, 
     page.set_viewport_size({"width": 1400, "height": 900})
     _activate_tab(page.get_by_role("tab", name="Eval"))
     label = "untrained baseline-a (random weights)"
-    page.get_by_role("combobox", name="Compare with").dispatch_event("click")
-    option = page.get_by_role("option", name=label)
-    option.wait_for(state="attached", timeout=30_000)
-    option.dispatch_event("click")
+    _pick_option(page, page.get_by_role("combobox", name="Compare with"), label)
     assert wait_for(lambda: wb.panels["evaluation"].compare.value == label, 30)
     wb.sim.evaluation.paired = None
     wb.panels["evaluation"].episodes.value = 8  # the slider, set server-side: a short run
@@ -480,7 +497,7 @@ def test_browser_eval_tab_compares_two_checkpoints_on_the_same_episodes(served, 
     rb = {r.index: r for r in pr.b.records}
     pairs = [(r.success, rb[r.index].success) for r in pr.a.records]
     n, sa, sb = len(pairs), sum(p for p, _ in pairs), sum(q for _, q in pairs)
-    page.get_by_text("only A", exact=True).first.wait_for(state="visible", timeout=30_000)
+    page.get_by_text("only A", exact=True).first.wait_for(state="visible", timeout=PAGE_MS)
     cells = page.locator("tr", has_text="all").first.locator("td").all_inner_texts()
     assert cells[1:4] == [str(n), f"{100 * sa / n:.1f}", f"{100 * sb / n:.1f}"], cells
     assert cells[-1] == f"{100 * (sb - sa) / n:+.1f}", cells
@@ -511,14 +528,14 @@ def test_browser_eval_tab_replays_a_failed_episode_on_its_tile_and_spawn(served,
     label = next(o for o in wb.sim.evaluation.current().failed_episodes if o.startswith(f"#{pick.index} "))
     assert wait_for(lambda: label in panel.failed.options and not panel.replay.disabled, 30)
     panel.failed.value = label  # the dropdown, set server-side (its options are the server's failed episodes)
-    page.get_by_text(label, exact=True).first.wait_for(state="attached", timeout=30_000)
+    page.get_by_text(label, exact=True).first.wait_for(state="attached", timeout=PAGE_MS)
     wb.bridge.submit(Pause(True)).result(timeout=10)
     page.get_by_role("button", name="Replay episode in the scene").dispatch_event("click")
     assert wait_for(lambda: wb.sim.geom == res.schedule[pick.index].geom, 30)
     time.sleep(0.5)
     assert wb.sim.env.episode_state(0).tile == res.schedule[pick.index].geom
     np.testing.assert_array_equal(wb.sim.env.pose(0), res.spawn_qpos[pick.index])
-    page.get_by_text("Eval episode set up", exact=False).first.wait_for(state="attached", timeout=30_000)
+    page.get_by_text("Eval episode set up", exact=False).first.wait_for(state="attached", timeout=PAGE_MS)
     time.sleep(2.0)
     ARTIFACTS.mkdir(exist_ok=True)
     page.get_by_role("button", name="Replay episode in the scene").evaluate("e => e.scrollIntoView({block: 'center'})")
@@ -539,9 +556,7 @@ def test_browser_why_it_fails_shows_the_servers_reward_terms_and_joints(served, 
     title = page.get_by_text("Why it fails: rewards · feet · joints", exact=True).first
     title.evaluate("e => e.scrollIntoView({block: 'center'})")
     box = page.get_by_role("checkbox", name="Plot live")
-    if not box.is_visible():
-        title.click()
-    box.wait_for(state="visible", timeout=60_000)
+    _open_folder(title, box)
     box.dispatch_event("click")
     assert wait_for(lambda: panel.live.value and panel.reward.visible, 60), "the browser's tick reached the server"
     d = wb.bridge.snapshot().diagnostics

@@ -258,6 +258,33 @@ def test_reset_zeroes_only_done_envs():
     assert actor.get_hidden_state() is None
 
 
+def test_a_rollout_step_is_the_grus_own_step_bit_for_bit():
+    """A rollout step runs the GRU's cell on its weights (PointNetGRUActor._rnn_step): the hidden state equals
+    nn.GRU's one-step output exactly, from zeros and from a state with some envs reset, and a reset zeroes the state
+    without touching the readout of the step before it."""
+    actor = make_actor()
+    prime_normalizer(actor)
+    actor.eval()
+    env = DummyStairEnv(7, seed=5)
+    obs = env.get_observations()
+    h = None
+    with torch.inference_mode():
+        for step in range(3):
+            proprio, cloud = actor.split_obs(obs)
+            x = torch.cat([actor.obs_normalizer(proprio), actor.pointnet(cloud)], dim=-1).unsqueeze(0)
+            expected = actor.rnn.rnn(x, h)[1]
+            actor(obs)
+            assert torch.equal(actor.get_hidden_state(), expected)
+            assert torch.equal(actor.last_hidden, expected[0])
+            readout = actor.last_hidden.clone()
+            obs, _, _, _ = env.step(torch.zeros(7, 12))
+            dones = torch.tensor([step == 1, False, True, False, False, step == 2, False])
+            actor.reset(dones)
+            assert torch.all(actor.get_hidden_state()[:, dones] == 0)
+            assert torch.equal(actor.last_hidden, readout)
+            h = actor.get_hidden_state().clone()
+
+
 def test_a_rollout_split_across_threads_matches_one_pass():
     """split_rollout runs PointNet and the GRU on slices of the envs in worker threads: the actions, the hidden state
     (with resets between steps), the readouts and the velocity estimate match one pass, in inference and grad mode."""
