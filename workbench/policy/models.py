@@ -205,9 +205,7 @@ class PointNetGRUActor(MLPModel):
             z_pc, z_rnn, _ = self._split_step(proprio, cloud, *self._split)
             return self._keep_latent(z_rnn, z_pc)
         if masks is None:
-            z_pc = self.pointnet(cloud)
-            z_rnn, self.rnn.hidden_state = self._rnn_step(
-                torch.cat([self.obs_normalizer(proprio), z_pc], dim=-1), self.rnn.hidden_state)
+            z_pc, z_rnn, self.rnn.hidden_state = self._rollout_step(proprio, cloud, self.rnn.hidden_state)
             return self._keep_latent(z_rnn, z_pc)
         # Encode only the valid steps: a padded batch holds ~2x more entries than real samples, and the padding after
         # the end of a trajectory cannot influence its valid (earlier) GRU steps, so zeros are fine there.
@@ -215,6 +213,13 @@ class PointNetGRUActor(MLPModel):
         z_pc[masks] = self.pointnet(cloud[masks])
         z_rnn = self.rnn(torch.cat([self.obs_normalizer(proprio), z_pc], dim=-1), masks, hidden_state)
         return self._keep_latent(z_rnn, unpad_trajectories(z_pc, masks))
+
+    def _rollout_step(self, proprio: torch.Tensor, cloud: torch.Tensor,
+                      h: HiddenState) -> tuple[torch.Tensor, torch.Tensor, HiddenState]:
+        """``(z_pc, z_rnn, h_out)`` of one rollout step of ``[B, .]`` inputs from the hidden state ``h``."""
+        z_pc = self.pointnet(cloud)
+        z_rnn, h_out = self._rnn_step(torch.cat([self.obs_normalizer(proprio), z_pc], dim=-1), h)
+        return z_pc, z_rnn, h_out
 
     def _rnn_step(self, x: torch.Tensor, h: HiddenState) -> tuple[torch.Tensor, HiddenState]:
         """One recurrent step of ``x`` ``[B, D]`` from ``h`` (``[L, B, H]``, None: zeros): ``(z_rnn [B, H], h_out)``.
@@ -260,8 +265,7 @@ class PointNetGRUActor(MLPModel):
         """``(z_pc, z_rnn, h_out)`` of one rollout step of a slice of the envs, in the caller's autograd mode; with
         ``head`` also the fusion MLP's output."""
         with torch.inference_mode(inference), torch.set_grad_enabled(grad):
-            z_pc = self.pointnet(cloud)
-            z_rnn, h_out = self._rnn_step(torch.cat([self.obs_normalizer(proprio), z_pc], dim=-1), h)
+            z_pc, z_rnn, h_out = self._rollout_step(proprio, cloud, h)
             if not head:
                 return z_pc, z_rnn, h_out
             return z_pc, z_rnn, h_out, self.mlp(torch.cat([z_rnn, z_pc], dim=-1))
