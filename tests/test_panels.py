@@ -313,7 +313,8 @@ def test_training_offers_to_pause_or_slow_the_live_sim_and_says_what_each_costs(
     idle = dataclasses.replace(sim.bridge.snapshot(), training=TrainingStatus(running=False, version=1))
     panel.update(idle)
     assert not panel.pause_sim.visible and not panel.sim_cost.visible
-    hist = tuple(dict(e, collect_s=0.6, learn_s=0.9, update_threads=1, others_busy_cores=1.1, sim_threads=2,
+    hist = tuple(dict(e, collect_s=0.6, learn_s=0.9, update_threads=1, others_busy_cores=1.1, stolen_cores=0.4,
+                      sim_threads=2,
                       update_threads_reason="fastest measured (1: 0.80 s; free cores 0.9)", collect_threads=1,
                       collect_threads_reason="measuring 1 (free cores 0.9)") for e in _history())
     live = dataclasses.replace(sim.bridge.snapshot(), sim_steps_per_s=50.0, sim_step_ms=8.0, paused=False, speed=1.0,
@@ -323,6 +324,7 @@ def test_training_offers_to_pause_or_slow_the_live_sim_and_says_what_each_costs(
     assert panel.pause_sim.visible and panel.slow_sim.visible
     assert "uses 0.40 core(s)" in panel.sim_cost.content and "about 0.10" in panel.sim_cost.content
     assert "Update on 1 torch thread(s)" in panel.status.content and "1.1 core(s)" in panel.status.content
+    assert "0.4 of them taken by the virtual machine's host" in panel.status.content
     assert "the policy while collecting on 1 (measuring 1" in panel.status.content
     sim.bridge.drain()
     for button in (panel.pause_sim, panel.slow_sim):

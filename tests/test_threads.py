@@ -12,7 +12,7 @@ import torch
 
 from workbench.train.run import Trainer
 from workbench.train.request import TrainRequest
-from workbench.train.threads import CollectThreads, CpuMeter, UpdateThreads
+from workbench.train.threads import CollectThreads, CpuMeter, CpuTimes, UpdateThreads, parse_proc_stat
 
 
 class FakeMeter(CpuMeter):
@@ -59,6 +59,45 @@ def test_fixed_count_is_kept_and_said():
     chooser = UpdateThreads(fixed=2, meter=FakeMeter(cores=2, others=1.5))
     assert set(_run(chooser, {1: 0.1, 2: 5.0}, 5)) == {2}
     assert "fixed" in chooser.choose().reason
+
+
+PROC_STAT = """cpu  400 10 90 1000 20 5 5 70 0 0
+cpu0 200 5 45 500 10 2 3 30 0 0
+cpu1 200 5 45 500 10 3 2 40 0 0
+intr 12345
+"""
+
+
+def test_proc_stat_is_read_per_cpu_with_steal_apart():
+    both, cpu1 = parse_proc_stat(PROC_STAT, hz=100), parse_proc_stat(PROC_STAT, cpus=(1,), hz=100)
+    assert both == CpuTimes(busy_s=5.8, total_s=16.0, stolen_s=0.7)  # idle and iowait are the only idle time
+    assert cpu1 == CpuTimes(busy_s=2.95, total_s=8.05, stolen_s=0.4)
+    assert parse_proc_stat(PROC_STAT, cpus=(7,)) is None and parse_proc_stat("") is None
+    later = CpuTimes(busy_s=both.busy_s + 1.0, total_s=both.total_s + 2.0, stolen_s=both.stolen_s + 0.5)
+    assert later.stolen_share_since(both) == pytest.approx(0.25)
+
+
+def test_meter_says_how_much_of_the_others_was_the_hosts_steal(monkeypatch):
+    """Two CPUs for 1 s: this process used 0.5 core, the machine 1.6 cores busy of which 0.4 were stolen by the
+    host: others 1.1 cores, 0.4 of them steal; the chooser's logged choice carries both."""
+    import workbench.train.threads as threads
+
+    samples = iter([(CpuTimes(10.0, 100.0, 1.0), 3.0), (CpuTimes(11.6, 102.0, 1.4), 3.5)])
+    state = {}
+
+    def machine(cpus=None):
+        state["now"] = next(samples)
+        return state["now"][0]
+
+    monkeypatch.setattr(threads, "read_cpu_times", machine)
+    monkeypatch.setattr(threads, "_own_busy_s", lambda: state["now"][1])
+    meter = CpuMeter(cpus=(0, 1), first_window_s=0.0)
+    chooser = UpdateThreads(meter=meter)
+    choice = chooser.choose()
+    assert choice.others_busy_cores == pytest.approx(1.1) and choice.stolen_cores == pytest.approx(0.4)
+    event = choice.as_event()
+    assert event["others_busy_cores"] == pytest.approx(1.1) and event["stolen_cores"] == pytest.approx(0.4)
+    assert choice.threads == 1  # 0.9 free cores: one thread
 
 
 def test_meter_counts_another_process_not_this_one():
@@ -207,6 +246,8 @@ def test_automatic_choice_is_logged_per_iteration(tmp_path):
         assert e["update_threads"] >= 1 and e["update_s"] > 0 and e["update_threads_reason"]
         assert e["sim_threads"] == 1 and e["collect_threads"] >= 1 and e["collect_threads_reason"]
         assert e["collect_threads_s"] > 0
+        if e["others_busy_cores"] is not None:  # /proc/stat readable: the host's steal is logged beside it
+            assert 0.0 <= e["stolen_cores"] <= e["others_busy_cores"] + 1e-6
 
 
 def test_half_a_core_busy_elsewhere_two_threads_are_measured_and_kept_only_if_faster():

@@ -95,8 +95,10 @@ def thread_note(last: dict) -> str:
     n = last.get("update_threads")
     if n is None:
         return ""
-    others = last.get("others_busy_cores")
+    others, stolen = last.get("others_busy_cores"), last.get("stolen_cores")
     busy = "" if others is None else f"; other processes used {others:.1f} core(s)"
+    if busy and stolen is not None and stolen >= 0.05:
+        busy += f", {stolen:.1f} of them taken by the virtual machine's host (steal time)"
     collect, why = last.get("collect_threads"), last.get("collect_threads_reason")
     policy = "" if collect is None else f"; the policy while collecting on {collect}" + (f" ({why})" if why else "")
     return (f"Update on {n} torch thread(s) ({last.get('update_threads_reason', '')}{busy}){policy}; "

@@ -246,9 +246,10 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
     from workbench.sim.env import Go2StairsEnv
     from workbench.train.request import TrainRequest
     from workbench.train.run import default_env_cfg
-    from workbench.train.threads import CollectThreads, UpdateThreads, acting_model
+    from workbench.train.threads import CollectThreads, UpdateThreads, acting_model, read_cpu_times
 
     torch.set_num_threads(1)  # as the trainer: one thread outside the policy's forward passes and the update
+    cpu_start = read_cpu_times(usable_cpus())
     env_cfg = default_env_cfg(TrainRequest(envs=n, max_level=3))
     env, replay = Go2StairsEnv(env_cfg), Go2StairsEnv(env_cfg)
     runner = _bench_runner(env, train_cfg)
@@ -290,13 +291,15 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
             infer.append(t_act)
             bares.append(t_bare)
     in_step = bool(torch.allclose(replayed["proprio"], obs["proprio"], atol=1e-4))
+    cpu_end = read_cpu_times(usable_cpus())
+    stolen = cpu_end.stolen_share_since(cpu_start) if cpu_start and cpu_end else float("nan")
     env.close()
     collector.close()
     replay.close()
     c, u, bare = float(np.median(collect)), float(np.median(update)), float(np.median(bares))
     return {"steps": n * T, "collect": c, "update": u, "infer": float(np.median(infer)), "bare": bare,
             "overhead": 1.0 - bare / (c + u), "threads": used, "collect_threads": used_collect,
-            "replay_in_step": in_step}
+            "replay_in_step": in_step, "stolen": stolen}
 
 
 def bench_train(quick: bool = False) -> int:
@@ -340,15 +343,15 @@ def _bench_routes(iters: int) -> None:
           "stepping of the same actions, replayed right after each collection; target <= 1.5; the collection's torch "
           "threads per iteration as the trainer chooses them):")
     print(f"{'':<46} {'bare env s/it':>14} {'collect / bare':>15} {'inference s/it':>15} {'update s/it':>12} "
-          f"{'total steps/s':>14} {'overhead':>9}  collect threads")
+          f"{'total steps/s':>14} {'overhead':>9} {'host steal':>10}  collect threads")
     teacher = teacher_train_cfg()
     for name, cfg in (("teacher: privileged MLP, PPO 2 x 2", teacher),
                       ("distill: Baseline E from the teacher, 2 x 2", distill_train_cfg(teacher))):
         m = _measure_train(128, cfg, max(iters, 10))
         replay = "" if m["replay_in_step"] else " (the replay diverged from the collection)"
         print(f"{name:<46} {m['bare']:>14.3f} {m['collect'] / m['bare']:>15.2f} {m['infer']:>15.3f} "
-              f"{m['update']:>12.3f} {m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%}  "
-              f"{m['collect_threads']}{replay}")
+              f"{m['update']:>12.3f} {m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['overhead']:>8.0%} "
+              f"{m['stolen']:>10.1%}  {m['collect_threads']}{replay}")
 
 
 class _Load:
@@ -403,7 +406,7 @@ def _bench_loaded(iters: int) -> None:
     routes = (("default (Baseline E PPO), N = 64", 64, train_cfg_for("baseline-e")),
               ("teacher PPO, N = 128", 128, teacher_train_cfg()),
               ("distill, N = 128", 128, distill_train_cfg(teacher_train_cfg())))
-    print(f"{'':<36} {'load':<8} {'threads':<10} {'update s/it':>12} {'total steps/s':>14}  used")
+    print(f"{'':<36} {'load':<8} {'threads':<10} {'update s/it':>12} {'total steps/s':>14} {'host steal':>10}  used")
     for name, n, cfg in routes:
         for load in ("quiet", "busy", "serve"):
             for threads in (0, 2):
@@ -411,7 +414,7 @@ def _bench_loaded(iters: int) -> None:
                     m = _measure_train(n, cfg, max(iters, 6), update_threads=threads)
                 label = "auto" if threads == 0 else f"fixed {threads}"
                 print(f"{name:<36} {load:<8} {label:<10} {m['update']:>12.2f} "
-                      f"{m['steps'] / (m['collect'] + m['update']):>14,.0f}  {m['threads']}")
+                      f"{m['steps'] / (m['collect'] + m['update']):>14,.0f} {m['stolen']:>10.1%}  {m['threads']}")
 
 
 PROFILE_PARTS: tuple[tuple[str, str, str], ...] = (

@@ -32,28 +32,53 @@ import torch
 from workbench.utils.hardware import usable_cpus
 
 
-def _machine_busy_s(cpus: tuple[int, ...] | None = None) -> tuple[float, float] | None:
-    """(busy seconds, total seconds) since boot, summed over ``cpus`` (``/proc/stat``'s ``cpuN`` lines; None: the
-    all-CPU line), or None where /proc/stat is missing or lists none of them."""
-    try:
-        with open("/proc/stat") as f:
-            lines = f.read().splitlines()
-    except OSError:
-        return None
+@dataclass(frozen=True)
+class CpuTimes:
+    """Seconds of CPU time since boot, summed over some CPUs (``/proc/stat``)."""
+
+    busy_s: float
+    """Time not idle: processes, the kernel and the hypervisor's steal."""
+    total_s: float
+    stolen_s: float
+    """Steal: time the virtual machine's host ran something else while a CPU of this machine had work."""
+
+    def stolen_share_since(self, start: "CpuTimes") -> float:
+        """Share of the CPU time since ``start`` that the host stole (NaN if no time passed): a timing taken while it
+        is more than a few per cent measures the host's load as much as this machine's work."""
+        total = self.total_s - start.total_s
+        return (self.stolen_s - start.stolen_s) / total if total > 0 else float("nan")
+
+
+def parse_proc_stat(text: str, cpus: tuple[int, ...] | None = None, hz: float = 100.0) -> CpuTimes | None:
+    """The ``cpuN`` lines of ``/proc/stat`` text for ``cpus`` (None: the all-CPU ``cpu`` line), in seconds at ``hz``
+    ticks per second; None where it lists none of them."""
     wanted = {"cpu"} if cpus is None else {f"cpu{c}" for c in cpus}
-    busy = total = 0.0
+    busy = total = stolen = 0.0
     found = False
-    for line in lines:
+    for line in text.splitlines():
         fields = line.split()
         if not fields or fields[0] not in wanted:
             continue
-        ticks = [float(v) for v in fields[1:9]]  # user nice system idle iowait irq softirq steal
-        idle = ticks[3] + ticks[4]
-        busy, total, found = busy + sum(ticks) - idle, total + sum(ticks), True
+        ticks = [float(v) for v in fields[1:9]] + [0.0] * max(0, 9 - len(fields))
+        user, nice, system, idle, iowait, irq, softirq, steal = ticks[:8]
+        total_ticks = user + nice + system + idle + iowait + irq + softirq + steal
+        busy, total, stolen = busy + total_ticks - idle - iowait, total + total_ticks, stolen + steal
+        found = True
     if not found:
         return None
+    return CpuTimes(busy / hz, total / hz, stolen / hz)
+
+
+def read_cpu_times(cpus: tuple[int, ...] | None = None) -> CpuTimes | None:
+    """:func:`parse_proc_stat` of this machine's ``/proc/stat``, or None where it is missing or lists none of
+    ``cpus``."""
+    try:
+        with open("/proc/stat") as f:
+            text = f.read()
+    except OSError:
+        return None
     hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-    return busy / hz, total / hz
+    return parse_proc_stat(text, cpus, hz)
 
 
 def _own_busy_s() -> float:
@@ -65,13 +90,20 @@ def _own_busy_s() -> float:
 class CpuMeter:
     """Cores used by other processes between successive ``read()`` calls, counted on the CPUs this process may run on
     (``workbench.utils.hardware.usable_cpus``): under ``taskset -c 1`` a process busy on CPU 0 takes nothing from
-    this one, and the chooser has one core to fill."""
+    this one, and the chooser has one core to fill.
+
+    On a virtual machine the host's steal counts among the others: a core the host takes is not free for a thread.
+    ``stolen_cores`` says how much of ``read()``'s figure was steal, so a log can tell a busy neighbour in this
+    machine from a busy host (on a 2-vCPU VM the host took 21 % of the CPU time while a collection ran, an hour in
+    which every timing here was 2-4x slower)."""
 
     cpus: tuple[int, ...] | None = field(default_factory=usable_cpus)
     """CPUs whose busy time is counted (None: all of the machine's)."""
     cores: int = 0
     """Cores to choose threads for: ``len(cpus)`` when 0 (the default)."""
-    _last: tuple[float, float, float] | None = None
+    stolen_cores: float | None = None
+    """Of the last ``read()``, the cores' worth the virtual machine's host stole (None: not measured yet)."""
+    _last: tuple[CpuTimes, float] | None = None
 
     first_window_s: float = 0.25
     """The first call samples this long (there is no previous call to measure from)."""
@@ -81,25 +113,28 @@ class CpuMeter:
             self.cores = len(self.cpus) if self.cpus else (os.cpu_count() or 1)
 
     def read(self) -> float | None:
-        """Average number of cores other processes kept busy since the previous call (the first call: over
-        ``first_window_s``); None where the machine's counters are unavailable."""
+        """Average number of cores other processes (and the host's steal) kept busy since the previous call (the
+        first call: over ``first_window_s``); None where the machine's counters are unavailable."""
         if self._last is None:
             self._sample()
             time.sleep(self.first_window_s)
         return self._sample()
 
     def _sample(self) -> float | None:
-        machine = _machine_busy_s(self.cpus)
+        machine = read_cpu_times(self.cpus)
         if machine is None:
             return None
-        now = (machine[0], machine[1], _own_busy_s())
+        now = (machine, _own_busy_s())
         last, self._last = self._last, now
-        if last is None or now[1] <= last[1]:
+        if last is None or now[0].total_s <= last[0].total_s:
             return None
         counted = len(self.cpus) if self.cpus else (os.cpu_count() or 1)
-        wall_s = (now[1] - last[1]) / counted  # /proc/stat's totals grow by the counted CPUs' number per second
-        others_s = (now[0] - last[0]) - (now[2] - last[2])
-        return max(0.0, others_s) / wall_s
+        wall_s = (now[0].total_s - last[0].total_s) / counted  # totals grow by the counted CPUs' number per second
+        others_s = (now[0].busy_s - last[0].busy_s) - (now[1] - last[1])
+        others = max(0.0, others_s) / wall_s
+        # Steal is part of the others' time; the tick counters round, so it is kept within them.
+        self.stolen_cores = min(others, max(0.0, now[0].stolen_s - last[0].stolen_s) / wall_s)
+        return others
 
 
 @dataclass
@@ -108,16 +143,18 @@ class ThreadChoice:
 
     threads: int
     others_busy_cores: float | None
-    """Cores other processes used during the previous iteration (None: not measured)."""
+    """Cores other processes used during the previous iteration (None: not measured), the host's steal included."""
     reason: str
     seconds: float | None = None
     """Wall time the update took with ``threads``."""
+    stolen_cores: float | None = None
+    """Of ``others_busy_cores``, the cores' worth the virtual machine's host stole (None: not measured)."""
 
     def as_event(self, phase: str = "update") -> dict:
-        """Event keys ``{phase}_threads``, ``{phase}_threads_reason``, ``{phase}_threads_s`` (the timed wall seconds) and
-        ``others_busy_cores``; the update also writes ``update_s`` (its historic key)."""
+        """Event keys ``{phase}_threads``, ``{phase}_threads_reason``, ``{phase}_threads_s`` (the timed wall seconds),
+        ``others_busy_cores`` and ``stolen_cores``; the update also writes ``update_s`` (its historic key)."""
         event = {f"{phase}_threads": self.threads, "others_busy_cores": self.others_busy_cores,
-                 f"{phase}_threads_reason": self.reason}
+                 "stolen_cores": self.stolen_cores, f"{phase}_threads_reason": self.reason}
         event["update_s" if phase == "update" else f"{phase}_threads_s"] = self.seconds
         return event
 
@@ -148,7 +185,13 @@ class UpdateThreads:
         self.last: ThreadChoice | None = None
 
     def choose(self) -> ThreadChoice:
+        """The thread count for the next update (or collection), from the cores others used since the last call."""
         others = self.meter.read()
+        choice = self._decide(others)
+        choice.stolen_cores = None if others is None else self.meter.stolen_cores
+        return choice
+
+    def _decide(self, others: float | None) -> ThreadChoice:
         if self.fixed is not None:
             return ThreadChoice(self.fixed, others, f"fixed by {self.option}")
         free = self.meter.cores - (others or 0.0)
