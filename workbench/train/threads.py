@@ -94,8 +94,9 @@ class CpuMeter:
 
     On a virtual machine the host's steal counts among the others: a core the host takes is not free for a thread.
     ``stolen_cores`` says how much of ``read()``'s figure was steal, so a log can tell a busy neighbour in this
-    machine from a busy host (on a 2-vCPU VM the host took 21 % of the CPU time while a collection ran, an hour in
-    which every timing here was 2-4x slower)."""
+    machine from a busy host. On a 2-vCPU VM the host took 21 % of the CPU time during one collection; in other slow
+    hours it took under 5 % while the timings were as slow, so a host's load can also show only as slower cores,
+    which no counter here reports."""
 
     cpus: tuple[int, ...] | None = field(default_factory=usable_cpus)
     """CPUs whose busy time is counted (None: all of the machine's)."""
