@@ -486,13 +486,17 @@ def bench_profile(quick: bool = False) -> int:
     (cProfile, cumulative seconds; the profiler itself adds a little to the Python parts). Target (issue: collection
     at most 1.5x the bare env's stepping): the parts other than the env's own shrink toward zero."""
     from workbench.policy.configs import distill_train_cfg, teacher_train_cfg
+    from workbench.train.threads import read_cpu_times
 
     _header("bench profile (collection)")
     steps = 24 if quick else 96
     teacher = teacher_train_cfg()
     for name, cfg in (("teacher PPO", teacher), ("distillation", distill_train_cfg(teacher))):
+        start = read_cpu_times(usable_cpus())
         wall, parts = _profile_collection(128, cfg, steps)
-        print(f"{name}, N = 128, {steps} steps: {wall:.2f} s wall, {128 * steps / wall:,.0f} env-steps/s")
+        end = read_cpu_times(usable_cpus())
+        steal = f", host steal {end.stolen_share_since(start):.1%}" if start and end else ""
+        print(f"{name}, N = 128, {steps} steps: {wall:.2f} s wall, {128 * steps / wall:,.0f} env-steps/s{steal}")
         for label, sec in parts.items():
             print(f"  {label:<52} {sec:>7.2f} s {100 * sec / wall:>5.1f} %")
     return 0
