@@ -291,8 +291,7 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
             infer.append(t_act)
             bares.append(t_bare)
     in_step = bool(torch.allclose(replayed["proprio"], obs["proprio"], atol=1e-4))
-    cpu_end = read_cpu_times(usable_cpus())
-    stolen = cpu_end.stolen_share_since(cpu_start) if cpu_start and cpu_end else float("nan")
+    stolen = _stolen_since(cpu_start)
     env.close()
     collector.close()
     replay.close()
@@ -300,6 +299,15 @@ def _measure_train(n: int, train_cfg: dict, iters: int, update_threads: int = 0,
     return {"steps": n * T, "collect": c, "update": u, "infer": float(np.median(infer)), "bare": bare,
             "overhead": 1.0 - bare / (c + u), "threads": used, "collect_threads": used_collect,
             "replay_in_step": in_step, "stolen": stolen}
+
+
+def _stolen_since(start) -> float:
+    """Share of the usable CPUs' time since ``start`` (a ``read_cpu_times`` reading) that the virtual machine's host
+    stole; NaN where ``/proc/stat`` is unreadable."""
+    from workbench.train.threads import read_cpu_times
+
+    end = read_cpu_times(usable_cpus())
+    return end.stolen_share_since(start) if start is not None and end is not None else float("nan")
 
 
 def bench_train(quick: bool = False) -> int:
@@ -494,9 +502,8 @@ def bench_profile(quick: bool = False) -> int:
     for name, cfg in (("teacher PPO", teacher), ("distillation", distill_train_cfg(teacher))):
         start = read_cpu_times(usable_cpus())
         wall, parts = _profile_collection(128, cfg, steps)
-        end = read_cpu_times(usable_cpus())
-        steal = f", host steal {end.stolen_share_since(start):.1%}" if start and end else ""
-        print(f"{name}, N = 128, {steps} steps: {wall:.2f} s wall, {128 * steps / wall:,.0f} env-steps/s{steal}")
+        print(f"{name}, N = 128, {steps} steps: {wall:.2f} s wall, {128 * steps / wall:,.0f} env-steps/s, "
+              f"host steal {_stolen_since(start):.1%}")
         for label, sec in parts.items():
             print(f"  {label:<52} {sec:>7.2f} s {100 * sec / wall:>5.1f} %")
     return 0
