@@ -14,7 +14,7 @@ def _state(n: int = 1, **over) -> MdpState:
     base = dict(
         base_pos_w=z3.copy(), base_rot_w=np.tile(np.eye(3), (n, 1, 1)), lin_vel_b=z3.copy(), ang_vel_b=z3.copy(),
         gravity_b=np.tile([0.0, 0.0, -1.0], (n, 1)), joint_pos=z12.copy(), joint_vel=z12.copy(), joint_acc=z12.copy(),
-        torques=z12.copy(), action=z12.copy(), last_action=z12.copy(), command=np.tile([0.5, 0.0, 0.0], (n, 1)),
+        torques=z12.copy(), action=z12.copy(), joint_target_excess_rad=z12.copy(), last_action=z12.copy(), command=np.tile([0.5, 0.0, 0.0], (n, 1)),
         foot_contact=np.ones((n, 4), bool), foot_force_w=np.zeros((n, 4, 3)), first_contact=np.zeros((n, 4), bool),
         last_air_time_s=z4.copy(), air_time_s=z4.copy(), foot_clearance_m=z4.copy(), foot_speed_xy=z4.copy(),
         calf_contact=np.zeros((n, 4), bool), fall_contact=np.zeros(n, bool), base_height_m=np.full(n, 0.3),
@@ -121,7 +121,7 @@ def test_heading_error_costs_facing_away_not_standing_square_on():
     np.testing.assert_allclose(rewards.heading_error(away, cfg), [np.pi**2 / 4, 0.09])
     _, parts = rewards.compute_rewards(away, cfg, np.zeros(2, bool))
     np.testing.assert_allclose(parts["heading_error"], -1.0 * 0.02 * np.array([np.pi**2 / 4, 0.09]))
-    assert "heading_error" not in rewards.compute_rewards(away, RewardCfg(), np.zeros(2, bool))[1]
+    assert "heading_error" not in rewards.compute_rewards(away, RewardCfg(heading_error=0.0), np.zeros(2, bool))[1]
 
 
 def test_knee_clearance_charges_each_knee_below_the_margin():
@@ -137,13 +137,13 @@ def test_knee_clearance_charges_each_knee_below_the_margin():
 
 
 def test_base_height_low_charges_a_trunk_below_the_target_only():
-    """(target - base height)+ per env; a base at or above the target costs nothing, and the term is off by default."""
+    """(target - base height)+ per env; a base at or above the target costs nothing, and a weight of 0 leaves it out."""
     cfg = RewardCfg(base_height_low=-20.0, base_height_target_m=0.25)
     s = _state(3, base_height_m=np.array([0.30, 0.25, 0.21]))
     np.testing.assert_allclose(rewards.base_height_low(s, cfg), [0.0, 0.0, 0.04], atol=1e-12)
     _, parts = rewards.compute_rewards(s, cfg, np.zeros(3, bool))
     np.testing.assert_allclose(parts["base_height_low"], [0.0, 0.0, -20.0 * 0.02 * 0.04], atol=1e-12)
-    assert "base_height_low" not in rewards.compute_rewards(s, RewardCfg(), np.zeros(3, bool))[1]
+    assert "base_height_low" not in rewards.compute_rewards(s, RewardCfg(base_height_low=0.0), np.zeros(3, bool))[1]
 
 
 def test_pitch_to_slope_charges_the_trunk_pitch_away_from_the_terrain():
@@ -170,3 +170,20 @@ def test_body_clearance_charges_each_point_below_the_margin():
     assert rewards.body_clearance(_state(), cfg)[0] == 0.0
     _, parts = rewards.compute_rewards(riser, cfg, np.zeros(1, bool))
     np.testing.assert_allclose(parts["body_clearance"], [-5.0 * 0.02 * 0.11])
+
+
+def test_joint_target_excess_charges_what_lies_beyond_the_ranges():
+    """Targets asked beyond a joint's range are clamped to it, and the excess (rad, summed over joints) is charged."""
+    from workbench.mdp.actions import joint_targets, outside_range_share
+
+    ranges = np.tile([[-1.0, 1.0]], (12, 1))
+    action = np.zeros((2, 12))
+    action[1, 0], action[1, 5] = 6.0, -8.0  # asks 1.5 and -2.0 rad at scale 0.25
+    asked, target = joint_targets(action, np.zeros(12), 0.25, ranges)
+    np.testing.assert_allclose(target[1, [0, 5]], [1.0, -1.0])
+    np.testing.assert_allclose(target[0], 0.0)
+    s = _state(2, joint_target_excess_rad=np.abs(asked - target))
+    np.testing.assert_allclose(rewards.joint_target_excess(s, RewardCfg()), [0.0, 1.5])
+    _, parts = rewards.compute_rewards(s, RewardCfg(joint_target_excess=-1.0), np.zeros(2, bool))
+    np.testing.assert_allclose(parts["joint_target_excess"], [0.0, -1.5 * 0.02])
+    assert outside_range_share(asked, ranges) == (0.5, 2 / 24)

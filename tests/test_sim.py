@@ -225,7 +225,9 @@ def test_body_clearance_is_each_trunk_corner_and_the_head_above_the_terrain_unde
                      height_at(env.tiles[i], c[:1] + r * fwd[0], c[1:2] + r * fwd[1])[0])
         np.testing.assert_allclose(s.body_clearance_m[i], np.append(want, c[2] - r - ground), atol=1e-9)
     assert np.all(s.body_clearance_m[:, :4] > 0.15), "a Go2 standing at the foot of the flight holds its trunk up"
-    off = small_env(1)
+    cfg = EnvCfg(num_envs=1, task="stair-ascend", difficulty="medium")
+    cfg.sim.num_threads, cfg.reward.body_clearance = 1, 0.0
+    off = Go2StairsEnv(cfg)
     off.step(torch.zeros(1, 12))
     assert off.last_state.body_clearance_m is None
 
@@ -238,7 +240,7 @@ def test_terrain_pitch_is_a_line_fitted_to_the_tile_along_the_base_track():
 
     both = dict(body_clearance=-5.0, knee_clearance=-20.0)
     env, s = _stood_at_the_flight(RewardCfg(pitch_to_slope=-10.0, **both))
-    _, plain = _stood_at_the_flight(RewardCfg(**both))
+    _, plain = _stood_at_the_flight(RewardCfg(pitch_to_slope=0.0, **both))
     track = np.linspace(-0.3, 0.45, 6)
     for i in range(2):
         d = env.batch.get_data(i)

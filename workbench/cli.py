@@ -234,6 +234,12 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                    help="judge under this named contact model instead of the one the policy trained with: "
                         "description (the Go2 description's: elliptic, impratio 100, foot condim 6; the default), "
                         "pyramidal, pyramidal-impratio1, elliptic-condim3 (workbench.config.CONTACT_SETTINGS)")
+    p.add_argument("--judge", default="strict", choices=["strict", "paper"],
+                   help="what counts as a fall: strict (the headline: trunk, head or thigh contact, base below 0.12 m, "
+                        "tilt over 1 rad) or paper (the paper's Isaac Lab terminations: trunk-box contact or tilt over "
+                        "0.8 rad; workbench.config.JUDGES)")
+    p.add_argument("--stair-width", type=float, default=None, metavar="M",
+                   help="every flight this wide (m, 0.3-4; default the protocol's 4 m), e.g. 1.0 for narrow flights")
     p.add_argument("--device", default="cpu", help="torch device of the policy: cpu or cuda")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

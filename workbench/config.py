@@ -186,6 +186,11 @@ class ObsCfg:
 
 @dataclass
 class ActionCfg:
+    """Actions -> joint targets: target = clamp(default pose + scale * clip(action, +-clip), joint range) (rad).
+
+    The clamp to each joint's range (``model.jnt_range``, the MJCF's) is part of the policy's contract: the env applies
+    it, and a robot's joint controller must too. ``RewardCfg.joint_target_excess`` charges what is asked beyond it."""
+
     scale: float = 0.25
     """Joint target = default pose + scale * action (rad); the Isaac Lab Go2 value."""
     clip: float = 10.0
@@ -248,8 +253,8 @@ class RewardCfg:
     foot_clearance_target_m: float = 0.08
     """Swing height (m above the terrain under the foot) at which ``foot_lift`` pays in full; with
     ``foot_lift_lookahead_m`` it is the least target."""
-    foot_lift_lookahead_m: float = 0.0
-    """0: the target is ``foot_clearance_target_m``. > 0: the target follows the terrain ahead: the highest rise of the
+    foot_lift_lookahead_m: float = 0.3
+    """0: the target is ``foot_clearance_target_m``. > 0 (default 0.3): the target follows the terrain ahead: the highest rise of the
     terrain within this distance ahead of the foot (along the robot's heading) plus ``foot_lift_margin_m``, at least
     ``foot_clearance_target_m`` (the published recipes target 10 cm or more above the terrain; a bonus that saturates
     at 8 cm pays nothing for the height a 20 cm riser needs)."""
@@ -259,23 +264,23 @@ class RewardCfg:
     the bonus does not pay for walking faster than commanded."""
     undesired_contacts: float = -1.0
     """Calf (shin) contacts with the terrain: allowed, but discouraged."""
-    body_contacts: float = -5.0
+    body_contacts: float = -2.5
     """Per second per touching part of ``TerminationCfg.penalised_contacts`` (head, thighs when training soft): 0.2 s
     of a head on a riser costs as much as a fall's income lost, yet the episode goes on and teaches what comes next.
-    Nothing is charged where nothing is penalised (the default, strict termination)."""
+    Nothing is charged where nothing is penalised (strict termination)."""
     body_contact_onsets: float = 0.0
     """Per contact of a part of ``TerminationCfg.penalised_contacts``, paid once when it begins. The judge fails an
     episode on any head or thigh contact, however short, while ``body_contacts`` charges a 20 ms graze 0.05 at -2.5/s:
     this charge prices each contact as the judge does. 0 (default): off."""
-    heading_error: float = 0.0
-    """Per second per rad² of heading error (``rewards.heading_error``). 0 (default) leaves heading to the yaw-rate
-    tracking term; with that term at 0.25 a fine-tuned teacher learnt to turn off the stairs and walk to the tile's side
-    edge (a body-frame velocity is tracked whatever the direction), so a run that lowers it sets this (-1)."""
-    body_clearance: float = 0.0
+    heading_error: float = -1.0
+    """Per second per rad² of heading error (``rewards.heading_error``). 0 leaves heading to the yaw-rate tracking
+    term; with that term at 0.25 a fine-tuned teacher learnt to turn off the stairs and walk to the tile's side edge (a
+    body-frame velocity is tracked whatever the direction)."""
+    body_clearance: float = -10.0
     """Per second per metre of clearance shortfall of the trunk box's bottom corners and the head sphere
-    (``rewards.body_clearance``). 0 (default): off. From 20 cm the teacher (soft head contacts in training) fails the
+    (``rewards.body_clearance``); 0: off. Without it, from 20 cm the teacher (soft head contacts in training) failed the
     judge on its head sphere after one or two steps, pitched 9-11 degrees on a flight that rises at about 35."""
-    body_clearance_margin_m: float = 0.06
+    body_clearance_margin_m: float = 0.09
     """Clearance (m) above the terrain under each point below which ``body_clearance`` charges."""
     knee_clearance: float = 0.0
     """Per second per metre of clearance shortfall of the four knees (the thigh box's lower end) over the terrain
@@ -286,26 +291,31 @@ class RewardCfg:
     knee_footprint_m: float = 0.04
     """How far (m) ahead of and behind the knee, along the heading, the terrain counts as under it: a knee just short
     of a riser is over its nosing."""
-    base_height_low: float = 0.0
+    base_height_low: float = -30.0
     """Per second per metre by which the base is below ``base_height_target_m`` above the terrain under its centre
-    (``rewards.base_height_low``). 0 (default): off."""
-    base_height_target_m: float = 0.24
+    (``rewards.base_height_low``); 0: off. It keeps a climbing trunk from sinking onto the nosings."""
+    base_height_target_m: float = 0.25
     """Base height (m above the terrain under the base's centre) below which ``base_height_low`` charges."""
-    pitch_to_slope: float = 0.0
-    """Per second per rad² of the trunk's pitch away from the terrain's slope along its track (``rewards.pitch_to_slope``):
-    0 (default): off. Climbing 22 cm risers on 0.30 m treads (36.3 degrees) the teacher pitches about 23 degrees, and
+    pitch_to_slope: float = -10.0
+    """Per second per rad² of the trunk's pitch away from the terrain's slope along its track (``rewards.pitch_to_slope``);
+    0: off. Without it, climbing 22 cm risers on 0.30 m treads (36.3 degrees) the teacher pitches about 23 degrees, and
     at the last riser its head sphere, 0.29 m ahead of the base, meets the top tread: each 7 degrees more raises it
     by about 4 cm."""
     slope_fit_behind_m: float = 0.3
     """How far behind the base (m, along the heading) the terrain line of ``pitch_to_slope`` starts."""
     slope_fit_ahead_m: float = 0.45
     """How far ahead of the base (m) it ends: past the head (0.34 m ahead), so the slope leads the trunk."""
-    flat_orientation: float = -0.5
-    termination: float = 0.0
-    """Paid once per fall. 0, as the published Go2 stair recipes (they penalise shin contacts instead): a fall already
-    ends the episode's income, and at -2 the falls of a robot still learning hard stairs (0.47 per episode, -0.35/s)
-    made standing pay more than climbing there."""
+    flat_orientation: float = 0.0
+    """Per second of squared body tilt (gravity off the body z-axis). 0 (default): a trunk held level on a 35-degree
+    flight brings the head onto the next tread; ``pitch_to_slope`` asks for the terrain's pitch instead."""
+    termination: float = -1.0
+    """Paid once per fall. At -2 the falls of a robot still learning hard stairs (0.47 per episode, -0.35/s) made
+    standing pay more than climbing there; the teachers that climbed 20 cm risers trained at -1."""
     stumble: float = -0.5
+    joint_target_excess: float = -1.0
+    """Per second per rad by which the joint targets (default pose + scale * action) lie outside the joint ranges,
+    summed over the 12 joints (``rewards.joint_target_excess``). The env clamps targets to the ranges either way, so
+    the charge costs no motion: it teaches the policy to command only what the joints can reach."""
 
 
 @dataclass
@@ -333,6 +343,18 @@ judge's (``JUDGE_FALL_CONTACTS``). ``soft``: train soft, judge strict: a head or
 the thighs end it again, the head is still charged: a thigh grazing a tread edge costs a charge of a few hundredths,
 which the judge counts as a fall. Evaluation always keeps ``JUDGE_FALL_CONTACTS``."""
 SOFT_CONTACTS = TRAINING_CONTACTS["soft"]
+
+JUDGES: dict[str, dict[str, Any]] = {
+    "strict": {"fall_contact_bodies": JUDGE_FALL_CONTACTS, "min_base_height_m": 0.12, "max_tilt_rad": 1.0},
+    "paper": {"fall_contact_bodies": ("base_collision",), "min_base_height_m": 0.0, "max_tilt_rad": 0.8},
+}
+"""What an evaluation counts as a fall (``TerminationCfg`` fields; ``eval --judge NAME``). ``strict``, the headline:
+a terrain contact of the trunk or head (``base``) or of a thigh, a base within 0.12 m of the terrain, or a tilt over 1
+rad. ``paper``, comparable with the paper's Isaac Lab numbers: a contact of the trunk box only, or a tilt over 0.8 rad.
+Isaac Lab's Go2 stair tasks end an episode on ``base_contact`` (over 1 N on the ``base`` body, whose one collision
+shape is the trunk box: the Go2 URDF's head is on the separate ``Head_upper`` / ``Head_lower`` links) and the paper's
+task configs add ``bad_orientation`` at 0.8 rad; neither has a height floor. Here any trunk-box contact counts, with
+no 1 N threshold (NOTES.md, "The paper's judge")."""
 
 
 @dataclass
@@ -380,6 +402,9 @@ class TerrainCurriculumCfg:
     """Lowest level used (e.g. 1 keeps every tile a staircase; each tile still has flat ground around it)."""
     init_max_level: int = 1
     tasks: tuple[str, ...] = ("stair-ascend", "stair-descend")
+    stair_width_range_m: tuple[float, float] = (1.0, 4.0)
+    """Each training tile's flight width (m) is drawn uniformly from this range (at most the tile's width), so a policy
+    meets narrow flights whose sides it can walk off; the protocol's tiles keep ``StairsCfg.stair_width_m``."""
 
 
 @dataclass

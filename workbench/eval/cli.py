@@ -107,22 +107,27 @@ class _Job:
 
     def settings(self, task: str, mask: bool = False, mask_from: int | None = None, name: str | None = None,
                  episodes: int | None = None):
-        from workbench.eval.protocol import EvalSettings, contacts_suffix, falls_suffix
+        from workbench.eval.protocol import EvalSettings, contacts_suffix, falls_suffix, judge_suffix, width_suffix
 
         a = self.a
         falls, contacts = self.fall_contacts, getattr(a, "contacts", None)
-        suffix = falls_suffix(falls) + contacts_suffix(contacts)
+        judge, width = getattr(a, "judge", None) or "strict", getattr(a, "stair_width", None)
+        suffix = judge_suffix(judge) + falls_suffix(falls) + contacts_suffix(contacts) + width_suffix(width)
         return EvalSettings(task=task, episodes=self.episodes if episodes is None else episodes, envs=a.envs,
                             seed=a.seed, mask_pc=mask, mask_from_step=mask_from, sim_threads=self.sim_threads,
                             progress=self.progress, setting_name=None if name is None else name + suffix,
-                            fall_contacts=falls, contacts=contacts)
+                            fall_contacts=falls, contacts=contacts, judge=judge, stair_width_m=width)
 
     @property
     def variant(self) -> str:
-        """File-name suffix of a judgement other than the default (other fall contacts, other contact model)."""
-        contacts = getattr(self.a, "contacts", None)
-        return (("" if self.fall_contacts is None else f"_falls-{'-'.join(self.fall_contacts)}")
-                + ("" if contacts is None else f"_contacts-{contacts}"))
+        """File-name suffix of a judgement other than the default (another judge, other fall contacts, other contact
+        model, other flight widths)."""
+        contacts, judge = getattr(self.a, "contacts", None), getattr(self.a, "judge", None) or "strict"
+        width = getattr(self.a, "stair_width", None)
+        return (("" if judge == "strict" else f"_judge-{judge}")
+                + ("" if self.fall_contacts is None else f"_falls-{'-'.join(self.fall_contacts)}")
+                + ("" if contacts is None else f"_contacts-{contacts}")
+                + ("" if width is None else f"_width-{width:g}m"))
 
     @property
     def fall_contacts(self) -> tuple[str, ...] | None:
@@ -152,6 +157,9 @@ def _check(a: argparse.Namespace) -> None:
         from workbench.eval.protocol import check_contacts
 
         check_contacts(a.contacts)
+    width = getattr(a, "stair_width", None)
+    if width is not None and not (0.3 <= width <= 4.0):
+        raise ValueError(f"--stair-width must be in [0.3, 4] m, got {width}")
 
 
 def _job(a: argparse.Namespace) -> _Job:

@@ -36,7 +36,7 @@ from typing import Any, Protocol, Sequence
 import numpy as np
 import torch
 
-from workbench.config import (CONTACT_SETTINGS, DIFFICULTY_GROUPS, THIGH_BODIES, EnvCfg, StairsCfg, env_cfg_from_dict,
+from workbench.config import (CONTACT_SETTINGS, DIFFICULTY_GROUPS, JUDGES, THIGH_BODIES, EnvCfg, StairsCfg, env_cfg_from_dict,
                               judged)
 from workbench.eval import tables
 from workbench.paths import list_checkpoints
@@ -187,6 +187,11 @@ class EvalSettings:
     termination, which the paper's Isaac Lab setup most likely used. Low base and tipping over are falls either way."""
     contacts: str | None = None
     """Named contact model (``config.CONTACT_SETTINGS``) to judge under. None: the one the policy trained with."""
+    judge: str = "strict"
+    """What counts as a fall (``config.JUDGES``): ``strict`` (the headline) or ``paper`` (trunk box only, tilt over
+    0.8 rad: the paper's Isaac Lab terminations). ``fall_contacts``, when given, replaces the judge's contact list."""
+    stair_width_m: float | None = None
+    """Width of every flight (m, at most the tile's 4 m); None: the config's (the protocol's 4 m)."""
 
     def mask_step(self) -> int | None:
         """First masked control step of an episode (None: no masking)."""
@@ -239,6 +244,10 @@ class EpisodeRecord:
     blind_ahead_frac_all: float = math.nan
     """Like ``blind_ahead_frac`` over all steps of the episode."""
     zone_steps: int = 0
+    out_of_range_steps: int = 0
+    """Control steps in which some asked joint target lay outside its joint range (the env clamped it)."""
+    lateral_offset_m: float = math.nan
+    """Where the base ended across the walking direction, left of its spawn positive (m): the drift over the tile."""
     fall_cause: str = ""
     """Why the episode fell (``terminations.fall_causes``: '<body> contact', 'base too low', 'tipped over',
     'unstable simulation'); '' if it did not."""
@@ -349,7 +358,10 @@ class EvalResult:
             text += "\n" + tables.blind_markdown(self.blind(), self.task)
         if any(r.fell for r in self.records):
             text += "\n" + tables.falls_markdown(self.records, self.task, self.cells)
-        return text
+        return text + "\n" + tables.execution_markdown(self.execution(), self.task)
+
+    def execution(self) -> list[tables.ExecutionStats]:
+        return tables.execution_stats(self.records, self.cells)
 
     def episode_rows(self) -> list[dict[str, Any]]:
         return [dataclasses.asdict(r) for r in self.records]
@@ -364,6 +376,7 @@ class EvalResult:
             "settings": s, "env_overrides": self.env_overrides, "notes": self.notes,
             "summary": tables.summary_dict(self.summary()),
             "blind_spots": [dataclasses.asdict(b) for b in self.blind()] if self.settings.blind_stats else None,
+            "execution": [tables.summary_dict(e) for e in self.execution()],
             "timing": {"wall_s": self.wall_s, "control_steps": self.control_steps, "env_steps": self.env_steps,
                        "episodes_per_minute": self.episodes_per_minute},
             "episode_records": self.episode_rows(),
@@ -419,6 +432,10 @@ def eval_env_cfg(base: EnvCfg, settings: EvalSettings, n_envs: int) -> tuple[Env
     cfg.randomization.off()
     cfg.sim.num_threads = max(1, int(settings.sim_threads))
     judged(cfg)
+    if settings.judge != "strict":
+        for key, value in check_judge(settings.judge).items():
+            setattr(cfg.termination, key, value)
+            overrides[f"termination.{key}"] = list(value) if isinstance(value, tuple) else value
     if settings.fall_contacts is not None:
         bodies = check_fall_contacts(settings.fall_contacts)
         cfg.termination.fall_contact_bodies = bodies
@@ -428,6 +445,22 @@ def eval_env_cfg(base: EnvCfg, settings: EvalSettings, n_envs: int) -> tuple[Env
         cfg.sim.contact_cone = cfg.sim.contact_impratio = cfg.sim.foot_condim = None
         overrides["sim.contacts"] = settings.contacts
     return cfg, overrides
+
+
+def check_judge(name: str) -> dict[str, Any]:
+    """The termination fields of judge ``name`` (``config.JUDGES``); ``ValueError`` naming the judges otherwise."""
+    if name not in JUDGES:
+        raise ValueError(f"judge must be one of {list(JUDGES)}, got {name!r}")
+    return JUDGES[name]
+
+
+def judge_suffix(name: str) -> str:
+    """Row-name suffix of a judge other than the headline's."""
+    return "" if name == "strict" else f" [{name} judge]"
+
+
+def width_suffix(stair_width_m: float | None) -> str:
+    return "" if stair_width_m is None else f" [{stair_width_m:g} m flights]"
 
 
 def check_contacts(name: str) -> str:
@@ -516,6 +549,8 @@ def episode_record(slot: int, env_id: int, cell: str, task: str, oc: Any, j: int
         fell=bool(oc.fell[j]), unstable=bool(oc.unstable[j]), progress_m=float(oc.progress_m[j]),
         progress_ok=bool(oc.progress_ok[j]), delta_z_m=float(oc.delta_z_m[j]),
         h_target_m=float(oc.h_target_m[j]), stumble_steps=int(oc.stumble_steps[j]), steps=int(oc.steps[j]),
+        out_of_range_steps=int(oc.out_of_range_steps[j]) if oc.out_of_range_steps is not None else 0,
+        lateral_offset_m=float(oc.lateral_offset_m[j]) if oc.lateral_offset_m is not None else math.nan,
         fall_cause=str(oc.fall_cause[j]) if oc.fall_cause is not None else "", **blind,
     )
 
@@ -559,13 +594,19 @@ def run_protocol(
     base = env_cfg if env_cfg is not None else (policy_env_cfg(policy) or EnvCfg())
     if stairs is not None and stairs != base.stairs:
         base = dataclasses.replace(base, stairs=stairs)
+    if settings.stair_width_m is not None:
+        if not 0.3 <= settings.stair_width_m <= base.stairs.tile_width_m:
+            raise ValueError(f"stair width must be in [0.3, {base.stairs.tile_width_m}] m, got {settings.stair_width_m}")
+        base = dataclasses.replace(base, stairs=dataclasses.replace(base.stairs, stair_width_m=settings.stair_width_m))
     schedule = make_schedule(settings.cells, quota, settings.task, base.stairs, settings.seed)
     n = min(int(settings.envs), len(schedule))
     cfg, overrides = eval_env_cfg(base, settings, n)
     torch.manual_seed(int(settings.seed))
     kind = getattr(policy, "kind", "unknown")
     notes = ([note] if note else []) + protocol_notes(kind, mask_step)
-    name = settings.setting_name or setting_name(kind, mask_step) + falls_suffix(settings.fall_contacts) + contacts_suffix(settings.contacts)
+    name = settings.setting_name or (setting_name(kind, mask_step) + judge_suffix(settings.judge)
+                                     + falls_suffix(settings.fall_contacts) + contacts_suffix(settings.contacts)
+                                     + width_suffix(settings.stair_width_m))
     sampler = QuotaSampler(schedule, n, base.stairs, settings.zone_margin_m)
     env = Go2StairsEnv(cfg, tile_sampler=sampler)
     stats = BlindStats(n, env.reference_grid[:, 0] >= settings.ahead_min_m, sampler)

@@ -390,6 +390,49 @@ def blind_markdown_settings(per_setting: Sequence[tuple[str, Sequence[BlindStats
     return "\n".join(lines) + "\n"
 
 
+@dataclass
+class ExecutionStats:
+    """What one cell's episodes asked of the joints and where they walked."""
+
+    cell: str
+    n: int
+    in_range_steps_pct: float
+    """Control steps in which every asked joint target lay inside its joint range (%): the rest were clamped."""
+    drift_median_m: float
+    """Median over episodes of |lateral offset| (m): how far across the walking direction the base ended from its spawn."""
+    drift_p90_m: float
+    drift_max_m: float
+
+
+def execution_stats(records: Sequence[Any], cells: Sequence[str] = GROUPS) -> list[ExecutionStats]:
+    """Per cell and over all: joint targets inside their ranges and the lateral drift, from records with ``cell``,
+    ``steps``, ``out_of_range_steps`` and ``lateral_offset_m`` (objects or dicts)."""
+    get = (lambda r, k: r[k]) if records and isinstance(records[0], dict) else getattr  # noqa: E731
+    out = []
+    for c in list(cells) + ["all"]:
+        rs = [r for r in records if c == "all" or get(r, "cell") == c]
+        steps = sum(int(get(r, "steps")) for r in rs)
+        outside = sum(int(get(r, "out_of_range_steps")) for r in rs)
+        drift = np.abs(np.asarray([get(r, "lateral_offset_m") for r in rs], dtype=np.float64))
+        drift = drift[np.isfinite(drift)]
+        q = (lambda p: float(np.percentile(drift, p))) if len(drift) else (lambda p: math.nan)  # noqa: E731
+        out.append(ExecutionStats(cell=c, n=len(rs), in_range_steps_pct=100.0 * (1 - outside / steps) if steps
+                                  else math.nan, drift_median_m=q(50), drift_p90_m=q(90), drift_max_m=q(100)))
+    return out
+
+
+def execution_markdown(stats: Sequence[ExecutionStats], task: str) -> str:
+    """Markdown table of ``execution_stats``."""
+    lines = [f"**Joint targets and lateral drift on {task}** (targets = default pose + scale x action, outside a joint's "
+             "range the env clamps them; drift = |where the base ended across the walking direction - its spawn|)", "",
+             "| Cell | Episodes | Steps with all targets in range (%) | Drift median (m) | Drift p90 (m) | Drift max (m) |",
+             "|---|---|---|---|---|---|"]
+    for e in stats:
+        lines.append(f"| {e.cell} | {e.n} | {_fmt(e.in_range_steps_pct)} | {_fmt(e.drift_median_m, 2)} | "
+                     f"{_fmt(e.drift_p90_m, 2)} | {_fmt(e.drift_max_m, 2)} |")
+    return "\n".join(lines) + "\n"
+
+
 def fall_counts(records: Sequence[Any], cells: Sequence[str] = GROUPS) -> list[tuple[str, int, int, dict[str, int]]]:
     """Per cell: (cell, episodes, falls, {cause: count}) from the records' ``fall_cause`` (most frequent first)."""
     out = []

@@ -76,6 +76,10 @@ class EpisodeOutcome:
     stumble_steps: np.ndarray   # (M,) int
     steps: np.ndarray           # (M,) int
     unstable: np.ndarray        # (M,) bool: ended because the simulation diverged
+    out_of_range_steps: np.ndarray | None = None
+    """(M,) int: control steps in which some asked joint target lay outside its joint range (clamped by the env)."""
+    lateral_offset_m: np.ndarray | None = None
+    """(M,) m: where the base ended across the walking direction, left of its spawn positive (drift over the tile)."""
     fall_cause: np.ndarray | None = None
     """(M,) str: ``terminations.fall_causes`` of a fall ('unstable simulation' for a divergence), '' otherwise."""
 

@@ -169,6 +169,11 @@ def stumble(s: MdpState, cfg: RewardCfg) -> np.ndarray:
     return s.stumble.astype(np.float64)
 
 
+def joint_target_excess(s: MdpState, cfg: RewardCfg) -> np.ndarray:
+    """Charge joint targets asked beyond the joint ranges: sum over joints of the excess (rad)."""
+    return np.sum(s.joint_target_excess_rad, axis=1)
+
+
 TERMS = {
     "track_lin_vel_xy": track_lin_vel_xy,
     "track_ang_vel_z": track_ang_vel_z,
@@ -190,6 +195,7 @@ TERMS = {
     "pitch_to_slope": pitch_to_slope,
     "flat_orientation": flat_orientation,
     "stumble": stumble,
+    "joint_target_excess": joint_target_excess,
 }
 
 

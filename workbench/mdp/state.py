@@ -21,6 +21,7 @@ class MdpState:
     joint_acc: np.ndarray           # (N, 12) rad/s^2 (finite difference over the control step)
     torques: np.ndarray             # (N, 12) N m
     action: np.ndarray              # (N, 12) raw policy action (clipped)
+    joint_target_excess_rad: np.ndarray  # (N, 12) rad: how far default + scale * action lies outside each joint range
     last_action: np.ndarray         # (N, 12)
     command: np.ndarray             # (N, 3) vx (m/s), vy (m/s), yaw rate (rad/s)
     foot_contact: np.ndarray        # (N, 4) bool

@@ -25,6 +25,7 @@ from tensordict import TensorDict
 
 from workbench.config import DEFAULT_JOINT_POS, EnvCfg
 from workbench.mdp import observations
+from workbench.mdp.actions import joint_targets
 from workbench.mdp import outcomes
 from workbench.mdp import rewards as rew
 from workbench.mdp import terminations as term
@@ -36,6 +37,10 @@ from workbench.terrain.stairs import StairGeometry, make_stairs
 from workbench.utils.rotations import base_pose, quat_to_mat, wrap_angle, yaw_quat
 
 SPAWN_HEIGHT_M = 0.32
+SPAWN_Y_HALF_M = 0.3
+"""Spawns are drawn within this lateral offset (m) of the flight's centre line..."""
+SPAWN_SIDE_ROOM_M = 0.25
+"""...and at least this far (m) inside the flight's side edges: the feet of a robot on a 1 m flight stay on it."""
 SLOPE_POINTS = 6  # terrain samples along the base's track for RewardCfg.pitch_to_slope (0.15 m apart by default)
 BAD_STATE_WARNINGS = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                                        mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL)]
@@ -58,6 +63,8 @@ class EpisodeBuffers:
     length: np.ndarray = field(init=False)
     ret: np.ndarray = field(init=False)
     stumble_steps: np.ndarray = field(init=False)
+    out_of_range_steps: np.ndarray = field(init=False)
+    """Control steps in which at least one asked joint target lay outside its joint range (and was clamped)."""
     spawn_pos: np.ndarray = field(init=False)
     spawn_ground_m: np.ndarray = field(init=False)
 
@@ -66,6 +73,7 @@ class EpisodeBuffers:
         self.length = np.zeros(self.n, dtype=np.int64)
         self.ret = np.zeros(self.n)
         self.stumble_steps = np.zeros(self.n, dtype=np.int64)
+        self.out_of_range_steps = np.zeros(self.n, dtype=np.int64)
         self.spawn_pos = np.zeros((self.n, 3))
 
 
@@ -209,14 +217,16 @@ class Go2StairsEnv(VecEnv):
         cfg = self.cfg
         act = actions.detach().cpu().numpy().astype(np.float64)
         np.clip(np.nan_to_num(act, copy=False, nan=0.0), -cfg.action.clip, cfg.action.clip, out=act)
-        self._ctrl[:] = self.default_joint_pos + cfg.action.scale * act
+        asked, target = joint_targets(act, self.default_joint_pos, cfg.action.scale, self.idx.joint_range_rad)
+        self._ctrl[:] = target
         unstable = self._physics_step()
-        state = self._snapshot(act)
+        state = self._snapshot(act, np.abs(asked - target))
         unstable |= ~np.isfinite(state.base_pos_w).all(1) | ~np.isfinite(state.lin_vel_b).all(1)
 
         self.episode_length_buf += 1
         self.ep.length += 1
         self.ep.stumble_steps += state.stumble
+        self.ep.out_of_range_steps += (state.joint_target_excess_rad > 0.0).any(axis=1)
         fell = term.fell(state, cfg.termination) | unstable
         local_xy = state.base_pos_w[:, :2]
         edge = term.reached_tile_edge(local_xy, self._tile_arrays["L"], self._tile_arrays["W"]) & ~fell
@@ -272,7 +282,7 @@ class Go2StairsEnv(VecEnv):
             pass  # failed envs are flagged in status; the others completed their step
         return (np.asarray(self.batch.status) != 0) | (self._bad_state_warnings() > before)
 
-    def _snapshot(self, act: np.ndarray) -> MdpState:
+    def _snapshot(self, act: np.ndarray, target_excess: np.ndarray) -> MdpState:
         qpos, qvel, sd = self._qpos, self._qvel, self._sensordata
         base_pos = qpos[:, 0:3].copy()
         quat, rot, lin_vel_b, yaw = base_pose(qpos, qvel)
@@ -340,7 +350,8 @@ class Go2StairsEnv(VecEnv):
         return MdpState(
             base_pos_w=base_pos, base_rot_w=rot, lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, gravity_b=gravity_b,
             joint_pos=qpos[:, 7:].copy(), joint_vel=joint_vel, joint_acc=(joint_vel - self.last_joint_vel) / self.dt,
-            torques=self._actuator_force.copy(), action=act, last_action=self.last_action,
+            torques=self._actuator_force.copy(), action=act, joint_target_excess_rad=target_excess,
+            last_action=self.last_action,
             command=command, foot_contact=contact, foot_force_w=foot_force, first_contact=first,
             last_air_time_s=last_air, air_time_s=self.air_time.copy(),
             foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:5], foot_rise_ahead_m=rise,
@@ -382,8 +393,15 @@ class Go2StairsEnv(VecEnv):
             time_out=time_out[ids], reached_tile_edge=edge[ids], fell=fell[ids], progress_m=j.progress_m,
             progress_ok=j.progress_ok, delta_z_m=j.delta_z_m, h_target_m=j.h_target_m, success=j.success,
             stumble_steps=self.ep.stumble_steps[ids].copy(), steps=self.ep.length[ids].copy(),
+            out_of_range_steps=self.ep.out_of_range_steps[ids].copy(),
+            lateral_offset_m=self._lateral_offset(ids, state),
             unstable=unstable[ids], fall_cause=self._fall_causes(ids, state, fell, unstable),
         )
+
+    def _lateral_offset(self, ids: np.ndarray, state: MdpState) -> np.ndarray:
+        """(M,) m: how far the base ended to the left (+) of its spawn, across the tile's walking direction."""
+        dy = state.base_pos_w[ids, 1] - self.ep.spawn_pos[ids, 1]
+        return np.where(self.task[ids] == "stair-descend", -dy, dy)
 
     def _fall_causes(self, ids, state, fell, unstable) -> np.ndarray:
         causes = term.fall_causes(state, self.cfg.termination)[ids]
@@ -436,7 +454,10 @@ class Go2StairsEnv(VecEnv):
         m = len(ids)
         spawn = np.array([self.tiles[i].spawn_pose() for i in ids]).reshape(m, 3)
         yaw = spawn[:, 2] + self.rng.uniform(-0.1, 0.1, m)
-        pos = np.stack([spawn[:, 0] + self.rng.uniform(-0.2, 0.2, m), self.rng.uniform(-0.3, 0.3, m),
+        x = spawn[:, 0] + self.rng.uniform(-0.2, 0.2, m)
+        y_half = np.clip(self._tile_arrays["hw"][ids] - SPAWN_SIDE_ROOM_M, 0.0, SPAWN_Y_HALF_M)
+        y = np.clip(self.rng.uniform(-SPAWN_Y_HALF_M, SPAWN_Y_HALF_M, m), -y_half, y_half)
+        pos = np.stack([x, y,
                         spawn[:, 1] + SPAWN_HEIGHT_M], axis=1)
         self._qpos[ids, 0:3] = pos
         self._qpos[ids, 3:7] = yaw_quat(yaw)
@@ -463,6 +484,7 @@ class Go2StairsEnv(VecEnv):
         self.ep.length[ids] = 0
         self.ep.ret[ids] = 0.0
         self.ep.stumble_steps[ids] = 0
+        self.ep.out_of_range_steps[ids] = 0
         self.ep.spawn_pos[ids] = pos
         self.ep.spawn_ground_m[ids] = spawn[:, 1]
         self.last_action[ids] = 0.0

@@ -64,6 +64,9 @@ class ModelIndex:
     """(4,) sensordata addresses of each knee's world position (the calf body's origin; 3 floats)."""
     knee_radius_m: float
     """Half-thickness (m) of the thigh box in the leg's plane: how far its lower end reaches below the knee."""
+    joint_range_rad: np.ndarray
+    """(12, 2) rad: each actuated joint's [lower, upper] range (``model.jnt_range``), in ``JOINT_NAMES`` order. Joint
+    targets are clamped to it (``Go2StairsEnv.step``), as a robot's joint controller must clamp them."""
 
 
 def load_robot_spec(xml_path: str | Path) -> mujoco.MjSpec:
@@ -254,6 +257,8 @@ def index_model(model: mujoco.MjModel, cfg: EnvCfg) -> ModelIndex:
         head_sphere_b=model.geom_pos[head].copy(), head_sphere_radius_m=float(model.geom_size[head, 0]),
         knee_pos_adr=np.array([sadr(f"{leg}_knee_pos") for leg in LEG_NAMES]),
         knee_radius_m=float(model.geom_size[thigh, 2]),
+        joint_range_rad=np.array([model.jnt_range[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]
+                                  for j in JOINT_NAMES]),
     )
 
 

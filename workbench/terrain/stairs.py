@@ -109,8 +109,10 @@ def make_stairs(
     *,
     tread_m: float | None = None,
     num_steps: int | None = None,
+    stair_width_m: float | None = None,
 ) -> StairGeometry:
-    """Sample a tile: ``difficulty`` is a group name ('flat', 'tiny', 'medium', 'hard') or a step height (m).
+    """Sample a tile: ``difficulty`` is a group name ('flat', 'tiny', 'medium', 'hard') or a step height (m);
+    ``tread_m``, ``num_steps`` and ``stair_width_m`` (at most the tile's width) override ``cfg``'s.
 
     Pure: the same (cfg, task, difficulty, rng state) always gives the same geometry.
     """
@@ -133,7 +135,7 @@ def make_stairs(
         step_height_m=height,
         tread_m=tread,
         num_steps=int(n),
-        stair_width_m=min(cfg.stair_width_m, cfg.tile_width_m),
+        stair_width_m=min(cfg.stair_width_m if stair_width_m is None else float(stair_width_m), cfg.tile_width_m),
         stairs_start_x_m=cfg.stairs_start_x_m,
         tile_length_m=cfg.tile_length_m,
         tile_width_m=cfg.tile_width_m,

@@ -99,7 +99,7 @@ class TerrainCurriculum:
     down one when it fell or covered less than half the distance its command asked for.
     Levels stay within ``[min_level, max_level]``; envs past ``max_level`` are re-sampled uniformly over that
     range, so the hardest tiles never stall the curriculum. Each reset draws the task (ascend / descend)
-    uniformly from ``cfg.tasks``.
+    uniformly from ``cfg.tasks`` and the flight's width from ``cfg.stair_width_range_m``.
     """
 
     def __init__(self, cfg: TerrainCurriculumCfg, stairs: StairsCfg, num_envs: int, rng: np.random.Generator):
@@ -126,7 +126,9 @@ class TerrainCurriculum:
         for i in ids:
             group, h = level_height(self.cfg.levels, int(self.levels[i]), float(self.rng.random()))
             task = "flat" if group == "flat" else str(self.rng.choice(self.cfg.tasks))
-            out.append((make_stairs(self.stairs, task, h, self.rng), group))
+            lo, hi = self.cfg.stair_width_range_m
+            width = float(self.rng.uniform(lo, hi)) if hi > lo else lo
+            out.append((make_stairs(self.stairs, task, h, self.rng, stair_width_m=width), group))
         return out
 
     def mean_level(self) -> float:

@@ -104,8 +104,8 @@ class TrainRequest:
         "fine-tune's rollouts stay near the deterministic policy the evaluation judges"))
     train_contacts: str | None = field(default=None, metadata=_opt(
         "contact rule of a new run (workbench.config.TRAINING_CONTACTS): strict (the judge's), soft (head and thighs "
-        "charged), soft-head (thighs end the episode, the head is charged); default: the parent's with --init-from, "
-        "else strict", choices=tuple(TRAINING_CONTACTS)))
+        "charged), soft-head (thighs end the episode, the head is charged); default: the parent's with --init-from or "
+        "--resume, strict for a distillation, else soft-head (train soft, judge strict)", choices=tuple(TRAINING_CONTACTS)))
     symmetry: bool = field(default=False, metadata=_opt(
         "left-right symmetry augmentation (mirrored mini-batches, workbench.mdp.symmetry) for an MLP policy "
         "(teacher, baseline-a)"))

@@ -287,6 +287,12 @@ def _fresh_run(args: TrainRequest) -> RunSetup:
     return RunSetup(default_env_cfg(args), train_cfg, _new_run_dir(args))
 
 
+FRESH_PPO_TRAIN_CONTACTS = "soft-head"
+"""Contact rule of a PPO run from scratch unless ``--train-contacts`` says otherwise: train soft, judge strict. A thigh
+on a tread edge ends the episode, as the judge's fall does; a head contact costs ``RewardCfg.body_contacts`` and the
+episode goes on, so a teacher learning 20 cm risers meets what comes after its first graze."""
+
+
 def resolve_run(args: TrainRequest) -> RunSetup:
     """The configs of the run ``args`` asks for, with its ``--set`` / ``--algo`` / ``--symmetry`` changes applied."""
     if args.resume:
@@ -306,8 +312,11 @@ def resolve_run(args: TrainRequest) -> RunSetup:
         sim.contacts, sim.contact_cone, sim.contact_impratio, sim.foot_condim = args.contacts, None, None, None
     if args.mix_contacts:
         setup.env_cfg.randomization.contact_models = tuple(args.mix_contacts)
-    if args.train_contacts is not None:
-        for key, value in TRAINING_CONTACTS[args.train_contacts].items():
+    train_contacts = args.train_contacts
+    if train_contacts is None and not (args.resume or args.init_from or args.teacher):
+        train_contacts = FRESH_PPO_TRAIN_CONTACTS
+    if train_contacts is not None:
+        for key, value in TRAINING_CONTACTS[train_contacts].items():
             setattr(setup.env_cfg.termination, key, value)
     setup.train_cfg["save_interval"] = args.save_every
     return setup
