@@ -1,4 +1,4 @@
-"""``go2-workbench``: serve | train | distill | reproduce | eval | rewards | bench | screenshot | record | export.
+"""``go2-workbench``: serve | train | distill | reproduce | eval | rewards | bench | screenshot | record | export | cloud.
 
 Imports are deferred to each subcommand so that ``--help`` is instant and a missing optional piece
 (e.g. no OpenGL for ``screenshot``) only affects the command that needs it.
@@ -7,6 +7,7 @@ Imports are deferred to each subcommand so that ``--help`` is instant and a miss
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 
@@ -252,7 +253,9 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--formats", default="onnx,torch-export,torchscript",
                    help="comma-separated: onnx (policy.onnx, the file to deploy), torch-export (policy.pt2), "
                         "torchscript (policy.pt; skipped where torch has no TorchScript)")
-    p.add_argument("--steps", type=int, default=8, help="episode steps each export is checked on")
+    p.add_argument("--steps", type=int, default=None,
+                   help="control steps of the golden trajectory (a medium ascent) each export is checked on "
+                        "(default 300)")
 
 
 def _run_export(a: argparse.Namespace) -> int:
@@ -260,30 +263,53 @@ def _run_export(a: argparse.Namespace) -> int:
 
     from workbench.eval.protocol import resolve_checkpoint
     from workbench.paths import default_checkpoint
-    from workbench.policy.export import export_policy, episode_observations
+    from workbench.policy.export import GOLDEN_STEPS, export_policy
     from workbench.policy.loading import load_policy, policy_env_cfg
 
-    if a.steps < 1:
-        raise ValueError(f"--steps must be >= 1, got {a.steps}")
+    steps = GOLDEN_STEPS if a.steps is None else a.steps
+    if steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {steps}")
     ckpt = resolve_checkpoint(a.checkpoint) if a.checkpoint else default_checkpoint()
     if ckpt is None:
         raise FileNotFoundError("no --checkpoint given and no shipped default checkpoint found")
     policy = load_policy(ckpt)
-    env_cfg = policy_env_cfg(policy)
-    if env_cfg is None:
-        raise ValueError(f"{ckpt}: no env config beside the checkpoint to check the export on")
     out = Path(a.out) if a.out else Path(ckpt).parent / "export"
     formats = tuple(f.strip() for f in a.formats.split(",") if f.strip())
-    results = export_policy(policy, episode_observations(policy, env_cfg, steps=a.steps), out, formats)
+    results = export_policy(policy, policy_env_cfg(policy), out, formats, steps=steps)
+    manifest = json.loads((out / "export.json").read_text())
+    checked = manifest["checked_steps"]
     for r in results:
         if r.skipped:
             print(f"{r.format}: skipped: {r.skipped}")
         else:
             print(f"{r.format}: {r.path} (inputs {r.inputs}, outputs {r.outputs}; max |exported - eager| "
-                  f"{r.max_abs_diff:.2g} over {a.steps} steps)")
-    print(f"wrote {out / 'export.json'}; deploy {out / 'policy.onnx'}" if "onnx" in formats else
-          f"wrote {out / 'export.json'}")
+                  f"{r.max_abs_diff:.2g} over {checked} steps)")
+    print(f"wrote {out / 'export.json'} (the deployment contract, version {manifest['contract_version']}), "
+          f"{out / manifest['golden']['file']} and {out / manifest['cloud_adapter']}")
+    if "onnx" in formats:
+        print(f"deploy {out / 'policy.onnx'}")
     return 0
+
+
+def _add_cloud(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("cloud", help="turn a dense sensor-frame point cloud (a Mid-360 driver's) into the policy's "
+                                     "96 points, in its ray order and base frame (per ray: the nearest return within "
+                                     "--window-deg, else the miss value)")
+    p.add_argument("--export", required=True, help="an export folder (its export.json)")
+    p.add_argument("--cloud", required=True, help="the cloud in the sensor frame: .npy (M, >=3) or x y z text")
+    p.add_argument("--out", required=True, help="the (96, 3) float32 base-frame points (.npy)")
+    p.add_argument("--window-deg", type=float, default=None)
+    p.add_argument("--min-range-m", type=float, default=None)
+
+
+def _run_cloud(a: argparse.Namespace) -> int:
+    from workbench.sensors import cloud_adapter
+
+    argv = ["--export", a.export, "--cloud", a.cloud, "--out", a.out]
+    for flag, value in (("--window-deg", a.window_deg), ("--min-range-m", a.min_range_m)):
+        if value is not None:
+            argv += [flag, str(value)]
+    return cloud_adapter.main(argv)
 
 
 def _port(text: str) -> int:
@@ -316,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="go2-workbench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
     for add in (_add_serve, _add_train, _add_distill, _add_reproduce, _add_eval, _add_rewards, _add_bench,
-                _add_screenshot, _add_record, _add_export):
+                _add_screenshot, _add_record, _add_export, _add_cloud):
         add(sub)
     return parser
 
@@ -330,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     run = {"serve": _run_serve, "train": _run_train, "distill": _run_train, "eval": _run_eval, "rewards": _run_rewards, "bench": _run_bench,
            "screenshot": _run_screenshot, "record": _run_record, "reproduce": _run_reproduce,
-           "export": _run_export}[a.cmd]
+           "export": _run_export, "cloud": _run_cloud}[a.cmd]
     try:
         return int(run(a) or 0)
     except KeyboardInterrupt:

@@ -206,8 +206,10 @@ class CommandCfg:
     commands are for flat tiles, where standing still and walking slowly are skills too. A staircase walked at
     0.1 m/s cannot be crossed in an episode, so it would neither teach climbing nor promote the level."""
     heading_stiffness: float = 1.0
-    """Yaw-rate command = stiffness * heading error (rad/s per rad), clipped to +-1 rad/s. Isaac Lab uses 0.5, with
-    which a policy with a slight turning bias drifted 20 degrees off the stairs' axis in 8 s."""
+    """Yaw-rate command = stiffness * heading error (rad/s per rad), clipped to +-``yaw_rate_limit_radps``. Isaac Lab
+    uses 0.5, with which a policy with a slight turning bias drifted 20 degrees off the stairs' axis in 8 s."""
+    yaw_rate_limit_radps: float = 1.0
+    """Largest yaw-rate command of the heading hold (rad/s)."""
 
 
 @dataclass

@@ -33,6 +33,38 @@ PROPRIO_TERMS: tuple[tuple[str, int], ...] = (
     ("joint_pos", NUM_JOINTS), ("joint_vel", NUM_JOINTS), ("last_action", NUM_JOINTS),
 )
 """Terms of ``proprio``, in column order, with their widths."""
+
+@dataclass(frozen=True)
+class TermDoc:
+    """What one observation term's columns hold, for a deployer (``export.json``'s contract)."""
+
+    units: str
+    frame: str
+    meaning: str
+    scale: float = 1.0
+    """The env writes ``scale * value``; every term is written unscaled."""
+    privileged: bool = False
+    """Known in simulation only (a robot has no such sensor)."""
+
+
+TERM_DOCS: dict[str, TermDoc] = {
+    "base_ang_vel": TermDoc("rad/s", "base", "angular velocity of the base body (MuJoCo's free-joint qvel[3:6])"),
+    "projected_gravity": TermDoc("unit vector", "base", "the world's down direction (0, 0, -1) in the base frame: "
+                                 "R_wb^T (0, 0, -1), R_wb the base's orientation (base -> world)"),
+    "command": TermDoc("m/s, m/s, rad/s", "base (vx forward, vy left), yaw rate about world z",
+                       "the commanded (vx, vy, yaw rate); see the contract's 'command' for how it is set"),
+    "joint_pos": TermDoc("rad", "joints in the contract's order", "joint angle minus the default pose"),
+    "joint_vel": TermDoc("rad/s", "joints in the contract's order", "joint velocity"),
+    "last_action": TermDoc("action units (rad / action scale)", "joints in the contract's order",
+                           "the previous control step's action after the clip, before scaling; zeros at an "
+                           "episode's start"),
+    "base_lin_vel": TermDoc("m/s", "base", "true base linear velocity", privileged=True),
+    "reference": TermDoc("m", "base", "the complete-terrain cloud: terrain heights on a grid in the yaw frame, "
+                         "point-major (x, y, z)", privileged=True),
+    "foot_contact": TermDoc("0/1", "feet FR, FL, RR, RL", "foot touches the terrain", privileged=True),
+}
+"""Units, frame and meaning of every term of ``proprio`` and ``critic`` (the one description the export reads)."""
+
 GROUPS: tuple[str, ...] = ("proprio", "pointcloud", "reference", "policy_pc", "critic", "vel_target", "descending")
 """Observation groups in buffer order."""
 

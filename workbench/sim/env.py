@@ -367,7 +367,8 @@ class Go2StairsEnv(VecEnv):
         err = wrap_angle(self.heading - yaw)
         cmd = np.zeros((len(yaw), 3))
         cmd[:, 0] = self.cmd_vx
-        np.clip(self.cfg.command.heading_stiffness * err, -1.0, 1.0, out=cmd[:, 2])
+        c = self.cfg.command
+        np.clip(c.heading_stiffness * err, -c.yaw_rate_limit_radps, c.yaw_rate_limit_radps, out=cmd[:, 2])
         return cmd
 
     # --- episodes --------------------------------------------------------------------------------------
