@@ -1,4 +1,5 @@
-"""``go2-workbench``: serve | train | distill | reproduce | eval | rewards | bench | screenshot | record | export | cloud.
+"""``go2-workbench``: serve | train | distill | reproduce | eval | rewards | bench | screenshot | record | export |
+cloud.
 
 Imports are deferred to each subcommand so that ``--help`` is instant and a missing optional piece
 (e.g. no OpenGL for ``screenshot``) only affects the command that needs it.

@@ -23,7 +23,8 @@ import mujoco
 import numpy as np
 import torch
 
-from workbench.config import DEFAULT_JOINT_POS, DIFFICULTY_GROUPS, JOINT_NAMES, JUDGE_FALL_CONTACTS, EnvCfg
+from workbench.config import (DEFAULT_JOINT_POS, DIFFICULTY_GROUPS, FOOT_NAMES, JOINT_NAMES, JUDGE_FALL_CONTACTS,
+                              EnvCfg)
 from workbench.mdp.observations import TERM_DOCS, layout_for
 from workbench.sensors.lidar import ray_pattern
 from workbench.utils.rotations import quat_to_mat
@@ -235,6 +236,7 @@ def _sha256(path: Path) -> str:
 def trained_on_section(model: mujoco.MjModel, cfg: EnvCfg) -> dict[str, Any]:
     """Robot model, contact model, stair envelope, flight width and the training's randomisation."""
     xml = Path(cfg.sim.xml_path)
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
     cur = cfg.curriculum
     if cur.enabled:
         groups = list(dict.fromkeys(cur.levels[cur.min_level:cur.max_level + 1]))
@@ -249,8 +251,11 @@ def trained_on_section(model: mujoco.MjModel, cfg: EnvCfg) -> dict[str, Any]:
     return {
         "robot_model": {"mjcf": xml.name, "sha256": _sha256(xml), "mass_kg": float(model.body_mass.sum()),
                         "base_body": "base"},
-        "contact_model": {"name": cfg.sim.contacts, **cfg.sim.contact_model(),
+        "contact_model": {"name": cfg.sim.contacts, **cfg.sim.contact_model(), "foot_geoms": list(FOOT_NAMES),
                           "mixed_in_training": list(cfg.randomization.contact_models)},
+        "terrain": {"friction": [float(v) for v in model.geom_friction[floor]],
+                    "condim": int(model.geom_condim[floor]),
+                    "shape": "a floor plane; each step a solid box from the floor to its top"},
         "stairs": {"tasks": tasks, "difficulty_groups": {g: list(DIFFICULTY_GROUPS[g]) for g in groups},
                    "step_height_m": [min(h[0] for h in heights), max(h[1] for h in heights)],
                    "tread_m": s.tread_m, "num_steps": s.num_steps, "flight_width_m": min(s.stair_width_m,
