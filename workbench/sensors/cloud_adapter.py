@@ -2,7 +2,9 @@
 Mid-360 driver publishes it) -> the 96 hits the policy reads, in its ray order and in the base frame.
 
 Per policy ray: of the returns within ``window_deg`` of the ray's direction (seen from the sensor origin), the one
-whose direction is nearest to the ray's; none -> the contract's miss value (the point ``max_range_m`` along the ray).
+whose direction is nearest to the ray's, reported at its range along the policy ray (each point stays on its ray, as
+in training; measured closer to the exact cast than the return itself); none -> the contract's miss value (the point
+``max_range_m`` along the ray).
 Returns nearer than ``min_range_m`` (the robot's own body, the sensor's housing) or farther than ``max_range_m`` are
 dropped first, as the training's cast sees terrain only, up to its range. The ray directions, the mount pose and the
 range all come from ``export.json`` (``lidar``), nothing else.
@@ -51,8 +53,9 @@ def nearest_returns(points_sensor: np.ndarray, ray_dirs: np.ndarray, max_range_m
                     window_deg: float = DEFAULT_WINDOW_DEG,
                     min_range_m: float = DEFAULT_MIN_RANGE_M) -> tuple[np.ndarray, np.ndarray]:
     """Per ray of ``ray_dirs`` (R, 3, unit, sensor frame): the return of ``points_sensor`` (M, >=3; x, y, z in m,
-    sensor frame; extra columns such as intensity are ignored) nearest in angle within ``window_deg``, else the
-    point ``max_range_m`` along the ray. Returns (points (R, 3) sensor frame, hit (R,) bool)."""
+    sensor frame; extra columns such as intensity are ignored) nearest in angle within ``window_deg``, put at its
+    range along the ray; else the point ``max_range_m`` along the ray. Returns (points (R, 3) sensor frame, hit (R,)
+    bool)."""
     pts = np.asarray(points_sensor, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] < 3:
         raise ValueError(f"a cloud is (M, 3) or wider (x, y, z first), got shape {pts.shape}")
@@ -74,7 +77,7 @@ def nearest_returns(points_sensor: np.ndarray, ray_dirs: np.ndarray, max_range_m
         best[better] = start + j[better]
     hit = best >= 0
     out = ray_dirs * max_range_m
-    out[hit] = pts[best[hit]]
+    out[hit] = ray_dirs[hit] * rng[best[hit], None]
     return out, hit
 
 
