@@ -147,7 +147,8 @@ def build_scene(mjcf: str | Path, contract: dict, stairs: Staircase) -> Scene:
         raise ValueError(f"{mjcf}: no free-jointed body named "
                          f"{contract['trained_on']['robot_model']['base_body']!r}")
     jids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in contract["joints"]["names"]]
-    fall = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in contract["episode"]["fall"]["contact_bodies"]]
+    fall = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n)
+            for n in contract["episode"]["fall"]["contact_bodies"]]
     return Scene(model, mujoco.MjData(model), stairs, int(model.jnt_qposadr[free[0]]), int(model.jnt_dofadr[free[0]]),
                  model.jnt_qposadr[jids].copy(), model.jnt_dofadr[jids].copy(),
                  np.array([b for b in fall if b >= 0]), np.flatnonzero(model.geom_group == TERRAIN_GROUP))

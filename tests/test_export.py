@@ -25,14 +25,15 @@ def _shipped(name: str):
 @pytest.fixture(scope="module")
 def baseline_e():
     policy = _shipped("baseline-e")
-    return policy, export.episode_observations(policy, policy_env_cfg(policy), steps=6)
+    return policy, export.golden_trajectory(policy, policy_env_cfg(policy), steps=6)
 
 
 @pytest.fixture(scope="module")
 def exported(baseline_e, tmp_path_factory):
     """Every format of the shipped Baseline E, exported once (the exporters take tens of seconds)."""
     out = tmp_path_factory.mktemp("export")
-    return out, {r.format: r for r in export.export_policy(*baseline_e, out)}
+    policy, golden = baseline_e
+    return out, {r.format: r for r in export.export_policy(policy, policy_env_cfg(policy), out, golden=golden)}
 
 
 def test_every_format_of_baseline_e_matches_the_eager_policy(exported):
@@ -45,7 +46,8 @@ def test_every_format_of_baseline_e_matches_the_eager_policy(exported):
     else:
         assert results["torchscript"].skipped == export.torchscript_missing()
     manifest = json.loads((tmp_path / "export.json").read_text())
-    assert manifest["deploy"] == "policy.onnx" and manifest["recurrent"] and manifest["hidden_size"] == 256
+    assert manifest["deploy"] == "policy.onnx" and manifest["policy"]["recurrent"]
+    assert manifest["onnx"]["hidden_size"] == 256 and manifest["checked_steps"] == 6
     assert results["onnx"].inputs == ["obs", "h_in"] and results["onnx"].outputs == ["actions", "h_out", "vel_est"]
 
 
@@ -54,7 +56,8 @@ def test_the_onnx_file_carries_the_hidden_state_across_steps(baseline_e, exporte
     they depend on the fed-back state (a zero state at every step gives other actions)."""
     import onnxruntime
 
-    policy, obs = baseline_e
+    policy, golden = baseline_e
+    obs = golden.observations
     tmp_path = exported[0]
     session = onnxruntime.InferenceSession(str(tmp_path / "policy.onnx"), providers=["CPUExecutionProvider"])
     want = export.eager_steps(policy, obs)
@@ -71,21 +74,21 @@ def test_the_onnx_file_carries_the_hidden_state_across_steps(baseline_e, exporte
 
 
 def test_torchscript_is_skipped_with_a_reason_where_torch_lacks_it(baseline_e, tmp_path, monkeypatch):
-    policy, obs = baseline_e
+    policy, golden = baseline_e
     monkeypatch.setattr(torch.jit, "script", None, raising=False)
     assert "TorchScript" in export.torchscript_missing()
-    (result,) = export.export_policy(policy, obs, tmp_path, formats=("torchscript",))
+    (result,) = export.export_policy(policy, policy_env_cfg(policy), tmp_path, formats=("torchscript",), golden=golden)
     assert result.skipped and result.path is None and not (tmp_path / "policy.pt").exists()
 
 
 def test_a_graph_that_differs_from_the_eager_policy_is_an_error(tmp_path, monkeypatch):
     policy = _shipped("baseline-a")
-    obs = export.episode_observations(policy, policy_env_cfg(policy), steps=2)
+    cfg = policy_env_cfg(policy)
     monkeypatch.setattr(export, "TOLERANCE", -1.0)
     with pytest.raises(export.ExportError, match="differs from the eager policy"):
-        export.export_policy(policy, obs, tmp_path, formats=("torch-export",))
+        export.export_policy(policy, cfg, tmp_path, formats=("torch-export",), steps=2)
     with pytest.raises(ValueError, match="unknown export format"):
-        export.export_policy(policy, obs, tmp_path, formats=("tflite",))
+        export.export_policy(policy, cfg, tmp_path, formats=("tflite",), steps=2)
 
 
 def test_cli_exports_an_mlp_policy_and_reports_bad_input(tmp_path, capsys):
@@ -95,6 +98,11 @@ def test_cli_exports_an_mlp_policy_and_reports_bad_input(tmp_path, capsys):
     assert (tmp_path / "policy.onnx").is_file() and "deploy" in capsys.readouterr().out
     manifest = json.loads((tmp_path / "export.json").read_text())
     (onnx,) = manifest["formats"]
-    assert onnx["inputs"] == ["obs"] and onnx["max_abs_diff"] <= export.TOLERANCE and not manifest["recurrent"]
+    assert onnx["inputs"] == ["obs"] and onnx["max_abs_diff"] <= export.TOLERANCE
+    assert not manifest["policy"]["recurrent"]
+    # An MLP's contract: its only group is proprio, normalised in the graph; no cloud, no hidden state.
+    assert [g["name"] for g in manifest["observation"]["groups"]] == ["proprio"] and manifest["lidar"] is None
+    assert manifest["hidden_state"] is None and manifest["golden"]["steps"] == 3
+    assert set(np.load(tmp_path / "golden.npz").files) == {"obs", "actions", "qpos", "qvel"}
     assert cli.main(["export", "--checkpoint", str(tmp_path / "missing.pt"), "--out", str(tmp_path)]) == 2
     assert "does not exist" in capsys.readouterr().err
