@@ -1,5 +1,5 @@
 """Deployment export of a checkpoint's policy: the files a robot-side runtime loads, each checked against the eager
-policy over an episode's first steps (hidden state included).
+policy over the golden trajectory (hidden state included).
 
 Formats (``FORMATS``):
 
