@@ -221,6 +221,15 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--risers", action="store_true",
                    help="what limits the climb: StairAscend in 1 cm riser bins (14-25 cm), the first shape to touch "
                         "the terrain, trunk pitch and height at the first riser, front-foot swing apex")
+    p.add_argument("--persistence", action="store_true",
+                   help="masked windows: success and falls against the window's length D on medium and hard ascents "
+                        "and descents, with Baseline A (--baseline-a) and the no-memory reference; --episodes per "
+                        "group, D and reference")
+    p.add_argument("--windows", default=None, metavar="S,...", help="--persistence window lengths D (s; default "
+                   "0.1,0.25,0.5,1,2,3)")
+    p.add_argument("--window-event", default="riser", metavar="riser|mid-flight|time:S",
+                   help="where a masked window opens: the front feet at the first riser, the base at the middle of "
+                        "the flight, or S seconds into the episode")
     p.add_argument("--out", default=None,
                    help="output folder (default: eval/ beside a run's checkpoint, runs/eval/<name>/ for a shipped one)")
     p.add_argument("--overwrite", action="store_true",

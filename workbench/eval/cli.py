@@ -1,5 +1,5 @@
 """``go2-workbench eval``: the protocol for one setting, ``--table`` (the paper's three settings on both tasks),
-``--sweep`` (step-height sweep) and ``--probes`` (hidden-state probes). Files go to ``--out`` (default: ``eval/``
+``--sweep`` (step-height sweep), ``--probes`` (hidden-state probes) and ``--persistence`` (masked windows). Files go to ``--out`` (default: ``eval/``
 beside a run's checkpoint, ``runs/eval/<name>/`` for a shipped one); probe weights and the PCA basis go beside a run's
 checkpoint (``probes.npz``, ``hidden_pca.npz``) for the UI. Nothing is written into the shipped ``checkpoints/``
 folder unless ``--overwrite`` asks for it. Errors in the input (missing/corrupt checkpoint, bad numbers) are reported in one
@@ -165,7 +165,7 @@ def _job(a: argparse.Namespace) -> _Job:
     if is_shipped(out) and not overwrite:
         raise ValueError(f"--out {out} is in the shipped checkpoints folder: pass --overwrite to replace its results")
     quota, note = split_quota(a.episodes, len(tables.GROUPS))
-    if note and (a.table or not (a.sweep or a.probes)):
+    if note and (a.table or not (a.sweep or a.probes or getattr(a, "persistence", False))):
         _say(f"note: {note}")
     job = _Job(a=a, ckpt=ckpt, policy=policy, out=out, overwrite=overwrite,
                sim_threads=int(_opt(a, "sim_threads", 1)), progress=not bool(getattr(a, "quiet", False)),
@@ -176,7 +176,7 @@ def _job(a: argparse.Namespace) -> _Job:
         if pol_a.kind != "baseline-a":
             raise ValueError(f"--baseline-a '{pa}' is a {pol_a.kind} checkpoint, not Baseline A")
         job.baseline_a = (pa, pol_a)
-    elif a.table:
+    elif a.table or getattr(a, "persistence", False):
         found = find_baseline_a(ckpt)
         if found is not None:
             job.baseline_a = (found, _load(found, device)[1])
@@ -192,7 +192,8 @@ def _run(a: argparse.Namespace) -> int:
     _check(a)
     job = _job(a)
     modes = [mode for flag, mode in ((a.table, _run_table), (a.sweep, _run_sweep), (a.probes, _run_probes),
-                                     (getattr(a, "risers", False), _run_risers)) if flag]
+                                     (getattr(a, "risers", False), _run_risers),
+                                     (getattr(a, "persistence", False), _run_persistence)) if flag]
     for mode in modes or [_run_single]:
         mode(job)
     return 0
@@ -288,6 +289,32 @@ def _run_risers(job: _Job) -> None:
                          title)
     print(paths["md"].read_text())
     _say(f"wrote {paths['md']}, {paths['csv']}")
+
+
+def _run_persistence(job: _Job) -> None:
+    """Masked windows of D seconds from an event: the persistence sweep on both tasks (``eval.persistence``)."""
+    from workbench.eval.persistence import (DEFAULT_DURATIONS_S, WindowEvent, parse_durations, run_persistence,
+                                            write_persistence)
+
+    a = job.a
+    durations = parse_durations(a.windows) if getattr(a, "windows", None) else DEFAULT_DURATIONS_S
+    event = WindowEvent.parse(getattr(a, "window_event", None) or "riser")
+    if job.baseline_a is None:
+        _say("note: no Baseline A checkpoint given (--baseline-a) or found in a sibling run folder: that reference "
+             "is left out")
+    results = []
+    for task in ("stair-ascend", "stair-descend"):
+        res = run_persistence(job.policy, job.settings(task, episodes=a.episodes), durations, event,
+                              baseline_a=job.baseline_a, checkpoint=job.ckpt)
+        for run_ in (res.policy_run, res.baseline_a):
+            if run_ is not None:
+                _report(run_)
+        results.append(res)
+    title = (f"Masked windows, {job.ckpt} ({job.policy.kind}), seed {a.seed}, {a.episodes} episodes per group, D "
+             f"and reference, 0.5 m/s")
+    paths = write_persistence(results, job.out, f"persistence_{job.ckpt.stem}_seed{a.seed}{job.variant}", title)
+    print(paths["md"].read_text())
+    _say("wrote " + ", ".join(str(p) for p in paths.values()))
 
 
 def _run_probes(job: _Job) -> None:

@@ -16,7 +16,8 @@ threads). The same (checkpoint, settings) therefore gives the same records, epis
 ``envs`` changes which env runs which tile and so the spawn noise: results are reproducible per (seed, envs).
 
 Masking: ``mask_pc`` zeroes ``policy_pc`` for every step, ``mask_from_step = T`` from control step ``T`` of
-each episode on (step 0 is the first action of an episode). The rows are zeroed on a shallow copy of the
+each episode on (step 0 is the first action of an episode); a ``CloudMasker`` passed to ``run_protocol`` decides per
+env and step instead (masked windows, ``workbench.eval.persistence``). The rows are zeroed on a shallow copy of the
 observation right before ``policy.act``, per env, so masking is exactly what the policy sees.
 
 Units: distances in m, times in s, fractions in [0, 1] unless a name ends in ``_pct``.
@@ -275,6 +276,26 @@ class SpawnRecorder:
 
     def after_step(self, dones: torch.Tensor) -> None:
         self._keep(np.flatnonzero(dones.cpu().numpy().astype(bool)))
+
+
+class CloudMasker(Protocol):
+    """Decides, before each ``policy.act``, which envs see a zeroed ``policy_pc`` and which start from a zero hidden
+    state (``workbench.eval.persistence.WindowMasker``: masked windows; :class:`FromStepMasker`: ``mask_from_step``)."""
+
+    def before_act(self, env: Any, ep_step: np.ndarray, sampler: "QuotaSampler") -> tuple[np.ndarray, np.ndarray]:
+        """``(masked, reset)``: (N,) bool each, for the observation of env step ``ep_step`` (N,)."""
+        ...
+
+
+@dataclass(frozen=True)
+class FromStepMasker:
+    """Masks every env from control step ``first_step`` of its episode on (None: never); no memory reset."""
+
+    first_step: int | None
+
+    def before_act(self, env: Any, ep_step: np.ndarray, sampler: "QuotaSampler") -> tuple[np.ndarray, np.ndarray]:
+        never = np.zeros(len(ep_step), dtype=bool)
+        return (never if self.first_step is None else ep_step >= self.first_step), never
 
 
 class StepObserver:
@@ -540,6 +561,7 @@ def run_protocol(
     observers: Sequence[StepObserver] = (),
     checkpoint: str | Path | None = None,
     stairs: StairsCfg | None = None,
+    masker: CloudMasker | None = None,
 ) -> EvalResult:
     """Run ``settings.episodes`` episodes (quota per cell) with ``policy`` and return every episode's record.
 
@@ -547,6 +569,7 @@ def run_protocol(
     curriculum/noise/randomisation) are applied on a copy. ``checkpoint`` only labels the result (sha256).
     ``stairs``: the tile generator's settings to schedule (and build) the tiles with instead of the config's, so that
     two policies trained with other stair settings run the same episodes (``workbench.eval.paired``).
+    ``masker``: which envs see a zeroed cloud (and a reset memory) at each step, instead of ``settings``' masking.
     """
     from workbench.sim.env import Go2StairsEnv  # heavy import (MuJoCo) only when a rollout runs
 
@@ -594,7 +617,7 @@ def run_protocol(
     try:
         spawns = SpawnRecorder(sampler)
         steps = _roll_out(env, policy, settings, (*observers, spawns), sampler, stats, records, len(schedule),
-                          mask_step)
+                          masker if masker is not None else FromStepMasker(mask_step))
     finally:
         if bar is not None:
             bar.close()
@@ -612,7 +635,7 @@ def run_protocol(
 
 def _roll_out(env: Any, policy: PolicyLike, settings: EvalSettings, observers: Sequence[StepObserver],
               sampler: "QuotaSampler", stats: BlindStats, records: dict[int, EpisodeRecord], n_scheduled: int,
-              mask_step: int | None) -> int:
+              masker: CloudMasker) -> int:
     """Step ``env`` with ``policy`` until ``records`` holds every scheduled episode; returns the control steps."""
     n = env.num_envs
     policy.reset(n)
@@ -625,7 +648,10 @@ def _roll_out(env: Any, policy: PolicyLike, settings: EvalSettings, observers: S
     while len(records) < n_scheduled:
         if settings.blind_stats and steps > 0:
             stats.observe(env, ep_step)
-        obs_in = obs if mask_step is None else mask_observation(obs, ep_step >= mask_step)
+        masked, reset = masker.before_act(env, ep_step, sampler)
+        if reset.any():  # the no-memory reference: this step starts from a zero hidden state
+            policy.reset_envs(torch.as_tensor(reset))
+        obs_in = mask_observation(obs, masked)
         actions = policy.act(obs_in)
         for o in observers:
             o.after_act(env, obs_in, policy, ep_step, sampler.env_slot)

@@ -44,6 +44,7 @@ class MdpState:
     # above the terrain under each (the head's: the higher of that under its centre and under its front)
     knee_clearance_m: np.ndarray | None = None  # (N, 4) m: each knee's underside (the thigh box's lower end) above the
     # highest terrain within RewardCfg.knee_footprint_m of it along the heading; None unless knee_clearance is on
+    foot_pos_w: np.ndarray | None = None  # (N, 4, 3) m: foot centres in the world, FR, FL, RR, RL
     terrain_pitch_rad: np.ndarray | None = None  # (N,) rad, nose-up positive: the slope of a line fitted to the terrain
     # under the base's track from RewardCfg.slope_fit_behind_m behind to slope_fit_ahead_m ahead; None unless
     # pitch_to_slope is on

@@ -344,6 +344,7 @@ class Go2StairsEnv(VecEnv):
             command=command, foot_contact=contact, foot_force_w=foot_force, first_contact=first,
             last_air_time_s=last_air, air_time_s=self.air_time.copy(),
             foot_clearance_m=foot_pos[..., 2] - self.idx.foot_radius_m - heights[:, 1:5], foot_rise_ahead_m=rise,
+            foot_pos_w=foot_pos,
             heading_error_rad=wrap_angle(self.heading - yaw),
             foot_speed_xy=np.sqrt(np.sum(foot_vel * foot_vel, axis=2)),
             calf_contact=(sd[:, self.idx.calf_found_adr] > 0).reshape(-1, 4, 2).any(axis=2),
@@ -615,8 +616,11 @@ class Go2StairsEnv(VecEnv):
     def blind_mask(self) -> np.ndarray:
         """(N, P) bool: reference terrain points (around/ahead of each robot) outside the LiDAR's field of view."""
         assert self.last_reference_world is not None
-        return lidar_mod.outside_fov(self.cfg.lidar, self.last_reference_world, self.last_scan.origin_world,
-                                     self.last_sensor_rot)
+        return self.outside_fov(self.last_reference_world)
+
+    def outside_fov(self, points_world: np.ndarray) -> np.ndarray:
+        """(N, P) bool: world points (N, P, 3) outside each env's LiDAR field of view at its last scan."""
+        return lidar_mod.outside_fov(self.cfg.lidar, points_world, self.last_scan.origin_world, self.last_sensor_rot)
 
     def get_data(self, i: int) -> mujoco.MjData:
         """MjData of env ``i`` (for rendering)."""
