@@ -17,6 +17,7 @@ import numpy as np
 import viser
 
 from web_panels import _plots
+from web_panels.mask_window import window_words
 from workbench.server.bridge import Bridge, Snapshot
 
 
@@ -244,7 +245,9 @@ class HiddenStatePanel:
         src = {"file": "basis from `hidden_pca.npz` beside the checkpoint",
                "online": "basis fitted on the fly on recent states (refitted every second)",
                "fitting": "collecting states to fit a basis"}.get(p.pca_source, p.pca_source)
-        self.info.content = f"PCA: {src}. Blue: cloud fed, orange: masked{mask_words(snap, self.dt)}."
+        window = window_words(snap.mask_window, snap.episode_start_step, self.dt)  # the live masked window
+        self.info.content = f"PCA: {src}. Blue: cloud fed, orange: masked{mask_words(snap, self.dt)}." + \
+            (f" The {window}." if window else "")
         ev = _mask_events(snap)
         ghost = getattr(snap, "ghost", None)  # workbench.server.compare: the ghost's state on the same axes
         title = "/".join(p.label.split("/")[-2:])[-48:]  # run folder / file: what tells two checkpoints apart
@@ -280,7 +283,8 @@ class HiddenStatePanel:
             self.readouts.append(probe_readout(target, t, pred, true, m > 0.5, value_range=lo_hi, masked_fit=fit))
         if self.readouts:
             self.readout.content = readout_markdown(self.readouts, bool(snap.masked), policy=p,
-                                                    truth_notes=self.bridge.static.get("probe_truth_notes"))
+                                                    truth_notes=self.bridge.static.get("probe_truth_notes")) + \
+                (f"\n\nThe {window} (shaded in the plots)." if window else "")
             self.probe_note.content = ""
         else:
             self.readout.content = ""

@@ -96,6 +96,7 @@ class Workbench:
     def _build_gui(self) -> None:
         from web_panels import checkpoints, compare, diagnostics, downloads, episode, evaluation, hidden_state, lidar, \
             replay, scene, stairs, training
+        from web_panels.mask_window import build_persistence
 
         server, bridge = self.server, self.bridge
         server.gui.configure_theme(show_share_button=False, control_width="large", brand_color=(38, 112, 196))
@@ -130,6 +131,8 @@ class Workbench:
                                ("training", t_train, training)):
             with tab:
                 self.panels[name] = mod.build(server, bridge)
+        with t_eval:  # below the quick evaluation: the masked-window sweep (web_panels/mask_window.py)
+            self.panels["persistence"] = build_persistence(server, bridge)
 
     # --- UI thread -----------------------------------------------------------------------------------------
     def _ui_loop(self) -> None:

@@ -388,6 +388,10 @@ class Snapshot:
     visible-cloud fits)."""
     diagnostics: LiveDiagnostics | None = None
     """Reward terms, feet and joints over the trail (None during a replay: the recording has none)."""
+    mask_window: Any = None
+    """``MaskWindowView`` of the live masked window (None: none asked for since the server started)."""
+    persistence: Any = None
+    """``PersistenceStatus`` of the browser's persistence sweep (None: the loop has no such job)."""
 
     def in_body_frame(self, points_world: np.ndarray, body: str) -> np.ndarray:
         """(P, 3) world points -> the frame of body ``body`` at its pose in this snapshot (the pose the scene draws
@@ -478,6 +482,57 @@ class ReplayPlay(RecordCommand):
 @dataclass(frozen=True)
 class CloseReplay(RecordCommand):
     """Leave the replay: the live sim resumes as it was."""
+
+
+# --- masked windows: the live one and the persistence sweep (handled by ``mask_window``) -------------------
+@dataclass(frozen=True)
+class MaskFor(Command):
+    """Mask the cloud for ``duration_s`` of episode time, from the next step or (``at_riser``) from when the front feet
+    reach the next riser; the window closes on its own, or with the episode, the mask checkbox or ``duration_s = 0``."""
+
+    duration_s: float
+    at_riser: bool = False
+
+
+@dataclass(frozen=True)
+class RunPersistence(Command):
+    """The persistence sweep (``eval.persistence``) of the loaded policy on ``task`` in a background thread:
+    ``episodes`` per medium / hard group, window length (s) and reference; windows open at ``event``."""
+
+    task: str = "stair-ascend"
+    durations_s: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0)
+    episodes: int = 4
+    envs: int = 8
+    event: str = "riser"
+
+
+@dataclass(frozen=True)
+class MaskWindowView:
+    """The live masked window: ``state`` 'armed' (waiting for the riser), 'masking' or 'closed' (with ``why``);
+    ``start_step`` / ``end_step``: trail step indices (as ``Snapshot.trail_steps``) of its first and one past its last
+    masked step (None while armed)."""
+
+    state: str
+    duration_s: float
+    at_riser: bool
+    elapsed_s: float = 0.0
+    start_step: int | None = None
+    end_step: int | None = None
+    why: str = ""
+
+
+@dataclass(frozen=True)
+class PersistenceStatus:
+    """The browser's persistence sweep: ``rows`` and ``blind`` as ``PersistenceResult.rows()`` / ``.blind()``."""
+
+    running: bool = False
+    task: str | None = None
+    policy_label: str | None = None
+    rows: tuple[dict, ...] = ()
+    blind: tuple[dict, ...] = ()
+    markdown: str | None = None
+    error: str | None = None
+    version: int = 0
 
 
 

@@ -12,7 +12,7 @@ import copy
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from workbench.server import downloads, replay
+from workbench.server import downloads, mask_window, replay
 from workbench.server.bridge import (
     Command,
     Download,
@@ -46,12 +46,8 @@ class Handler:
 
 
 def _set_mask(loop, cmd: SetMask) -> bool:
-    env = loop.env
-    if bool(cmd.masked) != env.mask_pc:
-        env.set_mask_pc(bool(cmd.masked))
-        loop.mask_events.append((loop.step_count, bool(cmd.masked)))
-        del loop.mask_events[:-50]
-    return env.mask_pc
+    loop.mask_window.close(loop, "the Mask point cloud checkbox took over")
+    return mask_window.apply_mask(loop, bool(cmd.masked))
 
 
 def _pause(loop, cmd: Pause) -> bool:
@@ -169,6 +165,7 @@ HANDLERS: dict[type, Handler] = {
     Download: Handler(downloads.handle, "Download refused"),
     ReplayEvalEpisode: Handler(_replay_eval_episode, "Episode not replayed"),
     **{t: Handler(fn, title) for t, (fn, title) in replay.HANDLERS.items()},
+    **{t: Handler(fn, title) for t, (fn, title) in mask_window.HANDLERS.items()},
 }
 
 

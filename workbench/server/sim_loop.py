@@ -47,6 +47,7 @@ from workbench.server.commands import SPEED_RANGE, handler_for
 from workbench.server.compare import DIVERGE_M, GhostRunner
 from workbench.server.diagnostics import DiagnosticsTrail
 from workbench.server.jobs import EvalJob, TrainingJob
+from workbench.server.mask_window import PersistenceJob, WindowRunner
 from workbench.server.pacing import Pacer, RateMeter
 from workbench.server.scene_convert import body_meshes, lidar_drawing, unit_box
 from workbench.server.tally import EpisodeTally, Setting
@@ -130,6 +131,9 @@ class SimLoop:
         self.ghost = GhostRunner(trail_len)
         self.recorder = replay.Recorder(runs / replay.RECORDINGS_DIR)
         self.replayer = replay.Replayer()
+        self.mask_window = WindowRunner()  # the live masked window and the Eval tab's sweep (mask_window.py)
+        self.persistence = PersistenceJob(bridge.notify)
+        self._persistence_seen = 0
 
         self._build_env(self.cfg)
         self.active: ActivePolicy
@@ -276,6 +280,7 @@ class SimLoop:
     def step_once(self) -> None:
         """One control step with the policy in the loop."""
         t0 = time.perf_counter()
+        self.mask_window.before_step(self)  # opens or closes a masked window before this step's observation
         env, policy = self.env, self.policy
         obs = env.get_observations()
         actions = policy.act(obs)
@@ -339,6 +344,7 @@ class SimLoop:
             episode_start_step=self.step_count - env.episode_state(0).steps,
             ghost=self.ghost.view(self), recorder=self.recorder.status(),
             diagnostics=None if self.replayer.active else self.diag.view(),
+            mask_window=self.mask_window.view(self), persistence=self.persistence.current(),
         )
         if self.replayer.active:
             snap = self.replayer.overlay(snap)
@@ -397,7 +403,8 @@ class SimLoop:
         changed |= ev != self._eval_seen
         changed |= self.recorder.poll(self.bridge.notify)
         self._eval_seen = ev
-        return changed
+        seen, self._persistence_seen = self._persistence_seen, self.persistence.current().version
+        return changed or seen != self._persistence_seen
 
     def apply(self, cmd: Command):
         """Apply one command (in the simulation thread); returns a result or raises with a user-facing message."""
