@@ -155,3 +155,40 @@ def test_panel_words():
              {"group": "hard", "runs": 0, "median_s": float("nan"), "p90_s": float("nan"), "max_s": float("nan")})
     assert blind_words(blind).endswith("medium: median 0.30 s, p90 0.40 s, longest 0.50 s.")
     assert blind_words(blind[1:]) == ""
+
+
+def _click(button, value: str) -> None:
+    """What viser does when a client clicks ``value`` of a button group."""
+    import viser
+
+    button.value = value
+    for cb in list(button._impl.update_cb):
+        cb(viser.GuiEvent(client_id=None, client=None, target=button))
+
+
+def test_the_episode_panel_buttons_enqueue_the_window_and_the_gru_tab_names_it(tmp_path):
+    from workbench.app import Workbench
+
+    wb = Workbench(None, port=0, checkpoint_roots=(tmp_path / "ckpts",), runs_root=tmp_path / "runs").start()
+    try:
+        controls = wb.panels["episode"].window
+        controls.duration.value = 3.0
+        _click(controls.buttons, "From now")
+        deadline = time.time() + 10
+        while (w := wb.bridge.snapshot().mask_window) is None and time.time() < deadline:
+            time.sleep(0.05)
+        assert w is not None and w.duration_s == 3.0 and not w.at_riser
+        deadline = time.time() + 10
+        while "masked window 3 s" not in wb.panels["hidden_state"].info.content and time.time() < deadline:
+            time.sleep(0.1)
+        assert "masked window 3 s (from now)" in wb.panels["hidden_state"].info.content
+        _click(controls.buttons, "Close")
+        deadline = time.time() + 10
+        while wb.bridge.snapshot().mask_window.state != "closed" and time.time() < deadline:
+            time.sleep(0.05)
+        assert wb.bridge.snapshot().mask_window.why == "closed by hand"
+        while "closed (closed by hand)" not in controls.status.content and time.time() < deadline:
+            time.sleep(0.05)
+        assert "closed (closed by hand)" in controls.status.content
+    finally:
+        wb.stop()
