@@ -201,6 +201,9 @@ def test_cli_persistence_writes_table_and_plot_and_refuses_bad_input(tmp_path, c
     assert (out / "persistence_model_3_seed0.png").stat().st_size > 1000
     data = json.loads((out / "persistence_model_3_seed0.json").read_text())
     assert data["event"] == {"kind": "time", "time_s": 0.1} and data["blind_spots"]
+    eps = list(csv.DictReader(io.StringIO((out / "persistence_model_3_seed0_episodes.csv").read_text())))
+    assert len(eps) == 2 * 2 * 3 and {e["window_start_step"] for e in eps} == {"5"}
+    assert {e["window_end_step"] for e in eps if e["window_s"] == "0.1"} == {"10"}
     assert "no Baseline A checkpoint" in capsys.readouterr().err
     for bad in (["--windows", "0"], ["--window-event", "landing"]):
         assert main(["eval", "--checkpoint", str(run_dir), "--persistence", "--quiet", "--out", str(out), *bad]) == 2

@@ -226,7 +226,7 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                         "and descents, with Baseline A (--baseline-a) and the no-memory reference; --episodes per "
                         "group, D and reference")
     p.add_argument("--windows", default=None, metavar="S,...", help="--persistence window lengths D (s; default "
-                   "0.1,0.25,0.5,1,2,3)")
+                   "0.1,0.2,0.3,0.5,1,3)")
     p.add_argument("--window-event", default="riser", metavar="riser|mid-flight|time:S",
                    help="where a masked window opens: the front feet at the first riser, the base at the middle of "
                         "the flight, or S seconds into the episode")

@@ -30,7 +30,8 @@ from workbench.utils.figures import pyplot, save_figure
 EVENT_KINDS: tuple[str, ...] = ("riser", "mid-flight", "time")
 """Where a window opens: the front feet reach the flight's first riser (ascending) or top edge (descending); the
 base reaches the middle of the flight; ``time_s`` into the episode."""
-DEFAULT_DURATIONS_S: tuple[float, ...] = (0.1, 0.25, 0.5, 1.0, 2.0, 3.0)
+DEFAULT_DURATIONS_S: tuple[float, ...] = (0.1, 0.2, 0.3, 0.5, 1.0, 3.0)
+"""Window lengths of the sweep (s): finer around the blind spots' 0.3-0.5 s, up to 3 s."""
 PERSISTENCE_GROUPS: tuple[str, ...] = ("medium", "hard")
 MEMORY, NO_MEMORY, BASELINE_A = "Baseline E", "Baseline E, no memory in the window", "Baseline A (no cloud)"
 
@@ -337,6 +338,20 @@ class PersistenceResult:
                 "falls_in_window": inside, "fall_after_start_q25_s": q(0.25),
                 "fall_after_start_median_s": q(0.5), "fall_after_start_q75_s": q(0.75)}
 
+    def episode_rows(self) -> list[dict[str, Any]]:
+        """Every episode: its cell (group, D, reference), outcome, length and window steps (-1: never opened)."""
+        cells = {c.label: c for c in self.cells}
+        out = []
+        for run, windows in ((self.policy_run, self.windows), (self.baseline_a, self.a_windows)):
+            for r in (run.records if run is not None else []):
+                c = cells.get(r.cell, SweepCell(r.cell, math.nan, BASELINE_A))
+                w = windows.get(r.index, WindowRecord(-1, -1))
+                out.append({"task": self.task, "group": c.group, "reference": c.reference, "window_s": c.duration_s,
+                            "index": r.index, "step_height_m": r.step_height_m, "success": r.success,
+                            "fell": r.fell, "fall_cause": r.fall_cause, "steps": r.steps,
+                            "window_start_step": w.start_step, "window_end_step": w.end_step})
+        return out
+
     def blind(self) -> list[dict[str, Any]]:
         return blind_rows(self.blind_runs, self.task, {c.label: c.group for c in self.cells})
 
@@ -466,7 +481,7 @@ def plot(results: Sequence[PersistenceResult], path: str | Path, title: str = ""
 
 def write_persistence(results: Sequence[PersistenceResult], out_dir: str | Path, stem: str,
                       title: str) -> dict[str, Path]:
-    """``<stem>.md``, ``<stem>.csv`` (rows), ``<stem>_blind.csv``, ``<stem>.json`` (rows, blind runs, runs' metadata)
+    """``<stem>.md``, ``<stem>.csv`` (rows), ``<stem>_blind.csv``, ``<stem>_episodes.csv``, ``<stem>.json`` (rows, blind runs, runs' metadata)
     and ``<stem>.png``."""
     out = Path(out_dir)
     rows = [r for res in results for r in res.rows()]
@@ -476,6 +491,8 @@ def write_persistence(results: Sequence[PersistenceResult], out_dir: str | Path,
     return {"md": tables.write_text(out / f"{stem}.md", markdown(results, title)),
             "csv": tables.write_csv(out / f"{stem}.csv", rows),
             "blind": tables.write_csv(out / f"{stem}_blind.csv", blind),
+            "episodes": tables.write_csv(out / f"{stem}_episodes.csv", [e for res in results
+                                                                        for e in res.episode_rows()]),
             "json": tables.write_json(out / f"{stem}.json", {
                 "title": title, "event": dataclasses.asdict(results[0].event) if results else None, "rows": rows,
                 "blind_spots": blind, "blind_runs": {res.task: res.blind_runs for res in results},
