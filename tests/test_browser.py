@@ -573,3 +573,23 @@ def test_browser_why_it_fails_shows_the_servers_reward_terms_and_joints(served, 
     box.dispatch_event("click")
     assert wait_for(lambda: not panel.live.value, 30)
     wb.bridge.submit(Pause(False)).result(timeout=10)
+
+
+def test_browser_mask_for_d_seconds_masks_the_cloud_until_closed(served, page):
+    """Issue 36: the Episode panel's "Mask for D s" folder masks the policy's cloud from now (the Close button ends
+    the window early and feeds the cloud again), through the command queue."""
+    from workbench.server.bridge import Pause
+
+    wb = served[0]
+    wb.bridge.submit(Pause(True)).result(timeout=30)  # a paused robot: the window stays open until closed
+    title = page.get_by_text("Mask for D s", exact=True).first
+    title.wait_for(state="visible", timeout=PAGE_MS)
+    now = page.get_by_role("button", name="From now")
+    _open_folder(title, now)
+    now.dispatch_event("click")
+    assert wait_for(lambda: (w := wb.bridge.snapshot().mask_window) is not None and w.state == "masking", 30)
+    assert wb.bridge.snapshot().masked and wb.bridge.snapshot().policy_pc_abs_max == 0.0
+    page.get_by_role("button", name="Close", exact=True).dispatch_event("click")
+    assert wait_for(lambda: wb.bridge.snapshot().mask_window.why == "closed by hand", 30)
+    assert not wb.bridge.snapshot().masked and wb.bridge.snapshot().policy_pc_abs_max > 0
+    wb.bridge.submit(Pause(False)).result(timeout=30)

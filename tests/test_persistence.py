@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from workbench.config import EnvCfg
-from workbench.eval.persistence import (MEMORY, NO_MEMORY, FlightMarks, RiserVisibility, WindowEvent, WindowMasker,
+from workbench.eval.persistence import (MEMORY, NO_MEMORY, FlightMarks, WindowEvent, WindowMasker,
                                         WindowSpec, event_fired, flight_marks, next_edge, parse_durations,
                                         run_persistence, window_steps)
 from workbench.eval.protocol import Cell, EvalSettings, StepObserver, run_protocol

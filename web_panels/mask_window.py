@@ -38,10 +38,12 @@ class MaskWindowControls:
     """The window's length, the from-now / at-next-riser / close buttons and its state (under the mask checkbox)."""
 
     def __init__(self, gui, bridge: Bridge):
-        self.duration = gui.add_number("Mask for (s)", initial_value=1.0, min=0.02, max=30.0, step=0.02,
-                                       hint=WINDOW_HINT)
-        self.buttons = gui.add_button_group("Masked window", options=WINDOW_OPTIONS, hint=WINDOW_HINT)
-        self.status = gui.add_markdown("")
+        # A closed folder: one row, so the Episode section still leaves the tabs below it their room.
+        with gui.add_folder("Mask for D s", expand_by_default=False):
+            self.duration = gui.add_number("Mask for (s)", initial_value=1.0, min=0.02, max=30.0, step=0.02,
+                                           hint=WINDOW_HINT)
+            self.buttons = gui.add_button_group("Masked window", options=WINDOW_OPTIONS, hint=WINDOW_HINT)
+            self.status = gui.add_markdown("")
         self.bridge = bridge
         self._dt = float(bridge.static.get("dt", 0.02))
 

@@ -1,9 +1,9 @@
 """``go2-workbench eval``: the protocol for one setting, ``--table`` (the paper's three settings on both tasks),
-``--sweep`` (step-height sweep), ``--probes`` (hidden-state probes) and ``--persistence`` (masked windows). Files go to ``--out`` (default: ``eval/``
-beside a run's checkpoint, ``runs/eval/<name>/`` for a shipped one); probe weights and the PCA basis go beside a run's
-checkpoint (``probes.npz``, ``hidden_pca.npz``) for the UI. Nothing is written into the shipped ``checkpoints/``
-folder unless ``--overwrite`` asks for it. Errors in the input (missing/corrupt checkpoint, bad numbers) are reported in one
-line and exit with status 2.
+``--sweep`` (step-height sweep), ``--probes`` (hidden-state probes) and ``--persistence`` (masked windows). Files go
+to ``--out`` (default: ``eval/`` beside a run's checkpoint, ``runs/eval/<name>/`` for a shipped one); probe weights
+and the PCA basis go beside a run's checkpoint (``probes.npz``, ``hidden_pca.npz``) for the UI. Nothing is written
+into the shipped ``checkpoints/`` folder unless ``--overwrite`` asks for it. Errors in the input (missing/corrupt
+checkpoint, bad numbers) are reported in one line and exit with status 2.
 """
 
 from __future__ import annotations

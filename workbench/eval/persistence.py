@@ -481,8 +481,8 @@ def plot(results: Sequence[PersistenceResult], path: str | Path, title: str = ""
 
 def write_persistence(results: Sequence[PersistenceResult], out_dir: str | Path, stem: str,
                       title: str) -> dict[str, Path]:
-    """``<stem>.md``, ``<stem>.csv`` (rows), ``<stem>_blind.csv``, ``<stem>_episodes.csv``, ``<stem>.json`` (rows, blind runs, runs' metadata)
-    and ``<stem>.png``."""
+    """``<stem>.md``, ``<stem>.csv`` (rows), ``<stem>_blind.csv``, ``<stem>_episodes.csv``, ``<stem>.json`` (rows,
+    blind runs, runs' metadata) and ``<stem>.png``."""
     out = Path(out_dir)
     rows = [r for res in results for r in res.rows()]
     blind = [b for res in results for b in res.blind()]

@@ -94,7 +94,14 @@ class WindowRunner:
         steps = max(1, int(round(d / loop.dt)))
         self.close(loop, "replaced by a new window")
         self.window = LiveWindow(d, steps, bool(cmd.at_riser), loop.step_count - loop.env.episode_state(0).steps)
-        return "armed" if cmd.at_riser else "masking"
+        if cmd.at_riser:
+            return "armed"
+        self._open(loop)  # from the next step on, as the checkbox masks
+        return "masking"
+
+    def _open(self, loop: Any) -> None:
+        self.window.start_step = loop.step_count + 1
+        apply_mask(loop, True)
 
     @property
     def masking(self) -> bool:
@@ -129,8 +136,7 @@ class WindowRunner:
 
                 if d * (float(front_feet_x(env.last_state.foot_pos_w[:1], np.array([d]))[0]) - x) < 0.0:
                     return
-            w.start_step = nxt
-            apply_mask(loop, True)
+            self._open(loop)
         elif nxt >= w.start_step + w.steps:
             self.close(loop, f"{w.duration_s:g} s done")
 
