@@ -576,12 +576,13 @@ def test_browser_why_it_fails_shows_the_servers_reward_terms_and_joints(served, 
 
 
 def test_browser_mask_for_d_seconds_masks_the_cloud_until_closed(served, page):
-    """Issue 36: the Episode panel's "Mask for D s" folder masks the policy's cloud from now (the Close button ends
-    the window early and feeds the cloud again), through the command queue."""
+    """Issue 36: the "Mask for D s" folder (Compare · record · replay) masks the policy's cloud from now (the Close
+    button ends the window early and feeds the cloud again), through the command queue."""
     from workbench.server.bridge import Pause
 
     wb = served[0]
     wb.bridge.submit(Pause(True)).result(timeout=30)  # a paused robot: the window stays open until closed
+    _open_lab_folder(page)
     title = page.get_by_text("Mask for D s", exact=True).first
     title.wait_for(state="visible", timeout=PAGE_MS)
     now = page.get_by_role("button", name="From now")

@@ -166,12 +166,12 @@ def _click(button, value: str) -> None:
         cb(viser.GuiEvent(client_id=None, client=None, target=button))
 
 
-def test_the_episode_panel_buttons_enqueue_the_window_and_the_gru_tab_names_it(tmp_path):
+def test_the_window_buttons_enqueue_the_window_and_the_gru_tab_names_it(tmp_path):
     from workbench.app import Workbench
 
     wb = Workbench(None, port=0, checkpoint_roots=(tmp_path / "ckpts",), runs_root=tmp_path / "runs").start()
     try:
-        controls = wb.panels["episode"].window
+        controls = wb.panels["mask_window"]
         controls.duration.value = 3.0
         _click(controls.buttons, "From now")
         deadline = time.time() + 10

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import viser
 
-from web_panels.mask_window import MaskWindowControls
 from workbench.server.bridge import Bridge, Pause, Reset, SetCommand, SetMask, SetSpeed, Snapshot, Step
 
 
@@ -123,7 +122,6 @@ class EpisodePanel:
         self.buttons = gui.add_button_group("Simulation", options=RUN_OPTIONS,
                                             hint="Pause / play, one 20 ms control step, new episode.")
         self.mask = gui.add_checkbox("Mask point cloud", initial_value=False, hint=MASK_HINT)
-        self.window = MaskWindowControls(gui, bridge)  # "mask for D s" (web_panels/mask_window.py)
         hi = st["speed_range"][1]
         self.speed = gui.add_slider("Speed (× real time)", min=0.1, max=min(4.0, hi), step=0.1, initial_value=1.0)
         self.command = gui.add_slider("Command vx (m/s)", min=0.0, max=float(st["vx_limit_mps"]), step=0.05,

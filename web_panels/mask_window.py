@@ -1,5 +1,5 @@
-"""The masked window in the Episode panel ("mask for D s", from now or from the next riser) and its words for the GRU
-tab; the Eval tab's persistence sweep (success against the window's length, with the blind spots marked)."""
+"""The masked window ("Mask for D s", from now or from the next riser; in the Compare · record · replay folder, beside
+the masked ghost) and its words for the GRU tab; the Eval tab's persistence sweep (success against the window's length, with the blind spots marked)."""
 
 from __future__ import annotations
 
@@ -35,15 +35,13 @@ def window_words(w: MaskWindowView | None, episode_start_step: int, dt: float) -
 
 
 class MaskWindowControls:
-    """The window's length, the from-now / at-next-riser / close buttons and its state (under the mask checkbox)."""
+    """The window's length, the from-now / at-next-riser / close buttons and its state."""
 
     def __init__(self, gui, bridge: Bridge):
-        # A closed folder: one row, so the Episode section still leaves the tabs below it their room.
-        with gui.add_folder("Mask for D s", expand_by_default=False):
-            self.duration = gui.add_number("Mask for (s)", initial_value=1.0, min=0.02, max=30.0, step=0.02,
-                                           hint=WINDOW_HINT)
-            self.buttons = gui.add_button_group("Masked window", options=WINDOW_OPTIONS, hint=WINDOW_HINT)
-            self.status = gui.add_markdown("")
+        self.duration = gui.add_number("Mask for (s)", initial_value=1.0, min=0.02, max=30.0, step=0.02,
+                                       hint=WINDOW_HINT)
+        self.buttons = gui.add_button_group("Masked window", options=WINDOW_OPTIONS, hint=WINDOW_HINT)
+        self.status = gui.add_markdown("")
         self.bridge = bridge
         self._dt = float(bridge.static.get("dt", 0.02))
 

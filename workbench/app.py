@@ -96,7 +96,7 @@ class Workbench:
     def _build_gui(self) -> None:
         from web_panels import checkpoints, compare, diagnostics, downloads, episode, evaluation, hidden_state, lidar, \
             replay, scene, stairs, training
-        from web_panels.mask_window import build_persistence
+        from web_panels.mask_window import MaskWindowControls, build_persistence
 
         server, bridge = self.server, self.bridge
         server.gui.configure_theme(show_share_button=False, control_width="large", brand_color=(38, 112, 196))
@@ -119,6 +119,9 @@ class Workbench:
             self.panels["episode"] = episode.build(server, bridge)
         with lab_box, server.gui.add_folder("Ghost (side by side)"):
             self.panels["compare"] = compare.build(server, bridge)
+        # Beside the masked ghost, not in the Episode section: one more row there pushed the tabs past 60 % of 900 px.
+        with lab_box, server.gui.add_folder("Mask for D s", expand_by_default=False):
+            self.panels["mask_window"] = MaskWindowControls(server.gui, bridge)
         # In the lab folder (closed at start): one more top-level folder pushed the tab row below 60 % of 900 px.
         with lab_box, server.gui.add_folder("Why it fails: rewards · feet · joints"):
             self.panels["diagnostics"] = diagnostics.build(server, bridge)

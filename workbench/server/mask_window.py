@@ -20,7 +20,7 @@ import numpy as np
 from workbench.server.bridge import MaskFor, MaskWindowView, PersistenceStatus, RunPersistence
 
 MAX_WINDOW_S = 30.0
-"""Longest live window the Episode panel may ask for (an episode lasts 20 s)."""
+"""Longest live window the browser may ask for (an episode lasts 20 s)."""
 MAX_SWEEP_EPISODES = 64
 """Most episodes per cell the browser's sweep runs (the CLI has no cap)."""
 
