@@ -68,6 +68,8 @@ def parse_typed(text: str, lo: float, hi: float, integer: bool = False) -> Typed
         return Typed("ok", value=int(v) if integer else min(max(v, lo), hi))
     if not integer and _may_reach_range(s, v, lo, hi):
         return Typed("pending")
+    if integer:
+        return Typed("invalid", reason=f"is outside {int(lo)}-{int(hi)}")  # every digit of a count's bounds
     return Typed("invalid", reason=f"is outside {lo:g}-{hi:g}")
 
 
@@ -140,13 +142,60 @@ class TypedEntry:
             self._tell(event.client, f"'{typed}' {t.reason}; kept {self.shown()}{(' ' + self.unit) if self.unit else ''}.")
 
     def _tell(self, client, body: str) -> None:
-        """One notice per entry at a time: a new one replaces the last (typing 'abc' gives one, not three)."""
-        if client is None:
-            return
+        self._notice = tell_not_changed(client, self.label, body, self._notice)
+
+
+def tell_not_changed(client, label: str, body: str, previous=None):
+    """The yellow '<label>: not changed' notice in ``client``'s tab, replacing ``previous`` (one notice per entry at a
+    time: typing 'abc' gives one, not three); returns its handle (None: no tab to tell)."""
+    if client is None:
+        return None
+    try:
+        if previous is not None:
+            previous.remove()
+        return client.add_notification(f"{label}: not changed", body, color="yellow", with_close_button=True,
+                                       auto_close_seconds=6.0)
+    except Exception:  # noqa: BLE001 (the tab may have just closed)
+        return None
+
+
+class WholeNumberEntry:
+    """A text box for a whole number in [lo, hi] with no slider behind it (a seed): a number in range is handed to
+    ``apply(value, event)`` as typed (which sends the command); anything else puts the live value back at once, with
+    the same notice as ``TypedEntry``. ``follow(value)`` shows a new live value."""
+
+    def __init__(self, gui, label: str, lo: int, hi: int, value: int, apply, hint: str | None = None):
+        self.label, self.lo, self.hi, self.value, self.apply = label, int(lo), int(hi), int(value), apply
+        self.text = gui.add_text(label, initial_value=str(self.value), hint=hint)
+        self.last: Typed | None = None
+        self._notice = None
+        self._quiet = False
+        self.text.on_update(self.on_text)
+
+    def follow(self, value: int) -> None:
+        """The live value is now ``value``: show it unless the box reads that number already."""
+        self.value = int(value)
+        t = parse_typed(self.text.value, self.lo, self.hi, integer=True)
+        if t.verdict != "ok" or t.value != self.value:
+            self._show()
+
+    def _show(self) -> None:
+        self._quiet = True
         try:
-            if self._notice is not None:
-                self._notice.remove()
-            self._notice = client.add_notification(f"{self.label}: not changed", body, color="yellow",
-                                                   with_close_button=True, auto_close_seconds=6.0)
-        except Exception:  # noqa: BLE001, S110 (the tab may have just closed)
-            self._notice = None
+            self.text.value = str(self.value)
+        finally:
+            self._quiet = False
+
+    def on_text(self, event: viser.GuiEvent) -> None:
+        if self._quiet:
+            return
+        typed = self.text.value
+        t = parse_typed(typed, self.lo, self.hi, integer=True)
+        self.last = t
+        if t.verdict == "ok" and t.value != self.value:
+            self.value = int(t.value)  # the value asked for: what an invalid next keystroke puts back
+            self.apply(self.value, event)
+        elif t.verdict == "invalid":
+            self._show()
+            self._notice = tell_not_changed(event.client, self.label, f"'{typed}' {t.reason}; kept {self.value}.",
+                                            self._notice)

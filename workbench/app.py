@@ -95,7 +95,7 @@ class Workbench:
     # --- GUI -----------------------------------------------------------------------------------------------
     def _build_gui(self) -> None:
         from web_panels import checkpoints, compare, diagnostics, downloads, episode, evaluation, hidden_state, lidar, \
-            replay, scene, stairs, training
+            replay, scene, seed, stairs, training
 
         server, bridge = self.server, self.bridge
         server.gui.configure_theme(show_share_button=False, control_width="large", brand_color=(38, 112, 196))
@@ -116,6 +116,7 @@ class Workbench:
         with ep_box:  # what runs, and how it is doing, stay in sight whatever tab is open
             self.panels["checkpoints"] = checkpoints.build(server, bridge)
             self.panels["episode"] = episode.build(server, bridge)
+            self.panels["seed"] = seed.build(server, bridge)
         with lab_box, server.gui.add_folder("Ghost (side by side)"):
             self.panels["compare"] = compare.build(server, bridge)
         # In the lab folder (closed at start): one more top-level folder pushed the tab row below 60 % of 900 px.

@@ -164,6 +164,9 @@ def _add_record(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", default=None, help="policy (default: the shipped checkpoint)")
     p.add_argument("--task", default="stair-ascend", choices=["stair-ascend", "stair-descend", "flat"])
     p.add_argument("--step-height", type=float, default=0.08, help="m")
+    p.add_argument("--tread", type=float, default=None, help="m (default: the stairs config's)")
+    p.add_argument("--num-steps", type=int, default=None, help="default: the stairs config's")
+    p.add_argument("--command-vx", type=float, default=None, help="forward speed command (m/s; default: the paper's)")
     p.add_argument("--seconds", type=float, default=6.0, help="episode time to record (s)")
     p.add_argument("--out", default="episode.mp4", help="the MP4 (the .npz goes beside it unless --npz)")
     p.add_argument("--npz", default=None, help="where to write the recording's arrays")
@@ -172,7 +175,8 @@ def _add_record(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ghost", default=None, metavar="CKPT2|masked",
                    help="a second robot on the same tile and spawn: another checkpoint, or this one with the cloud "
                         "masked")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="the episode's seed (its spawn noise), as serve's Episode panel "
+                                                      "shows it")
     p.add_argument("--fps", type=int, default=25, choices=[25, 50], help="video frames per second of episode time")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -181,7 +185,8 @@ def _run_record(a: argparse.Namespace) -> int:
     from workbench.record import RecordSettings, record
 
     s = RecordSettings(checkpoint=a.checkpoint, task=a.task, step_height_m=a.step_height, seconds=a.seconds,
-                       seed=a.seed, mask_from_step=a.mask_from_step, ghost=a.ghost, fps=a.fps)
+                       seed=a.seed, mask_from_step=a.mask_from_step, ghost=a.ghost, fps=a.fps, tread_m=a.tread,
+                       num_steps=a.num_steps, **({} if a.command_vx is None else {"command_vx_mps": a.command_vx}))
     res = record(s, a.out, a.npz, progress=not a.quiet)
     rec = res.recording
     outcomes = ", ".join(f"{r['label']}: {r['outcome']['label']}" for r in rec.meta["robots"])

@@ -37,6 +37,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from workbench.episode_seed import PAPER_COMMAND_VX_MPS, check_seed, episode_tile, start_episode
 from workbench.episode_rows import (  # noqa: F401 (re-exported: the recording format lives there)
     ARRAYS,
     RECORDING_FORMAT,
@@ -65,7 +66,13 @@ class RecordSettings:
     seconds: float = 6.0
     """Episode time to record (the recording stops earlier if robot 0's episode ends)."""
     seed: int = 0
-    """Spawn noise of the env and torch's seed."""
+    """The episode's seed (its spawn noise: ``workbench.episode_seed``) and torch's."""
+    tread_m: float | None = None
+    """None: the stairs config's tread."""
+    num_steps: int | None = None
+    """None: the stairs config's number of steps."""
+    command_vx_mps: float = PAPER_COMMAND_VX_MPS
+    """Forward speed command, m/s (the paper evaluates at 0.5)."""
     mask_from_step: int | None = None
     """First control step with the point cloud zeroed (see the module docstring for which robot)."""
     ghost: str | None = None
@@ -135,7 +142,7 @@ class Recording:
 
 
 # --- input checks -------------------------------------------------------------------------------------------
-def check_settings(s: RecordSettings, episode_length_s: float, dt_s: float) -> int:
+def check_settings(s: RecordSettings, episode_length_s: float, dt_s: float, vx_limit_mps: float = 1.0) -> int:
     """Raise ValueError for a bad setting; return the number of control steps (``dt_s`` each) to record."""
     if s.task not in TASKS:
         raise ValueError(f"--task must be one of {list(TASKS)}, got {s.task!r}")
@@ -145,6 +152,9 @@ def check_settings(s: RecordSettings, episode_length_s: float, dt_s: float) -> i
         raise ValueError(f"--fps must be 25 or 50, got {s.fps}")
     if s.mask_from_step is not None and s.mask_from_step < 0:
         raise ValueError(f"--mask-from-step must be >= 0, got {s.mask_from_step}")
+    if not (math.isfinite(s.command_vx_mps) and 0.0 <= s.command_vx_mps <= vx_limit_mps):
+        raise ValueError(f"--command-vx must be in [0, {vx_limit_mps:g}] m/s, got {s.command_vx_mps}")
+    check_seed(s.seed)
     if s.width_px < 16 or s.height_px < 16:
         raise ValueError(f"the video needs at least 16 x 16 pixels, got {s.width_px} x {s.height_px}")
     return max(1, int(round(s.seconds / dt_s)))
@@ -190,8 +200,9 @@ def robot_specs(s: RecordSettings, checkpoint: Path) -> list[RobotSpec]:
 
 # --- simulation ---------------------------------------------------------------------------------------------
 def simulate(policies: list[Any], specs: list[RobotSpec], cfg: Any, geom: Any, n_steps: int,
-             progress: bool = False) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
-    """Run the robots side by side in one env batch; return the stacked arrays and each robot's outcome."""
+             progress: bool = False, seed: int = 0) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
+    """Run the robots side by side in one env batch, robot 0 on episode ``seed``; return the stacked arrays and each
+    robot's outcome."""
     import torch
 
     from workbench.eval.protocol import mask_observation
@@ -207,6 +218,7 @@ def simulate(policies: list[Any], specs: list[RobotSpec], cfg: Any, geom: Any, n
                 outcomes[i] = outcome_dict(oc, j)
 
     env.episode_end_hooks.append(on_end)
+    start_episode(env, seed)  # as the workbench starts its live episode ``seed``, whatever else shares the batch
     for i in range(1, n):  # the ghost starts exactly where robot 0 does (same spawn noise)
         start_like(env, 0, env, i)
     env.set_mask_pc(False)  # refreshes the observation after the teleport (eval settings: never masked by the env)
@@ -424,21 +436,20 @@ def record(s: RecordSettings, out: str | Path, npz: str | Path | None = None, pr
     from workbench.config import EnvCfg
     from workbench.eval.protocol import EvalSettings, eval_env_cfg
     from workbench.policy.loading import load_policy, policy_env_cfg
-    from workbench.terrain.stairs import make_stairs
-
     mp4, npz_p = output_paths(out, npz)
     ckpt = resolve_checkpoint_arg(s.checkpoint, "--checkpoint")
     specs = robot_specs(s, ckpt)
     policies = [load_policy(sp.checkpoint) for sp in specs]  # CheckpointError (RuntimeError): one line, exit 2
     base = policy_env_cfg(policies[0]) or EnvCfg()
     dt = base.sim.physics_dt_s * base.sim.decimation
-    n_steps = check_settings(s, base.sim.episode_length_s, dt)
-    geom = make_stairs(base.stairs, s.task, s.step_height_m, np.random.default_rng([int(s.seed), 1]))
-    cfg, _ = eval_env_cfg(base, EvalSettings(task=s.task, seed=s.seed, sim_threads=1), len(specs))
+    n_steps = check_settings(s, base.sim.episode_length_s, dt, base.command.vx_limit_mps)
+    geom = episode_tile(base.stairs, s.task, s.step_height_m, s.tread_m, s.num_steps)
+    cfg, _ = eval_env_cfg(base, EvalSettings(task=s.task, seed=s.seed, sim_threads=1,
+                                             command_vx_mps=float(s.command_vx_mps)), len(specs))
     torch.manual_seed(int(s.seed))
 
     t0 = time.perf_counter()
-    arrays, outcomes = simulate(policies, specs, cfg, geom, n_steps, progress)
+    arrays, outcomes = simulate(policies, specs, cfg, geom, n_steps, progress, seed=int(s.seed))
     sim_s = time.perf_counter() - t0
     meta = recording_meta(
         checkpoint=str(ckpt), task=s.task, step_height_m=geom.step_height_m, seed=int(s.seed),

@@ -164,6 +164,15 @@ class FileDownload:
 
 
 @dataclass(frozen=True)
+class SeedEpisode(Command):
+    """Restart the live episode on the live tile from a seed (``workbench.episode_seed``): ``seed``, or with None the
+    running episode's seed plus ``offset`` (1: the next seed, 0: the same episode again)."""
+
+    seed: int | None = None
+    offset: int = 1
+
+
+@dataclass(frozen=True)
 class RenderFrame(Command):
     """MuJoCo offscreen render of the current state (needs an OpenGL backend, e.g. ``MUJOCO_GL=osmesa``)."""
 
@@ -198,6 +207,23 @@ class EpisodeMetrics:
     """False while the running episode cannot be judged: ``not_judged_why`` (its stairs were rebuilt mid-episode);
     the progress and height figures then refer to another tile than the one it started on."""
     not_judged_why: str = ""
+
+
+@dataclass(frozen=True)
+class LiveSeed:
+    """The running episode as ``go2-workbench record`` names it (``workbench.episode_seed``)."""
+
+    seed: int | None
+    """None: no seed drew its start (an evaluation episode's spawn)."""
+    words: str
+    """Its tile and seed in ``record``'s options: ``--task stair-ascend --step-height 0.05 ... --seed 7``."""
+    spawn_xy_m: tuple[float, float]
+    """World x, y of the base at the episode's start, m."""
+    spawn_yaw_rad: float
+    command: str
+    """The ``record`` command line that replays it ('' where none can: ``gaps`` says why)."""
+    gaps: tuple[str, ...] = ()
+    """What the command does not replay, in words (empty: the whole episode)."""
 
 
 @dataclass(frozen=True)
@@ -388,6 +414,10 @@ class Snapshot:
     visible-cloud fits)."""
     diagnostics: LiveDiagnostics | None = None
     """Reward terms, feet and joints over the trail (None during a replay: the recording has none)."""
+    live_seed: LiveSeed | None = None
+    """The running episode's seed and tile in ``record``'s words, and the command that replays it."""
+    seed_events: tuple[tuple[int, int | None], ...] = ()
+    """(global step just before an episode's first step, its seed; None: no seed drew it), oldest first."""
 
     def in_body_frame(self, points_world: np.ndarray, body: str) -> np.ndarray:
         """(P, 3) world points -> the frame of body ``body`` at its pose in this snapshot (the pose the scene draws

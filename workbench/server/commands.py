@@ -12,6 +12,7 @@ import copy
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from workbench.episode_seed import check_seed
 from workbench.server import downloads, replay
 from workbench.server.bridge import (
     Command,
@@ -22,6 +23,7 @@ from workbench.server.bridge import (
     ReplayEvalEpisode,
     Reset,
     RunEvaluation,
+    SeedEpisode,
     SetCommand,
     SetGhost,
     SetMask,
@@ -69,6 +71,13 @@ def _step(loop, cmd: Step) -> int:
 def _reset(loop, cmd: Reset) -> bool:
     loop.reset_episode()
     return True
+
+
+def _seed_episode(loop, cmd: SeedEpisode) -> int:
+    """The live episode restarted from ``cmd``'s seed (``ValueError`` names the seeds there are); the seed."""
+    seed = check_seed(loop.episode_seed + int(cmd.offset) if cmd.seed is None else cmd.seed)
+    loop.reset_episode(seed)
+    return seed
 
 
 def _set_speed(loop, cmd: SetSpeed) -> float:
@@ -147,6 +156,7 @@ def _replay_eval_episode(loop, cmd: ReplayEvalEpisode) -> int:
     loop.reset_episode()
     loop.env.set_pose(0, res.spawn_qpos[i], as_spawn=True)
     loop.env.refresh_observation()
+    loop.started_elsewhere(f"episode #{i} of the last evaluation's spawn")
     loop.bridge.notify("Eval episode set up", f"Episode #{i} of the last evaluation ({tile.cell}, "
                        f"{100 * tile.geom.step_height_m:.1f} cm): its tile and spawn; the robot starts over.", "blue")
     return i
@@ -159,6 +169,7 @@ HANDLERS: dict[type, Handler] = {
     Pause: Handler(_pause, "Pause refused"),
     Step: Handler(_step, "Step refused"),
     Reset: Handler(_reset, "Reset refused"),
+    SeedEpisode: Handler(_seed_episode, "Seed not changed"),
     SetSpeed: Handler(_set_speed, "Speed not changed"),
     SetCommand: Handler(_set_command, "Command not changed"),
     StartTraining: Handler(_start_training, "Training not started"),

@@ -113,7 +113,16 @@ def trace_columns(snap: Snapshot, dt: float) -> dict[str, np.ndarray]:
         for name, values in diag.columns().items():
             if len(values) == n:
                 cols[name] = values
+    cols["episode_seed"] = episode_seeds(snap.seed_events, steps)  # last: the columns before keep their places
     return cols
+
+
+def episode_seeds(events: tuple[tuple[int, int | None], ...], steps: np.ndarray) -> np.ndarray:
+    """(T,) object array: the seed of the episode each global step belongs to (``Snapshot.seed_events``: its episode
+    is the last to start before it; None: no seed drew it, or it started before the events kept)."""
+    starts = np.array([k for k, _ in events], np.int64)
+    at = np.searchsorted(starts, np.asarray(steps, np.int64), side="left") - 1
+    return np.array([events[i][1] if i >= 0 else None for i in at], dtype=object)
 
 
 def traces_csv(snap: Snapshot, dt: float) -> str:
@@ -126,7 +135,9 @@ def traces_csv(snap: Snapshot, dt: float) -> str:
         row = []
         for name in names:
             v = cols[name][i]
-            if isinstance(v, (np.integer, int, np.bool_)):
+            if v is None:
+                row.append("")
+            elif isinstance(v, (np.integer, int, np.bool_)):
                 row.append(str(int(v)))
             else:
                 f = float(v)

@@ -109,6 +109,8 @@ class Recorder:
         """Per row: the read-out came from the probes refitted on masked-cloud states."""
         self.n_robots = 2 if loop is not None and loop.ghost.on and not loop.ghost.waiting else 1
         self.ghost_desc = _ghost_desc(loop.ghost) if self.n_robots == 2 else None
+        self.seed = None if loop is None or loop.seed_from is not None else loop.episode_seed
+        """The episode's seed (``workbench.episode_seed``; None: no seed drew its start)."""
 
     # --- per step (sim thread) ---
     def capture(self, loop: Any) -> tuple:
@@ -199,7 +201,7 @@ class Recorder:
                            "mask_step": _first(arrays["masked"][1]), "outcome": g.outcome or dict(RUNNING)})
         dt = float(loop.dt)
         meta = recording_meta(
-            checkpoint=info.path, task=self.geom.task, step_height_m=self.geom.step_height_m, seed=int(loop.cfg.seed),
+            checkpoint=info.path, task=self.geom.task, step_height_m=self.geom.step_height_m, seed=self.seed,
             mask_from_step=robots[-1]["mask_step"], ghost=self.ghost_desc[3] if self.ghost_desc else None,
             seconds=n * dt, dt_s=dt, fps=25, robots=robots, tile=self.geom, env_cfg=loop.env.cfg,
             source="go2-workbench serve", policy_label=info.label)
@@ -438,7 +440,8 @@ class Replayer:
             np.zeros((0, 2)), trail_masked=rec.masked[0, : len(steps_xy)].copy(), vel_est=nan3, vel_true=nan3,
             probe_pred=np.asarray(probe[0], np.float64), probe_true=np.asarray(probe[1], np.float64),
             probe_masked_fit=fit,
-            mask_events=(), episode_start_step=-1, sim_steps_per_s=0.0, ghost=ghost, replay=self.status())
+            mask_events=(), episode_start_step=-1, sim_steps_per_s=0.0, ghost=ghost, replay=self.status(),
+            seed_events=((-1, rec.meta.get("seed")),))
 
 
 # --- dispatch (sim thread) -------------------------------------------------------------------------------------

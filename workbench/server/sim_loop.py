@@ -27,6 +27,7 @@ import torch
 
 from workbench.config import DIFFICULTY_GROUPS, TASKS, EnvCfg, judged
 from workbench.episode_rows import outcome_dict
+from workbench import episode_seed
 from workbench.mdp import outcomes
 from workbench.policy.loading import CheckpointError, LoadedPolicy, load_policy, policy_env_cfg, untrained_policy
 from workbench.server import active_policy, replay
@@ -37,6 +38,7 @@ from workbench.server.bridge import (
     Bridge,
     Command,
     EpisodeMetrics,
+    LiveSeed,
     LoadCheckpoint,
     PolicyInfo,
     SetStairs,
@@ -57,8 +59,8 @@ from workbench.terrain.stairs import (
     max_num_steps,
     StairGeometry,
     TerrainError,
-    make_stairs,
 )
+from workbench.utils.rotations import yaw_of
 
 DEFAULT_STEP_HEIGHT_M = 0.05
 """Step height of the tile the workbench opens on: a tiny staircase, which the shipped default policy climbs."""
@@ -84,6 +86,7 @@ def server_env_cfg(base: EnvCfg | None = None) -> EnvCfg:
     cfg.pc_blend = 1.0
     cfg.obs.mask_pc = False
     cfg.randomization.off()
+    cfg.obs.noise = False  # as eval and record: an episode is then its tile and seed (``workbench.episode_seed``)
     cfg.command.fixed_vx_mps = 0.5
     return judged(cfg)
 
@@ -104,9 +107,15 @@ class SimLoop:
         if env_cfg is None and policy is not None:
             env_cfg = policy_env_cfg(policy)
         self.cfg = server_env_cfg(env_cfg)
-        self.rng = np.random.default_rng(self.cfg.seed)
-        self.geom: StairGeometry = make_stairs(self.cfg.stairs, "stair-ascend", DEFAULT_STEP_HEIGHT_M, self.rng)
+        self.geom: StairGeometry = episode_seed.episode_tile(self.cfg.stairs, "stair-ascend", DEFAULT_STEP_HEIGHT_M)
         self.group = "custom"
+        self.episode_seed = int(self.cfg.seed)
+        """The seed the running episode started from (``workbench.episode_seed``), or the last one before a start
+        that no seed drew (``seed_from``); *Next seed*, *Reset* and a finished episode go on to the next one."""
+        self.seed_from: str | None = None
+        """Where the running episode's spawn came from when no seed drew it (an evaluation episode's), else None."""
+        self.seed_events: list[tuple[int, int | None]] = []
+        """(global step just before an episode's first step, its seed or None), oldest first, the last 50."""
         self.realtime = realtime
         self.paused = False
         self.speed = 1.0
@@ -143,6 +152,7 @@ class SimLoop:
         """(Re)create the env for ``cfg`` on the current tile and publish what the browser draws from it."""
         self.cfg = cfg
         self.env = Go2StairsEnv(cfg, tile_sampler=self._sampler)
+        self._start_seeded(self.episode_seed)
         self.dt = self.env.dt
         model = self.env.model
         meshes = body_meshes(model)
@@ -161,6 +171,7 @@ class SimLoop:
             ending_notes=dict(outcomes.ENDING_NOTES), probe_ranges=dict(TARGET_RANGES),
             probe_truth_notes=dict(TRUTH_NOTES),
         )
+        self.bridge.static["seed_range"] = episode_seed.SEED_RANGE
 
     # --- tiles ---------------------------------------------------------------------------------------------
     def _sampler(self, env: Go2StairsEnv, ids: np.ndarray) -> list[tuple[StairGeometry, str]]:
@@ -170,13 +181,14 @@ class SimLoop:
     def set_stairs(self, cmd: SetStairs) -> StairGeometry:
         """The tile of ``cmd`` (``TerrainError`` names a bad parameter); a new task also resets the episode. Without a
         reset the robot walks on over the rebuilt stairs, but that episode is no longer judged (``episode_judged``)."""
-        geom = make_stairs(self.cfg.stairs, cmd.task, float(cmd.step_height_m), self.rng, tread_m=float(cmd.tread_m),
-                           num_steps=int(cmd.num_steps))
+        geom = episode_seed.episode_tile(self.cfg.stairs, cmd.task, float(cmd.step_height_m), float(cmd.tread_m),
+                                         int(cmd.num_steps))
         task_changed = geom.task != self.geom.task
         self.geom, self.group = geom, cmd.group
         self.tile_version += 1
         if cmd.reset or task_changed or self.env.episode_state(0).steps == 0:
-            self.reset_episode()  # a new task means a new spawn point and heading; an episode not begun starts here
+            # a new task means a new spawn point and heading; an episode not begun starts here; the same seed
+            self.reset_episode(self.episode_seed)
         else:
             self.env.set_tiles(np.array([0]), [(geom, cmd.group)])
             self.env.refresh_observation()  # re-cast the LiDAR on the new geometry
@@ -236,15 +248,30 @@ class SimLoop:
         return self.policy_info.label
 
     # --- episodes ------------------------------------------------------------------------------------------
-    def reset_episode(self) -> None:
-        """A new episode on the current tile (the policy's memory and the trails start over)."""
-        self.env.reset()
+    def reset_episode(self, seed: int | None = None) -> None:
+        """A new episode on the current tile from ``seed`` (None: the next seed); the policy's memory and the trails
+        start over."""
+        self._start_seeded(self.episode_seed + 1 if seed is None else seed)
         self.policy.reset(1)
         self.trails = Trails(self.trail_len, self.active.hidden_dim)
         self._reset_diagnostics()
         self.tally.observe(self._setting())
         self.tally.episode_started()
         self._episode_geom = self.geom
+
+    def _start_seeded(self, seed: int) -> None:
+        """Robot 0 starts episode ``seed`` on the live tile, as ``record --seed`` starts it (``ValueError``: no seed)."""
+        episode_seed.start_episode(self.env, seed)
+        self.episode_seed, self.seed_from = int(seed), None
+        self._spawn_qpos = self.env.pose(0)
+        self.seed_events.append((self.step_count, int(seed)))
+        del self.seed_events[:-50]
+
+    def started_elsewhere(self, where: str) -> None:
+        """The running episode's start was just moved to ``where`` (no seed draws it: not replayable by ``record``)."""
+        self.seed_from = where
+        self._spawn_qpos = self.env.pose(0)
+        self.seed_events[-1] = (self.seed_events[-1][0], None)
 
     @property
     def episode_judged(self) -> bool:
@@ -295,6 +322,7 @@ class SimLoop:
         if done:
             policy.reset_envs(dones)
             outcome = self._episode_ended(extras.get("outcomes"))
+            self._start_seeded(self.episode_seed + 1)  # the env's own respawn, replaced by the next seed's
         self.recorder.commit(self, row, reward, done, outcome)  # a recording that ends here keeps this outcome
         self.meter.stepped(time.perf_counter() - t0)
 
@@ -308,6 +336,23 @@ class SimLoop:
             success_if_ended=bool(j.success[0]), progress_min_m=oc.progress_min_m, height_fraction=oc.height_fraction,
             judged=self.episode_judged, not_judged_why="" if self.episode_judged else outcomes.STAIRS_CHANGED,
         )
+
+    def _live_seed(self) -> LiveSeed:
+        """The running episode's seed and tile in ``record``'s words, the command that replays it, and what it does
+        not replay (``workbench.episode_seed``)."""
+        start = self.step_count - self.env.episode_state(0).steps
+        seed = None if self.seed_from is not None else self.episode_seed
+        changes = [(k - start, m) for k, m in self.mask_events if k >= start]  # (episode step, masked): alternating
+        first, back = episode_seed.mask_span(not changes[0][1] if changes else bool(self.env.mask_pc), changes)
+        ckpt, tile, q = self.policy_info.path, self._episode_geom, self._spawn_qpos
+        return LiveSeed(
+            seed=seed, words=" ".join(episode_seed.tile_words(tile, seed)),
+            spawn_xy_m=(float(q[0]), float(q[1])), spawn_yaw_rad=float(yaw_of(q[3:7])),
+            command=episode_seed.replay_command(ckpt and episode_seed.shown_path(ckpt, Path.cwd()), tile, seed,
+                                                self.cfg.sim.episode_length_s, first,
+                                                float(self.env.forward_command()[0])),
+            gaps=tuple(episode_seed.replay_gaps(checkpoint=ckpt, seed_from=self.seed_from, unmasked_after=back,
+                                                stairs_changed=not self.episode_judged)))
 
     def _publish(self) -> None:
         env, tr, proj = self.env, self.trails, self.projector
@@ -339,6 +384,7 @@ class SimLoop:
             episode_start_step=self.step_count - env.episode_state(0).steps,
             ghost=self.ghost.view(self), recorder=self.recorder.status(),
             diagnostics=None if self.replayer.active else self.diag.view(),
+            live_seed=self._live_seed(), seed_events=tuple(self.seed_events),
         )
         if self.replayer.active:
             snap = self.replayer.overlay(snap)

@@ -482,6 +482,17 @@ class Go2StairsEnv(VecEnv):
         self._obs = self._observe()
         return self._obs, {}
 
+    def reset_seeded(self, ids: np.ndarray, seed: int) -> TensorDict:
+        """New episodes for envs ``ids`` on the tile sampler's tiles, every per-episode draw (spawn noise, command,
+        cloud source) from ``np.random.default_rng(seed)``: the same seed and tiles give the same start whatever this
+        env drew before (``workbench.episode_seed``). Later draws go on from the env's own generator."""
+        own, self.rng = self.rng, np.random.default_rng(int(seed))
+        try:
+            self._reset_envs(np.asarray(ids))
+        finally:
+            self.rng = own
+        return self.refresh_observation()
+
     # --- observations ----------------------------------------------------------------------------------
     def _observe(self, pose: tuple | None = None) -> TensorDict:
         """Observation groups from the current physics state. ``pose``: (base_pos, rot, lin_vel_b, yaw, command) if
