@@ -573,3 +573,55 @@ def test_browser_why_it_fails_shows_the_servers_reward_terms_and_joints(served, 
     box.dispatch_event("click")
     assert wait_for(lambda: not panel.live.value, 30)
     wb.bridge.submit(Pause(False)).result(timeout=10)
+
+
+def test_browser_seed_box_restarts_the_live_episode_and_its_command_line_replays_it(served, page, tmp_path):
+    """Issue 38: 'abc' in the Episode panel's seed box puts the live seed back with a notice; a number restarts the
+    live episode on that seed; the command line the page shows, run as it is (a shorter --seconds), records the same
+    trajectory as the workbench's recording of it (base pose within 1e-6 over 100 steps); 'Same seed again' starts it
+    over, 'Next seed' moves on and the box follows."""
+    import shlex
+
+    from workbench.cli import main
+    from workbench.record import load_recording
+    from workbench.server.bridge import SetStairs, StartRecording, StopRecording
+
+    wb = served[0]
+    wb.bridge.submit(LoadCheckpoint(str(paths.default_checkpoint()))).result(timeout=120)
+    wb.bridge.submit(SetStairs("stair-ascend", 0.10, 0.30, 8, reset=True)).result(timeout=30)
+    box = page.locator("xpath=//*[normalize-space(text())='Seed, typed']/following::input[1]")
+    _open_folder(page.get_by_text("Seed · replay with record", exact=True).first, box)
+    live = wb.bridge.snapshot().live_seed.seed
+    assert wait_for(lambda: box.input_value() == str(live), 30), (box.input_value(), live)
+    box.evaluate(TYPE_JS, "abc")
+    page.get_by_text("Seed, typed: not changed", exact=False).first.wait_for(state="attached", timeout=PAGE_MS)
+    assert wait_for(lambda: box.input_value() == str(live), 30) and wb.bridge.snapshot().live_seed.seed == live
+    seed = live + 40
+    box.evaluate(TYPE_JS, str(seed))
+    assert wait_for(lambda: wb.bridge.snapshot().live_seed.seed == seed, 30), "the typed seed reached the server"
+    wb.bridge.submit(StartRecording()).result(timeout=10)  # kept from the episode's first step
+    assert wait_for(lambda: wb.bridge.snapshot().recorder.steps >= 100, 120)
+    served_rec = load_recording(wb.bridge.submit(StopRecording()).result(timeout=30))
+    command = page.locator("xpath=//*[normalize-space(text())='Replay command']/following::textarea[1]")
+    assert wait_for(lambda: f"--seed {seed}" in command.input_value(), 30), command.input_value()
+    words = shlex.split(command.input_value())
+    out = tmp_path / "replayed.mp4"
+    assert main([*words[1:], "--seconds", "2", "--out", str(out), "--quiet"]) == 0
+    recorded = load_recording(out.with_suffix(".npz"))
+    assert served_rec.meta["seed"] == recorded.meta["seed"] == seed
+    np.testing.assert_allclose(recorded.base_pos_m[0, :100], served_rec.base_pos_m[0, :100], atol=1e-6, rtol=0)
+    np.testing.assert_allclose(recorded.base_quat_wxyz[0, :100], served_rec.base_quat_wxyz[0, :100], atol=1e-6, rtol=0)
+
+    start = wb.bridge.snapshot().episode_start_step
+    page.get_by_role("button", name="Same seed again").dispatch_event("click")
+    assert wait_for(lambda: (s := wb.bridge.snapshot()).episode_start_step > start and s.live_seed.seed == seed, 30)
+    page.get_by_role("button", name="Next seed").dispatch_event("click")
+    assert wait_for(lambda: wb.bridge.snapshot().live_seed.seed == seed + 1, 30)
+    assert wait_for(lambda: box.input_value() == str(seed + 1), 30), "the box follows the live seed"
+    wb.bridge.submit(Pause(True)).result(timeout=10)
+    time.sleep(2.0)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.set_viewport_size({"width": 1400, "height": 900})
+    time.sleep(1.0)
+    page.screenshot(path=str(ARTIFACTS / "browser_seed.png"), timeout=90_000)
+    wb.bridge.submit(Pause(False)).result(timeout=10)

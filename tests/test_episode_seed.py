@@ -23,7 +23,7 @@ from workbench.cli import main
 from workbench.config import StairsCfg
 from workbench.policy.loading import load_policy
 from workbench.record import load_recording
-from workbench.server.bridge import Bridge, Download, Pause, SeedEpisode, SetMask, SetStairs
+from workbench.server.bridge import Bridge, Download, LoadCheckpoint, Pause, SeedEpisode, SetMask, SetStairs
 from workbench.server.replay import StartRecording, StopRecording
 from workbench.server.sim_loop import SimLoop
 
@@ -183,8 +183,6 @@ def test_what_the_command_cannot_replay_is_said(sim, server):
     ls = sim.bridge.snapshot().live_seed
     assert "--step-height 0.05" in ls.command, "the tile the episode started on"
     assert any("stairs were rebuilt" in g for g in ls.gaps)
-    from workbench.server.bridge import LoadCheckpoint
-
     settle(sim, LoadCheckpoint(None, kind="baseline-e"))
     ls = sim.bridge.snapshot().live_seed
     assert ls.command == "" and any("untrained" in g for g in ls.gaps)
@@ -235,3 +233,17 @@ def test_record_words_read_back_as_the_same_tile():
         again = episode_seed.episode_tile(cfg, opts["--task"], float(opts["--step-height"]), float(opts["--tread"]),
                                           int(opts["--num-steps"]))
         assert again == tile and opts["--seed"] == "4"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--seed", "-1"], "the seed must be a whole number in [0, 4294967295]"),
+    (["--tread", "0.05"], "tread_m must be in"),
+    (["--num-steps", "40"], "num_steps must be an integer in"),
+    (["--command-vx", "9"], "--command-vx must be in"),
+])
+def test_record_refuses_a_bad_seed_tile_or_command_in_one_line_and_writes_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / "e.mp4"
+    assert main(["record", "--out", str(out), "--quiet", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+    assert list(tmp_path.iterdir()) == []

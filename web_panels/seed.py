@@ -20,7 +20,8 @@ BUTTONS = ("Next seed", "Same seed again")
 OFFSETS = {"Next seed": 1, "Same seed again": 0}
 """What each button adds to the running episode's seed."""
 COMMAND_HINT = ("Run it where `serve` runs: `record` starts this episode as the workbench did (same tile, seed, "
-                "policy, command and mask) and writes it as an MP4 and an .npz. Select all and copy; edits are put back.")
+                "policy, command and mask) and writes it as an MP4 and an .npz. Select all and copy; edits are put "
+                "back.")
 
 
 def seed_line(snap: Snapshot) -> str:

@@ -186,7 +186,7 @@ def _run_record(a: argparse.Namespace) -> int:
 
     s = RecordSettings(checkpoint=a.checkpoint, task=a.task, step_height_m=a.step_height, seconds=a.seconds,
                        seed=a.seed, mask_from_step=a.mask_from_step, ghost=a.ghost, fps=a.fps, tread_m=a.tread,
-                       num_steps=a.num_steps, **({} if a.command_vx is None else {"command_vx_mps": a.command_vx}))
+                       num_steps=a.num_steps, command_vx_mps=a.command_vx)
     res = record(s, a.out, a.npz, progress=not a.quiet)
     rec = res.recording
     outcomes = ", ".join(f"{r['label']}: {r['outcome']['label']}" for r in rec.meta["robots"])

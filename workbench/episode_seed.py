@@ -77,16 +77,16 @@ def shown_path(path: str, cwd: Path) -> str:
 
 
 def replay_command(checkpoint: str | None, tile: StairGeometry, seed: int | None, seconds: float,
-                   mask_from_step: int | None = None, command_vx_mps: float = PAPER_COMMAND_VX_MPS) -> str:
+                   mask_from_step: int | None = None, command_vx_mps: float | None = None) -> str:
     """The ``go2-workbench record`` command line that replays an episode ('' when none can: no checkpoint file, or
-    no seed)."""
+    no seed); ``command_vx_mps`` None: the paper's command, ``record``'s default."""
     if checkpoint is None or seed is None:
         return ""
     words = ["go2-workbench", "record", "--checkpoint", str(checkpoint), *tile_words(tile, seed),
              "--seconds", f"{float(seconds):g}"]
     if mask_from_step is not None:
         words += ["--mask-from-step", str(int(mask_from_step))]
-    if abs(float(command_vx_mps) - PAPER_COMMAND_VX_MPS) > 1e-12:
+    if command_vx_mps is not None and abs(float(command_vx_mps) - PAPER_COMMAND_VX_MPS) > 1e-12:
         words += ["--command-vx", _num(command_vx_mps)]
     return shlex.join(words)
 

@@ -37,7 +37,6 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from workbench.episode_seed import PAPER_COMMAND_VX_MPS, check_seed, episode_tile, start_episode
 from workbench.episode_rows import (  # noqa: F401 (re-exported: the recording format lives there)
     ARRAYS,
     RECORDING_FORMAT,
@@ -49,6 +48,7 @@ from workbench.episode_rows import (  # noqa: F401 (re-exported: the recording f
     recording_meta,
     start_like,
 )
+from workbench.episode_seed import check_seed, episode_tile, start_episode
 
 GHOST_MASKED = "masked"
 METRIC_PREFIX = "metric__"
@@ -71,8 +71,8 @@ class RecordSettings:
     """None: the stairs config's tread."""
     num_steps: int | None = None
     """None: the stairs config's number of steps."""
-    command_vx_mps: float = PAPER_COMMAND_VX_MPS
-    """Forward speed command, m/s (the paper evaluates at 0.5)."""
+    command_vx_mps: float | None = None
+    """Forward speed command, m/s; None: the paper's (``eval.protocol.PAPER_COMMAND_VX_MPS``)."""
     mask_from_step: int | None = None
     """First control step with the point cloud zeroed (see the module docstring for which robot)."""
     ghost: str | None = None
@@ -152,7 +152,8 @@ def check_settings(s: RecordSettings, episode_length_s: float, dt_s: float, vx_l
         raise ValueError(f"--fps must be 25 or 50, got {s.fps}")
     if s.mask_from_step is not None and s.mask_from_step < 0:
         raise ValueError(f"--mask-from-step must be >= 0, got {s.mask_from_step}")
-    if not (math.isfinite(s.command_vx_mps) and 0.0 <= s.command_vx_mps <= vx_limit_mps):
+    vx = s.command_vx_mps
+    if vx is not None and not (math.isfinite(vx) and 0.0 <= vx <= vx_limit_mps):
         raise ValueError(f"--command-vx must be in [0, {vx_limit_mps:g}] m/s, got {s.command_vx_mps}")
     check_seed(s.seed)
     if s.width_px < 16 or s.height_px < 16:
@@ -444,8 +445,8 @@ def record(s: RecordSettings, out: str | Path, npz: str | Path | None = None, pr
     dt = base.sim.physics_dt_s * base.sim.decimation
     n_steps = check_settings(s, base.sim.episode_length_s, dt, base.command.vx_limit_mps)
     geom = episode_tile(base.stairs, s.task, s.step_height_m, s.tread_m, s.num_steps)
-    cfg, _ = eval_env_cfg(base, EvalSettings(task=s.task, seed=s.seed, sim_threads=1,
-                                             command_vx_mps=float(s.command_vx_mps)), len(specs))
+    vx = {} if s.command_vx_mps is None else {"command_vx_mps": float(s.command_vx_mps)}
+    cfg, _ = eval_env_cfg(base, EvalSettings(task=s.task, seed=s.seed, sim_threads=1, **vx), len(specs))
     torch.manual_seed(int(s.seed))
 
     t0 = time.perf_counter()

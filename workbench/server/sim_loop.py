@@ -260,7 +260,7 @@ class SimLoop:
         self._episode_geom = self.geom
 
     def _start_seeded(self, seed: int) -> None:
-        """Robot 0 starts episode ``seed`` on the live tile, as ``record --seed`` starts it (``ValueError``: no seed)."""
+        """Robot 0 starts episode ``seed`` on the live tile as ``record --seed`` starts it (``ValueError``: no seed)."""
         episode_seed.start_episode(self.env, seed)
         self.episode_seed, self.seed_from = int(seed), None
         self._spawn_qpos = self.env.pose(0)
