@@ -116,6 +116,7 @@ class SimLoop:
         """Where the running episode's spawn came from when no seed drew it (an evaluation episode's), else None."""
         self.seed_events: list[tuple[int, int | None]] = []
         """(global step just before an episode's first step, its seed or None), oldest first, the last 50."""
+        self._live_seed_cache: tuple = (None, None)
         self.realtime = realtime
         self.paused = False
         self.speed = 1.0
@@ -342,15 +343,22 @@ class SimLoop:
         not replay (``workbench.episode_seed``)."""
         start = self.step_count - self.env.episode_state(0).steps
         seed = None if self.seed_from is not None else self.episode_seed
+        vx, ckpt = float(self.env.forward_command()[0]), self.policy_info.path
+        key = (start, seed, self.seed_from, len(self.mask_events), tuple(self.mask_events[-1:]), self.env.mask_pc,
+               vx, ckpt, self.tile_version, self.episode_judged)
+        if self._live_seed_cache[0] != key:  # the same between episode events (a path lookup is not free)
+            self._live_seed_cache = (key, self._describe_seed(start, seed, vx, ckpt))
+        return self._live_seed_cache[1]
+
+    def _describe_seed(self, start: int, seed: int | None, vx: float, ckpt: str | None) -> LiveSeed:
         changes = [(k - start, m) for k, m in self.mask_events if k >= start]  # (episode step, masked): alternating
         first, back = episode_seed.mask_span(not changes[0][1] if changes else bool(self.env.mask_pc), changes)
-        ckpt, tile, q = self.policy_info.path, self._episode_geom, self._spawn_qpos
+        tile, q = self._episode_geom, self._spawn_qpos
         return LiveSeed(
             seed=seed, words=" ".join(episode_seed.tile_words(tile, seed)),
             spawn_xy_m=(float(q[0]), float(q[1])), spawn_yaw_rad=float(yaw_of(q[3:7])),
             command=episode_seed.replay_command(ckpt and episode_seed.shown_path(ckpt, Path.cwd()), tile, seed,
-                                                self.cfg.sim.episode_length_s, first,
-                                                float(self.env.forward_command()[0])),
+                                                self.cfg.sim.episode_length_s, first, vx),
             gaps=tuple(episode_seed.replay_gaps(checkpoint=ckpt, seed_from=self.seed_from, unmasked_after=back,
                                                 stairs_changed=not self.episode_judged)))
 
