@@ -17,6 +17,7 @@ import pytest
 import torch
 import viser
 
+from web_panels import episode
 from web_panels import seed as seed_panel
 from workbench import episode_seed, paths
 from workbench.cli import main
@@ -83,6 +84,7 @@ def test_the_seed_typed_in_the_panel_and_record_s_command_line_give_the_same_tra
     assert live.words == "--task stair-ascend --step-height 0.12 --tread 0.28 --num-steps 7 --seed 11"
     assert live.gaps == () and panel.command.value == live.command
     assert "--seed 11" in live.command and "**11**" in panel.line.content
+    assert "`stair-ascend` · seed **11**" in episode.summary_markdown(sim.bridge.snapshot()), "kept in sight"
 
     settle(sim, StartRecording())
     settle(sim, Pause(False), ticks=104)
@@ -221,6 +223,11 @@ def test_seeded_starts_do_not_depend_on_what_the_env_drew_before_or_on_its_batch
     finally:
         for e in envs:
             e.close()
+
+
+def test_the_seed_after_the_last_is_the_first():
+    lo, hi = episode_seed.SEED_RANGE
+    assert episode_seed.next_seed(hi) == lo and episode_seed.next_seed(7) == 8 and episode_seed.next_seed(7, 0) == 7
 
 
 def test_record_words_read_back_as_the_same_tile():

@@ -1,6 +1,7 @@
 """Episode panel, its seed: the running episode's seed and tile in the words ``go2-workbench record`` takes, the
 command line that replays it, a typed seed that restarts the live episode on that seed, and *Next seed* / *Same seed
-again*. Built into the Episode folder under the episode controls (``workbench.app``).
+again*. Built into the Episode panel's closed *Criteria, totals, seed* folder (``workbench.app``); the summary kept in
+sight names the seed (``seed_phrase``).
 
 Every control sends one ``SeedEpisode``; the simulation thread starts the episode as ``record --seed`` does
 (``workbench.episode_seed``) and publishes its seed and command line in the snapshot (``LiveSeed``). The typed box
@@ -24,19 +25,25 @@ COMMAND_HINT = ("Run it where `serve` runs: `record` starts this episode as the 
                 "back.")
 
 
-def seed_line(snap: Snapshot) -> str:
-    """One line that stays in sight: the running episode's seed and spawn (a replay: the recording's seed)."""
-    ls = snap.live_seed
+def seed_phrase(snap: Snapshot) -> str:
+    """The seed of the episode the snapshot shows, for the Episode summary: 'seed 7' (a replay: the recording's)."""
     if snap.replay is not None:
         recorded = snap.seed_events[0][1] if snap.seed_events else None
-        return (f"Replaying a recording of seed **{recorded}**" if recorded is not None
-                else "Replaying a recording that names no seed")
+        return f"seed {recorded}" if recorded is not None else "no seed"
+    ls = snap.live_seed
+    return "" if ls is None else f"seed **{ls.seed}**" if ls.seed is not None else "no seed"
+
+
+def seed_line(snap: Snapshot) -> str:
+    """The running episode's seed and spawn (a replay: the recording's seed, the live episode's below it)."""
+    ls = snap.live_seed
     if ls is None:
         return ""
     x, y = ls.spawn_xy_m
     where = f"spawn x {x:+.2f} m, y {y:+.2f} m, yaw {ls.spawn_yaw_rad:+.3f} rad"
     head = f"Seed **{ls.seed}**" if ls.seed is not None else "No seed (**not replayable** by `record`)"
-    return f"{head} · {where}"
+    text = f"{head} · {where}"
+    return f"Replaying {seed_phrase(snap)}; the live episode: {text}" if snap.replay is not None else text
 
 
 def words_markdown(ls: LiveSeed | None) -> str:
@@ -56,8 +63,8 @@ class SeedPanel:
         lo, hi = bridge.static["seed_range"]
         snap = bridge.snapshot()
         live = snap.live_seed.seed if snap is not None and snap.live_seed is not None else None
-        self.line = gui.add_markdown("")
-        with gui.add_folder("Seed · replay with record", expand_by_default=False):
+        with gui.add_folder("Seed · replay with record", expand_by_default=True):
+            self.line = gui.add_markdown("")
             self.entry = WholeNumberEntry(gui, "Seed, typed", lo, hi, lo if live is None else live, self._typed,
                                           hint="A whole number: the live episode restarts on it as you type (its "
                                                "spawn noise comes from it; the tile is the Stairs tab's). Anything "

@@ -37,6 +37,12 @@ def check_seed(seed: Any) -> int:
     return int(seed)
 
 
+def next_seed(seed: int, offset: int = 1) -> int:
+    """``seed + offset``, wrapped into ``SEED_RANGE`` (after the last seed comes the first)."""
+    lo, hi = SEED_RANGE
+    return lo + (int(seed) + int(offset) - lo) % (hi - lo + 1)
+
+
 def episode_tile(stairs_cfg: Any, task: str, step_height_m: float, tread_m: float | None = None,
                  num_steps: int | None = None) -> StairGeometry:
     """The tile of an episode (``TerrainError`` names a bad parameter); tread and count default to ``stairs_cfg``'s."""

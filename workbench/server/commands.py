@@ -12,7 +12,7 @@ import copy
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from workbench.episode_seed import check_seed
+from workbench.episode_seed import check_seed, next_seed
 from workbench.server import downloads, replay
 from workbench.server.bridge import (
     Command,
@@ -75,7 +75,7 @@ def _reset(loop, cmd: Reset) -> bool:
 
 def _seed_episode(loop, cmd: SeedEpisode) -> int:
     """The live episode restarted from ``cmd``'s seed (``ValueError`` names the seeds there are); the seed."""
-    seed = check_seed(loop.episode_seed + int(cmd.offset) if cmd.seed is None else cmd.seed)
+    seed = check_seed(next_seed(loop.episode_seed, int(cmd.offset)) if cmd.seed is None else cmd.seed)
     loop.reset_episode(seed)
     return seed
 

@@ -252,7 +252,7 @@ class SimLoop:
     def reset_episode(self, seed: int | None = None) -> None:
         """A new episode on the current tile from ``seed`` (None: the next seed); the policy's memory and the trails
         start over."""
-        self._start_seeded(self.episode_seed + 1 if seed is None else seed)
+        self._start_seeded(episode_seed.next_seed(self.episode_seed) if seed is None else seed)
         self.policy.reset(1)
         self.trails = Trails(self.trail_len, self.active.hidden_dim)
         self._reset_diagnostics()
@@ -323,7 +323,7 @@ class SimLoop:
         if done:
             policy.reset_envs(dones)
             outcome = self._episode_ended(extras.get("outcomes"))
-            self._start_seeded(self.episode_seed + 1)  # the env's own respawn, replaced by the next seed's
+            self._start_seeded(episode_seed.next_seed(self.episode_seed))  # replaces the env's own respawn
         self.recorder.commit(self, row, reward, done, outcome)  # a recording that ends here keeps this outcome
         self.meter.stepped(time.perf_counter() - t0)
 
