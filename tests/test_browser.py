@@ -590,7 +590,7 @@ def test_browser_seed_box_restarts_the_live_episode_and_its_command_line_replays
     wb.bridge.submit(LoadCheckpoint(str(paths.default_checkpoint()))).result(timeout=120)
     wb.bridge.submit(SetStairs("stair-ascend", 0.10, 0.30, 8, reset=True)).result(timeout=30)
     box = page.locator("xpath=//*[normalize-space(text())='Seed, typed']/following::input[1]")
-    _open_folder(page.get_by_text("Criteria, totals, seed", exact=True).first, box)
+    _open_folder(page.get_by_text("· criteria · totals", exact=False).first, box)
     live = wb.bridge.snapshot().live_seed.seed
     assert wait_for(lambda: box.input_value() == str(live), 30), (box.input_value(), live)
     box.evaluate(TYPE_JS, "abc")

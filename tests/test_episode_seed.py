@@ -84,7 +84,9 @@ def test_the_seed_typed_in_the_panel_and_record_s_command_line_give_the_same_tra
     assert live.words == "--task stair-ascend --step-height 0.12 --tread 0.28 --num-steps 7 --seed 11"
     assert live.gaps == () and panel.command.value == live.command
     assert "--seed 11" in live.command and "**11**" in panel.line.content
-    assert "`stair-ascend` · seed **11**" in episode.summary_markdown(sim.bridge.snapshot()), "kept in sight"
+    ep = episode.build(server, sim.bridge)
+    ep.update(sim.bridge.snapshot())
+    assert ep.details.label == "Seed 11 · criteria · totals", "the seed stays in sight in the folder's title"
 
     settle(sim, StartRecording())
     settle(sim, Pause(False), ticks=104)

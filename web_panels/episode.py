@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import viser
 
-from web_panels.seed import seed_phrase
+from web_panels.seed import details_label
 from workbench.server.bridge import Bridge, Pause, Reset, SetCommand, SetMask, SetSpeed, Snapshot, Step
 
 
@@ -48,9 +48,9 @@ def endings_markdown(notes: dict[str, str]) -> str:
 
 def summary_markdown(snap: Snapshot) -> str:
     """Two lines that stay in sight: the running episode against the criteria, then the last outcome, this
-    setting's totals and the sim rate (the table in *Criteria, totals, seed* has the same figures in full)."""
+    setting's totals and the sim rate (the table in *Criteria and totals* has the same figures in full)."""
     e = snap.episode
-    line1 = [f"**{e.time_s:.1f} s** `{e.task}`", seed_phrase(snap)]
+    line1 = [f"**{e.time_s:.1f} s** `{e.task}`"]
     if not e.judged:
         line1.append(f"**not judged**: {e.not_judged_why}, so it will not count (*Reset* starts one on these stairs)")
     else:
@@ -67,7 +67,7 @@ def summary_markdown(snap: Snapshot) -> str:
     line2.append(f"this setting {t.successes}/{t.episodes} successful" if counted
                  else "none finished on this setting yet")
     line2.append("paused" if snap.paused else f"{snap.sim_steps_per_s:.0f} steps/s")
-    return " · ".join(p for p in line1 if p) + "  \n" + " · ".join(line2)
+    return " · ".join(line1) + "  \n" + " · ".join(line2)
 
 
 def _worded(oc: dict) -> str:
@@ -129,8 +129,8 @@ class EpisodePanel:
                                       initial_value=0.5, hint="Forward speed command (the paper evaluates at 0.5).")
         self.summary = gui.add_markdown("")
         # The full criteria table and the earlier settings, closed at start: the tabs below keep most of the panel.
-        self.details = gui.add_folder("Criteria, totals, seed", expand_by_default=False)
-        with self.details:  # the seed panel (``web_panels.seed``) goes in here too: ``workbench.app``
+        self.details = gui.add_folder(details_label(None), expand_by_default=False)
+        with self.details:  # the seed panel (``web_panels.seed``) goes in here too, first: ``workbench.app``
             self.metrics = gui.add_markdown("")
             self.history = gui.add_markdown("")
         self._paused = False
@@ -170,6 +170,9 @@ class EpisodePanel:
         text = history_markdown(snap)
         if text != self.history.content:
             self.history.content = text
+        text = details_label(snap)  # the seed stays in sight in the folder's title
+        if text != self.details.label:
+            self.details.label = text
         disabled, hint = mask_control(snap.policy)
         if disabled != self.mask.disabled or hint != self.mask.hint:
             self.mask.disabled, self.mask.hint = disabled, hint

@@ -1,7 +1,7 @@
 """Episode panel, its seed: the running episode's seed and tile in the words ``go2-workbench record`` takes, the
 command line that replays it, a typed seed that restarts the live episode on that seed, and *Next seed* / *Same seed
-again*. Built into the Episode panel's closed *Criteria, totals, seed* folder (``workbench.app``); the summary kept in
-sight names the seed (``seed_phrase``).
+again*. Built first into the Episode panel's closed folder whose title keeps the seed in sight ("Seed 7 · criteria ·
+totals": ``details_label``; ``workbench.app``).
 
 Every control sends one ``SeedEpisode``; the simulation thread starts the episode as ``record --seed`` does
 (``workbench.episode_seed``) and publishes its seed and command line in the snapshot (``LiveSeed``). The typed box
@@ -26,12 +26,16 @@ COMMAND_HINT = ("Run it where `serve` runs: `record` starts this episode as the 
 
 
 def seed_phrase(snap: Snapshot) -> str:
-    """The seed of the episode the snapshot shows, for the Episode summary: 'seed 7' (a replay: the recording's)."""
-    if snap.replay is not None:
-        recorded = snap.seed_events[0][1] if snap.seed_events else None
-        return f"seed {recorded}" if recorded is not None else "no seed"
-    ls = snap.live_seed
-    return "" if ls is None else f"seed **{ls.seed}**" if ls.seed is not None else "no seed"
+    """The seed of the episode the snapshot shows: 'seed 7' (a replay: the recording's; '' before any)."""
+    seed = (snap.seed_events[0][1] if snap.seed_events else None) if snap.replay is not None else \
+        snap.live_seed.seed if snap.live_seed is not None else None
+    return f"seed {seed}" if seed is not None else "" if snap.live_seed is None else "no seed"
+
+
+def details_label(snap: Snapshot | None) -> str:
+    """Title of the Episode panel's folder that holds the seed controls: 'Seed 7 · criteria · totals'."""
+    phrase = seed_phrase(snap) if snap is not None else ""
+    return f"{(phrase or 'seed').capitalize()} · criteria · totals"
 
 
 def seed_line(snap: Snapshot) -> str:
@@ -57,13 +61,13 @@ def words_markdown(ls: LiveSeed | None) -> str:
 
 
 class SeedPanel:
-    def __init__(self, server: viser.ViserServer, bridge: Bridge):
+    def __init__(self, server: viser.ViserServer, bridge: Bridge, order: float | None = None):
         self.bridge = bridge
         gui = server.gui
         lo, hi = bridge.static["seed_range"]
         snap = bridge.snapshot()
         live = snap.live_seed.seed if snap is not None and snap.live_seed is not None else None
-        with gui.add_folder("Seed · replay with record", expand_by_default=True):
+        with gui.add_folder("Seed · replay with record", expand_by_default=True, order=order):
             self.line = gui.add_markdown("")
             self.entry = WholeNumberEntry(gui, "Seed, typed", lo, hi, lo if live is None else live, self._typed,
                                           hint="A whole number: the live episode restarts on it as you type (its "
@@ -123,6 +127,7 @@ class SeedPanel:
             self.entry.follow(ls.seed)  # a new episode (next seed, another tab, a finished episode)
 
 
-def build(server: viser.ViserServer, bridge: Bridge) -> SeedPanel:
-    """The live episode's seed, its replay command, and the controls that restart it on a seed."""
-    return SeedPanel(server, bridge)
+def build(server: viser.ViserServer, bridge: Bridge, order: float | None = None) -> SeedPanel:
+    """The live episode's seed, its replay command, and the controls that restart it on a seed (``order``: where
+    among the enclosing folder's elements)."""
+    return SeedPanel(server, bridge, order)

@@ -116,8 +116,8 @@ class Workbench:
         with ep_box:  # what runs, and how it is doing, stay in sight whatever tab is open
             self.panels["checkpoints"] = checkpoints.build(server, bridge)
             self.panels["episode"] = episode.build(server, bridge)
-            with self.panels["episode"].details:  # closed at start: the tabs keep their room
-                self.panels["seed"] = seed.build(server, bridge)
+            with self.panels["episode"].details:  # closed at start: the tabs keep their room; the seed first
+                self.panels["seed"] = seed.build(server, bridge, order=self.panels["episode"].metrics.order - 0.5)
         with lab_box, server.gui.add_folder("Ghost (side by side)"):
             self.panels["compare"] = compare.build(server, bridge)
         # In the lab folder (closed at start): one more top-level folder pushed the tab row below 60 % of 900 px.
