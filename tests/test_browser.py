@@ -589,6 +589,7 @@ def test_browser_seed_box_restarts_the_live_episode_and_its_command_line_replays
     wb = served[0]
     wb.bridge.submit(LoadCheckpoint(str(paths.default_checkpoint()))).result(timeout=120)
     wb.bridge.submit(SetStairs("stair-ascend", 0.10, 0.30, 8, reset=True)).result(timeout=30)
+    wb.bridge.submit(Pause(True)).result(timeout=10)  # no episode ends (and moves the seed on) while the page is slow
     box = page.locator("xpath=//*[normalize-space(text())='Seed, typed']/following::input[1]")
     _open_folder(page.get_by_text("· criteria · totals", exact=False).first, box)
     live = wb.bridge.snapshot().live_seed.seed
@@ -600,7 +601,9 @@ def test_browser_seed_box_restarts_the_live_episode_and_its_command_line_replays
     box.evaluate(TYPE_JS, str(seed))
     assert wait_for(lambda: wb.bridge.snapshot().live_seed.seed == seed, 30), "the typed seed reached the server"
     wb.bridge.submit(StartRecording()).result(timeout=10)  # kept from the episode's first step
+    wb.bridge.submit(Pause(False)).result(timeout=10)
     assert wait_for(lambda: wb.bridge.snapshot().recorder.steps >= 100, 120)
+    wb.bridge.submit(Pause(True)).result(timeout=10)
     served_rec = load_recording(wb.bridge.submit(StopRecording()).result(timeout=30))
     command = page.locator("xpath=//*[normalize-space(text())='Replay command']/following::textarea[1]")
     assert wait_for(lambda: f"--seed {seed}" in command.input_value(), 30), command.input_value()
@@ -618,7 +621,6 @@ def test_browser_seed_box_restarts_the_live_episode_and_its_command_line_replays
     page.get_by_role("button", name="Next seed").dispatch_event("click")
     assert wait_for(lambda: wb.bridge.snapshot().live_seed.seed == seed + 1, 30)
     assert wait_for(lambda: box.input_value() == str(seed + 1), 30), "the box follows the live seed"
-    wb.bridge.submit(Pause(True)).result(timeout=10)
     time.sleep(2.0)
     ARTIFACTS.mkdir(exist_ok=True)
     page.set_viewport_size({"width": 1400, "height": 900})
