@@ -142,7 +142,7 @@ class Recording:
 
 
 # --- input checks -------------------------------------------------------------------------------------------
-def check_settings(s: RecordSettings, episode_length_s: float, dt_s: float, vx_limit_mps: float = 1.0) -> int:
+def check_settings(s: RecordSettings, episode_length_s: float, dt_s: float, vx_limit_mps: float) -> int:
     """Raise ValueError for a bad setting; return the number of control steps (``dt_s`` each) to record."""
     if s.task not in TASKS:
         raise ValueError(f"--task must be one of {list(TASKS)}, got {s.task!r}")
