@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import viser
 
+from web_panels.seed import details_label
 from workbench.server.bridge import Bridge, Pause, Reset, SetCommand, SetMask, SetSpeed, Snapshot, Step
 
 
@@ -128,7 +129,8 @@ class EpisodePanel:
                                       initial_value=0.5, hint="Forward speed command (the paper evaluates at 0.5).")
         self.summary = gui.add_markdown("")
         # The full criteria table and the earlier settings, closed at start: the tabs below keep most of the panel.
-        with gui.add_folder("Criteria and totals", expand_by_default=False):
+        self.details = gui.add_folder(details_label(None), expand_by_default=False)
+        with self.details:  # the seed panel (``web_panels.seed``) goes in here too, first: ``workbench.app``
             self.metrics = gui.add_markdown("")
             self.history = gui.add_markdown("")
         self._paused = False
@@ -168,6 +170,9 @@ class EpisodePanel:
         text = history_markdown(snap)
         if text != self.history.content:
             self.history.content = text
+        text = details_label(snap)  # the seed stays in sight in the folder's title
+        if text != self.details.label:
+            self.details.label = text
         disabled, hint = mask_control(snap.policy)
         if disabled != self.mask.disabled or hint != self.mask.hint:
             self.mask.disabled, self.mask.hint = disabled, hint

@@ -95,7 +95,7 @@ class Workbench:
     # --- GUI -----------------------------------------------------------------------------------------------
     def _build_gui(self) -> None:
         from web_panels import checkpoints, compare, diagnostics, downloads, episode, evaluation, hidden_state, lidar, \
-            replay, scene, stairs, training
+            replay, scene, seed, stairs, training
         from web_panels.mask_window import MaskWindowControls, build_persistence
 
         server, bridge = self.server, self.bridge
@@ -117,6 +117,8 @@ class Workbench:
         with ep_box:  # what runs, and how it is doing, stay in sight whatever tab is open
             self.panels["checkpoints"] = checkpoints.build(server, bridge)
             self.panels["episode"] = episode.build(server, bridge)
+            with self.panels["episode"].details:  # closed at start: the tabs keep their room; the seed first
+                self.panels["seed"] = seed.build(server, bridge, order=self.panels["episode"].metrics.order - 0.5)
         with lab_box, server.gui.add_folder("Ghost (side by side)"):
             self.panels["compare"] = compare.build(server, bridge)
         # Beside the masked ghost, not in the Episode section: one more row there pushed the tabs past 60 % of 900 px.
