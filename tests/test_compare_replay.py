@@ -343,3 +343,29 @@ def test_the_record_button_saves_and_replays_a_feed_forward_policy(sim):
     run(sim, sim.bridge.submit(OpenReplay(path)))
     assert sim.bridge.snapshot().replay is not None and sim.bridge.snapshot().replay.n_steps == rec.n_steps
     run(sim, sim.bridge.submit(CloseReplay()))
+
+
+# --- issue 37: what the replay shows and exports --------------------------------------------------------------
+def test_a_replayed_recordings_traces_csv_has_the_velocities_the_live_plots_had(sim):
+    """The replay's traces CSV had its six velocity columns empty: the recorder kept no velocities."""
+    from workbench.server.downloads import trace_columns, traces_csv
+
+    run(sim, sim.bridge.submit(StartRecording()))
+    ticks(sim, 29)
+    live = sim.bridge.snapshot()
+    path = run(sim, sim.bridge.submit(StopRecording()))
+    rec = load_recording(path)
+    n = rec.n_steps
+    np.testing.assert_allclose(rec.metrics["vel_true_mps"][0], live.vel_true[-n:], atol=1e-6)
+    np.testing.assert_allclose(rec.metrics["vel_est_mps"][0], live.vel_est[-n:], atol=1e-6)
+    run(sim, sim.bridge.submit(OpenReplay(path)))
+    run(sim, sim.bridge.submit(ReplaySeek(n - 1)))
+    snap = sim.bridge.snapshot()
+    cols = trace_columns(snap, sim.dt)
+    for name in ("vel_est_x_mps", "vel_est_z_mps", "vel_true_x_mps", "vel_true_y_mps"):
+        assert np.isfinite(cols[name]).all(), name
+    np.testing.assert_allclose(cols["vel_true_x_mps"], live.vel_true[-n:, 0], atol=1e-6)
+    header, *rows = traces_csv(snap, sim.dt).strip().splitlines()
+    k = header.split(",").index("vel_est_x_mps")
+    assert len(rows) == n and all(r.split(",")[k] != "" for r in rows)
+    run(sim, sim.bridge.submit(CloseReplay()))

@@ -95,8 +95,8 @@ def trace_columns(snap: Snapshot, dt: float) -> dict[str, np.ndarray]:
         a = np.asarray(arr) if arr is not None else np.zeros((0,))
         if a.ndim == 1:
             a = a[:, None]
-        if len(a) != n or a.shape[1] != len(names):
-            return  # this policy keeps no such trail (no GRU: no PCA or probes)
+        if len(a) != n or a.shape[1] != len(names) or (a.dtype.kind == "f" and not np.isfinite(a).any()):
+            return  # no such trail (no GRU: no PCA or probes; Baseline A, or an older recording: no velocities)
         for k, name in enumerate(names):
             cols[f"{prefix}{name}"] = a[:, k]
 

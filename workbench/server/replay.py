@@ -4,7 +4,8 @@
   per episode (``episode_rows.RowLog``). ``StartRecording`` keeps the running episode from its first step and goes on
   until the episode ends or ``StopRecording``; then it writes ``<runs>/recordings/<name>.npz`` in the format of
   ``go2-workbench record`` (``workbench.record.save_recording``; ``load_recording`` reads it), with per-step metrics
-  (progress, height gained, the hidden state on robot 0's two principal axes, the probe read-out).
+  (progress, height gained, the hidden state on robot 0's two principal axes, the probe read-out, the velocity
+  estimate and its truth).
 * ``ExportMp4``: ``python -m workbench.server.replay IN.npz OUT.mp4`` in a subprocess (the OSMesa frames of
   ``record.render_frames``, ``record.write_mp4``), so the server keeps serving; its state is polled.
 * ``Replayer``: ``OpenReplay`` loads a recording (a bad file: a one-line error, the live sim untouched), pauses the
@@ -107,6 +108,8 @@ class Recorder:
         self.probe: list[tuple[np.ndarray, np.ndarray]] = []
         self.probe_fit: list[bool] = []
         """Per row: the read-out came from the probes refitted on masked-cloud states."""
+        self.vel: list[np.ndarray] = []
+        """Per row: (2, 3) the auxiliary decoder's base-velocity estimate and the true base velocity (m/s)."""
         self.n_robots = 2 if loop is not None and loop.ghost.on and not loop.ghost.waiting else 1
         self.ghost_desc = _ghost_desc(loop.ghost) if self.n_robots == 2 else None
 
@@ -140,6 +143,7 @@ class Recorder:
                          np.array(acts))
         self.probe.append((loop.trails.probe_pred.latest(), loop.trails.probe_true.latest()))  # (K,) each
         self.probe_fit.append(bool(loop.trails.probe_masked_fit.latest()))
+        self.vel.append(np.stack([loop.trails.vel_est.latest(), loop.trails.vel_true.latest()]))
         self._since_start += 1
         if done and self.recording:
             self._save(loop, ended=True, outcome=outcome)
@@ -188,6 +192,10 @@ class Recorder:
         fit = np.zeros((arrays["reward"].shape[0], n), np.float32)
         fit[0, : len(self.probe_fit[:n])] = self.probe_fit[:n]
         metrics["probe_masked_fit"] = fit  # 1: that row's read-out is the masked-cloud refit
+        vel = np.full((2, arrays["reward"].shape[0], n, 3), np.nan, np.float32)  # robot 0 only, as the probes
+        if self.vel[:n]:
+            vel[:, 0] = np.array(self.vel[:n], np.float32).transpose(1, 0, 2)
+        metrics["vel_est_mps"], metrics["vel_true_mps"] = vel[0], vel[1]
         info = loop.policy_info
         robot0 = {"label": "policy", "checkpoint": info.path, "kind": info.kind,
                   "mask_step": _first(arrays["masked"][0]),
@@ -394,7 +402,8 @@ class Replayer:
             steps_xy = np.zeros(0, np.int64)
         else:
             steps_xy = steps
-        nan3 = np.full((len(steps_xy), 3), np.nan)
+        vel = {k: m[k][0, : len(steps_xy)].astype(np.float64) if k in m else np.full((len(steps_xy), 3), np.nan)
+               for k in ("vel_est_mps", "vel_true_mps")}  # older recordings keep no velocities
         k = len(snap.probe_targets)
         probe = (np.full((len(steps_xy), k), np.nan), np.full((len(steps_xy), k), np.nan))
         if "probe_pred" in m and m["probe_pred"].ndim == 3 and m["probe_pred"].shape[2] <= k and len(steps_xy):
@@ -435,7 +444,8 @@ class Replayer:
             lidar_hit=rec.lidar_hit[0, t].copy(), reference_points=ref[0], reference_blind=blind,
             masked=bool(rec.masked[0, t]), policy_pc_abs_max=0.0 if rec.masked[0, t] else float("nan"),
             sim_time_s=float(rec.time_s[t]), episode=episode, trail_steps=steps_xy, trail_xy=xy if len(steps_xy) else
-            np.zeros((0, 2)), trail_masked=rec.masked[0, : len(steps_xy)].copy(), vel_est=nan3, vel_true=nan3,
+            np.zeros((0, 2)), trail_masked=rec.masked[0, : len(steps_xy)].copy(), vel_est=vel["vel_est_mps"],
+            vel_true=vel["vel_true_mps"],
             probe_pred=np.asarray(probe[0], np.float64), probe_true=np.asarray(probe[1], np.float64),
             probe_masked_fit=fit,
             mask_events=(), episode_start_step=-1, sim_steps_per_s=0.0, ghost=ghost, replay=self.status())
