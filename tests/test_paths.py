@@ -67,3 +67,24 @@ def test_a_replaced_checkpoint_file_names_what_its_folder_ships_now():
     assert says in paths.old_checkpoint_name_hint(gone)
     with pytest.raises(CheckpointError, match=re.escape(f"does not exist: {says}")):
         load_policy(gone)
+
+
+def test_the_checkpoint_list_offers_the_runs_of_the_servers_working_folder_and_says_where_each_comes_from(
+        tmp_path, monkeypatch):
+    """Issue 37, misleading 2: a server started outside the checkout listed the checkout's ``runs/`` too, unsaid."""
+    from workbench.server import catalog
+    from workbench.server.bridge import Bridge
+
+    monkeypatch.chdir(tmp_path)  # a working folder without runs/
+    roots = catalog.default_roots()
+    assert [r.resolve() for r in roots] == [paths.SHIPPED_DIR.resolve(), (tmp_path / "runs").resolve()]
+    bridge = Bridge(roots)
+    listed = bridge.checkpoints()
+    assert listed and all(paths.is_shipped(p) for p in listed.values()), [k for k in listed][:5]
+    assert f"runs: {(tmp_path / 'runs').resolve()} (none yet)" in bridge.checkpoint_sources()
+    run = tmp_path / "runs" / "mine"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"kind": "baseline-e"}))
+    (run / "model_5.pt").write_bytes(b"")
+    assert bridge.checkpoints()["runs/mine/model_5.pt"] == run / "model_5.pt"
+    assert bridge.checkpoint_sources() == f"shipped: {paths.SHIPPED_DIR.resolve()}; runs: {(tmp_path / 'runs').resolve()}"

@@ -36,7 +36,8 @@ class CheckpointsPanel:
         options = self._scan(snap)
         gui = server.gui
         self.dropdown = gui.add_dropdown("Checkpoint", options=options, initial_value=snap.policy.label,
-                                         hint="Shipped checkpoints and training runs; loading keeps the server up.")
+                                         hint=f"Shipped checkpoints and training runs ({bridge.checkpoint_sources()})"
+                                              "; loading keeps the server up.")
         self.info = gui.add_markdown("")
         self._pending = None
         self._shown_version = -1

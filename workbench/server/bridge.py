@@ -512,6 +512,10 @@ class Bridge:
         """label -> path of every checkpoint under ``checkpoint_roots`` now (``catalog.scan`` order)."""
         return {catalog.label_of(p): p for p in catalog.scan(self.checkpoint_roots)}
 
+    def checkpoint_sources(self) -> str:
+        """The folders that list comes from, in words (``catalog.roots_words``)."""
+        return catalog.roots_words(self.checkpoint_roots)
+
     @staticmethod
     def recordings(folder: Path) -> list[Path]:
         """The recordings (``.npz``) in ``folder``, newest first (``catalog.list_recordings``)."""

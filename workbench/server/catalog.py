@@ -10,8 +10,9 @@ from workbench.paths import find_checkpoints
 
 
 def default_roots() -> tuple[Path, ...]:
-    """Shipped checkpoints first, then the run folders of the project and of the working directory."""
-    roots = [SHIPPED_DIR, PROJECT_ROOT / "runs", Path.cwd() / "runs"]
+    """Shipped checkpoints first, then the run folder of the working directory (``runs/``, where ``train`` writes):
+    not the checkout's own ``runs/``, which a server started elsewhere would offer without saying so."""
+    roots = [SHIPPED_DIR, Path.cwd() / "runs"]
     out: list[Path] = []
     for r in roots:
         if r.resolve() not in [o.resolve() for o in out]:
@@ -28,6 +29,15 @@ def label_of(path: str | Path) -> str:
         except ValueError:
             continue
     return str(p)
+
+
+def roots_words(roots: tuple[Path, ...]) -> str:
+    """Where the checkpoint list comes from, in words: 'shipped: /x/checkpoints; runs: /y/runs (none yet)'."""
+    parts = []
+    for r in roots:
+        what = "shipped" if Path(r).resolve() == SHIPPED_DIR.resolve() else "runs"
+        parts.append(f"{what}: {Path(r).resolve()}" + ("" if Path(r).is_dir() else " (none yet)"))
+    return "; ".join(parts)
 
 
 def scan(roots: tuple[Path, ...]) -> list[Path]:
