@@ -876,7 +876,7 @@ def test_live_diagnostics_show_the_training_reward_terms_feet_and_joints_of_the_
     biggest = d.reward_terms[int(np.argmax(np.abs(d.episode_sums)))]
     first_row = panel.reward_text.content.splitlines()[2]
     assert first_row.startswith(f"| {biggest} |") and f"{d.episode_sums[d.reward_terms.index(biggest)]:+.3f}" in first_row
-    assert "**RL leg**" in panel.joint_text.content and "| 45.43 |" in panel.joint_text.content
+    assert "**RL leg**" in panel.joint_text.content and "/ 45.43 |" in panel.joint_text.content
     cols = downloads.trace_columns(snap, sim.dt)
     np.testing.assert_allclose(cols["reward_track_lin_vel_xy"], d.reward[:, d.reward_terms.index("track_lin_vel_xy")])
     np.testing.assert_allclose(cols["RL_calf_target_rad"], d.joint_target_rad[:, k])
@@ -918,3 +918,46 @@ def test_the_panels_say_what_each_policy_kind_reads(sim, server):
     assert snap.policy.kind == "teacher"
     for text in (cp.info.content, gru.info.content):
         assert "privileged MLP" in text and "proprioceptive MLP" not in text, text
+
+
+# --- issue 37 ---------------------------------------------------------------------------------------------------
+def test_joint_table_says_when_the_policys_targets_fall_outside_the_joint_ranges_and_are_clamped(sim, server):
+    """Misleading 7: "target − angle RMS" read 48° / 82° with targets reaching ±2.5 rad, and nothing said that MuJoCo
+    clamps such targets to the joint range. The ranges are the model's; the shares are counted over the plotted
+    steps; the error is against the clamped target; no words while no target is out of range."""
+    from web_panels import diagnostics
+
+    run(sim, LoadCheckpoint(None, kind="baseline-e"))
+    run(sim, Reset())
+    for _ in range(20):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    d = snap.diagnostics
+    model = sim.env.model
+    np.testing.assert_array_equal(d.joint_range_rad, model.actuator_ctrlrange)
+    jr = model.jnt_range[model.actuator_trnid[:, 0]]
+    np.testing.assert_array_equal(d.joint_range_rad, jr)  # the actuators clamp to the joints' ranges
+    keep = snap.trail_steps > snap.episode_start_step
+    n = int(keep.sum())
+    lo, hi = d.joint_range_rad[:, 0], d.joint_range_rad[:, 1]
+    inside = np.clip(d.joint_target_rad, lo + 0.01, hi - 0.01)
+    panel = diagnostics.build(server, sim.bridge)
+    panel.live.value = True
+    panel.leg.value = "FL"
+    panel.update(dataclasses.replace(snap, diagnostics=dataclasses.replace(d, joint_target_rad=inside)))
+    assert "outside the joint ranges" not in panel.joint_text.content
+    target = inside.copy()
+    rows = np.flatnonzero(keep)
+    hip, calf = d.joint_names.index("FL_hip"), d.joint_names.index("RR_calf")
+    target[rows[: n // 2], hip] = hi[hip] + 1.0  # half the plotted steps, one joint over its upper limit
+    target[rows[-1], calf] = lo[calf] - 1.0  # one step, another joint under its lower limit
+    panel._seen = -1
+    panel.update(dataclasses.replace(snap, diagnostics=dataclasses.replace(d, joint_target_rad=target)))
+    text = panel.joint_text.content
+    steps = (n // 2 + (1 if n - 1 >= n // 2 else 0)) / n
+    assert f"outside the joint ranges** on {100 * steps:.0f} % of the plotted steps, at 2 of 12 joints" in text, text
+    assert f"({100 * (n // 2 + 1) / (12 * n):.0f} % of all joint targets)" in text and "clamps them" in text
+    hip_row = next(r for r in text.splitlines() if r.startswith("| hip |"))
+    assert f"| {100 * (n // 2) / n:.0f} % |" in hip_row, hip_row
+    err = np.clip(target[keep, hip], lo[hip], hi[hip]) - d.joint_pos_rad[keep, hip]
+    assert f"{np.degrees(np.sqrt(np.mean(err ** 2))):.1f}°" in hip_row, "the error is against the clamped target"

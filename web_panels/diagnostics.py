@@ -7,7 +7,8 @@ episode's last steps (the snapshot's ``LiveDiagnostics``, filled on the sim thre
 * Feet: swing height above the terrain under each foot, with the height the swing terms pay for; a gait diagram
   (a raised line: the foot is on the ground).
 * Joints of one leg: torque as a fraction of the actuator's limit (±1: saturated), and joint angle against the
-  target the policy's action set.
+  target the policy's action set; while targets fall outside the joint ranges (MuJoCo clamps them), the page says
+  how often.
 
 Off by default: the plots cost the server a few updates a second only while "Plot live" is on.
 """
@@ -51,18 +52,44 @@ def reward_table(d: LiveDiagnostics) -> str:
         "(x dt per step), as in training._"
 
 
+def clamped_targets(d: LiveDiagnostics) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 12) the targets as MuJoCo applies them (clamped to ``joint_range_rad``) and (T, 12) bool: clamped."""
+    t = d.joint_target_rad
+    if d.joint_range_rad is None:
+        return t, np.zeros(t.shape, bool)
+    lo, hi = d.joint_range_rad[:, 0], d.joint_range_rad[:, 1]
+    applied = np.clip(t, lo, hi)
+    return applied, np.isfinite(t) & (applied != t)
+
+
+def clamp_note(d: LiveDiagnostics) -> str:
+    """The words under the joint table while the policy sets targets outside the joint ranges (empty otherwise): the
+    share of the plotted steps with a target clamped, how many joints, and the share of all joint targets."""
+    _, out = clamped_targets(d)
+    if not out.any():
+        return ""
+    steps, n_joints = float(out.any(axis=1).mean()), int(out.any(axis=0).sum())
+    return (f"**The policy's targets fall outside the joint ranges** on {100 * steps:.0f} % of the plotted steps, at "
+            f"{n_joints} of {out.shape[1]} joints ({100 * float(out.mean()):.0f} % of all joint targets). MuJoCo "
+            "clamps them to the range (the actuators' control range), so the error above is against the clamped "
+            "target; the plot shows the targets as the policy set them.")
+
+
 def joint_table(d: LiveDiagnostics, leg: str) -> str:
     """Markdown: for the leg's three joints over the plotted steps, the peak |torque| against the limit, the share of
-    steps saturated, and the RMS and latest target - angle."""
-    rows = ["| joint | peak \\|τ\\| N m | limit N m | saturated | target − angle RMS | now |",
+    steps saturated, the share of steps whose target was clamped to the joint range, and the RMS and latest
+    (clamped) target - angle."""
+    applied, out = clamped_targets(d)
+    rows = ["| joint | peak \\|τ\\| / limit N m | saturated | target clamped | target − angle RMS | now |",
             "|---|---:|---:|---:|---:|---:|"]
     for part in PARTS:
         k = d.joint_names.index(f"{leg}_{part}")
         tau, lim = d.torque_nm[:, k], float(d.torque_limit_nm[k])
-        err = d.joint_target_rad[:, k] - d.joint_pos_rad[:, k]
+        err = applied[:, k] - d.joint_pos_rad[:, k]
         sat = float(np.mean(np.abs(tau) >= SATURATED * lim)) if len(tau) else 0.0
-        rows.append(f"| {part} | {np.max(np.abs(tau)):.1f} | {lim:g} | {100 * sat:.0f} % | "
-                    f"{np.degrees(np.sqrt(np.mean(err ** 2))):.1f}° | {np.degrees(err[-1]):+.1f}° |")
+        rows.append(f"| {part} | {np.max(np.abs(tau)):.1f} / {lim:g} | {100 * sat:.0f} % | "
+                    f"{100 * float(out[:, k].mean()):.0f} % | {np.degrees(np.sqrt(np.mean(err ** 2))):.1f}° | "
+                    f"{np.degrees(err[-1]):+.1f}° |")
     return "\n".join(rows)
 
 
@@ -156,10 +183,13 @@ class DiagnosticsPanel:
         q, qt = d.joint_pos_rad[keep][:, cols], d.joint_target_rad[keep][:, cols]
         self.shown["track"] = (t, q[:, 0], qt[:, 0], q[:, 1], qt[:, 1], q[:, 2], qt[:, 2])
         for name, plot in zip(("reward", "swing", "gait", "torque", "track"), self.plots):
-            plot.data = self.shown[name]
+            _plots.put(plot, self.shown[name])
         self._show(True)
         self.reward_text.content = reward_table(d)
-        self.joint_text.content = f"**{leg} leg**, over the plotted steps:\n\n" + joint_table(rows(d, keep), leg)
+        shown = rows(d, keep)
+        note = clamp_note(shown)
+        self.joint_text.content = f"**{leg} leg**, over the plotted steps:\n\n" + joint_table(shown, leg) + \
+            (f"\n\n{note}" if note else "")
 
 
 def rows(d: LiveDiagnostics, keep: np.ndarray) -> LiveDiagnostics:

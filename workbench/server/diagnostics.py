@@ -27,6 +27,15 @@ def reward_terms(reward_cfg) -> tuple[tuple[str, ...], tuple[float, ...]]:
     return tuple(names), tuple(float(getattr(reward_cfg, n)) for n in names)
 
 
+def target_range(model) -> np.ndarray:
+    """(A, 2) rad: what MuJoCo clamps each position actuator's target to (its control range where ``ctrllimited``,
+    else unbounded)."""
+    rng = np.asarray(model.actuator_ctrlrange, np.float64).copy()
+    free = ~np.asarray(model.actuator_ctrllimited, bool)
+    rng[free] = (-np.inf, np.inf)
+    return rng
+
+
 class DiagnosticsTrail:
     def __init__(self, capacity: int, env) -> None:
         self.terms, self.weights = reward_terms(env.cfg.reward)
@@ -34,6 +43,7 @@ class DiagnosticsTrail:
         self._cols = np.cumsum([0, k, 4, 4, 12, 12, 12, 1])
         self.ring = Ring(capacity, int(self._cols[-1]))
         self.limit = np.abs(np.asarray(env.model.actuator_forcerange, np.float64)).max(axis=1)
+        self.target_range = target_range(env.model)
         self.default_q = np.asarray(env.default_joint_pos, np.float64)
         self.scale = float(env.cfg.action.scale)
         self.reward_cfg = env.cfg.reward
@@ -69,4 +79,5 @@ class DiagnosticsTrail:
             foot_names=FEET, foot_contact=a[:, c[1]:c[2]] > 0.5, swing_height_m=a[:, c[2]:c[3]],
             swing_target_m=a[:, c[6]], joint_names=JOINTS, torque_nm=a[:, c[3]:c[4]],
             torque_limit_nm=self.limit.copy(), joint_pos_rad=a[:, c[4]:c[5]], joint_target_rad=a[:, c[5]:c[6]],
+            joint_range_rad=self.target_range.copy(),
         )
