@@ -369,3 +369,42 @@ def test_a_replayed_recordings_traces_csv_has_the_velocities_the_live_plots_had(
     k = header.split(",").index("vel_est_x_mps")
     assert len(rows) == n and all(r.split(",")[k] != "" for r in rows)
     run(sim, sim.bridge.submit(CloseReplay()))
+
+
+def test_the_ghost_panel_words_distances_in_metres_says_where_an_ended_ghost_stays_and_shows_only_its_modes_setting(
+        sim):
+    """Misleading 4: "now 668.1 cm apart" (metres in cm) with the fallen ghost off screen, and "Ghost policy" shown in
+    masked mode, where it is not used."""
+    import dataclasses
+
+    import viser
+
+    from web_panels import compare
+
+    run(sim, sim.bridge.submit(SetGhost("masked", mask_from_step=5)))
+    ticks(sim, 10)
+    snap = sim.bridge.snapshot()
+    g = snap.ghost
+    assert g is not None and g.active
+    yaw = snap.tile.spawn_pose()[2]
+    back = -6.5 * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    ended = dataclasses.replace(g, active=False, divergence_step=40, distance_m=6.681, base_pos=snap.base_pos + back)
+    said = compare.summary(ended, snap, sim.dt)
+    assert "now 6.68 m apart (the ghost stays where its episode ended, 6.50 m behind the robot)" in said, said
+    assert "cm apart" not in said
+    near = compare.summary(dataclasses.replace(g, divergence_step=40, distance_m=0.052), snap, sim.dt)
+    assert "now 5.2 cm apart." in near, near
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        panel = compare.build(server, sim.bridge)
+        assert not panel.mask_step.visible and not panel.checkpoint.visible, "ghost off: no setting to show"
+        panel.mode.value = "second checkpoint"  # set here, not by a tab: the panel shows the setting, sends nothing
+        assert panel.checkpoint.visible and not panel.mask_step.visible
+        panel.update_slow(snap)  # the sim runs the masked ghost: the dropdown follows it
+        assert panel.mode.value == "cloud masked from step N"
+        assert panel.mask_step.visible and not panel.checkpoint.visible
+        run(sim, sim.bridge.submit(SetGhost("off")))
+        panel.update_slow(sim.bridge.snapshot())
+        assert not panel.mask_step.visible and not panel.checkpoint.visible
+    finally:
+        server.stop()

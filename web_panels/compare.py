@@ -46,6 +46,22 @@ def outcome_words(oc: dict | None, running: str = "running") -> str:
     return f"**{label}**{extra}"
 
 
+def distance_words(m: float) -> str:
+    """A distance in the unit that reads: '3.4 cm' under a metre, '6.68 m' from one on."""
+    return f"{100 * m:.1f} cm" if abs(m) < 1.0 else f"{m:.2f} m"
+
+
+def where_words(g, snap: Snapshot) -> str:
+    """Where a ghost whose episode ended stays, along the way the task walks: ' (the ghost stays where its episode
+    ended, 6.50 m behind the robot)'; empty while it runs."""
+    if g.active or g.waiting:
+        return ""
+    yaw = snap.tile.spawn_pose()[2]
+    along = float(np.dot(np.asarray(g.base_pos)[:2] - np.asarray(snap.base_pos)[:2], (np.cos(yaw), np.sin(yaw))))
+    side = "behind" if along < 0 else "ahead of"
+    return f" (the ghost stays where its episode ended, {distance_words(abs(along))} {side} the robot)"
+
+
 def summary(g, snap: Snapshot, dt_s: float) -> str:
     """The comparison in words: who runs, how each episode is going or ended, where they parted."""
     if g.waiting:
@@ -55,10 +71,10 @@ def summary(g, snap: Snapshot, dt_s: float) -> str:
     lines.append(f"Robot (solid): {robot} · ghost (translucent): "
                  f"{outcome_words(g.outcome, 'running' if g.active else 'stopped')}")
     if g.divergence_step is None:
-        lines.append(f"Same path so far (step {g.episode_step}, apart {100 * g.distance_m:.1f} cm).")
+        lines.append(f"Same path so far (step {g.episode_step}, apart {distance_words(g.distance_m)}).")
     else:
         lines.append(f"**Diverged at step {g.divergence_step}** ({g.divergence_step * dt_s:.2f} s; red ball); "
-                     f"now {100 * g.distance_m:.1f} cm apart.")
+                     f"now {distance_words(g.distance_m)} apart{where_words(g, snap)}.")
     r0, gh = g.last_pair
     if r0 is not None or gh is not None:
         lines.append(f"Previous episode: robot {outcome_words(r0, 'reset')}, ghost {outcome_words(gh, 'running')}.")
@@ -91,13 +107,15 @@ class ComparePanel:
                                           "command): the same policy with its cloud masked from a step, or another "
                                           "checkpoint. Turning it on restarts the episode.")
         self.mask_step = gui.add_number("Mask from step", initial_value=50, min=0, max=1000, step=1,
-                                        hint="Episode step (20 ms each) from which the ghost's cloud is zeroed.")
+                                        hint="Episode step (20 ms each) from which the ghost's cloud is zeroed.",
+                                        visible=False)
         self.checkpoint = gui.add_dropdown("Ghost policy", options=self._scan() or ["(none found)"],
-                                           hint="Same list as the Checkpoints panel.")
+                                           hint="Same list as the Checkpoints panel.", visible=False)
         self.info = gui.add_markdown("Ghost off.")
         self._pending = None
 
         def send(event: viser.GuiEvent) -> None:
+            self._controls()
             if event.client is None:  # a value the server set itself
                 return
             mode = MODES[self.mode.value]
@@ -115,6 +133,13 @@ class ComparePanel:
         bridge.add_view(self.update, hz=float(st.get("scene_hz", 50.0)), name="compare")
         bridge.add_view(self.update_slow, hz=4.0, name="compare-slow")
         bridge.add_view(self.rescan, hz=0.5, name="compare-scan")
+
+    def _controls(self) -> None:
+        """Show only the setting the picked mode uses: the mask step, or the ghost's checkpoint."""
+        mode = MODES[self.mode.value]
+        for h, on in ((self.mask_step, mode == "masked"), (self.checkpoint, mode == "checkpoint")):
+            if h.visible != on:
+                h.visible = on
 
     def _scan(self) -> list[str]:
         self.paths = {label: str(p) for label, p in self.bridge.checkpoints().items()}
@@ -145,6 +170,7 @@ class ComparePanel:
                 self.mode.value = want
             if g is not None and g.mask_from_step is not None and int(self.mask_step.value) != g.mask_from_step:
                 self.mask_step.value = g.mask_from_step
+        self._controls()
         on = g is not None
         for b in self.bodies:
             if b.visible != on:
