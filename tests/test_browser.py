@@ -573,3 +573,51 @@ def test_browser_why_it_fails_shows_the_servers_reward_terms_and_joints(served, 
     box.dispatch_event("click")
     assert wait_for(lambda: not panel.live.value, 30)
     wb.bridge.submit(Pause(False)).result(timeout=10)
+
+
+# --- issue 37: what a newcomer misread -------------------------------------------------------------------------
+UPLOTS_JS = """() => {
+  // Each plot as the page drew it (viser's uPlot testpoint): title, x scale, first/last x of the data, tick labels.
+  const reg = (window.__viserTestpoints || {}).uplots || {};
+  return Object.values(reg).map(({chart}) => ({
+    title: (chart.root.querySelector('.u-title') || {}).textContent || '',
+    x: [chart.scales.x.min, chart.scales.x.max],
+    data_x: chart.data[0].length ? [chart.data[0][0], chart.data[0][chart.data[0].length - 1]] : null,
+    y_ticks: (chart.axes[1] && chart.axes[1]._values) || [],
+  }));
+}"""
+
+
+def drawn_plots(page) -> list[dict]:
+    return page.evaluate(UPLOTS_JS)
+
+
+def test_browser_gru_tab_plots_show_their_data_with_readable_ticks_after_the_tab_was_hidden(served, page):
+    """Issue 37, broken 1 and 2: plots filled while their tab was hidden showed an x axis off their data (-4.2 ... -3.4
+    s for data from 1.9 s on: an empty plot) once the tab was opened, and the on-stairs classifier's y ticks read
+    "0 / 0 / 0" (probabilities near 0, written with three decimals)."""
+    wb = served[0]
+    walker = paths.default_checkpoint()  # it ships probes, so the probe plots fill
+    wb.bridge.submit(LoadCheckpoint(str(walker))).result(timeout=60)
+    wb.bridge.submit(Reset()).result(timeout=10)
+    # the trail (6 s) wraps while the tab is hidden, so the plots' first x moves (what spoilt their x axis)
+    assert wait_for(lambda: wb.bridge.snapshot().episode.time_s > 8.0, 120), "the episode runs, the GRU tab hidden"
+    _activate_tab(page.get_by_role("tab", name="GRU state"))
+
+    def settled():
+        plots = [p for p in drawn_plots(page) if p["title"].startswith(("Probe", "Aux"))]
+        ok = len(plots) == 4 and all(p["data_x"] and p["data_x"][1] > 8.0 for p in plots)
+        return ok and plots
+
+    plots = wait_for(settled, 90)
+    assert plots, drawn_plots(page)
+    time.sleep(1.0)  # a later data push must keep the axis on the data too
+    for p in drawn_plots(page):
+        lo, hi = p["data_x"]
+        assert p["x"][0] >= lo - 1e-6 and p["x"][1] <= hi + 1e-6 and p["x"][1] - p["x"][0] > 0.9 * (hi - lo), p
+    classifier = next(p for p in drawn_plots(page) if "classifier" in p["title"])
+    assert {"0", "1"} <= set(classifier["y_ticks"]) and len(set(classifier["y_ticks"])) >= 3, classifier
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.evaluate("() => Array.from(document.querySelectorAll('.u-title')).find(e => e.textContent.includes("
+                  "'on the stairs')).scrollIntoView({block: 'center'})")
+    page.screenshot(path=str(ARTIFACTS / "browser_gru_plots.png"), timeout=90_000)

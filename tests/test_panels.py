@@ -961,3 +961,28 @@ def test_joint_table_says_when_the_policys_targets_fall_outside_the_joint_ranges
     assert f"| {100 * (n // 2) / n:.0f} % |" in hip_row, hip_row
     err = np.clip(target[keep, hip], lo[hip], hi[hip]) - d.joint_pos_rad[keep, hip]
     assert f"{np.degrees(np.sqrt(np.mean(err ** 2))):.1f}°" in hip_row, "the error is against the clamped target"
+
+
+def test_gru_tab_plots_pin_their_x_axis_to_the_data_and_the_classifier_shows_0_to_1(sim, server, tmp_path):
+    """Broken 1 and 2: the on-stairs classifier's y ticks read "0 / 0 / 0" (probabilities near 0, auto-ranged: the
+    browser writes three decimals), and a plot filled while its tab was not shown later drew an x axis off its data
+    (-4.2 ... -3.4 s for data from 1.9 s on): the browser kept an x range relative to earlier data. Each plot now
+    gets its x range from its data and the classifier a fixed 0 ... 1 y range."""
+    ckpt, _ = _probed_checkpoint(tmp_path / "probed", on_stairs=-12.0)  # reads about 0: what gave "0 / 0 / 0"
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, Reset())
+    panel = hidden_state.build(server, sim.bridge)
+    for n in (10, 30):
+        for _ in range(n):
+            sim.tick()
+        panel.update(sim.bridge.snapshot())
+        for plot in (panel.vel, *panel.probes.values()):
+            assert plot.visible
+            t = plot.data[0]
+            assert tuple(plot.scales["x"]["range"]) == (t[0], t[-1]) and plot.scales["x"]["auto"] is False
+    clf = panel.probes["on_stairs"]
+    assert np.nanmax(clf.data[1]) < 1e-3, "the classifier reads about 0 all along"
+    lo, hi = clf.scales["y"]["range"]
+    assert clf.scales["y"]["auto"] is False and lo < 0.0 and hi > 1.0
+    assert "y" not in panel.probes["next_step_height_m"].scales, "the metric plots keep their auto range"
+    assert _plots.x_range(np.array([2.0])) == (1.5, 2.5) and _plots.x_range(np.array([np.nan, 1.0, 3.0])) == (1.0, 3.0)

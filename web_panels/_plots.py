@@ -37,11 +37,42 @@ def onset_marks(masked: np.ndarray) -> np.ndarray:
     return np.where(on, 1.0, np.nan)
 
 
-def scales(mask: bool = False) -> dict:
+def scales(mask: bool = False, y_range: tuple[float, float] | None = None) -> dict:
+    """The plot's scales: x, a fixed y range if given, and the hidden 0/1 'masked' scale."""
     sc: dict = {"x": up.Scale(time=False)}
+    if y_range is not None:
+        sc["y"] = up.Scale(auto=False, range=(float(y_range[0]), float(y_range[1])))
     if mask:
         sc["mask"] = up.Scale(auto=False, range=(0.0, 1.0))
     return sc
+
+
+PROBABILITY_RANGE = (-0.1, 1.1)
+"""The y range of a probability plot: 0 and 1 always in view, so its ticks read 0 ... 1 (auto-ranged on values
+near 0 they all read "0": the browser writes at most three decimals)."""
+
+
+def x_range(x: np.ndarray) -> tuple[float, float]:
+    """The x range that shows exactly the data ``x`` (first to last finite value; a single value gets ±0.5)."""
+    x = np.asarray(x, np.float64)
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return 0.0, 1.0
+    lo, hi = float(x.min()), float(x.max())
+    return (lo - 0.5, hi + 0.5) if hi <= lo else (lo, hi)
+
+
+def put(plot, data: tuple[np.ndarray, ...]) -> None:
+    """Give ``plot`` its data with the x axis set to the data's range. The browser's plot otherwise keeps an x range
+    relative to the previous data's, which a plot in a tab not shown spoils: shown, its axis read -4.2 ... -3.4 s for
+    data from 1.9 to 7.8 s, and the plot looked empty."""
+    sc = dict(plot.scales or {})
+    want = x_range(data[0])
+    old = sc.get("x") or {}
+    if tuple(old.get("range", ())) != want:
+        sc["x"] = up.Scale(time=False, auto=False, range=want)
+        plot.scales = sc
+    plot.data = data
 
 
 def axes(x_label: str, y_label: str, mask: bool = False) -> tuple:

@@ -217,7 +217,7 @@ class HiddenStatePanel:
                                                                    mask=True, dashed=(1,), onset=True),
                                   title=view.title + (f" (truth capped at {ranges[target][1]:g} {view.unit})"
                                                       if target in capped and target in ranges else ""),
-                                  scales=_plots.scales(True),
+                                  scales=_plots.scales(True, _plots.PROBABILITY_RANGE if view.classifier else None),
                                   axes=_plots.axes("episode time (s)", view.y_label, True), legend=_plots.legend(),
                                   aspect=PLOT_ASPECT, visible=False)
             for target, view in PROBE_PLOTS.items()}
@@ -260,8 +260,8 @@ class HiddenStatePanel:
             return
         m = snap.trail_masked[keep].astype(np.float64)
         ve, vt = snap.vel_est[keep], snap.vel_true[keep]
-        self.vel.data = (t, _plots.finite(ve[:, 0]), _plots.finite(vt[:, 0]), _plots.finite(ve[:, 2]),
-                         _plots.finite(vt[:, 2]), m)
+        _plots.put(self.vel, (t, _plots.finite(ve[:, 0]), _plots.finite(vt[:, 0]), _plots.finite(ve[:, 2]),
+                              _plots.finite(vt[:, 2]), m))
         ranges = self.bridge.static.get("probe_ranges", {})
         fit_rows = snap.probe_masked_fit[keep] if snap.probe_masked_fit is not None \
             and len(snap.probe_masked_fit) == len(keep) else None
@@ -275,7 +275,7 @@ class HiddenStatePanel:
             true = snap.probe_true[keep, k]
             lo_hi = ranges.get(target)
             shown = np.clip(pred, *lo_hi) if lo_hi is not None else pred
-            plot.data = (t, _plots.finite(shown), _plots.finite(true), m, _plots.onset_marks(m > 0.5))
+            _plots.put(plot, (t, _plots.finite(shown), _plots.finite(true), m, _plots.onset_marks(m > 0.5)))
             fit = fit_rows & (target in p.probes_masked) if fit_rows is not None else None
             self.readouts.append(probe_readout(target, t, pred, true, m > 0.5, value_range=lo_hi, masked_fit=fit))
         if self.readouts:

@@ -263,7 +263,7 @@ class TrainingPanel:
             for plot, key in ((self.p_reward, "reward"), (self.p_len, "length"), (self.p_loss, "losses"),
                               (self.p_curr, "curricula")):
                 if len(d[key][0]):
-                    plot.data = _two_points(*d[key])
+                    _plots.put(plot, _two_points(*d[key]))
                 if plot.visible != bool(len(d[key][0])):
                     plot.visible = bool(len(d[key][0]))  # reward and length wait for a finished episode
             self.loss_note.content = loss_note(d["loss_scales"])
