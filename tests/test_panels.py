@@ -986,3 +986,12 @@ def test_gru_tab_plots_pin_their_x_axis_to_the_data_and_the_classifier_shows_0_t
     assert clf.scales["y"]["auto"] is False and lo < 0.0 and hi > 1.0
     assert "y" not in panel.probes["next_step_height_m"].scales, "the metric plots keep their auto range"
     assert _plots.x_range(np.array([2.0])) == (1.5, 2.5) and _plots.x_range(np.array([np.nan, 1.0, 3.0])) == (1.0, 3.0)
+
+
+def test_a_files_size_reads_as_the_browsers_download_notice_counts_it():
+    """Misleading 5: a recording read "(2.4 MB)" in the panel and "(2.3M)" in viser's download notice (which counts
+    in steps of 1024 while the number is 100 or more)."""
+    from web_panels.downloads import size_words
+
+    assert size_words(2_400_000) == "2.3 MiB"
+    assert size_words(50_000) == "48.8 KiB" and size_words(99) == "99.0 B" and size_words(100) == "0.1 KiB"

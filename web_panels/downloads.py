@@ -34,7 +34,14 @@ def fetch_and_send(bridge: Bridge, cmd: Download, client: viser.ClientHandle | N
 
 
 def size_words(n: int) -> str:
-    return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.0f} kB"
+    """A file size as the browser's download notice counts it (viser: steps of 1024 while the number is 100 or
+    more, one decimal), with the binary unit spelt out: 2,400,000 bytes -> '2.3 MiB' (the notice: '2.3M')."""
+    v, units = float(n), ("B", "KiB", "MiB", "GiB", "TiB")
+    k = 0
+    while v >= 100 and k < len(units) - 1:
+        v /= 1024
+        k += 1
+    return f"{v:.1f} {units[k]}"
 
 
 class DownloadPanel:
