@@ -995,3 +995,16 @@ def test_a_files_size_reads_as_the_browsers_download_notice_counts_it():
 
     assert size_words(2_400_000) == "2.3 MiB"
     assert size_words(50_000) == "48.8 KiB" and size_words(99) == "99.0 B" and size_words(100) == "0.1 KiB"
+
+
+def test_a_run_stopped_by_stop_reads_stopped_not_finished(sim, server):
+    """Misleading 8: after Stop the Train tab read "finished, iteration 112/500" (Stop saves a checkpoint, which the
+    panel took for the run's end)."""
+    panel = training.build(server, sim.bridge)
+    base = dict(run_dir="runs/x", iteration=111, total_iterations=500, done_checkpoint="runs/x/model_112.pt",
+                history=({"iteration": 111, "reward": 1.0, "episode_length": 40.0, "losses": {}},))
+    for k, (status, want) in enumerate(((TrainingStatus(running=True, stopped=True, **base), "stopping"),
+                                        (TrainingStatus(running=False, stopped=True, **base), "**stopped** by Stop"),
+                                        (TrainingStatus(running=False, **base), "finished"))):
+        panel.update(dataclasses.replace(sim.bridge.snapshot(), training=dataclasses.replace(status, version=200 + k)))
+        assert f"Run `runs/x`: {want}" in panel.status.content and "iteration 112/500" in panel.status.content

@@ -235,6 +235,8 @@ class TrainingPanel:
         lines = []
         if t.run_dir:
             state = "running" if t.running else ("finished" if t.done_checkpoint else "stopped")
+            if t.stopped:  # Stop checkpoints before the last iteration: not a finished run
+                state = "stopping (saving a checkpoint)" if t.running else "**stopped** by Stop"
             if t.error:
                 state = "**crashed**"
             lines.append(f"Run `{t.run_dir}`: {state}, iteration {done}/{t.total_iterations}")

@@ -262,6 +262,8 @@ class TrainingStatus:
     error: str | None = None
     done_checkpoint: str | None = None
     version: int = 0
+    stopped: bool = False
+    """Stop was pressed: the run checkpoints and exits before its last iteration (it did not finish)."""
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,7 @@ class TrainingJob:
         if proc is None or not proc.running:
             raise ValueError("no training run is active")
         threading.Thread(target=proc.stop, name="train-stop", daemon=True).start()
+        self.status = dataclasses.replace(self.status, stopped=True, version=self.status.version + 1)
 
     def poll(self) -> bool:
         """Fold new events into the status; True if it changed."""
@@ -75,7 +76,7 @@ class TrainingJob:
         self.status = TrainingStatus(
             running=running, run_dir=s.run_dir, request=s.request, iteration=iteration,
             total_iterations=s.total_iterations, history=tuple(self._history), error=error,
-            done_checkpoint=done_ckpt, version=s.version + 1,
+            done_checkpoint=done_ckpt, version=s.version + 1, stopped=s.stopped,
         )
         return True
 
