@@ -1008,3 +1008,25 @@ def test_a_run_stopped_by_stop_reads_stopped_not_finished(sim, server):
                                         (TrainingStatus(running=False, **base), "finished"))):
         panel.update(dataclasses.replace(sim.bridge.snapshot(), training=dataclasses.replace(status, version=200 + k)))
         assert f"Run `runs/x`: {want}" in panel.status.content and "iteration 112/500" in panel.status.content
+
+
+def test_a_failed_eval_episode_is_labelled_with_the_evals_ending_and_its_replay_says_what_differs_live():
+    """Misleading 3: the list said "#2 · hard · 20.9 cm · base contact" and the replayed episode ended on "RR_thigh
+    contact": the label is the evaluation's ending, and the replay's notice names what the live run does otherwise
+    (the live env keeps the checkpoint's observation noise; the evaluation runs without)."""
+    from workbench.config import EnvCfg
+    from workbench.eval.protocol import EvalSettings
+    from workbench.server.commands import replay_differences
+    from workbench.server.jobs import failed_episodes
+
+    rec = SimpleNamespace(index=2, success=False, cell="hard", step_height_m=0.209, fall_cause="base contact",
+                          fell=True)
+    assert failed_episodes(SimpleNamespace(records=[rec])) == ("#2 · hard · 20.9 cm · eval: base contact",)
+    live = sim_loop.server_env_cfg(EnvCfg())
+    live.obs.noise = True
+    said = replay_differences(live, 0.5, EvalSettings(task="stair-ascend"))
+    assert said == ["observation noise on (the evaluation: off)"], said
+    assert replay_differences(live, 0.5, EvalSettings(task="stair-ascend", obs_noise=True)) == []
+    said = replay_differences(live, 0.7, EvalSettings(task="stair-ascend", obs_noise=True, fall_contacts=("base",)))
+    assert said == ["command 0.7 m/s (the evaluation: 0.5 m/s)",
+                    f"falls on {'/'.join(live.termination.fall_contact_bodies)} contact (the evaluation: base)"], said

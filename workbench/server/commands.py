@@ -133,6 +133,26 @@ def _run_evaluation(loop, cmd: RunEvaluation) -> bool:
     return True
 
 
+def replay_differences(live_cfg: Any, live_vx_mps: float, settings: Any) -> list[str]:
+    """What the live scene runs an evaluation episode under that the evaluation (``EvalSettings``) did not, in
+    words: observation noise, the forward command, the fall contacts, the contact model. Empty: none."""
+    from workbench.eval.protocol import eval_env_cfg
+
+    ev, _ = eval_env_cfg(live_cfg, settings, 1)
+    out = []
+    if bool(live_cfg.obs.noise) != bool(ev.obs.noise):
+        out.append(f"observation noise {'on' if live_cfg.obs.noise else 'off'} (the evaluation: "
+                   f"{'on' if ev.obs.noise else 'off'})")
+    if abs(float(live_vx_mps) - float(ev.command.fixed_vx_mps)) > 1e-9:
+        out.append(f"command {live_vx_mps:g} m/s (the evaluation: {ev.command.fixed_vx_mps:g} m/s)")
+    if tuple(live_cfg.termination.fall_contact_bodies) != tuple(ev.termination.fall_contact_bodies):
+        out.append(f"falls on {'/'.join(live_cfg.termination.fall_contact_bodies)} contact (the evaluation: "
+                   f"{'/'.join(ev.termination.fall_contact_bodies)})")
+    if live_cfg.sim.contacts != ev.sim.contacts:
+        out.append(f"contact model {live_cfg.sim.contacts} (the evaluation: {ev.sim.contacts})")
+    return out
+
+
 def _replay_eval_episode(loop, cmd: ReplayEvalEpisode) -> int:
     """The live scene on episode ``cmd.index``'s tile, the robot at its spawn pose (noise included), a new episode."""
     res = loop.evaluation.replayable()
@@ -147,8 +167,16 @@ def _replay_eval_episode(loop, cmd: ReplayEvalEpisode) -> int:
     loop.reset_episode()
     loop.env.set_pose(0, res.spawn_qpos[i], as_spawn=True)
     loop.env.refresh_observation()
+    rec = next((r for r in getattr(res, "records", ()) if r.index == i), None)
+    ended = "" if rec is None else (" The evaluation ended it: " + ("success" if rec.success else
+                                    rec.fall_cause or ("fell" if rec.fell else "too little progress")) + ".")
+    diff = replay_differences(loop.env.cfg, float(loop.env.forward_command()[0]), res.settings) \
+        if getattr(res, "settings", None) is not None else []
+    same = (" The live run differs from it in " + "; ".join(diff) + ", so it can end otherwise: the Episode panel "
+            "judges it.") if diff else " The live run has the evaluation's settings."
     loop.bridge.notify("Eval episode set up", f"Episode #{i} of the last evaluation ({tile.cell}, "
-                       f"{100 * tile.geom.step_height_m:.1f} cm): its tile and spawn; the robot starts over.", "blue")
+                       f"{100 * tile.geom.step_height_m:.1f} cm): its tile and spawn; the robot starts over.{ended}"
+                       f"{same}", "blue")
     return i
 
 

@@ -86,7 +86,8 @@ class TrainingJob:
 
 
 def failed_episodes(result: Any, other: Any = None) -> tuple[str, ...]:
-    """Labels of ``result``'s failed episodes, '#<index> · <group> · <height> · <why>' (with B's outcome of the same
+    """Labels of ``result``'s failed episodes, '#<index> · <group> · <height> · eval: <why>' (how the evaluation ended
+    it: a replay in the live scene may end otherwise; with B's outcome of the same
     episode when ``other`` is the paired run)."""
     if not hasattr(result, "records"):
         return ()
@@ -99,7 +100,7 @@ def failed_episodes(result: Any, other: Any = None) -> tuple[str, ...]:
         tail = ""
         if r.index in rb:
             tail = f" · B: {'success' if rb[r.index].success else 'failed'}"
-        out.append(f"#{r.index} · {r.cell} · {100 * r.step_height_m:.1f} cm · {why}{tail}")
+        out.append(f"#{r.index} · {r.cell} · {100 * r.step_height_m:.1f} cm · eval: {why}{tail}")
     return tuple(out)
 
 
