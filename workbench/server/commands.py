@@ -173,7 +173,8 @@ def _replay_eval_episode(loop, cmd: ReplayEvalEpisode) -> int:
     diff = replay_differences(loop.env.cfg, float(loop.env.forward_command()[0]), res.settings) \
         if getattr(res, "settings", None) is not None else []
     same = (" The live run differs from it in " + "; ".join(diff) + ", so it can end otherwise: the Episode panel "
-            "judges it.") if diff else " The live run has the evaluation's settings."
+            "judges it.") if diff else (" The live run has the evaluation's noise, command, falls and contacts; the "
+                                    "Episode panel judges it.")
     loop.bridge.notify("Eval episode set up", f"Episode #{i} of the last evaluation ({tile.cell}, "
                        f"{100 * tile.geom.step_height_m:.1f} cm): its tile and spawn; the robot starts over.{ended}"
                        f"{same}", "blue")
