@@ -875,7 +875,7 @@ def test_live_diagnostics_show_the_training_reward_terms_feet_and_joints_of_the_
     np.testing.assert_allclose(panel.shown["track"][5:7], [d.joint_pos_rad[keep, k], d.joint_target_rad[keep, k]])
     biggest = d.reward_terms[int(np.argmax(np.abs(d.episode_sums)))]
     first_row = panel.reward_text.content.splitlines()[2]
-    assert first_row.startswith(f"| {biggest} |") and f"{d.episode_sums[d.reward_terms.index(biggest)]:+.3f}" in first_row
+    assert first_row.startswith(f"| {biggest} (") and f"{d.episode_sums[d.reward_terms.index(biggest)]:+.3f}" in first_row
     assert "**RL leg**" in panel.joint_text.content and "/ 45.43 |" in panel.joint_text.content
     cols = downloads.trace_columns(snap, sim.dt)
     np.testing.assert_allclose(cols["reward_track_lin_vel_xy"], d.reward[:, d.reward_terms.index("track_lin_vel_xy")])
@@ -1030,3 +1030,30 @@ def test_a_failed_eval_episode_is_labelled_with_the_evals_ending_and_its_replay_
     said = replay_differences(live, 0.7, EvalSettings(task="stair-ascend", obs_noise=True, fall_contacts=("base",)))
     assert said == ["command 0.7 m/s (the evaluation: 0.5 m/s)",
                     f"falls on {'/'.join(live.termination.fall_contact_bodies)} contact (the evaluation: base)"], said
+
+
+def test_the_error_before_the_mask_fills_for_an_onset_in_the_episode_and_says_when_it_cannot(sim, server, tmp_path):
+    """Also wanted: "mean error, 0.5 s before the mask" read "–" beside "mask on since before this episode" (a masked
+    robot soon falls and a new episode starts): the column fills for an onset during the episode, else the page says
+    why it is empty and when it fills."""
+    ckpt, _ = _probed_checkpoint(tmp_path / "probed")
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, Reset())
+    panel = hidden_state.build(server, sim.bridge)
+    for _ in range(40):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    assert "It fills when Mask point cloud is ticked during an episode" in panel.readout.content
+    assert "no mask onset in this episode yet" in panel.readout.content
+    run(sim, SetMask(True), ticks=1)
+    for _ in range(10):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    assert all(np.isfinite(r.err_before) for r in panel.readouts), panel.readouts
+    assert "It fills when" not in panel.readout.content
+    run(sim, Reset())
+    for _ in range(5):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    assert "the mask went on in an earlier episode" in panel.readout.content, panel.readout.content
+    run(sim, SetMask(False), ticks=1)

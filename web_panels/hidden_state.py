@@ -183,6 +183,20 @@ def readout_markdown(rows: list[ProbeReadout], masked_now: bool, window_s: float
     return "\n".join(lines)
 
 
+def before_mask_note(rows: list[ProbeReadout], snap: Snapshot, window_s: float = ERROR_WINDOW_S) -> str:
+    """Why the 'mean error before the mask' column reads '–' and when it fills (empty when it is filled): it needs a
+    mask onset in the running episode with steps before it."""
+    if any(r.mask_start_s is not None for r in rows):
+        return ""
+    on = bool(snap.mask_events) and snap.mask_events[-1][1]
+    if on and snap.mask_events[-1][0] < snap.episode_start_step:
+        why = "the mask went on in an earlier episode (a masked robot soon falls, and a new episode starts)"
+    else:
+        why = "no mask onset in this episode yet"
+    return (f"_Mean error {window_s:g} s before the mask: {why}. It fills when Mask point cloud is ticked during an "
+            f"episode, at least {window_s:g} s in._")
+
+
 def mask_words(snap: Snapshot, dt: float) -> str:
     """The latest mask change in episode time: ', mask on at t = 1.64 s' (the episode time of the first step it
     applied to, as the read-out's 'Cloud masked at'), or ', mask on since before this episode'."""
@@ -279,8 +293,10 @@ class HiddenStatePanel:
             fit = fit_rows & (target in p.probes_masked) if fit_rows is not None else None
             self.readouts.append(probe_readout(target, t, pred, true, m > 0.5, value_range=lo_hi, masked_fit=fit))
         if self.readouts:
+            note = before_mask_note(self.readouts, snap)
             self.readout.content = readout_markdown(self.readouts, bool(snap.masked), policy=p,
-                                                    truth_notes=self.bridge.static.get("probe_truth_notes"))
+                                                    truth_notes=self.bridge.static.get("probe_truth_notes")) + \
+                (f"\n\n{note}" if note else "")
             self.probe_note.content = ""
         else:
             self.readout.content = ""
