@@ -1057,3 +1057,32 @@ def test_the_error_before_the_mask_fills_for_an_onset_in_the_episode_and_says_wh
     panel.update(sim.bridge.snapshot())
     assert "the mask went on in an earlier episode" in panel.readout.content, panel.readout.content
     run(sim, SetMask(False), ticks=1)
+
+
+def test_the_checkpoint_line_gives_the_loaded_checkpoints_scores_training_and_recipe(sim, server):
+    """Also wanted: under "Running …", the loaded checkpoint's headline scores (the plain-setting tables `eval` wrote
+    beside it), what it was trained on and its recipe."""
+    import json
+
+    from web_panels import checkpoints
+    from workbench import paths
+
+    ckpt = paths.default_checkpoint()
+    run(sim, LoadCheckpoint(str(ckpt)), ticks=5)
+    panel = checkpoints.build(server, sim.bridge)
+    panel.update(sim.bridge.snapshot())
+    line = panel.info.content.split("  \n")[1]
+    for task in ("stair-ascend", "stair-descend"):
+        f = next(f for f in (ckpt.parent / "eval").glob(f"{ckpt.stem}_{task}_*.json")
+                 if not any(json.loads(f.read_text())["settings"].get(k) for k in
+                            ("mask_pc", "mask_from_step", "fall_contacts", "contacts")))
+        cells = json.loads(f.read_text())["summary"]["cells"]
+        n = sum(c["n"] for c in cells.values())
+        pct = 100 * sum(c["successes"] for c in cells.values()) / n
+        assert f"{task.removeprefix('stair-')} **{pct:.1f} %** ({n} ep.)" in line, line
+    cfg = json.loads((ckpt.parent / "config.json").read_text())
+    assert f"trained on {cfg['env_cfg']['sim']['contacts']} contacts" in line
+    assert f"recipe *{cfg['train_cfg']['recipe']}*, iteration {ckpt.stem.split('_')[1]}" in line
+    run(sim, LoadCheckpoint(None, kind="baseline-e"), ticks=5)
+    panel.update(sim.bridge.snapshot())
+    assert "eval:" not in panel.info.content and "UNTRAINED" in panel.info.content

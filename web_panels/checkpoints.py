@@ -93,6 +93,8 @@ class CheckpointsPanel:
                 extras.append(f"{len(shown)} probe{'s' if len(shown) != 1 else ''}{refit}, in the GRU state tab")
             if extras and not p.untrained:
                 lines[0] += " · shipped " + " and ".join(extras)
+            if p.headline and not p.untrained:
+                lines.append(p.headline)
             self.info.content = "  \n".join(lines)
 
 

@@ -17,7 +17,7 @@ from workbench.policy.loading import CheckpointError, LoadedPolicy, network_of
 from workbench.server import analysis
 from workbench.server.analysis import LIVE_TARGETS as PROBE_TARGETS
 from workbench.server.bridge import PolicyInfo
-from workbench.server.catalog import label_of
+from workbench.server.catalog import headline as catalog_headline, label_of
 
 
 @dataclass
@@ -80,6 +80,7 @@ def prepare(policy: LoadedPolicy, obs, num_actions: int, version: int,
         probes=probes.targets if probes else (), reads_cloud=reads_point_cloud(policy),
         probes_masked=probes.masked_targets if probes else (),
         probe_scores=tuple(sorted(probes.scores.items())) if probes else (), network=network_of(policy.kind),
+        headline="" if untrained else catalog_headline(policy.path),
     )
     return ActivePolicy(policy=policy, info=info, projector=projector, probes=probes,
                         probe_names=tuple((probes.target_like(t) if probes else None) for t in PROBE_TARGETS))

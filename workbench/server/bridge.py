@@ -222,6 +222,8 @@ class PolicyInfo:
     regression, accuracy for the on-stairs classifier."""
     network: str = ""
     """What the policy's network reads, in words (``policy.loading.POLICY_NETWORKS``)."""
+    headline: str = ""
+    """The checkpoint's scores from the tables beside it, what it was trained on, its recipe (``catalog.headline``)."""
 
 
 @dataclass(frozen=True)

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
-from workbench.paths import PROJECT_ROOT, SHIPPED_DIR
+from workbench.paths import CHECKPOINT_NAME, PROJECT_ROOT, SHIPPED_DIR
 from workbench.paths import find_checkpoints
 
 
@@ -57,3 +58,57 @@ def list_recordings(folder: Path) -> list[Path]:
     if not folder.is_dir():
         return []
     return sorted((p for p in folder.glob("*.npz") if not p.name.startswith(".")), key=lambda p: -p.stat().st_mtime)
+
+
+def _eval_score(folder: Path, stem: str, task: str) -> tuple[float, int] | None:
+    """(success %, episodes) of the table ``eval`` wrote beside checkpoint ``stem`` for ``task`` in the plain setting
+    (cloud fed, the judge's falls, the trained contacts), the most episodes first, seed 0 on a tie; None: none."""
+    best = None
+    for f in folder.glob(f"{stem}_{task}_*.json"):
+        try:
+            j = json.loads(f.read_text())
+            st, cells = j["settings"], j["summary"]["cells"]
+            if st.get("mask_pc") or st.get("mask_from_step") is not None or st.get("fall_contacts") is not None \
+                    or st.get("contacts") is not None:
+                continue
+            n = sum(int(c["n"]) for c in cells.values())
+            key = (n, int(st.get("seed", 0)) == 0)
+            if n and (best is None or key > best[0]):
+                best = (key, 100.0 * sum(int(c["successes"]) for c in cells.values()) / n, n)
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            continue
+    return None if best is None else (best[1], best[2])
+
+
+def headline(path: str | Path | None) -> str:
+    """One line on a checkpoint: the success rates of the tables ``eval`` wrote beside it (the normal setting), what
+    it was trained on (contact model, teachers) and its recipe and iteration. Empty for a file with nothing beside
+    it."""
+    if path is None:
+        return ""
+    ckpt = Path(path)
+    parts = []
+    scores = [(t.removeprefix("stair-"), _eval_score(ckpt.parent / "eval", ckpt.stem, t))
+              for t in ("stair-ascend", "stair-descend")]
+    found = [(t, sc) for t, sc in scores if sc is not None]
+    if found:
+        parts.append("eval: " + ", ".join(f"{t} **{pct:.1f} %** ({n} ep.)" for t, (pct, n) in found))
+    try:
+        cfg = json.loads((ckpt.parent / "config.json").read_text())
+    except (OSError, ValueError):
+        cfg = {}
+    env, args, train = cfg.get("env_cfg") or {}, cfg.get("args") or {}, cfg.get("train_cfg") or {}
+    trained = []
+    if (env.get("sim") or {}).get("contacts"):
+        trained.append(f"{env['sim']['contacts']} contacts")
+    teachers = [Path(t).parent.name for t in (args.get("teacher"), args.get("descent_teacher")) if t]
+    if teachers:
+        trained.append("distilled from " + " and ".join(teachers))
+    if trained:
+        parts.append("trained on " + ", ".join(trained))
+    recipe = train.get("recipe") or args.get("recipe")
+    it = CHECKPOINT_NAME.fullmatch(ckpt.name)
+    if recipe or it:
+        parts.append(", ".join(x for x in (f"recipe *{recipe}*" if recipe else "",
+                                          f"iteration {it.group(1)}" if it else "") if x))
+    return " · ".join(parts)
