@@ -1086,3 +1086,20 @@ def test_the_checkpoint_line_gives_the_loaded_checkpoints_scores_training_and_re
     run(sim, LoadCheckpoint(None, kind="baseline-e"), ticks=5)
     panel.update(sim.bridge.snapshot())
     assert "eval:" not in panel.info.content and "UNTRAINED" in panel.info.content
+
+
+def test_the_orange_tile_edge_is_labelled_in_the_scene_and_the_view_tab_says_the_scene_loads_after_the_panel(
+        sim, server):
+    """Misleading 1: an orange line on the floor had no label anywhere, and a new tab's scene stayed almost blank
+    for up to a minute while its panel already showed numbers."""
+    snap = sim.bridge.snapshot()
+    panel = scene.build(server, sim.bridge)
+    assert panel.edge_label.text == scene.TILE_EDGE_WORDS and "episode ends" in panel.edge_label.text
+    seg = snap.tile_outline()
+    mids = seg.mean(axis=1)
+    pos = np.asarray(panel.edge_label.position)
+    assert np.min(np.linalg.norm(mids[:, :2] - pos[:2], axis=1)) < 1e-6, "on an edge's midpoint"
+    yaw = snap.tile.spawn_pose()[2]
+    ahead = mids[:, :2] @ np.array([np.cos(yaw), np.sin(yaw)])
+    assert pos[:2] @ np.array([np.cos(yaw), np.sin(yaw)]) == pytest.approx(ahead.max()), "the edge walked towards"
+    assert "Orange line: the tile's edge" in panel.legend.content and "3-D scene after it" in panel.legend.content

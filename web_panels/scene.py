@@ -52,6 +52,22 @@ def camera_preset(name: str, yaw_rad: float, origin=(0.0, 0.0, 0.0)) -> tuple[np
     return rot @ pos + o, rot @ look + o
 
 
+TILE_EDGE_WORDS = "tile edge: the episode ends here"
+"""The orange line's label in the scene (leaving the tile ends the episode as reached_tile_edge)."""
+LOADING_WORDS = ("_Orange line: the tile's edge (leaving the tile ends the episode). A tab opened while the workbench "
+                 "runs draws the panel first and the 3-D scene after it: with software WebGL the meshes can take a "
+                 "minute to appear._")
+
+
+def edge_label_position(snap: Snapshot) -> tuple[float, float, float]:
+    """Where the tile-edge label sits: the midpoint of the outline's edge the robot walks towards (m, world)."""
+    seg = np.asarray(snap.tile_outline(), np.float64)
+    mid = seg.mean(axis=1)
+    yaw = snap.tile.spawn_pose()[2]
+    k = int(np.argmax(mid[:, :2] @ np.array([np.cos(yaw), np.sin(yaw)])))
+    return float(mid[k, 0]), float(mid[k, 1]), float(mid[k, 2]) + 0.05
+
+
 class ScenePanel:
     def __init__(self, server: viser.ViserServer, bridge: Bridge):
         self.server, self.bridge = server, bridge
@@ -75,6 +91,8 @@ class ScenePanel:
             flat_shading=True, lod="off", visible=vis, cast_shadow=True, receive_shadow=True)
         self.outline = scene.add_line_segments(f"{WORLD}/tile_edge", snap.tile_outline(),
                                                colors=(230, 120, 40), thickness=3.0, thickness_units="screen")
+        self.edge_label = scene.add_label(f"{WORLD}/tile_edge_label", TILE_EDGE_WORDS, font_screen_scale=0.9,
+                                          anchor="bottom-center", position=edge_label_position(snap))
         self.bodies = {
             name: scene.add_mesh_trimesh(f"{ROBOT}/{name}", mesh, cast_shadow=True, receive_shadow=True)
             for name, mesh in st["body_meshes"].items()
@@ -97,6 +115,7 @@ class ScenePanel:
         self._render_future = None
 
         gui = server.gui
+        self.legend = gui.add_markdown(LOADING_WORDS)
         self.follow = gui.add_checkbox("Follow robot", initial_value=True,
                                        hint="Keep the robot at the centre the camera orbits (moves the world).")
         self.camera = gui.add_button_group("Camera", options=list(CAMERA_PRESETS),
@@ -166,6 +185,7 @@ class ScenePanel:
             self.stairs.batched_colors = c
             self.stairs.visible = vis
             self.outline.points = snap.tile_outline()
+            self.edge_label.position = edge_label_position(snap)
             if snap.tile.task != self._task:  # the robot now walks the other way: turn the picked preset with it
                 self._task = snap.tile.task
                 self.apply_camera(snap)
