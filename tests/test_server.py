@@ -573,7 +573,7 @@ def test_eval_panel_compares_two_checkpoints_on_the_same_episodes(workbench, tmp
     panel.task.value, panel.episodes.value, panel.envs.value = "stair-ascend", 8, 4
     for cb in list(panel.run._impl.update_cb):  # what viser does on a click
         cb(viser.GuiEvent(client_id=None, client=None, target=panel.run))
-    deadline = time.time() + 120
+    deadline = time.time() + 300  # two 8-episode runs: 120 s was not enough on a loaded 2-core machine
     while (wb.sim.evaluation.paired is None or wb.sim.evaluation.current().running) and time.time() < deadline:
         time.sleep(0.2)
     pr = wb.sim.evaluation.paired
@@ -596,6 +596,29 @@ def test_eval_panel_compares_two_checkpoints_on_the_same_episodes(workbench, tmp
                f"{only_a} | {only_b} | {neither} | {100 * (sb - sa) / n:+.1f} |")
         assert row in shown, (row, shown)
     assert wb.sim.alive
+    # Issue 37 ("also wanted"): the paired table downloads like the single one, with both checkpoints' tables.
+    import csv
+    import io
+    import zipfile
+
+    from workbench.server.bridge import Download
+
+    assert wb.sim.evaluation.current().stem, "the panel offers the download"
+    f = wb.bridge.submit(Download("eval")).result(timeout=60)
+    stem = f.filename.removesuffix(".zip")
+    from workbench.server.downloads import eval_stem
+
+    assert stem == f"{eval_stem(pr.a)}_vs_untrained-baseline-a" and stem.startswith("untrained_stair-ascend_")
+    with zipfile.ZipFile(io.BytesIO(f.content)) as z:
+        names = set(z.namelist())
+        assert z.read(f"{stem}/{stem}_paired.md").decode().strip() == pr.to_markdown().strip()
+        table = list(csv.DictReader(io.StringIO(z.read(f"{stem}/{stem}_paired.csv").decode())))
+        for side, res in (("A", pr.a), ("B", pr.b)):
+            js = json.loads(z.read(next(n for n in names if n.startswith(f"{stem}/{side}/") and n.endswith(".json"))))
+            assert js["policy_kind"] == res.policy_kind and len(js["episode_records"]) == 8
+    assert len([n for n in names if "/A/" in n]) == len([n for n in names if "/B/" in n]) == 4
+    every = next(r for r in table if r["group"] == "all")
+    assert int(every["n"]) == 8 and int(every["only_a"]) == next(r for r in pr.rows() if r.group == "all").only_a
 
 
 def test_a_failed_eval_episode_replays_in_the_scene_on_its_tile_and_spawn(workbench):

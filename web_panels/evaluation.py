@@ -37,7 +37,8 @@ class EvaluationPanel:
         self.download = gui.add_button("Download tables (.zip)", icon=viser.Icon.FILE_ZIP, disabled=True,
                                        hint="The tables as go2-workbench eval writes them: <stem>.md, <stem>.csv (long "
                                             "format), <stem>.json (settings, summary, every episode) and "
-                                            "<stem>_episodes.csv.")
+                                            "<stem>_episodes.csv; with Compare with: the paired table and both "
+                                            "checkpoints' files.")
         self.download_info = gui.add_markdown("")
         self.failed = gui.add_dropdown("Failed episode", options=[NO_FAILED], initial_value=NO_FAILED, disabled=True,
                                        hint="The last evaluation's failed episodes (the loaded checkpoint's).")

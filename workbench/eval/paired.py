@@ -101,8 +101,7 @@ class PairedResult:
             lines.append(f"| {g} | {r.n} | {_pct(r.a_pct)} | {_pct(r.b_pct)} | {r.both} | {r.only_a} | {r.only_b} | "
                          f"{r.neither} | {_pp(r.diff_pp)} |")
         lines += ["", "_A %, B %: success rate. B−A = (only B − only A) / n in percentage points: the episodes where "
-                  "exactly one checkpoint succeeds decide it. The tables download is for one checkpoint's "
-                  "evaluation (Compare with: none)._"]
+                  "exactly one checkpoint succeeds decide it._"]
         return "\n".join(lines)
 
 

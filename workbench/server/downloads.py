@@ -4,7 +4,7 @@
 * ``mp4``: the MP4 exported beside it (refused, with what to do, while none is exported or one is being written).
 * ``eval``: the last quick evaluation's tables as ``go2-workbench eval`` writes them (``EvalResult.write``:
   ``<stem>.md``, ``<stem>.csv``, ``<stem>.json``, ``<stem>_episodes.csv``, the stem named as the CLI names it), in one
-  ``<stem>.zip``.
+  ``<stem>.zip``; a two-checkpoint evaluation: the paired table and both checkpoints' files.
 * ``traces``: the traces on screen (the published snapshot's trails: the running episode's last steps, or the replayed
   recording's) as one CSV, a row per control step.
 
@@ -48,6 +48,37 @@ def eval_zip(result: Any) -> FileDownload:
                 z.write(p, f"{stem}/{Path(p).name}")
     suffixes = ", ".join(Path(p).name.removeprefix(stem) for p in paths.values())
     return FileDownload(f"{stem}.zip", buf.getvalue(), note=f"{len(paths)} files, <stem>{{{suffixes}}}")
+
+
+def paired_stem(paired: Any) -> str:
+    """``<A's eval stem>_vs_<B's checkpoint stem>``: the name of a two-checkpoint evaluation's download."""
+    b = Path(paired.b.checkpoint).stem if getattr(paired.b, "checkpoint", None) else f"untrained-{paired.b.policy_kind}"
+    return f"{eval_stem(paired.a)}_vs_{_slug(b)}"
+
+
+def paired_csv(paired: Any) -> str:
+    """The paired table (``PairedResult.rows``) as CSV, one row per group, rates in %, the difference in pp."""
+    cols = ("group", "n", "a_success", "b_success", "both", "only_a", "only_b", "neither")
+    lines = [",".join(cols + ("a_pct", "b_pct", "b_minus_a_pp"))]
+    for r in paired.rows():
+        vals = [str(getattr(r, c)) for c in cols] + [f"{v:.6g}" for v in (r.a_pct, r.b_pct, r.diff_pp)]
+        lines.append(",".join(vals))
+    return "\n".join(lines) + "\n"
+
+
+def paired_zip(paired: Any) -> FileDownload:
+    """A two-checkpoint evaluation as one ``<stem>.zip``: the paired table (``_paired.md``, ``_paired.csv``) and each
+    checkpoint's four files as ``go2-workbench eval`` writes them, under ``A/`` and ``B/``."""
+    stem = paired_stem(paired)
+    buf = io.BytesIO()
+    with tempfile.TemporaryDirectory(prefix="wb-eval-") as tmp, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(f"{stem}/{stem}_paired.md", f"{paired.to_markdown()}\n")
+        z.writestr(f"{stem}/{stem}_paired.csv", paired_csv(paired))
+        for side, res in (("A", paired.a), ("B", paired.b)):
+            for p in res.write(Path(tmp) / side, eval_stem(res)).values():
+                z.write(p, f"{stem}/{side}/{Path(p).name}")
+    return FileDownload(f"{stem}.zip", buf.getvalue(), note="the paired table (_paired.md, _paired.csv) and each "
+                        "checkpoint's tables under A/ and B/")
 
 
 def _in_folder(path: str | None, folder: Path) -> Path:
@@ -159,6 +190,8 @@ def handle(loop: Any, cmd: Download) -> FileDownload:
         ev = loop.evaluation
         if ev.current().running:
             raise ValueError("an evaluation is running: download its tables once it has finished")
+        if ev.paired is not None:
+            return paired_zip(ev.paired)
         if ev.result is None:
             raise ValueError("no evaluation to download yet: press Run evaluation first")
         return eval_zip(ev.result)

@@ -185,11 +185,16 @@ class EvalJob:
             md, err = None, f"{type(exc).__name__}: {exc}"
             traceback.print_exc()
             self.notify("Evaluation failed", err, "red")
+        stem = None
+        if paired is not None:
+            from workbench.server.downloads import paired_stem
+
+            stem = paired_stem(paired)
         with self._lock:
             self.paired = paired
-            self.result = None  # the download is for one checkpoint's tables
+            self.result = None  # the download is the pair's (``downloads.paired_zip``)
             self.status = EvalStatus(running=False, task=task, policy_label=label, markdown=md, error=err,
-                                     version=self.status.version + 1, compare_label=label_b,
+                                     version=self.status.version + 1, compare_label=label_b, stem=stem,
                                      failed_episodes=failed_episodes(paired.a, paired.b) if paired else ())
 
     def replayable(self) -> Any:
