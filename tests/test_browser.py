@@ -621,3 +621,75 @@ def test_browser_gru_tab_plots_show_their_data_with_readable_ticks_after_the_tab
     page.evaluate("() => Array.from(document.querySelectorAll('.u-title')).find(e => e.textContent.includes("
                   "'on the stairs')).scrollIntoView({block: 'center'})")
     page.screenshot(path=str(ARTIFACTS / "browser_gru_plots.png"), timeout=90_000)
+
+
+FITS_JS = """() => {
+  // Broken 4: every table fits the box the panel gives it, and every plot's axis label fits beside its axis (uPlot
+  // draws the labels on its canvas, centred on the plotting area: a longer label is cut at the plot's edge).
+  const out = {tables: [], labels: []};
+  for (const t of document.querySelectorAll('table')) {
+    const box = t.parentElement.getBoundingClientRect(), r = t.getBoundingClientRect();
+    if (r.width) out.tables.push({head: t.rows[0].textContent, over_px: r.right - box.right});
+  }
+  const ctx = document.createElement('canvas').getContext('2d');
+  for (const {chart} of Object.values((window.__viserTestpoints || {}).uplots || {})) {
+    if (!chart.root.isConnected || !chart.bbox.width) continue;
+    for (const a of chart.axes) {
+      if (!a.show || !a.label) continue;
+      ctx.font = Array.isArray(a.labelFont) ? a.labelFont[0] : a.labelFont;
+      const room = (a.side % 2 ? chart.bbox.height : chart.bbox.width) / devicePixelRatio;
+      out.labels.push({text: a.label, out_px: ctx.measureText(a.label).width - room});
+    }
+  }
+  return out;
+}"""
+
+
+def test_browser_why_it_fails_fits_its_tables_and_labels_reads_swing_heights_and_says_when_targets_are_clamped(
+        served, page):
+    """Issue 37, broken 4 and misleading 6 and 7: the reward table's last column and the axis labels "reward / ste",
+    "torque / limi" were cut at the panel's edge; the swing-height plot had one y tick ("0"); nothing said the policy's
+    targets fall outside the joint ranges and are clamped."""
+    from web_panels.diagnostics import clamped_targets
+
+    wb = served[0]
+    wb.bridge.submit(LoadCheckpoint(str(paths.default_checkpoint()))).result(timeout=60)
+    wb.bridge.submit(Reset()).result(timeout=10)
+    page.set_viewport_size({"width": 1400, "height": 900})
+    panel = wb.panels["diagnostics"]
+    assert wait_for(lambda: wb.sim.env.episode_state(0).steps > 100, 90), "an episode under way"
+    _open_lab_folder(page)
+    title = page.get_by_text("Why it fails: rewards · feet · joints", exact=True).first
+    title.wait_for(state="attached", timeout=PAGE_MS)
+    title.evaluate("e => e.scrollIntoView({block: 'center'})")
+    box = page.get_by_role("checkbox", name="Plot live")
+    _open_folder(title, box)
+    if not panel.live.value:
+        box.dispatch_event("click")
+    assert wait_for(lambda: panel.live.value and panel.reward.visible, 60)
+    wb.bridge.submit(Pause(True)).result(timeout=10)
+    def swing_plot():
+        return next((p for p in drawn_plots(page) if p["title"].startswith("Swing")), None)
+
+    assert wait_for(lambda: (p := swing_plot()) and p["y_ticks"], 60), swing_plot()  # drawn once
+    swing = swing_plot()
+    assert len(set(swing["y_ticks"])) >= 3, swing
+    assert wait_for(lambda: page.get_by_text("last ep.", exact=True).count() >= 1, 60)
+    time.sleep(2.0)
+    fits = page.evaluate(FITS_JS)
+    assert fits["tables"] and all(t["over_px"] <= 1 for t in fits["tables"]), fits["tables"]
+    assert len(fits["labels"]) >= 10 and all(lab["out_px"] <= 1 for lab in fits["labels"]), fits["labels"]
+    snap = wb.bridge.snapshot()
+    keep = snap.trail_steps > snap.episode_start_step
+    from web_panels.diagnostics import rows
+
+    _, out = clamped_targets(rows(snap.diagnostics, keep))
+    said = page.get_by_text("The policy's targets fall outside the joint ranges", exact=False)
+    assert wait_for(lambda: (said.count() >= 1) == bool(out.any()), 30), (out.mean(), panel.joint_text.content)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.get_by_text("peak |τ| / limit", exact=False).first.evaluate("e => e.scrollIntoView({block: 'center'})")
+    page.screenshot(path=str(ARTIFACTS / "browser_why_joints.png"), timeout=90_000)
+    page.get_by_text("last ep.", exact=True).first.evaluate("e => e.scrollIntoView({block: 'center'})")
+    page.screenshot(path=str(ARTIFACTS / "browser_why_rewards.png"), timeout=90_000)
+    box.dispatch_event("click")
+    wb.bridge.submit(Pause(False)).result(timeout=10)

@@ -23,7 +23,9 @@ import viser
 from web_panels import _plots
 from workbench.server.bridge import Bridge, LiveDiagnostics, Snapshot
 
-ASPECT = 2.2
+ASPECT = 1.6
+"""Width / height of these plots: at 2.2 the panel's width left the swing plot one y tick ("0") and cut the rotated
+axis labels."""
 REWARD_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
                   "#bcbd22", "#17becf", "#393b79", "#ad494a", "#637939", "#843c39", "#7b4173", "#000000")
 LEGS = ("FR", "FL", "RR", "RL")
@@ -43,13 +45,14 @@ def reward_table(d: LiveDiagnostics) -> str:
     now = d.reward[-1] if len(d.reward) else np.zeros(len(d.reward_terms))
     last = d.last_episode_sums
     order = sorted(range(len(d.reward_terms)), key=lambda k: -abs(d.episode_sums[k]))
-    head = "| term | weight | this step | episode sum | last episode |\n|---|---:|---:|---:|---:|\n"
-    rows = [f"| {d.reward_terms[k]} | {d.reward_weights[k]:g} | {now[k]:+.4f} | {d.episode_sums[k]:+.3f} | "
+    head = "| term (weight) | step | episode | last ep. |\n|---|---:|---:|---:|\n"
+    rows = [f"| {d.reward_terms[k]} ({d.reward_weights[k]:g}) | {now[k]:+.4f} | {d.episode_sums[k]:+.3f} | "
             f"{'' if last is None else f'{last[k]:+.3f}'} |" for k in order]
-    total = f"| **total** | | {float(np.sum(now)):+.4f} | {sum(d.episode_sums):+.3f} | " \
+    total = f"| **total** | {float(np.sum(now)):+.4f} | {sum(d.episode_sums):+.3f} | " \
             f"{'' if last is None else f'{sum(last):+.3f}'} |"
     return head + "\n".join(rows + [total]) + f"\n\n_{d.episode_steps} steps into this episode; weights per second " \
-        "(x dt per step), as in training._"
+        "(x dt per step), as in training. Step: this step's; episode: summed over the running episode; last ep.: " \
+        "over the last one that ended._"
 
 
 def clamped_targets(d: LiveDiagnostics) -> tuple[np.ndarray, np.ndarray]:
@@ -111,19 +114,19 @@ class DiagnosticsPanel:
         t = "episode time (s)"
         self.reward = gui.add_uplot((np.zeros(2),) * (len(terms) + 1), _series(terms, t),
                                     title="Reward per term (weighted, per step)", scales=_plots.scales(),
-                                    axes=_plots.axes(t, "reward / step"), legend=_plots.legend(), aspect=ASPECT,
+                                    axes=_plots.axes(t, "reward"), legend=_plots.legend(), aspect=ASPECT,
                                     visible=False)
         self.reward_text = gui.add_markdown("")
         self.swing = gui.add_uplot((np.zeros(2),) * 6, _series(LEGS + ("target (highest foot)",), t, dashed=(4,)),
-                                   title="Swing height above the terrain (m)", scales=_plots.scales(),
-                                   axes=_plots.axes(t, "m"), legend=_plots.legend(), aspect=ASPECT, visible=False)
+                                   title="Swing height above the terrain (cm)", scales=_plots.scales(),
+                                   axes=_plots.axes(t, "cm"), legend=_plots.legend(), aspect=ASPECT, visible=False)
         self.gait = gui.add_uplot((np.zeros(2),) * 5, _series(tuple(f"{leg} (y={4 - i})" for i, leg in enumerate(LEGS)),
                                                               t),
                                   title="Foot contacts (raised: on the ground)", scales=_plots.scales(),
                                   axes=_plots.axes(t, "foot"), legend=_plots.legend(), aspect=ASPECT, visible=False)
         self.torque = gui.add_uplot((np.zeros(2),) * 6, _series(PARTS + ("+limit", "-limit"), t, dashed=(3, 4)),
                                     title="Joint torque / limit (±1: saturated)", scales=_plots.scales(),
-                                    axes=_plots.axes(t, "torque / limit"), legend=_plots.legend(), aspect=ASPECT,
+                                    axes=_plots.axes(t, "τ / limit"), legend=_plots.legend(), aspect=ASPECT,
                                     visible=False)
         self.track = gui.add_uplot((np.zeros(2),) * 7, _series(("hip", "hip target", "thigh", "thigh target", "calf",
                                                                 "calf target"), t, dashed=(1, 3, 5),
@@ -171,8 +174,8 @@ class DiagnosticsPanel:
             self.reward.series = _series(d.reward_terms, "episode time (s)")
         self.shown["reward"] = (t, *(_plots.finite(r[:, k]) for k in range(r.shape[1])))
         sw = d.swing_height_m[keep]
-        self.shown["swing"] = (t, *(_plots.finite(sw[:, k]) for k in range(4)), 
-                              _plots.finite(d.swing_target_m[keep]))
+        self.shown["swing"] = (t, *(100.0 * _plots.finite(sw[:, k]) for k in range(4)),
+                               100.0 * _plots.finite(d.swing_target_m[keep]))  # cm: metres left one "0" tick
         c = d.foot_contact[keep]
         self.shown["gait"] = (t, *((4 - k) + 0.6 * c[:, k] for k in range(4)))
         leg = str(self.leg.value)
