@@ -1079,13 +1079,13 @@ def test_the_checkpoint_line_gives_the_loaded_checkpoints_scores_training_and_re
         cells = json.loads(f.read_text())["summary"]["cells"]
         n = sum(c["n"] for c in cells.values())
         pct = 100 * sum(c["successes"] for c in cells.values()) / n
-        assert f"{task.removeprefix('stair-')} **{pct:.1f} %** ({n} ep.)" in line, line
+        assert f"{task.removeprefix('stair-')} **{pct:.1f} %**" in line and f"({n} ep.)" in line, line
     cfg = json.loads((ckpt.parent / "config.json").read_text())
-    assert f"trained on {cfg['env_cfg']['sim']['contacts']} contacts" in line
-    assert f"recipe *{cfg['train_cfg']['recipe']}*, iteration {ckpt.stem.split('_')[1]}" in line
+    assert f" · {cfg['env_cfg']['sim']['contacts']} contacts · " in line
+    assert line.endswith(f"*{cfg['train_cfg']['recipe']}*, it. {ckpt.stem.split('_')[1]}"), line
     run(sim, LoadCheckpoint(None, kind="baseline-e"), ticks=5)
     panel.update(sim.bridge.snapshot())
-    assert "eval:" not in panel.info.content and "UNTRAINED" in panel.info.content
+    assert "ascend **" not in panel.info.content and "UNTRAINED" in panel.info.content
 
 
 def test_the_orange_tile_edge_is_labelled_in_the_scene_and_the_view_tab_says_the_scene_loads_after_the_panel(

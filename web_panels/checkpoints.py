@@ -88,11 +88,10 @@ class CheckpointsPanel:
                 extras.append("PCA")
             shown = shown_probes(p, snap.probe_targets)
             if shown:
-                refit = " (also refitted on masked-cloud states)" if any(
-                    any(t in q for q in p.probes_masked) for t in shown) else ""
-                extras.append(f"{len(shown)} probe{'s' if len(shown) != 1 else ''}{refit}, in the GRU state tab")
-            if extras and not p.untrained:
-                lines[0] += " · shipped " + " and ".join(extras)
+                refit = " (+ masked-cloud refits)" if any(any(t in q for q in p.probes_masked) for t in shown) else ""
+                extras.append(f"{len(shown)} probe{'s' if len(shown) != 1 else ''}{refit}")
+            if extras and not p.untrained:  # short: the Episode section must leave the tabs room
+                lines[0] += " · " + " and ".join(extras) + " for the GRU tab"
             if p.headline and not p.untrained:
                 lines.append(p.headline)
             self.info.content = "  \n".join(lines)

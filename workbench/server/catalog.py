@@ -81,9 +81,9 @@ def _eval_score(folder: Path, stem: str, task: str) -> tuple[float, int] | None:
 
 
 def headline(path: str | Path | None) -> str:
-    """One line on a checkpoint: the success rates of the tables ``eval`` wrote beside it (the normal setting), what
-    it was trained on (contact model, teachers) and its recipe and iteration. Empty for a file with nothing beside
-    it."""
+    """One short line on a checkpoint (the Episode section must leave the tabs room): the success rates of the plain
+    tables ``eval`` wrote beside it, the contact model it was trained on, its recipe and iteration: 'ascend **91.2
+    %**, descend **89.0 %** (500 ep.) · description contacts · *distilled*, it. 250'. Empty with nothing beside it."""
     if path is None:
         return ""
     ckpt = Path(path)
@@ -92,23 +92,19 @@ def headline(path: str | Path | None) -> str:
               for t in ("stair-ascend", "stair-descend")]
     found = [(t, sc) for t, sc in scores if sc is not None]
     if found:
-        parts.append("eval: " + ", ".join(f"{t} **{pct:.1f} %** ({n} ep.)" for t, (pct, n) in found))
+        ns = {n for _, (_, n) in found}
+        each = f" ({ns.pop()} ep.)" if len(ns) == 1 else ""
+        parts.append(", ".join(f"{t} **{pct:.1f} %**" + ("" if each else f" ({n} ep.)") for t, (pct, n) in found)
+                     + each)
     try:
         cfg = json.loads((ckpt.parent / "config.json").read_text())
     except (OSError, ValueError):
         cfg = {}
     env, args, train = cfg.get("env_cfg") or {}, cfg.get("args") or {}, cfg.get("train_cfg") or {}
-    trained = []
     if (env.get("sim") or {}).get("contacts"):
-        trained.append(f"{env['sim']['contacts']} contacts")
-    teachers = [Path(t).parent.name for t in (args.get("teacher"), args.get("descent_teacher")) if t]
-    if teachers:
-        trained.append("distilled from " + " and ".join(teachers))
-    if trained:
-        parts.append("trained on " + ", ".join(trained))
+        parts.append(f"{env['sim']['contacts']} contacts")
     recipe = train.get("recipe") or args.get("recipe")
     it = CHECKPOINT_NAME.fullmatch(ckpt.name)
     if recipe or it:
-        parts.append(", ".join(x for x in (f"recipe *{recipe}*" if recipe else "",
-                                          f"iteration {it.group(1)}" if it else "") if x))
+        parts.append(", ".join(x for x in (f"*{recipe}*" if recipe else "", f"it. {it.group(1)}" if it else "") if x))
     return " · ".join(parts)
