@@ -567,7 +567,7 @@ def test_browser_why_it_fails_shows_the_servers_reward_terms_and_joints(served, 
     biggest = max(range(len(d.reward_terms)), key=lambda k: abs(d.episode_sums[k]))
     cell = f"{d.episode_sums[biggest]:+.3f}"
     assert wait_for(lambda: page.get_by_text(cell, exact=True).count() >= 1, 30), (d.reward_terms[biggest], cell)
-    assert wait_for(lambda: page.get_by_text("peak |τ| N m", exact=False).count() >= 1, 30), "the joint table"
+    assert wait_for(lambda: page.get_by_text("peak |τ| / limit N m", exact=False).count() >= 1, 30), "the joint table"
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "browser_why_it_fails.png"), timeout=90_000)
     box.dispatch_event("click")
