@@ -567,7 +567,7 @@ def test_browser_why_it_fails_shows_the_servers_reward_terms_and_joints(served, 
     biggest = max(range(len(d.reward_terms)), key=lambda k: abs(d.episode_sums[k]))
     cell = f"{d.episode_sums[biggest]:+.3f}"
     assert wait_for(lambda: page.get_by_text(cell, exact=True).count() >= 1, 30), (d.reward_terms[biggest], cell)
-    assert wait_for(lambda: page.get_by_text("peak |τ| N m", exact=False).count() >= 1, 30), "the joint table"
+    assert wait_for(lambda: page.get_by_text("peak |τ| / limit N m", exact=False).count() >= 1, 30), "the joint table"
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "browser_why_it_fails.png"), timeout=90_000)
     box.dispatch_event("click")
@@ -647,4 +647,123 @@ def test_browser_seed_box_restarts_the_live_episode_and_its_command_line_replays
     page.set_viewport_size({"width": 1400, "height": 900})
     time.sleep(1.0)
     page.screenshot(path=str(ARTIFACTS / "browser_seed.png"), timeout=90_000)
+
+
+# --- issue 37: what a newcomer misread -------------------------------------------------------------------------
+UPLOTS_JS = """() => {
+  // Each plot as the page drew it (viser's uPlot testpoint): title, x scale, first/last x of the data, tick labels.
+  const reg = (window.__viserTestpoints || {}).uplots || {};
+  return Object.values(reg).map(({chart}) => ({
+    title: (chart.root.querySelector('.u-title') || {}).textContent || '',
+    x: [chart.scales.x.min, chart.scales.x.max],
+    data_x: chart.data[0].length ? [chart.data[0][0], chart.data[0][chart.data[0].length - 1]] : null,
+    y_ticks: (chart.axes[1] && chart.axes[1]._values) || [],
+  }));
+}"""
+
+
+def drawn_plots(page) -> list[dict]:
+    return page.evaluate(UPLOTS_JS)
+
+
+def test_browser_gru_tab_plots_show_their_data_with_readable_ticks_after_the_tab_was_hidden(served, page):
+    """Issue 37, broken 1 and 2: plots filled while their tab was hidden showed an x axis off their data (-4.2 ... -3.4
+    s for data from 1.9 s on: an empty plot) once the tab was opened, and the on-stairs classifier's y ticks read
+    "0 / 0 / 0" (probabilities near 0, written with three decimals)."""
+    wb = served[0]
+    walker = paths.default_checkpoint()  # it ships probes, so the probe plots fill
+    wb.bridge.submit(LoadCheckpoint(str(walker))).result(timeout=60)
+    wb.bridge.submit(Reset()).result(timeout=10)
+    # the trail (6 s) wraps while the tab is hidden, so the plots' first x moves (what spoilt their x axis)
+    assert wait_for(lambda: wb.bridge.snapshot().episode.time_s > 8.0, 120), "the episode runs, the GRU tab hidden"
+    _activate_tab(page.get_by_role("tab", name="GRU state"))
+
+    def settled():
+        plots = [p for p in drawn_plots(page) if p["title"].startswith(("Probe", "Aux"))]
+        ok = len(plots) == 4 and all(p["data_x"] and p["data_x"][1] > 8.0 for p in plots)
+        return ok and plots
+
+    plots = wait_for(settled, 90)
+    assert plots, drawn_plots(page)
+    time.sleep(1.0)  # a later data push must keep the axis on the data too
+    for p in drawn_plots(page):
+        lo, hi = p["data_x"]
+        assert p["x"][0] >= lo - 1e-6 and p["x"][1] <= hi + 1e-6 and p["x"][1] - p["x"][0] > 0.9 * (hi - lo), p
+    classifier = next(p for p in drawn_plots(page) if "classifier" in p["title"])
+    assert {"0", "1"} <= set(classifier["y_ticks"]) and len(set(classifier["y_ticks"])) >= 3, classifier
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.evaluate("() => Array.from(document.querySelectorAll('.u-title')).find(e => e.textContent.includes("
+                  "'on the stairs')).scrollIntoView({block: 'center'})")
+    page.screenshot(path=str(ARTIFACTS / "browser_gru_plots.png"), timeout=90_000)
+
+
+FITS_JS = """() => {
+  // Broken 4: every table fits the box the panel gives it, and every plot's axis label fits beside its axis (uPlot
+  // draws the labels on its canvas, centred on the plotting area: a longer label is cut at the plot's edge).
+  const out = {tables: [], labels: []};
+  for (const t of document.querySelectorAll('table')) {
+    const box = t.parentElement.getBoundingClientRect(), r = t.getBoundingClientRect();
+    if (r.width) out.tables.push({head: t.rows[0].textContent, over_px: r.right - box.right});
+  }
+  const ctx = document.createElement('canvas').getContext('2d');
+  for (const {chart} of Object.values((window.__viserTestpoints || {}).uplots || {})) {
+    if (!chart.root.isConnected || !chart.bbox.width) continue;
+    for (const a of chart.axes) {
+      if (!a.show || !a.label) continue;
+      ctx.font = Array.isArray(a.labelFont) ? a.labelFont[0] : a.labelFont;
+      const room = (a.side % 2 ? chart.bbox.height : chart.bbox.width) / devicePixelRatio;
+      out.labels.push({text: a.label, out_px: ctx.measureText(a.label).width - room});
+    }
+  }
+  return out;
+}"""
+
+
+def test_browser_why_it_fails_fits_its_tables_and_labels_reads_swing_heights_and_says_when_targets_are_clamped(
+        served, page):
+    """Issue 37, broken 4 and misleading 6 and 7: the reward table's last column and the axis labels "reward / ste",
+    "torque / limi" were cut at the panel's edge; the swing-height plot had one y tick ("0"); nothing said the policy's
+    targets fall outside the joint ranges and are clamped."""
+    from web_panels.diagnostics import clamped_targets
+
+    wb = served[0]
+    wb.bridge.submit(LoadCheckpoint(str(paths.default_checkpoint()))).result(timeout=60)
+    wb.bridge.submit(Reset()).result(timeout=10)
+    page.set_viewport_size({"width": 1400, "height": 900})
+    panel = wb.panels["diagnostics"]
+    assert wait_for(lambda: wb.sim.env.episode_state(0).steps > 100, 90), "an episode under way"
+    _open_lab_folder(page)
+    title = page.get_by_text("Why it fails: rewards · feet · joints", exact=True).first
+    title.wait_for(state="attached", timeout=PAGE_MS)
+    title.evaluate("e => e.scrollIntoView({block: 'center'})")
+    box = page.get_by_role("checkbox", name="Plot live")
+    _open_folder(title, box)
+    if not panel.live.value:
+        box.dispatch_event("click")
+    assert wait_for(lambda: panel.live.value and panel.reward.visible, 60)
+    wb.bridge.submit(Pause(True)).result(timeout=10)
+    def swing_plot():
+        return next((p for p in drawn_plots(page) if p["title"].startswith("Swing")), None)
+
+    assert wait_for(lambda: (p := swing_plot()) and p["y_ticks"], 60), swing_plot()  # drawn once
+    swing = swing_plot()
+    assert len(set(swing["y_ticks"])) >= 3, swing
+    assert wait_for(lambda: page.get_by_text("last ep.", exact=True).count() >= 1, 60)
+    time.sleep(2.0)
+    fits = page.evaluate(FITS_JS)
+    assert fits["tables"] and all(t["over_px"] <= 1 for t in fits["tables"]), fits["tables"]
+    assert len(fits["labels"]) >= 10 and all(lab["out_px"] <= 1 for lab in fits["labels"]), fits["labels"]
+    snap = wb.bridge.snapshot()
+    keep = snap.trail_steps > snap.episode_start_step
+    from web_panels.diagnostics import rows
+
+    _, out = clamped_targets(rows(snap.diagnostics, keep))
+    said = page.get_by_text("The policy's targets fall outside the joint ranges", exact=False)
+    assert wait_for(lambda: (said.count() >= 1) == bool(out.any()), 30), (out.mean(), panel.joint_text.content)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.get_by_text("peak |τ| / limit", exact=False).first.evaluate("e => e.scrollIntoView({block: 'center'})")
+    page.screenshot(path=str(ARTIFACTS / "browser_why_joints.png"), timeout=90_000)
+    page.get_by_text("last ep.", exact=True).first.evaluate("e => e.scrollIntoView({block: 'center'})")
+    page.screenshot(path=str(ARTIFACTS / "browser_why_rewards.png"), timeout=90_000)
+    box.dispatch_event("click")
     wb.bridge.submit(Pause(False)).result(timeout=10)

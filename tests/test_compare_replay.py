@@ -343,3 +343,68 @@ def test_the_record_button_saves_and_replays_a_feed_forward_policy(sim):
     run(sim, sim.bridge.submit(OpenReplay(path)))
     assert sim.bridge.snapshot().replay is not None and sim.bridge.snapshot().replay.n_steps == rec.n_steps
     run(sim, sim.bridge.submit(CloseReplay()))
+
+
+# --- issue 37: what the replay shows and exports --------------------------------------------------------------
+def test_a_replayed_recordings_traces_csv_has_the_velocities_the_live_plots_had(sim):
+    """The replay's traces CSV had its six velocity columns empty: the recorder kept no velocities."""
+    from workbench.server.downloads import trace_columns, traces_csv
+
+    run(sim, sim.bridge.submit(StartRecording()))
+    ticks(sim, 29)
+    live = sim.bridge.snapshot()
+    path = run(sim, sim.bridge.submit(StopRecording()))
+    rec = load_recording(path)
+    n = rec.n_steps
+    np.testing.assert_allclose(rec.metrics["vel_true_mps"][0], live.vel_true[-n:], atol=1e-6)
+    np.testing.assert_allclose(rec.metrics["vel_est_mps"][0], live.vel_est[-n:], atol=1e-6)
+    run(sim, sim.bridge.submit(OpenReplay(path)))
+    run(sim, sim.bridge.submit(ReplaySeek(n - 1)))
+    snap = sim.bridge.snapshot()
+    cols = trace_columns(snap, sim.dt)
+    for name in ("vel_est_x_mps", "vel_est_z_mps", "vel_true_x_mps", "vel_true_y_mps"):
+        assert np.isfinite(cols[name]).all(), name
+    np.testing.assert_allclose(cols["vel_true_x_mps"], live.vel_true[-n:, 0], atol=1e-6)
+    header, *rows = traces_csv(snap, sim.dt).strip().splitlines()
+    k = header.split(",").index("vel_est_x_mps")
+    assert len(rows) == n and all(r.split(",")[k] != "" for r in rows)
+    run(sim, sim.bridge.submit(CloseReplay()))
+
+
+def test_the_ghost_panel_words_distances_in_metres_says_where_an_ended_ghost_stays_and_shows_only_its_modes_setting(
+        sim):
+    """Misleading 4: "now 668.1 cm apart" (metres in cm) with the fallen ghost off screen, and "Ghost policy" shown in
+    masked mode, where it is not used."""
+    import dataclasses
+
+    import viser
+
+    from web_panels import compare
+
+    run(sim, sim.bridge.submit(SetGhost("masked", mask_from_step=5)))
+    ticks(sim, 10)
+    snap = sim.bridge.snapshot()
+    g = snap.ghost
+    assert g is not None and g.active
+    yaw = snap.tile.spawn_pose()[2]
+    back = -6.5 * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    ended = dataclasses.replace(g, active=False, divergence_step=40, distance_m=6.681, base_pos=snap.base_pos + back)
+    said = compare.summary(ended, snap, sim.dt)
+    assert "now 6.68 m apart (the ghost stays where its episode ended, 6.50 m behind the robot)" in said, said
+    assert "cm apart" not in said
+    near = compare.summary(dataclasses.replace(g, divergence_step=40, distance_m=0.052), snap, sim.dt)
+    assert "now 5.2 cm apart." in near, near
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        panel = compare.build(server, sim.bridge)
+        assert not panel.mask_step.visible and not panel.checkpoint.visible, "ghost off: no setting to show"
+        panel.mode.value = "second checkpoint"  # set here, not by a tab: the panel shows the setting, sends nothing
+        assert panel.checkpoint.visible and not panel.mask_step.visible
+        panel.update_slow(snap)  # the sim runs the masked ghost: the dropdown follows it
+        assert panel.mode.value == "cloud masked from step N"
+        assert panel.mask_step.visible and not panel.checkpoint.visible
+        run(sim, sim.bridge.submit(SetGhost("off")))
+        panel.update_slow(sim.bridge.snapshot())
+        assert not panel.mask_step.visible and not panel.checkpoint.visible
+    finally:
+        server.stop()

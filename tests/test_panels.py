@@ -875,8 +875,8 @@ def test_live_diagnostics_show_the_training_reward_terms_feet_and_joints_of_the_
     np.testing.assert_allclose(panel.shown["track"][5:7], [d.joint_pos_rad[keep, k], d.joint_target_rad[keep, k]])
     biggest = d.reward_terms[int(np.argmax(np.abs(d.episode_sums)))]
     first_row = panel.reward_text.content.splitlines()[2]
-    assert first_row.startswith(f"| {biggest} |") and f"{d.episode_sums[d.reward_terms.index(biggest)]:+.3f}" in first_row
-    assert "**RL leg**" in panel.joint_text.content and "| 45.43 |" in panel.joint_text.content
+    assert first_row.startswith(f"| {biggest} (") and f"{d.episode_sums[d.reward_terms.index(biggest)]:+.3f}" in first_row
+    assert "**RL leg**" in panel.joint_text.content and "/ 45.43 |" in panel.joint_text.content
     cols = downloads.trace_columns(snap, sim.dt)
     np.testing.assert_allclose(cols["reward_track_lin_vel_xy"], d.reward[:, d.reward_terms.index("track_lin_vel_xy")])
     np.testing.assert_allclose(cols["RL_calf_target_rad"], d.joint_target_rad[:, k])
@@ -918,3 +918,188 @@ def test_the_panels_say_what_each_policy_kind_reads(sim, server):
     assert snap.policy.kind == "teacher"
     for text in (cp.info.content, gru.info.content):
         assert "privileged MLP" in text and "proprioceptive MLP" not in text, text
+
+
+# --- issue 37 ---------------------------------------------------------------------------------------------------
+def test_joint_table_says_when_the_policys_targets_fall_outside_the_joint_ranges_and_are_clamped(sim, server):
+    """Misleading 7: "target − angle RMS" read 48° / 82° with targets reaching ±2.5 rad, and nothing said that MuJoCo
+    clamps such targets to the joint range. The ranges are the model's; the shares are counted over the plotted
+    steps; the error is against the clamped target; no words while no target is out of range."""
+    from web_panels import diagnostics
+
+    run(sim, LoadCheckpoint(None, kind="baseline-e"))
+    run(sim, Reset())
+    for _ in range(20):
+        sim.tick()
+    snap = sim.bridge.snapshot()
+    d = snap.diagnostics
+    model = sim.env.model
+    np.testing.assert_array_equal(d.joint_range_rad, model.actuator_ctrlrange)
+    jr = model.jnt_range[model.actuator_trnid[:, 0]]
+    np.testing.assert_array_equal(d.joint_range_rad, jr)  # the actuators clamp to the joints' ranges
+    keep = snap.trail_steps > snap.episode_start_step
+    n = int(keep.sum())
+    lo, hi = d.joint_range_rad[:, 0], d.joint_range_rad[:, 1]
+    inside = np.clip(d.joint_target_rad, lo + 0.01, hi - 0.01)
+    panel = diagnostics.build(server, sim.bridge)
+    panel.live.value = True
+    panel.leg.value = "FL"
+    panel.update(dataclasses.replace(snap, diagnostics=dataclasses.replace(d, joint_target_rad=inside)))
+    assert "outside the joint ranges" not in panel.joint_text.content
+    target = inside.copy()
+    rows = np.flatnonzero(keep)
+    hip, calf = d.joint_names.index("FL_hip"), d.joint_names.index("RR_calf")
+    target[rows[: n // 2], hip] = hi[hip] + 1.0  # half the plotted steps, one joint over its upper limit
+    target[rows[-1], calf] = lo[calf] - 1.0  # one step, another joint under its lower limit
+    panel._seen = -1
+    panel.update(dataclasses.replace(snap, diagnostics=dataclasses.replace(d, joint_target_rad=target)))
+    text = panel.joint_text.content
+    steps = (n // 2 + (1 if n - 1 >= n // 2 else 0)) / n
+    assert f"outside the joint ranges** on {100 * steps:.0f} % of the plotted steps, at 2 of 12 joints" in text, text
+    assert f"({100 * (n // 2 + 1) / (12 * n):.0f} % of all joint targets)" in text and "clamps them" in text
+    hip_row = next(r for r in text.splitlines() if r.startswith("| hip |"))
+    assert f"| {100 * (n // 2) / n:.0f} % |" in hip_row, hip_row
+    err = np.clip(target[keep, hip], lo[hip], hi[hip]) - d.joint_pos_rad[keep, hip]
+    assert f"{np.degrees(np.sqrt(np.mean(err ** 2))):.1f}°" in hip_row, "the error is against the clamped target"
+
+
+def test_gru_tab_plots_pin_their_x_axis_to_the_data_and_the_classifier_shows_0_to_1(sim, server, tmp_path):
+    """Broken 1 and 2: the on-stairs classifier's y ticks read "0 / 0 / 0" (probabilities near 0, auto-ranged: the
+    browser writes three decimals), and a plot filled while its tab was not shown later drew an x axis off its data
+    (-4.2 ... -3.4 s for data from 1.9 s on): the browser kept an x range relative to earlier data. Each plot now
+    gets its x range from its data and the classifier a fixed 0 ... 1 y range."""
+    ckpt, _ = _probed_checkpoint(tmp_path / "probed", on_stairs=-12.0)  # reads about 0: what gave "0 / 0 / 0"
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, Reset())
+    panel = hidden_state.build(server, sim.bridge)
+    for n in (10, 30):
+        for _ in range(n):
+            sim.tick()
+        panel.update(sim.bridge.snapshot())
+        for plot in (panel.vel, *panel.probes.values()):
+            assert plot.visible
+            t = plot.data[0]
+            assert tuple(plot.scales["x"]["range"]) == (t[0], t[-1]) and plot.scales["x"]["auto"] is False
+    clf = panel.probes["on_stairs"]
+    assert np.nanmax(clf.data[1]) < 1e-3, "the classifier reads about 0 all along"
+    lo, hi = clf.scales["y"]["range"]
+    assert clf.scales["y"]["auto"] is False and lo < 0.0 and hi > 1.0
+    assert "y" not in panel.probes["next_step_height_m"].scales, "the metric plots keep their auto range"
+    assert _plots.x_range(np.array([2.0])) == (1.5, 2.5) and _plots.x_range(np.array([np.nan, 1.0, 3.0])) == (1.0, 3.0)
+
+
+def test_a_files_size_reads_as_the_browsers_download_notice_counts_it():
+    """Misleading 5: a recording read "(2.4 MB)" in the panel and "(2.3M)" in viser's download notice (which counts
+    in steps of 1024 while the number is 100 or more)."""
+    from web_panels.downloads import size_words
+
+    assert size_words(2_400_000) == "2.3 MiB"
+    assert size_words(50_000) == "48.8 KiB" and size_words(99) == "99.0 B" and size_words(100) == "0.1 KiB"
+
+
+def test_a_run_stopped_by_stop_reads_stopped_not_finished(sim, server):
+    """Misleading 8: after Stop the Train tab read "finished, iteration 112/500" (Stop saves a checkpoint, which the
+    panel took for the run's end)."""
+    panel = training.build(server, sim.bridge)
+    base = dict(run_dir="runs/x", iteration=111, total_iterations=500, done_checkpoint="runs/x/model_112.pt",
+                history=({"iteration": 111, "reward": 1.0, "episode_length": 40.0, "losses": {}},))
+    for k, (status, want) in enumerate(((TrainingStatus(running=True, stopped=True, **base), "stopping"),
+                                        (TrainingStatus(running=False, stopped=True, **base), "**stopped** by Stop"),
+                                        (TrainingStatus(running=False, **base), "finished"))):
+        panel.update(dataclasses.replace(sim.bridge.snapshot(), training=dataclasses.replace(status, version=200 + k)))
+        assert f"Run `runs/x`: {want}" in panel.status.content and "iteration 112/500" in panel.status.content
+
+
+def test_a_failed_eval_episode_is_labelled_with_the_evals_ending_and_its_replay_says_what_differs_live():
+    """Misleading 3: the list said "#2 · hard · 20.9 cm · base contact" and the replayed episode ended on "RR_thigh
+    contact": the label is the evaluation's ending, and the replay's notice names what the live run does otherwise
+    (the live env keeps the checkpoint's observation noise; the evaluation runs without)."""
+    from workbench.config import EnvCfg
+    from workbench.eval.protocol import EvalSettings
+    from workbench.server.commands import replay_differences
+    from workbench.server.jobs import failed_episodes
+
+    rec = SimpleNamespace(index=2, success=False, cell="hard", step_height_m=0.209, fall_cause="base contact",
+                          fell=True)
+    assert failed_episodes(SimpleNamespace(records=[rec])) == ("#2 · hard · 20.9 cm · eval: base contact",)
+    live = sim_loop.server_env_cfg(EnvCfg())
+    live.obs.noise = True
+    said = replay_differences(live, 0.5, EvalSettings(task="stair-ascend"))
+    assert said == ["observation noise on (the evaluation: off)"], said
+    assert replay_differences(live, 0.5, EvalSettings(task="stair-ascend", obs_noise=True)) == []
+    said = replay_differences(live, 0.7, EvalSettings(task="stair-ascend", obs_noise=True, fall_contacts=("base",)))
+    assert said == ["command 0.7 m/s (the evaluation: 0.5 m/s)",
+                    f"falls on {'/'.join(live.termination.fall_contact_bodies)} contact (the evaluation: base)"], said
+
+
+def test_the_error_before_the_mask_fills_for_an_onset_in_the_episode_and_says_when_it_cannot(sim, server, tmp_path):
+    """Also wanted: "mean error, 0.5 s before the mask" read "–" beside "mask on since before this episode" (a masked
+    robot soon falls and a new episode starts): the column fills for an onset during the episode, else the page says
+    why it is empty and when it fills."""
+    ckpt, _ = _probed_checkpoint(tmp_path / "probed")
+    run(sim, LoadCheckpoint(str(ckpt)))
+    run(sim, Reset())
+    panel = hidden_state.build(server, sim.bridge)
+    for _ in range(40):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    assert "It fills when Mask point cloud is ticked during an episode" in panel.readout.content
+    assert "no mask onset in this episode yet" in panel.readout.content
+    run(sim, SetMask(True), ticks=1)
+    for _ in range(10):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    assert all(np.isfinite(r.err_before) for r in panel.readouts), panel.readouts
+    assert "It fills when" not in panel.readout.content
+    run(sim, Reset())
+    for _ in range(5):
+        sim.tick()
+    panel.update(sim.bridge.snapshot())
+    assert "the mask went on in an earlier episode" in panel.readout.content, panel.readout.content
+    run(sim, SetMask(False), ticks=1)
+
+
+def test_the_checkpoint_line_gives_the_loaded_checkpoints_scores_training_and_recipe(sim, server):
+    """Also wanted: under "Running …", the loaded checkpoint's headline scores (the plain-setting tables `eval` wrote
+    beside it), what it was trained on and its recipe."""
+    import json
+
+    from web_panels import checkpoints
+    from workbench import paths
+
+    ckpt = paths.default_checkpoint()
+    run(sim, LoadCheckpoint(str(ckpt)), ticks=5)
+    panel = checkpoints.build(server, sim.bridge)
+    panel.update(sim.bridge.snapshot())
+    line = panel.info.content.split("  \n")[1]
+    for task in ("stair-ascend", "stair-descend"):
+        f = next(f for f in (ckpt.parent / "eval").glob(f"{ckpt.stem}_{task}_*.json")
+                 if not any(json.loads(f.read_text())["settings"].get(k) for k in
+                            ("mask_pc", "mask_from_step", "fall_contacts", "contacts")))
+        cells = json.loads(f.read_text())["summary"]["cells"]
+        n = sum(c["n"] for c in cells.values())
+        pct = 100 * sum(c["successes"] for c in cells.values()) / n
+        assert f"{task.removeprefix('stair-')} **{pct:.1f} %**" in line and f"({n} ep.)" in line, line
+    cfg = json.loads((ckpt.parent / "config.json").read_text())
+    assert f" · {cfg['env_cfg']['sim']['contacts']} contacts · " in line
+    assert line.endswith(f"*{cfg['train_cfg']['recipe']}*, it. {ckpt.stem.split('_')[1]}"), line
+    run(sim, LoadCheckpoint(None, kind="baseline-e"), ticks=5)
+    panel.update(sim.bridge.snapshot())
+    assert "ascend **" not in panel.info.content and "UNTRAINED" in panel.info.content
+
+
+def test_the_orange_tile_edge_is_labelled_in_the_scene_and_the_view_tab_says_the_scene_loads_after_the_panel(
+        sim, server):
+    """Misleading 1: an orange line on the floor had no label anywhere, and a new tab's scene stayed almost blank
+    for up to a minute while its panel already showed numbers."""
+    snap = sim.bridge.snapshot()
+    panel = scene.build(server, sim.bridge)
+    assert panel.edge_label.text == scene.TILE_EDGE_WORDS and "episode ends" in panel.edge_label.text
+    seg = snap.tile_outline()
+    mids = seg.mean(axis=1)
+    pos = np.asarray(panel.edge_label.position)
+    assert np.min(np.linalg.norm(mids[:, :2] - pos[:2], axis=1)) < 1e-6, "on an edge's midpoint"
+    yaw = snap.tile.spawn_pose()[2]
+    ahead = mids[:, :2] @ np.array([np.cos(yaw), np.sin(yaw)])
+    assert pos[:2] @ np.array([np.cos(yaw), np.sin(yaw)]) == pytest.approx(ahead.max()), "the edge walked towards"
+    assert "Orange line: the tile's edge" in panel.legend.content and "3-D scene after it" in panel.legend.content

@@ -184,6 +184,20 @@ def readout_markdown(rows: list[ProbeReadout], masked_now: bool, window_s: float
     return "\n".join(lines)
 
 
+def before_mask_note(rows: list[ProbeReadout], snap: Snapshot, window_s: float = ERROR_WINDOW_S) -> str:
+    """Why the 'mean error before the mask' column reads '–' and when it fills (empty when it is filled): it needs a
+    mask onset in the running episode with steps before it."""
+    if any(r.mask_start_s is not None for r in rows):
+        return ""
+    on = bool(snap.mask_events) and snap.mask_events[-1][1]
+    if on and snap.mask_events[-1][0] < snap.episode_start_step:
+        why = "the mask went on in an earlier episode (a masked robot soon falls, and a new episode starts)"
+    else:
+        why = "no mask onset in this episode yet"
+    return (f"_Mean error {window_s:g} s before the mask: {why}. It fills when Mask point cloud is ticked during an "
+            f"episode, at least {window_s:g} s in._")
+
+
 def mask_words(snap: Snapshot, dt: float) -> str:
     """The latest mask change in episode time: ', mask on at t = 1.64 s' (the episode time of the first step it
     applied to, as the read-out's 'Cloud masked at'), or ', mask on since before this episode'."""
@@ -218,7 +232,7 @@ class HiddenStatePanel:
                                                                    mask=True, dashed=(1,), onset=True),
                                   title=view.title + (f" (truth capped at {ranges[target][1]:g} {view.unit})"
                                                       if target in capped and target in ranges else ""),
-                                  scales=_plots.scales(True),
+                                  scales=_plots.scales(True, _plots.PROBABILITY_RANGE if view.classifier else None),
                                   axes=_plots.axes("episode time (s)", view.y_label, True), legend=_plots.legend(),
                                   aspect=PLOT_ASPECT, visible=False)
             for target, view in PROBE_PLOTS.items()}
@@ -263,8 +277,8 @@ class HiddenStatePanel:
             return
         m = snap.trail_masked[keep].astype(np.float64)
         ve, vt = snap.vel_est[keep], snap.vel_true[keep]
-        self.vel.data = (t, _plots.finite(ve[:, 0]), _plots.finite(vt[:, 0]), _plots.finite(ve[:, 2]),
-                         _plots.finite(vt[:, 2]), m)
+        _plots.put(self.vel, (t, _plots.finite(ve[:, 0]), _plots.finite(vt[:, 0]), _plots.finite(ve[:, 2]),
+                              _plots.finite(vt[:, 2]), m))
         ranges = self.bridge.static.get("probe_ranges", {})
         fit_rows = snap.probe_masked_fit[keep] if snap.probe_masked_fit is not None \
             and len(snap.probe_masked_fit) == len(keep) else None
@@ -278,13 +292,15 @@ class HiddenStatePanel:
             true = snap.probe_true[keep, k]
             lo_hi = ranges.get(target)
             shown = np.clip(pred, *lo_hi) if lo_hi is not None else pred
-            plot.data = (t, _plots.finite(shown), _plots.finite(true), m, _plots.onset_marks(m > 0.5))
+            _plots.put(plot, (t, _plots.finite(shown), _plots.finite(true), m, _plots.onset_marks(m > 0.5)))
             fit = fit_rows & (target in p.probes_masked) if fit_rows is not None else None
             self.readouts.append(probe_readout(target, t, pred, true, m > 0.5, value_range=lo_hi, masked_fit=fit))
         if self.readouts:
+            note = before_mask_note(self.readouts, snap)
             self.readout.content = readout_markdown(self.readouts, bool(snap.masked), policy=p,
                                                     truth_notes=self.bridge.static.get("probe_truth_notes")) + \
-                (f"\n\nThe {window} (shaded in the plots)." if window else "")
+                (f"\n\nThe {window} (shaded in the plots)." if window else "") + \
+                (f"\n\n{note}" if note else "")
             self.probe_note.content = ""
         else:
             self.readout.content = ""

@@ -235,6 +235,8 @@ class TrainingPanel:
         lines = []
         if t.run_dir:
             state = "running" if t.running else ("finished" if t.done_checkpoint else "stopped")
+            if t.stopped:  # Stop checkpoints before the last iteration: not a finished run
+                state = "stopping (saving a checkpoint)" if t.running else "**stopped** by Stop"
             if t.error:
                 state = "**crashed**"
             lines.append(f"Run `{t.run_dir}`: {state}, iteration {done}/{t.total_iterations}")
@@ -263,7 +265,7 @@ class TrainingPanel:
             for plot, key in ((self.p_reward, "reward"), (self.p_len, "length"), (self.p_loss, "losses"),
                               (self.p_curr, "curricula")):
                 if len(d[key][0]):
-                    plot.data = _two_points(*d[key])
+                    _plots.put(plot, _two_points(*d[key]))
                 if plot.visible != bool(len(d[key][0])):
                     plot.visible = bool(len(d[key][0]))  # reward and length wait for a finished episode
             self.loss_note.content = loss_note(d["loss_scales"])

@@ -248,6 +248,8 @@ class PolicyInfo:
     regression, accuracy for the on-stairs classifier."""
     network: str = ""
     """What the policy's network reads, in words (``policy.loading.POLICY_NETWORKS``)."""
+    headline: str = ""
+    """The checkpoint's scores from the tables beside it, what it was trained on, its recipe (``catalog.headline``)."""
 
 
 @dataclass(frozen=True)
@@ -288,6 +290,8 @@ class TrainingStatus:
     error: str | None = None
     done_checkpoint: str | None = None
     version: int = 0
+    stopped: bool = False
+    """Stop was pressed: the run checkpoints and exits before its last iteration (it did not finish)."""
 
 
 @dataclass(frozen=True)
@@ -333,6 +337,8 @@ class LiveDiagnostics:
     torque_limit_nm: np.ndarray    # (12,) the actuators' force range (symmetric), N m
     joint_pos_rad: np.ndarray      # (T, 12)
     joint_target_rad: np.ndarray   # (T, 12) the position targets the policy's action set (default + scale x action)
+    joint_range_rad: np.ndarray | None = None
+    """(12, 2) the range MuJoCo clamps each target to: the position actuator's control range (the joint's range)."""
 
     def columns(self) -> dict[str, np.ndarray]:
         """(T,) columns for the traces CSV, units in the names."""
@@ -596,6 +602,10 @@ class Bridge:
     def checkpoints(self) -> dict[str, Path]:
         """label -> path of every checkpoint under ``checkpoint_roots`` now (``catalog.scan`` order)."""
         return {catalog.label_of(p): p for p in catalog.scan(self.checkpoint_roots)}
+
+    def checkpoint_sources(self) -> str:
+        """The folders that list comes from, in words (``catalog.roots_words``)."""
+        return catalog.roots_words(self.checkpoint_roots)
 
     @staticmethod
     def recordings(folder: Path) -> list[Path]:

@@ -46,6 +46,7 @@ class TrainingJob:
         if proc is None or not proc.running:
             raise ValueError("no training run is active")
         threading.Thread(target=proc.stop, name="train-stop", daemon=True).start()
+        self.status = dataclasses.replace(self.status, stopped=True, version=self.status.version + 1)
 
     def poll(self) -> bool:
         """Fold new events into the status; True if it changed."""
@@ -75,7 +76,7 @@ class TrainingJob:
         self.status = TrainingStatus(
             running=running, run_dir=s.run_dir, request=s.request, iteration=iteration,
             total_iterations=s.total_iterations, history=tuple(self._history), error=error,
-            done_checkpoint=done_ckpt, version=s.version + 1,
+            done_checkpoint=done_ckpt, version=s.version + 1, stopped=s.stopped,
         )
         return True
 
@@ -85,7 +86,8 @@ class TrainingJob:
 
 
 def failed_episodes(result: Any, other: Any = None) -> tuple[str, ...]:
-    """Labels of ``result``'s failed episodes, '#<index> · <group> · <height> · <why>' (with B's outcome of the same
+    """Labels of ``result``'s failed episodes, '#<index> · <group> · <height> · eval: <why>' (how the evaluation ended
+    it: a replay in the live scene may end otherwise; with B's outcome of the same
     episode when ``other`` is the paired run)."""
     if not hasattr(result, "records"):
         return ()
@@ -98,7 +100,7 @@ def failed_episodes(result: Any, other: Any = None) -> tuple[str, ...]:
         tail = ""
         if r.index in rb:
             tail = f" · B: {'success' if rb[r.index].success else 'failed'}"
-        out.append(f"#{r.index} · {r.cell} · {100 * r.step_height_m:.1f} cm · {why}{tail}")
+        out.append(f"#{r.index} · {r.cell} · {100 * r.step_height_m:.1f} cm · eval: {why}{tail}")
     return tuple(out)
 
 
@@ -183,11 +185,16 @@ class EvalJob:
             md, err = None, f"{type(exc).__name__}: {exc}"
             traceback.print_exc()
             self.notify("Evaluation failed", err, "red")
+        stem = None
+        if paired is not None:
+            from workbench.server.downloads import paired_stem
+
+            stem = paired_stem(paired)
         with self._lock:
             self.paired = paired
-            self.result = None  # the download is for one checkpoint's tables
+            self.result = None  # the download is the pair's (``downloads.paired_zip``)
             self.status = EvalStatus(running=False, task=task, policy_label=label, markdown=md, error=err,
-                                     version=self.status.version + 1, compare_label=label_b,
+                                     version=self.status.version + 1, compare_label=label_b, stem=stem,
                                      failed_episodes=failed_episodes(paired.a, paired.b) if paired else ())
 
     def replayable(self) -> Any:
