@@ -129,8 +129,9 @@ def test_training_contact_rules_are_named_and_applied_to_a_new_run(tmp_path):
         args.validate()
         return resolve_run(args).env_cfg.termination
 
-    strict = termination()
+    strict = termination(train_contacts="strict")
     assert tuple(strict.fall_contact_bodies) == JUDGE_FALL_CONTACTS and not strict.penalised_contacts
+    assert termination() == termination(train_contacts="soft-head")  # a run from scratch trains soft, judged strict
     head = termination(train_contacts="soft-head")
     assert set(head.fall_contact_bodies) == {"base_collision", *THIGH_BODIES}
     assert tuple(head.penalised_contacts) == HEAD_GEOMS

@@ -174,7 +174,7 @@ def test_body_clearance_charges_each_point_below_the_margin():
 
 def test_joint_target_excess_charges_what_lies_beyond_the_ranges():
     """Targets asked beyond a joint's range are clamped to it, and the excess (rad, summed over joints) is charged."""
-    from workbench.mdp.actions import joint_targets, outside_range_share
+    from workbench.mdp.actions import joint_targets
 
     ranges = np.tile([[-1.0, 1.0]], (12, 1))
     action = np.zeros((2, 12))
@@ -186,4 +186,3 @@ def test_joint_target_excess_charges_what_lies_beyond_the_ranges():
     np.testing.assert_allclose(rewards.joint_target_excess(s, RewardCfg()), [0.0, 1.5])
     _, parts = rewards.compute_rewards(s, RewardCfg(joint_target_excess=-1.0), np.zeros(2, bool))
     np.testing.assert_allclose(parts["joint_target_excess"], [0.0, -1.5 * 0.02])
-    assert outside_range_share(asked, ranges) == (0.5, 2 / 24)

@@ -7,7 +7,7 @@ episode's last steps (the snapshot's ``LiveDiagnostics``, filled on the sim thre
 * Feet: swing height above the terrain under each foot, with the height the swing terms pay for; a gait diagram
   (a raised line: the foot is on the ground).
 * Joints of one leg: torque as a fraction of the actuator's limit (±1: saturated), and joint angle against the
-  target the policy's action set; while targets fall outside the joint ranges (MuJoCo clamps them), the page says
+  target the policy's action set; while targets fall outside the joint ranges (the env clamps them), the page says
   how often.
 
 Off by default: the plots cost the server a few updates a second only while "Plot live" is on.
@@ -56,7 +56,7 @@ def reward_table(d: LiveDiagnostics) -> str:
 
 
 def clamped_targets(d: LiveDiagnostics) -> tuple[np.ndarray, np.ndarray]:
-    """(T, 12) the targets as MuJoCo applies them (clamped to ``joint_range_rad``) and (T, 12) bool: clamped."""
+    """(T, 12) the targets as the env applies them (clamped to ``joint_range_rad``) and (T, 12) bool: clamped."""
     t = d.joint_target_rad
     if d.joint_range_rad is None:
         return t, np.zeros(t.shape, bool)
@@ -73,9 +73,9 @@ def clamp_note(d: LiveDiagnostics) -> str:
         return ""
     steps, n_joints = float(out.any(axis=1).mean()), int(out.any(axis=0).sum())
     return (f"**The policy's targets fall outside the joint ranges** on {100 * steps:.0f} % of the plotted steps, at "
-            f"{n_joints} of {out.shape[1]} joints ({100 * float(out.mean()):.0f} % of all joint targets). MuJoCo "
-            "clamps them to the range (the actuators' control range), so the error above is against the clamped "
-            "target; the plot shows the targets as the policy set them.")
+            f"{n_joints} of {out.shape[1]} joints ({100 * float(out.mean()):.0f} % of all joint targets). The env "
+            "clamps them to the joint ranges, as a robot's joint controller must, so the error above is against the "
+            "clamped target; the plot shows the targets as the policy set them.")
 
 
 def joint_table(d: LiveDiagnostics, leg: str) -> str:

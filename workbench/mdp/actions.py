@@ -12,10 +12,3 @@ def joint_targets(action: np.ndarray, default_pos_rad: np.ndarray, scale_rad: fl
     asked = default_pos_rad + scale_rad * action
     return asked, np.clip(asked, joint_range_rad[:, 0], joint_range_rad[:, 1])
 
-
-def outside_range_share(asked_rad: np.ndarray, joint_range_rad: np.ndarray) -> tuple[float, float]:
-    """(share of steps with any joint target outside its range, share of joint-steps outside) for ``asked_rad``
-    (T, 12) or (N, T, 12), rad."""
-    a = np.asarray(asked_rad).reshape(-1, 12)
-    out = (a < joint_range_rad[:, 0]) | (a > joint_range_rad[:, 1])
-    return (float(out.any(axis=1).mean()), float(out.mean())) if len(a) else (0.0, 0.0)

@@ -338,7 +338,7 @@ class LiveDiagnostics:
     joint_pos_rad: np.ndarray      # (T, 12)
     joint_target_rad: np.ndarray   # (T, 12) the position targets the policy's action set (default + scale x action)
     joint_range_rad: np.ndarray | None = None
-    """(12, 2) the range MuJoCo clamps each target to: the position actuator's control range (the joint's range)."""
+    """(12, 2) rad: the range the env clamps each joint target to (the joint's range, the position actuator's ctrlrange)."""
 
     def columns(self) -> dict[str, np.ndarray]:
         """(T,) columns for the traces CSV, units in the names."""

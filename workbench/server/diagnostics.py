@@ -27,15 +27,6 @@ def reward_terms(reward_cfg) -> tuple[tuple[str, ...], tuple[float, ...]]:
     return tuple(names), tuple(float(getattr(reward_cfg, n)) for n in names)
 
 
-def target_range(model) -> np.ndarray:
-    """(A, 2) rad: what MuJoCo clamps each position actuator's target to (its control range where ``ctrllimited``,
-    else unbounded)."""
-    rng = np.asarray(model.actuator_ctrlrange, np.float64).copy()
-    free = ~np.asarray(model.actuator_ctrllimited, bool)
-    rng[free] = (-np.inf, np.inf)
-    return rng
-
-
 class DiagnosticsTrail:
     def __init__(self, capacity: int, env) -> None:
         self.terms, self.weights = reward_terms(env.cfg.reward)
@@ -43,7 +34,8 @@ class DiagnosticsTrail:
         self._cols = np.cumsum([0, k, 4, 4, 12, 12, 12, 1])
         self.ring = Ring(capacity, int(self._cols[-1]))
         self.limit = np.abs(np.asarray(env.model.actuator_forcerange, np.float64)).max(axis=1)
-        self.target_range = target_range(env.model)
+        self.target_range = np.asarray(env.idx.joint_range_rad, np.float64)
+        """(12, 2) rad: the joint ranges the env clamps every target to (``workbench.mdp.actions.joint_targets``)."""
         self.default_q = np.asarray(env.default_joint_pos, np.float64)
         self.scale = float(env.cfg.action.scale)
         self.reward_cfg = env.cfg.reward
