@@ -94,7 +94,25 @@ def hide_slider_boxes(gui, sliders) -> object:
     return gui.add_html(f"<style>{rules}</style>")
 
 
-class TypedEntry:
+class _QuietTextBox:
+    """What both typed entries share: ``_show`` writes the live value (``shown()``) into ``self.text`` without the
+    write being taken for typing."""
+
+    text = None
+    _quiet = False
+
+    def shown(self) -> str:
+        raise NotImplementedError
+
+    def _show(self) -> None:
+        self._quiet = True
+        try:
+            self.text.value = self.shown()
+        finally:
+            self._quiet = False
+
+
+class TypedEntry(_QuietTextBox):
     """A text box bound to a slider: typing a valid number moves the slider (so the slider's callbacks act on it),
     moving the slider rewrites the box, anything else typed is put back at once with a notice."""
 
@@ -119,14 +137,6 @@ class TypedEntry:
         t = parse_typed(self.text.value, float(self.slider.min), float(self.slider.max), self.integer)
         if t.verdict != "ok" or abs(float(t.value) - float(self.slider.value)) > 1e-12:
             self._show()
-
-    def _show(self) -> None:
-        """Write the slider's value into the box without treating it as typed."""
-        self._quiet = True
-        try:
-            self.text.value = self.shown()
-        finally:
-            self._quiet = False
 
     def on_text(self, event: viser.GuiEvent) -> None:
         if self._quiet:
@@ -159,7 +169,7 @@ def tell_not_changed(client, label: str, body: str, previous=None):
         return None
 
 
-class WholeNumberEntry:
+class WholeNumberEntry(_QuietTextBox):
     """A text box for a whole number in [lo, hi] with no slider behind it (a seed): a number in range is handed to
     ``apply(value, event)`` as typed (which sends the command); anything else puts the live value back at once, with
     the same notice as ``TypedEntry``. ``follow(value)`` shows a new live value."""
@@ -179,12 +189,8 @@ class WholeNumberEntry:
         if t.verdict != "ok" or t.value != self.value:
             self._show()
 
-    def _show(self) -> None:
-        self._quiet = True
-        try:
-            self.text.value = str(self.value)
-        finally:
-            self._quiet = False
+    def shown(self) -> str:
+        return str(self.value)
 
     def on_text(self, event: viser.GuiEvent) -> None:
         if self._quiet:
