@@ -647,6 +647,7 @@ def test_browser_seed_box_restarts_the_live_episode_and_its_command_line_replays
     page.set_viewport_size({"width": 1400, "height": 900})
     time.sleep(1.0)
     page.screenshot(path=str(ARTIFACTS / "browser_seed.png"), timeout=90_000)
+    wb.bridge.submit(Pause(False)).result(timeout=10)
 
 
 # --- issue 37: what a newcomer misread -------------------------------------------------------------------------
