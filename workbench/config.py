@@ -347,7 +347,8 @@ which the judge counts as a fall. Evaluation always keeps ``JUDGE_FALL_CONTACTS`
 SOFT_CONTACTS = TRAINING_CONTACTS["soft"]
 
 JUDGES: dict[str, dict[str, Any]] = {
-    "strict": {"fall_contact_bodies": JUDGE_FALL_CONTACTS, "min_base_height_m": 0.12, "max_tilt_rad": 1.0},
+    "strict": {"fall_contact_bodies": JUDGE_FALL_CONTACTS, "min_base_height_m": TerminationCfg.min_base_height_m,
+               "max_tilt_rad": TerminationCfg.max_tilt_rad},
     "paper": {"fall_contact_bodies": ("base_collision",), "min_base_height_m": 0.0, "max_tilt_rad": 0.8},
 }
 """What an evaluation counts as a fall (``TerminationCfg`` fields; ``eval --judge NAME``). ``strict``, the headline:

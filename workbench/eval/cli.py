@@ -157,9 +157,6 @@ def _check(a: argparse.Namespace) -> None:
         from workbench.eval.protocol import check_contacts
 
         check_contacts(a.contacts)
-    width = getattr(a, "stair_width", None)
-    if width is not None and not (0.3 <= width <= 4.0):
-        raise ValueError(f"--stair-width must be in [0.3, 4] m, got {width}")
 
 
 def _job(a: argparse.Namespace) -> _Job:
